@@ -1,0 +1,1 @@
+"""Pure numerical algorithms over numpy arrays.  Nothing here imports pymeshlab."""

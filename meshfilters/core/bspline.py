@@ -1,0 +1,570 @@
+"""Tensor-product B-spline surfaces with open uniform knots: basis, sparse design
+matrix, exact tension (smoothness) matrices, penalised least-squares fit,
+evaluation with derivatives, and vectorised foot-point projection.
+
+The fit minimises (paper Eq. 2)::
+
+    sum_i w_i |S(u_i, v_i) - p_i|^2  +  gamma * T(S)
+
+over the control points of ``S(u, v) = sum_jk s_jk N_j(u) N_k(v)`` on the
+parameter domain ``[0, 1]^2``, where the tension ``T`` is one of
+
+``thin_plate``   int S_uu^2 + 2 S_uv^2 + S_vv^2           (the paper's term)
+``membrane``     int S_u^2 + S_v^2
+``third``        int S_uuu^2 + 3 S_uuv^2 + 3 S_uvv^2 + S_vvv^2
+
+Because u, v live in [0, 1] and S is in mesh units, ``T`` has units of
+mesh-units^2 like the data term; gamma is therefore a pure number, but its
+effect grows with the parameter-domain size in mesh units (a derivative with
+respect to u is a derivative with respect to length times the rectangle's
+side) and shrinks with the number of points m.  The paper's gamma = 1e-3 was
+tuned for ~60k points over a rectangle a few centimetres across.
+
+"degree" is the polynomial degree (3 = cubic), never "order".
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.linalg
+import scipy.sparse as sp
+from threadpoolctl import threadpool_limits
+
+from ..errors import FitError
+
+TENSIONS = ("thin_plate", "membrane", "third")
+
+# Weights of the mixed partial terms of each tension functional:
+# list of ((du, dv), weight) with du + dv = derivative order.
+_TENSION_TERMS = {
+    "thin_plate": (((2, 0), 1.0), ((1, 1), 2.0), ((0, 2), 1.0)),
+    "membrane": (((1, 0), 1.0), ((0, 1), 1.0)),
+    "third": (((3, 0), 1.0), ((2, 1), 3.0), ((1, 2), 3.0), ((0, 3), 1.0)),
+}
+
+
+# --------------------------------------------------------------------- knots
+def open_uniform_knots(n_ctrl: int, degree: int = 3) -> np.ndarray:
+    """Open (clamped) uniform knot vector on [0, 1].
+
+    Returns
+    -------
+    knots : (n_ctrl + degree + 1,) float
+    """
+    if n_ctrl < degree + 1:
+        raise FitError(f"a degree-{degree} B-spline needs at least {degree + 1} control points per direction, got {n_ctrl}")
+    n_spans = n_ctrl - degree
+    inner = np.linspace(0.0, 1.0, n_spans + 1)
+    return np.concatenate([np.zeros(degree), inner, np.ones(degree)])
+
+
+def find_span(x: np.ndarray, knots: np.ndarray, degree: int) -> np.ndarray:
+    """Index s with knots[s] <= x < knots[s+1] (x = 1 goes to the last span).
+
+    x : (m,) float in [0, 1] (values outside are clamped)
+    Returns (m,) int in [degree, n_ctrl - 1].
+    """
+    n_ctrl = len(knots) - degree - 1
+    s = np.searchsorted(knots, x, side="right") - 1
+    return np.clip(s, degree, n_ctrl - 1)
+
+
+def _raise_degree(G: np.ndarray, span: np.ndarray, knots: np.ndarray, q: int, x=None) -> np.ndarray:
+    """One step of the degree recursion over the nonzero functions of a span.
+
+    ``G`` (m, q) holds quantities F_{i, q-1} for i = s-q+1 .. s.  Returns (m, q+1)
+    for i = s-q .. s:  with ``x`` given, the Cox-de Boor value recursion
+    ``(x - t_i)/(t_{i+q} - t_i) F_i + (t_{i+q+1} - x)/(t_{i+q+1} - t_{i+1}) F_{i+1}``;
+    without, the derivative rule ``q (F_i/(t_{i+q} - t_i) - F_{i+1}/(t_{i+q+1} - t_{i+1}))``.
+    """
+    m = G.shape[0]
+    z = np.zeros((m, 1))
+    Gl = np.hstack([z, G])  # F_i
+    Gr = np.hstack([G, z])  # F_{i+1}
+    i = span[:, None] - q + np.arange(q + 1)[None, :]
+    d1 = knots[i + q] - knots[i]
+    d2 = knots[i + q + 1] - knots[i + 1]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        if x is None:
+            a = np.where(d1 > 0, q / d1, 0.0)
+            b = np.where(d2 > 0, -q / d2, 0.0)
+        else:
+            a = np.where(d1 > 0, (x[:, None] - knots[i]) / d1, 0.0)
+            b = np.where(d2 > 0, (knots[i + q + 1] - x[:, None]) / d2, 0.0)
+    return a * Gl + b * Gr
+
+
+def basis_recursive(x: np.ndarray, knots: np.ndarray, degree: int = 3, n_derivs: int = 0):
+    """Reference basis evaluation by the Cox-de Boor recursion (same contract as
+    :func:`basis`); used to build the fast per-span tables and in tests."""
+    x = np.clip(np.asarray(x, dtype=np.float64).ravel(), knots[0], knots[-1])
+    span = find_span(x, knots, degree)
+    m = x.shape[0]
+    vals = [np.ones((m, 1))]
+    for q in range(1, degree + 1):
+        vals.append(_raise_degree(vals[-1], span, knots, q, x))
+    B = np.zeros((n_derivs + 1, m, degree + 1))
+    B[0] = vals[degree]
+    for d in range(1, min(n_derivs, degree) + 1):
+        G = vals[degree - d]
+        for q in range(degree - d + 1, degree + 1):
+            G = _raise_degree(G, span, knots, q)
+        B[d] = G
+    return span, B
+
+
+_TABLES: dict = {}
+
+
+def _span_tables(knots: np.ndarray, degree: int):
+    """Per-span polynomial coefficients of the nonzero basis functions.
+
+    Returns (breaks (n_spans+1,), coef (n_spans, degree+1, degree+1)) with
+    ``N_{s-degree+a}(x) = sum_k coef[s', a, k] t^k`` on span s' (local t in
+    [0, 1]), found exactly by interpolating the recursion at degree+1 nodes.
+    """
+    key = (knots.tobytes(), degree)
+    hit = _TABLES.get(key)
+    if hit is not None:
+        return hit
+    p1 = degree + 1
+    # knot spans of nonzero length, in order; span index = degree + i for open knots
+    spans = np.arange(degree, len(knots) - degree - 1)
+    lo, hi = knots[spans], knots[spans + 1]
+    tnodes = np.linspace(0.0, 1.0, p1)
+    x = (lo[:, None] + (hi - lo)[:, None] * tnodes[None, :]).ravel()
+    span_ids = np.repeat(spans, p1)
+    # evaluate the recursion with the span forced (right end of a span belongs to it)
+    m = x.shape[0]
+    vals = [np.ones((m, 1))]
+    for q in range(1, degree + 1):
+        vals.append(_raise_degree(vals[-1], span_ids, knots, q, x))
+    V = vals[degree].reshape(len(spans), p1, p1)  # (spans, node, a)
+    vander = np.vander(tnodes, p1, increasing=True)  # (node, k)
+    coef = np.linalg.solve(vander[None], V).transpose(0, 2, 1)  # (spans, a, k)
+    out = (np.concatenate([lo, hi[-1:]]), coef, spans)
+    _TABLES[key] = out
+    return out
+
+
+def basis(x: np.ndarray, knots: np.ndarray, degree: int = 3, n_derivs: int = 0):
+    """Nonzero basis functions and their derivatives at ``x``.
+
+    Parameters
+    ----------
+    x : (m,) float (clamped to the knot range)
+    knots : (n_ctrl + degree + 1,) float, clamped (open) knot vector
+    n_derivs : int, highest derivative wanted (beyond degree: zeros).
+
+    Returns
+    -------
+    span : (m,) int
+        Basis functions ``span - degree .. span`` are the nonzero ones.
+    B : (n_derivs + 1, m, degree + 1) float
+        ``B[d, i, a]`` is the d-th derivative of N_{span_i - degree + a} at x_i.
+    """
+    x = np.clip(np.asarray(x, dtype=np.float64).ravel(), knots[0], knots[-1])
+    breaks, coef, spans = _span_tables(knots, degree)
+    span = find_span(x, knots, degree)
+    si = span - degree
+    h = breaks[si + 1] - breaks[si]
+    t = (x - breaks[si]) / h
+    p1 = degree + 1
+    C = coef[si]  # (m, p1 a, p1 k)
+    B = np.zeros((n_derivs + 1, x.shape[0], p1))
+    k = np.arange(p1)
+    for d in range(min(n_derivs, degree) + 1):
+        # d^d/dt^d t^k = k!/(k-d)! t^(k-d)
+        fall = np.ones(p1)
+        for j in range(d):
+            fall *= np.maximum(k - j, 0)
+        pw = fall[None, :] * t[:, None] ** np.maximum(k - d, 0)[None, :]
+        B[d] = np.einsum("mak,mk->ma", C, pw) / h[:, None] ** d
+    return span, B
+
+
+# ------------------------------------------------------------ design matrix
+def design_matrix(uv: np.ndarray, knots_u: np.ndarray, knots_v: np.ndarray, degree: int = 3) -> sp.csr_matrix:
+    """Sparse collocation matrix of the tensor-product basis.
+
+    uv : (m, 2) float in [0, 1]^2
+    Returns A : (m, n_u * n_v) csr, ``A[i, j * n_v + k] = N_j(u_i) N_k(v_i)``.
+    """
+    uv = np.asarray(uv, dtype=np.float64)
+    nu = len(knots_u) - degree - 1
+    nv = len(knots_v) - degree - 1
+    su, Bu = basis(uv[:, 0], knots_u, degree)
+    sv, Bv = basis(uv[:, 1], knots_v, degree)
+    m = uv.shape[0]
+    p1 = degree + 1
+    ju = su[:, None] - degree + np.arange(p1)  # (m, p1)
+    kv = sv[:, None] - degree + np.arange(p1)
+    cols = (ju[:, :, None] * nv + kv[:, None, :]).reshape(m, -1)
+    data = (Bu[0][:, :, None] * Bv[0][:, None, :]).reshape(m, -1)
+    indptr = np.arange(0, m * p1 * p1 + 1, p1 * p1)
+    return sp.csr_matrix((data.ravel(), cols.ravel(), indptr), shape=(m, nu * nv))
+
+
+# ----------------------------------------------------------------- tension
+def gram_matrix(knots: np.ndarray, degree: int, deriv: int) -> sp.csr_matrix:
+    """Exact ``G[j, k] = int_0^1 N_j^(d)(x) N_k^(d)(x) dx`` (d = ``deriv``).
+
+    Gauss-Legendre with ``degree + 1`` nodes per knot span integrates the
+    degree-2p polynomial products exactly.
+
+    Returns (n_ctrl, n_ctrl) csr, banded with half-bandwidth ``degree``.
+    """
+    n_ctrl = len(knots) - degree - 1
+    breaks = np.unique(knots)
+    a, b = breaks[:-1], breaks[1:]
+    gx, gw = np.polynomial.legendre.leggauss(degree + 1)
+    x = (0.5 * (b - a)[:, None] * gx[None, :] + 0.5 * (a + b)[:, None]).ravel()
+    w = (0.5 * (b - a)[:, None] * gw[None, :]).ravel()
+    span, B = basis(x, knots, degree, n_derivs=deriv)
+    D = B[deriv]  # (q, p1)
+    idx = span[:, None] - degree + np.arange(degree + 1)
+    rows = np.repeat(idx[:, :, None], degree + 1, axis=2).ravel()
+    cols = np.repeat(idx[:, None, :], degree + 1, axis=1).ravel()
+    vals = (w[:, None, None] * D[:, :, None] * D[:, None, :]).ravel()
+    return sp.csr_matrix((vals, (rows, cols)), shape=(n_ctrl, n_ctrl))
+
+
+def tension_matrix(knots_u: np.ndarray, knots_v: np.ndarray, degree: int = 3, kind: str = "thin_plate") -> sp.csr_matrix:
+    """Matrix E with ``T(S) = sum over x, y, z of c^T E c`` for the tension ``kind``.
+
+    With index ``j * n_v + k`` for control point s_jk, a term
+    ``w * int (d^a/du^a d^b/dv^b S)^2`` contributes ``w * kron(G_a(u), G_b(v))``.
+
+    Returns (n_u * n_v, n_u * n_v) csr, symmetric positive semi-definite.
+    """
+    if kind not in _TENSION_TERMS:
+        raise FitError(f"tension must be one of {TENSIONS}, got {kind!r}")
+    cache_u: dict[int, sp.csr_matrix] = {}
+    cache_v: dict[int, sp.csr_matrix] = {}
+    E = None
+    for (a, b), wt in _TENSION_TERMS[kind]:
+        Gu = cache_u.setdefault(a, gram_matrix(knots_u, degree, a))
+        Gv = cache_v.setdefault(b, gram_matrix(knots_v, degree, b))
+        term = wt * sp.kron(Gu, Gv, format="csr")
+        E = term if E is None else E + term
+    return E.tocsr()
+
+
+# ------------------------------------------------------------------ surface
+@dataclass
+class BSplineSurface:
+    """A tensor-product B-spline surface on [0, 1]^2.
+
+    control : (n_u, n_v, 3) float, control points s_jk.
+    """
+
+    control: np.ndarray
+    degree: int = 3
+    knots_u: np.ndarray = field(default=None)
+    knots_v: np.ndarray = field(default=None)
+
+    def __post_init__(self):
+        self.control = np.asarray(self.control, dtype=np.float64)
+        if self.control.ndim != 3 or self.control.shape[2] != 3:
+            raise FitError(f"control must be (n_u, n_v, 3), got shape {self.control.shape}")
+        if self.knots_u is None:
+            self.knots_u = open_uniform_knots(self.control.shape[0], self.degree)
+        if self.knots_v is None:
+            self.knots_v = open_uniform_knots(self.control.shape[1], self.degree)
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.control.shape[:2]
+
+    def derivatives(self, uv: np.ndarray, order: int = 0, chunk: int = 200_000) -> np.ndarray:
+        """Partial derivatives up to total ``order``.
+
+        uv : (m, 2) float
+        Returns D : (order + 1, order + 1, m, 3); ``D[a, b]`` is
+        d^(a+b) S / du^a dv^b (entries with a + b > order are zero).
+        """
+        uv = np.asarray(uv, dtype=np.float64).reshape(-1, 2)
+        m = uv.shape[0]
+        p = self.degree
+        out = np.zeros((order + 1, order + 1, m, 3))
+        ar = np.arange(p + 1)
+        for lo in range(0, m, chunk):
+            hi = min(m, lo + chunk)
+            su, Bu = basis(uv[lo:hi, 0], self.knots_u, p, order)
+            sv, Bv = basis(uv[lo:hi, 1], self.knots_v, p, order)
+            nv = self.control.shape[1]
+            flat = ((su[:, None] - p + ar)[:, :, None] * nv + (sv[:, None] - p + ar)[:, None, :]).reshape(-1)
+            C = np.take(self.control.reshape(-1, 3), flat, axis=0).reshape(hi - lo, p + 1, p + 1, 3)
+            for a in range(order + 1):
+                # contract u first, reuse for every v-derivative
+                Cu = np.einsum("ma,mabk->mbk", Bu[a], C)
+                for b in range(order + 1 - a):
+                    out[a, b, lo:hi] = np.einsum("mb,mbk->mk", Bv[b], Cu)
+        return out
+
+    def evaluate(self, uv: np.ndarray) -> np.ndarray:
+        """Surface points. uv : (m, 2) -> (m, 3)."""
+        return self.derivatives(uv, 0)[0, 0]
+
+    def normals(self, uv: np.ndarray) -> np.ndarray:
+        """Unit normals ``S_u x S_v / |S_u x S_v|``. uv : (m, 2) -> (m, 3)."""
+        D = self.derivatives(uv, 1)
+        n = np.cross(D[1, 0], D[0, 1])
+        return n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+
+    def grid(self, resolution: int = 64):
+        """Triangulated sample of the surface for display.
+
+        Returns vertices (r*r, 3), faces (2*(r-1)^2, 3) int32 and uv (r*r, 2).
+        """
+        t = np.linspace(0.0, 1.0, resolution)
+        uu, vv = np.meshgrid(t, t, indexing="ij")
+        uv = np.column_stack([uu.ravel(), vv.ravel()])
+        return self.evaluate(uv), grid_faces(resolution, resolution), uv
+
+
+def grid_faces(nu: int, nv: int) -> np.ndarray:
+    """Faces of an (nu x nv) vertex grid indexed ``j * nv + k``, normals along
+    (d/du) x (d/dv).  Returns (2 (nu-1)(nv-1), 3) int32."""
+    j, k = np.meshgrid(np.arange(nu - 1), np.arange(nv - 1), indexing="ij")
+    a = (j * nv + k).ravel()
+    b = a + nv  # (j+1, k)
+    c = b + 1  # (j+1, k+1)
+    d = a + 1  # (j, k+1)
+    return np.concatenate([np.column_stack([a, b, c]), np.column_stack([a, c, d])]).astype(np.int32)
+
+
+# --------------------------------------------------------------------- fit
+@dataclass
+class FitReport:
+    """What a fit reports: ``eps_B`` mean absolute residual of the fitted points,
+    ``zero_weakness`` control points with no data in their support (Weiss's
+    sigma = 0), ``rcond`` a reciprocal condition estimate of the system and the
+    wall time in seconds."""
+
+    n_points: int
+    eps_B: float
+    rms: float
+    zero_weakness: int
+    rcond: float
+    seconds: float
+
+
+class BSplineFitter:
+    """Precomputed pieces for repeated penalised fits on one control net.
+
+    Refitting with another set of points (a new ignore area) or another gamma
+    reuses the knots and the tension matrix.
+
+    Parameters
+    ----------
+    n_u, n_v : int, control points per direction (>= degree + 1).
+    degree : int, 3 for bicubic.
+    tension : {'thin_plate', 'membrane', 'third'}
+    """
+
+    def __init__(self, n_u: int = 16, n_v: int = 16, degree: int = 3, tension: str = "thin_plate"):
+        self.n_u, self.n_v, self.degree, self.tension = int(n_u), int(n_v), int(degree), tension
+        self.knots_u = open_uniform_knots(self.n_u, degree)
+        self.knots_v = open_uniform_knots(self.n_v, degree)
+        self.E = tension_matrix(self.knots_u, self.knots_v, degree, tension)
+        # half-bandwidth of the normal matrix with index j * n_v + k
+        self.bandwidth = degree * self.n_v + degree
+
+    def _to_banded(self, M: sp.spmatrix) -> np.ndarray:
+        """Upper band storage for scipy.linalg.cholesky_banded."""
+        n = M.shape[0]
+        bw = self.bandwidth
+        ab = np.zeros((bw + 1, n))
+        Mc = M.tocoo()
+        keep = (Mc.col >= Mc.row) & (Mc.col - Mc.row <= bw)
+        np.add.at(ab, (bw + Mc.row[keep] - Mc.col[keep], Mc.col[keep]), Mc.data[keep])
+        return ab
+
+    def fit(self, uv: np.ndarray, points: np.ndarray, gamma: float = 1e-3, weights: np.ndarray | None = None):
+        """Penalised least-squares fit ``min sum w_i |S(u_i,v_i) - p_i|^2 + gamma T(S)``.
+
+        Solves ``(A^T W A + gamma E) c = A^T W P`` for x, y, z together with a
+        banded Cholesky factorisation.
+
+        Parameters
+        ----------
+        uv : (m, 2) float in [0, 1]^2
+        points : (m, 3) float
+        gamma : float >= 0
+        weights : (m,) float >= 0, optional
+
+        Returns
+        -------
+        surface : BSplineSurface
+        report : FitReport
+
+        Raises
+        ------
+        FitError
+            No points, fewer points than control points with gamma = 0, or a
+            singular / numerically ill-posed system (e.g. gamma = 0 over a hole).
+        """
+        t0 = time.perf_counter()
+        uv = np.asarray(uv, dtype=np.float64)
+        P = np.asarray(points, dtype=np.float64)
+        if uv.ndim != 2 or uv.shape[1] != 2 or P.shape != (uv.shape[0], 3):
+            raise FitError(f"uv must be (m, 2) and points (m, 3) with the same m, got {uv.shape} and {P.shape}")
+        m = uv.shape[0]
+        n = self.n_u * self.n_v
+        if m == 0:
+            raise FitError("no points to fit: the fitting region (rectangle minus ignore area) is empty")
+        if not np.all(np.isfinite(uv)) or not np.all(np.isfinite(P)):
+            raise FitError("points or parameters contain NaN or inf")
+        if gamma < 0:
+            raise FitError(f"gamma must be >= 0, got {gamma}")
+        if gamma == 0 and m < n:
+            raise FitError(f"{m} points cannot determine {self.n_u}x{self.n_v} = {n} control points with gamma = 0")
+        A = design_matrix(uv, self.knots_u, self.knots_v, self.degree)
+        if weights is not None:
+            w = np.asarray(weights, dtype=np.float64).ravel()
+            if w.shape != (m,) or np.any(w < 0):
+                raise FitError("weights must be (m,) and non-negative")
+            AtW = A.T.multiply(w[None, :]).tocsr()
+        else:
+            AtW = A.T.tocsr()
+        N = (AtW @ A).tocsr()
+        support = np.asarray(N.diagonal())
+        zero_weakness = int(np.count_nonzero(support <= 0))
+        if gamma == 0 and zero_weakness:
+            raise FitError(
+                f"{zero_weakness} of {n} control points have no data in their support and gamma = 0: "
+                "the system is singular (use gamma > 0 to bridge the ignore area)"
+            )
+        M = N + gamma * self.E
+        # scale to unit diagonal for a meaningful condition estimate
+        d = np.sqrt(np.maximum(np.asarray(M.diagonal()), 1e-300))
+        Dinv = sp.diags(1.0 / d)
+        Ms = (Dinv @ M @ Dinv).tocsr()
+        ab = self._to_banded(Ms)
+        try:
+            # a tiny banded system: BLAS threads only contend (seen: 1.6 s vs 0.1 ms)
+            with threadpool_limits(1):
+                cb = scipy.linalg.cholesky_banded(ab, lower=False)
+        except np.linalg.LinAlgError:
+            raise FitError("the fitting system is singular (not positive definite): too few points for the control net or gamma too small over a hole") from None
+        diag = cb[-1]
+        rcond = float((diag.min() / diag.max()) ** 2)
+        if not np.isfinite(rcond) or rcond < 1e-13:
+            raise FitError(f"the fitting system is numerically singular (reciprocal condition {rcond:.1e}): "
+                           "increase gamma or reduce the control net")
+        rhs = (Dinv @ (AtW @ P))
+        with threadpool_limits(1):
+            c = scipy.linalg.cho_solve_banded((cb, False), rhs) / d[:, None]
+        control = c.reshape(self.n_u, self.n_v, 3)
+        surf = BSplineSurface(control, self.degree, self.knots_u, self.knots_v)
+        resid = np.linalg.norm(A @ c - P, axis=1)
+        rep = FitReport(n_points=m, eps_B=float(resid.mean()), rms=float(np.sqrt((resid ** 2).mean())),
+                        zero_weakness=zero_weakness, rcond=rcond, seconds=time.perf_counter() - t0)
+        return surf, rep
+
+
+# -------------------------------------------------------------- foot points
+@dataclass
+class FootPoints:
+    """Closest points on a surface.
+
+    uv : (m, 2) parameters of the foot points, clamped to [0, 1]^2.
+    points : (m, 3) the foot points S(uv).
+    normals : (m, 3) unit surface normals there.
+    distance : (m,) unsigned distance |p - S(uv)|.
+    converged : (m,) bool, step below tolerance or stationary on the boundary.
+    iterations : int, Newton iterations used.
+    """
+
+    uv: np.ndarray
+    points: np.ndarray
+    normals: np.ndarray
+    distance: np.ndarray
+    converged: np.ndarray
+    iterations: int
+
+
+def foot_points(surface: BSplineSurface, points: np.ndarray, uv0: np.ndarray, max_iter: int = 30,
+                tol: float = 1e-7, chunk: int = 250_000) -> FootPoints:
+    """Project points onto ``surface``: damped Newton on ``f = |S(u,v) - p|^2 / 2``.
+
+    Starting from ``uv0`` (e.g. the parametrisation), each iteration uses the
+    exact Hessian ``J^T J + sum_k r_k Hess(S_k)`` where it is positive definite
+    and the Gauss-Newton ``J^T J`` elsewhere, clamps to [0, 1]^2 (on the
+    boundary, a 1-D Newton step along the free coordinate) and, where the
+    distance grew, halves the last step instead of taking a new one.  A point
+    has converged when its applied step is below ``tol`` (in parameter units).
+    Vectorised over points; only unconverged points are re-evaluated.
+
+    points : (m, 3) float, uv0 : (m, 2) float
+    """
+    P = np.asarray(points, dtype=np.float64)
+    m = P.shape[0]
+    uv = np.clip(np.asarray(uv0, dtype=np.float64).reshape(-1, 2).copy(), 0.0, 1.0)
+    if uv.shape != (m, 2):
+        raise FitError(f"uv0 must be ({m}, 2), got {uv.shape}")
+    converged = np.zeros(m, dtype=bool)
+    f_prev = np.full(m, np.inf)
+    uv_prev = uv.copy()
+    halvings = np.zeros(m, dtype=np.int32)
+    active = np.arange(m)
+    it_used = 0
+    for it in range(max_iter):
+        if active.size == 0:
+            break
+        it_used = it + 1
+        a_uv = uv[active]
+        D = surface.derivatives(a_uv, 2, chunk)
+        r = D[0, 0] - P[active]
+        f = np.einsum("ij,ij->i", r, r)
+        worse = f > f_prev[active] * (1 + 1e-12) + 1e-30
+        # backtrack where the last step made things worse
+        wi = active[worse]
+        uv[wi] = 0.5 * (uv_prev[wi] + uv[wi])
+        halvings[wi] += 1
+        give_up = wi[halvings[wi] > 30]
+        uv[give_up] = uv_prev[give_up]
+        converged[give_up] = True
+        # Newton step for the others
+        ok = ~worse
+        ai = active[ok]
+        a_uv = a_uv[ok]
+        r = r[ok]
+        Su, Sv = D[1, 0][ok], D[0, 1][ok]
+        g0 = np.einsum("ij,ij->i", r, Su)
+        g1 = np.einsum("ij,ij->i", r, Sv)
+        Huu = np.einsum("ij,ij->i", Su, Su)
+        Huv = np.einsum("ij,ij->i", Su, Sv)
+        Hvv = np.einsum("ij,ij->i", Sv, Sv)
+        Nuu = Huu + np.einsum("ij,ij->i", r, D[2, 0][ok])
+        Nuv = Huv + np.einsum("ij,ij->i", r, D[1, 1][ok])
+        Nvv = Hvv + np.einsum("ij,ij->i", r, D[0, 2][ok])
+        pd = (Nuu > 0) & (Nuu * Nvv - Nuv ** 2 > 1e-12 * (Huu * Hvv + 1e-300))
+        Auu = np.where(pd, Nuu, Huu)
+        Auv = np.where(pd, Nuv, Huv)
+        Avv = np.where(pd, Nvv, Hvv)
+        det = Auu * Avv - Auv ** 2
+        det = np.where(np.abs(det) > 1e-300, det, 1e-300)
+        du = -(Avv * g0 - Auv * g1) / det
+        dv = -(-Auv * g0 + Auu * g1) / det
+        out_u = ((a_uv[:, 0] <= 0.0) & (du < 0)) | ((a_uv[:, 0] >= 1.0) & (du > 0))
+        out_v = ((a_uv[:, 1] <= 0.0) & (dv < 0)) | ((a_uv[:, 1] >= 1.0) & (dv > 0))
+        du, dv = (np.where(out_u, 0.0, np.where(out_v, -g0 / np.maximum(Auu, 1e-300), du)),
+                  np.where(out_v, 0.0, np.where(out_u, -g1 / np.maximum(Avv, 1e-300), dv)))
+        new = np.clip(a_uv + np.column_stack([du, dv]), 0.0, 1.0)
+        moved = np.abs(new - a_uv).max(axis=1)
+        uv_prev[ai] = a_uv
+        f_prev[ai] = f[ok]
+        uv[ai] = new
+        halvings[ai] = 0
+        converged[ai[moved < tol]] = True
+        active = active[~converged[active]]
+    D = surface.derivatives(uv, 1, chunk)
+    F = D[0, 0]
+    n = np.cross(D[1, 0], D[0, 1])
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+    dist = np.linalg.norm(P - F, axis=1)
+    return FootPoints(uv=uv, points=F, normals=n, distance=dist, converged=converged, iterations=it_used)
