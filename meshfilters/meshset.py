@@ -1,0 +1,213 @@
+"""The data model on a ``pymeshlab.MeshSet``: where each stage leaves its results.
+
+Per vertex of the scan layer (the current mesh when a filter starts):
+
+===================  ==========================================================
+vertex quality       signed relief height in mesh units (+ raised along the
+                     background's outward normal, - engraved)
+vertex selection     the relief (``relief_label == 1``)
+vertex colour        preview colours from the height / label
+``relief_label``     1 relief, 0 background (custom scalar attribute)
+``relief_coarse``    1 inside the coarse segmentation (the ignore area)
+``relief_patch``     1 inside the parametrisation rectangle
+``relief_u/v``       parameters of the base-surface parametrisation, [0, 1]
+``relief_foot_u/v``  parameters of the foot point on the fitted background
+``relief_planarity`` the paper's planarity l_i
+``input_vertex``     index of the vertex in the input file (before cleaning)
+===================  ==========================================================
+
+Layers: ``relief_background`` (the fitted B-spline sampled as a triangle grid)
+and ``relief_control_net nu=.. nv=.. degree=.. gamma=.. tension=..`` (its control
+net, vertices in row-major order ``j * nv + k``; the label carries what is
+needed to rebuild the surface, so it survives a MeshLab project round trip,
+which drops custom attributes).
+
+pymeshlab has no in-place setters for quality, selection, colour or for
+overwriting a custom attribute; we write through a fresh temporary attribute and
+the expression filters (see ../shared/PYMESHLAB_NOTES.md).  Attributes are only
+ever added to meshes already in the MeshSet.
+"""
+from __future__ import annotations
+
+import itertools
+import re
+
+import numpy as np
+import pymeshlab
+
+from .core.bspline import BSplineSurface, grid_faces
+from .errors import InputError
+
+LABEL = "relief_label"
+COARSE = "relief_coarse"
+PATCH = "relief_patch"
+U, V = "relief_u", "relief_v"
+FOOT_U, FOOT_V = "relief_foot_u", "relief_foot_v"
+PLANARITY = "relief_planarity"
+INPUT_INDEX = "input_vertex"
+ATTRIBUTES = (LABEL, COARSE, PATCH, U, V, FOOT_U, FOOT_V, PLANARITY, INPUT_INDEX)
+
+BACKGROUND_LAYER = "relief_background"
+NET_LAYER = "relief_control_net"
+
+_tmp_counter = itertools.count()
+
+
+def _tmp_name() -> str:
+    return f"mf_tmp_{next(_tmp_counter)}"
+
+
+# ------------------------------------------------------------------- access
+def scan_mesh(ms: pymeshlab.MeshSet, filter_name: str, need_faces: bool = True):
+    """The current mesh, checked to be usable by ``filter_name``."""
+    if ms.mesh_number() == 0:
+        raise InputError(f"{filter_name}: the MeshSet has no mesh; load one first")
+    m = ms.current_mesh()
+    if m.vertex_number() == 0:
+        raise InputError(f"{filter_name}: the current mesh '{m.label()}' has no vertices")
+    if need_faces and m.face_number() == 0:
+        raise InputError(f"{filter_name}: the current mesh '{m.label()}' has no faces (a point cloud); this filter needs a triangle mesh")
+    return m
+
+
+def vertices(ms) -> np.ndarray:
+    """(n, 3) float64 copy of the current mesh's vertex positions."""
+    return np.array(ms.current_mesh().vertex_matrix(), dtype=np.float64)
+
+
+def faces(ms) -> np.ndarray:
+    """(f, 3) int64 copy of the current mesh's faces."""
+    return np.array(ms.current_mesh().face_matrix(), dtype=np.int64)
+
+
+def normals(ms) -> np.ndarray:
+    """(n, 3) unit vertex normals (area weighted, recomputed if missing)."""
+    m = ms.current_mesh()
+    N = np.array(m.vertex_normal_matrix(), dtype=np.float64)
+    ln = np.linalg.norm(N, axis=1)
+    if N.shape[0] and (not np.all(np.isfinite(ln)) or np.median(ln) < 0.5):
+        ms.compute_normal_per_vertex(weightmode="By Area")
+        N = np.array(ms.current_mesh().vertex_normal_matrix(), dtype=np.float64)
+        ln = np.linalg.norm(N, axis=1)
+    return N / np.maximum(ln, 1e-300)[:, None]
+
+
+def get_scalar(ms, name: str) -> np.ndarray | None:
+    """Custom per-vertex scalar attribute ``name`` of the current mesh, or None."""
+    try:
+        return np.array(ms.current_mesh().vertex_custom_scalar_attribute_array(name), dtype=np.float64)
+    except Exception:  # pymeshlab raises its own exception type for a missing name
+        return None
+
+
+def require_scalar(ms, name: str, filter_name: str, produced_by: str) -> np.ndarray:
+    a = get_scalar(ms, name)
+    if a is None:
+        raise InputError(f"{filter_name}: the current mesh has no '{name}' attribute; run {produced_by} first")
+    return a
+
+
+def set_scalar(ms, name: str, values) -> None:
+    """Create or overwrite custom scalar attribute ``name`` with ``values`` (n,)."""
+    m = ms.current_mesh()
+    vals = np.ascontiguousarray(values, dtype=np.float64).ravel()
+    if vals.shape[0] != m.vertex_number():
+        raise ValueError(f"attribute {name}: {vals.shape[0]} values for {m.vertex_number()} vertices")
+    if get_scalar(ms, name) is None:
+        m.add_vertex_custom_scalar_attribute(vals, name)
+        return
+    tmp = _tmp_name()
+    m.add_vertex_custom_scalar_attribute(vals, tmp)
+    ms.compute_new_custom_scalar_attribute_per_vertex(name=name, expr=tmp)
+
+
+def get_quality(ms) -> np.ndarray | None:
+    m = ms.current_mesh()
+    if not m.has_vertex_scalar():
+        return None
+    return np.array(m.vertex_scalar_array(), dtype=np.float64)
+
+
+def set_quality(ms, values) -> None:
+    tmp = _tmp_name()
+    ms.current_mesh().add_vertex_custom_scalar_attribute(np.ascontiguousarray(values, dtype=np.float64), tmp)
+    ms.compute_scalar_by_function_per_vertex(q=tmp)
+
+
+def get_selection(ms) -> np.ndarray:
+    return np.array(ms.current_mesh().vertex_selection_array(), dtype=bool)
+
+
+def set_selection(ms, mask) -> None:
+    """Vertex selection = ``mask`` (n,) bool; faces keep their own selection."""
+    tmp = _tmp_name()
+    ms.current_mesh().add_vertex_custom_scalar_attribute(np.asarray(mask, dtype=np.float64), tmp)
+    ms.compute_selection_by_condition_per_vertex(condselect=f"{tmp} > 0.5")
+
+
+def set_colors(ms, rgb) -> None:
+    """Vertex colours from (n, 3) values in 0..255."""
+    rgb = np.asarray(rgb, dtype=np.float64)
+    m = ms.current_mesh()
+    names = []
+    for c in range(3):
+        t = _tmp_name()
+        m.add_vertex_custom_scalar_attribute(np.ascontiguousarray(rgb[:, c]), t)
+        names.append(t)
+    ms.compute_color_by_function_per_vertex(x=names[0], y=names[1], z=names[2], a="255")
+
+
+# ------------------------------------------------------------------- layers
+def find_layer(ms, prefix: str) -> int | None:
+    """Id of the newest mesh whose label is ``prefix`` or starts with ``prefix + ' '``."""
+    found = None
+    seen, mid = 0, 0
+    while seen < ms.mesh_number():  # ids grow monotonically; some may be deleted
+        if ms.mesh_id_exists(mid):
+            seen += 1
+            lab = ms.mesh(mid).label()
+            if lab == prefix or lab.startswith(prefix + " "):
+                found = mid
+        mid += 1
+    return found
+
+
+def replace_layer(ms, prefix: str, label: str, V: np.ndarray, F: np.ndarray) -> int:
+    """Delete layers named ``prefix`` (see find_layer), add a new one; the scan stays current."""
+    keep = ms.current_mesh_id()
+    while (old := find_layer(ms, prefix)) is not None:
+        if old == keep:
+            raise InputError(f"the current mesh is itself a '{prefix}' layer; select the scan layer first")
+        ms.set_current_mesh(old)
+        ms.delete_current_mesh()
+    ms.add_mesh(pymeshlab.Mesh(vertex_matrix=np.asarray(V, np.float64), face_matrix=np.asarray(F, np.int32)), label)
+    new = ms.current_mesh_id()
+    ms.set_current_mesh(keep)
+    return new
+
+
+def write_background(ms, surface: BSplineSurface, meta: dict, resolution: int = 96) -> tuple[int, int]:
+    """Write the fitted background and its control net as layers."""
+    Vs, Fs, _ = surface.grid(resolution)
+    bg = replace_layer(ms, BACKGROUND_LAYER, BACKGROUND_LAYER, Vs, Fs)
+    nu, nv = surface.shape
+    desc = " ".join(f"{k}={v}" for k, v in {"nu": nu, "nv": nv, "degree": surface.degree, **meta}.items())
+    net = replace_layer(ms, NET_LAYER, f"{NET_LAYER} {desc}", surface.control.reshape(-1, 3), grid_faces(nu, nv))
+    return bg, net
+
+
+def read_background(ms, filter_name: str) -> tuple[BSplineSurface, dict]:
+    """Rebuild the fitted background from its control-net layer."""
+    mid = find_layer(ms, NET_LAYER)
+    if mid is None:
+        raise InputError(f"{filter_name}: no '{NET_LAYER}' layer in the MeshSet; run generate_relief_background_bspline first")
+    lab = ms.mesh(mid).label()
+    meta = dict(re.findall(r"(\w+)=(\S+)", lab))
+    try:
+        nu, nv, deg = int(meta["nu"]), int(meta["nv"]), int(meta.get("degree", 3))
+    except (KeyError, ValueError):
+        raise InputError(f"{filter_name}: layer '{lab}' does not say its control net size (nu=.. nv=..)") from None
+    C = np.array(ms.mesh(mid).vertex_matrix(), dtype=np.float64)
+    if C.shape[0] != nu * nv:
+        raise InputError(f"{filter_name}: layer '{lab}' has {C.shape[0]} vertices, expected {nu}x{nv}")
+    return BSplineSurface(C.reshape(nu, nv, 3), deg), meta
