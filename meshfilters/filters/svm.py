@@ -1,0 +1,143 @@
+"""SVM refinement of the segmentation and the refit loop (paper Sec. 4.2)."""
+from __future__ import annotations
+
+import logging
+import time
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .. import meshset as mds
+from ..core import svm as core
+from ..core.planarity import planarity, planarity_radius
+from ..core.topology import vertex_adjacency
+from ..errors import FitError, InputError
+from ..params import Param
+from ..registry import register
+from .background import fit_background, patch_parameters, signed_heights
+
+NAME = "compute_selection_by_relief_svm_per_vertex"
+log = logging.getLogger("meshfilters")
+
+
+def grow_mask(points: np.ndarray, mask: np.ndarray, radius: float) -> np.ndarray:
+    """``mask`` plus every vertex within ``radius`` of it (Euclidean)."""
+    if radius <= 0 or not mask.any():
+        return mask.copy()
+    d, _ = cKDTree(points[mask]).query(points, k=1, distance_upper_bound=radius)
+    return mask | np.isfinite(d)
+
+
+@register(
+    name=NAME,
+    display_name="Relief: SVM Segmentation Refinement",
+    description=(
+        "Refines the coarse segmentation with an RBF support vector machine (LIBSVM via scikit-learn's SVC) "
+        "trained on strips either side of the coarse boundary (width strip_factor x the relief height, labelled "
+        "by their side) and applied to every patch vertex; then refits the background with every vertex now "
+        "labelled background (holes, pockets), recomputes heights and classifies again until fewer than 'tol' "
+        "of the labels change or max_rounds. Writes relief_label, the selection, quality = height and the "
+        "refitted background layers. Default features: the height smoothed over smooth_radius (see README for "
+        "the ablation behind this choice)."
+    ),
+    params=(
+        Param("features", "enum", "hs", "Feature set: u, v foot-point parameters; h height; hs smoothed height; l planarity.",
+              choices=core.FEATURE_SETS),
+        Param("smooth_radius", "float", 0.0, "Radius of the height smoothing (feature hs), mesh units; 0 = 1.75 x the median edge length.", low=0.0),
+        Param("planarity_radius", "float", 0.0, "Radius of the planarity (feature l), mesh units; 0 = the paper's 2-ring.", low=0.0),
+        Param("strip_factor", "float", 3.3, "Training strip width on each side, as a multiple of the relief height (paper: just over 3).", low=0.1, high=100.0),
+        Param("C", "float", 1.0, "SVM penalty C (LIBSVM default 1).", low=0.0, low_open=True),
+        Param("kernel_gamma", "float", 0.0, "RBF kernel width on the [-1, 1]-scaled features; 0 = LIBSVM's default 1/n_features.", low=0.0),
+        Param("max_train", "int", 4000, "Most training vertices (a class-balanced random subset of the strips).", low=20, high=1_000_000),
+        Param("uv_weight", "float", 1.0, "Weight of the u, v features relative to the height (feature sets with u, v).", low=0.0),
+        Param("relief_sign", "enum", "auto", "Raised or engraved relief; auto = the sign of the median height in the coarse region.",
+              choices=("auto", "raised", "engraved")),
+        Param("max_rounds", "int", 3, "Most classification rounds (each after the first refits the background).", low=1, high=50),
+        Param("tol", "float", 0.001, "Stop when fewer than this fraction of patch labels change.", low=0.0, high=1.0),
+        Param("refit_margin", "float", 0.5, "Relief grown by this (mesh units) to make the ignore area of each refit.", low=0.0),
+        Param("seed", "int", 0, "Random seed of the training subset and LIBSVM.", low=0),
+    ),
+    returns=("relief_vertices", "rounds", "changed", "relief_height", "strip_width", "n_support", "log", "seconds"),
+)
+def _svm_filter(ms, features, smooth_radius, planarity_radius, strip_factor, C, kernel_gamma, max_train, uv_weight,
+                relief_sign, max_rounds, tol, refit_margin, seed):
+    mds.scan_mesh(ms, NAME)
+    t_all = time.perf_counter()
+    V, F, N = mds.vertices(ms), mds.faces(ms), mds.normals(ms)
+    uv0, patch = patch_parameters(ms, NAME)
+    coarse = mds.require_scalar(ms, mds.COARSE, NAME, "compute_selection_by_relief_coarse_per_vertex") > 0.5
+    surf, meta = mds.read_background(ms, NAME)
+    h = mds.get_quality(ms)
+    if h is None:
+        raise InputError(f"{NAME}: no vertex quality (heights); run compute_scalar_by_relief_height_per_vertex first")
+    fu, fv = mds.get_scalar(ms, mds.FOOT_U), mds.get_scalar(ms, mds.FOOT_V)
+    uv = np.column_stack([fu, fv]) if fu is not None and fv is not None else uv0.copy()
+    if not (coarse & patch).any():
+        raise InputError(f"{NAME}: the coarse region has no vertex inside the patch")
+    names = tuple(features.split(","))
+    A = vertex_adjacency(F, V.shape[0])
+    edges = A.tocoo()
+    median_edge = float(np.median(np.linalg.norm(V[edges.row] - V[edges.col], axis=1))) if edges.nnz else 1.0
+    rad = smooth_radius if smooth_radius > 0 else 1.75 * median_edge
+    dist = core.distance_to_boundary(V, coarse, A)
+    pl = None
+    if "l" in names:
+        pl = planarity_radius(V, N, planarity_radius) if planarity_radius > 0 else planarity(V, F, N, 2)
+    if relief_sign == "auto":
+        sign = 1.0 if np.median(h[coarse & patch]) >= 0 else -1.0
+    else:
+        sign = 1.0 if relief_sign == "raised" else -1.0
+    n_u, n_v = int(meta.get("nu", 16)), int(meta.get("nv", 16))
+    gamma_fit = float(meta.get("gamma", 1e-3))
+    tension = meta.get("tension", "thin_plate")
+    tree = cKDTree(V)
+    label_prev = None
+    rounds_log = []
+    res = None
+    refitted = False
+    for rnd in range(max_rounds):
+        t0 = time.perf_counter()
+        hsig = sign * h
+        H = core.relief_height_estimate(hsig, coarse & patch)
+        hs = core.smoothed(hsig, V, rad, tree) if "hs" in names else None
+        X = core.build_features(names, uv, hsig, None if pl is None else sign * pl, hs, H, uv_weight)
+        try:
+            res = core.train_and_classify(X, coarse, dist, strip_factor * H, patch, C, kernel_gamma, max_train, seed)
+        except FitError as e:
+            raise FitError(f"{NAME}: {e}") from None
+        label = res.label
+        changed = float((label != label_prev)[patch].mean()) if label_prev is not None else 1.0
+        entry = {"round": rnd + 1, "relief": int(label.sum()), "changed": changed, "n_support": res.n_support,
+                 "relief_height": H, "seconds": time.perf_counter() - t0}
+        rounds_log.append(entry)
+        log.info("  svm round %d: %d relief vertices, %.3f%% changed, %d support vectors, %.2f s",
+                 rnd + 1, entry["relief"], 100 * changed, res.n_support, entry["seconds"])
+        label_prev = label
+        if changed < tol or rnd == max_rounds - 1:
+            break
+        # refit with every vertex now labelled background, then new heights
+        t1 = time.perf_counter()
+        fit = patch & ~grow_mask(V, label, refit_margin)
+        try:
+            surf, rep = fit_background(V, uv0, fit, n_u, n_v, gamma_fit, tension)
+        except FitError as e:
+            raise FitError(f"{NAME}: refit: {e}") from None
+        idx = np.flatnonzero(patch)
+        hp, fp, _ = signed_heights(surf, V[idx], uv[idx], N[idx])
+        h = np.zeros(V.shape[0])
+        h[idx] = hp
+        uv[idx] = fp.uv
+        refitted = True
+        entry["refit_eps_B"] = rep["eps_B"]
+        entry["refit_seconds"] = time.perf_counter() - t1
+    label = label_prev & patch
+    mds.set_scalar(ms, mds.LABEL, label.astype(np.float64))
+    mds.set_selection(ms, label)
+    if refitted:
+        mds.set_quality(ms, h)
+        mds.set_scalar(ms, mds.FOOT_U, uv[:, 0])
+        mds.set_scalar(ms, mds.FOOT_V, uv[:, 1])
+        mds.write_background(ms, surf, {"gamma": gamma_fit, "tension": tension})
+    return {"relief_vertices": int(label.sum()), "rounds": len(rounds_log), "changed": rounds_log[-1]["changed"],
+            "relief_height": rounds_log[-1]["relief_height"], "strip_width": res.strip_width,
+            "n_support": res.n_support, "log": rounds_log, "seconds": time.perf_counter() - t_all}
