@@ -55,7 +55,7 @@ for _name in all_filters():
     setattr(pymeshlab.MeshSet, _name, _m)
 
 
-
+from .script import run_chain, run_script  # noqa: E402
 __all__ = [
     "filter_list", "apply_filter", "print_filter_parameter_list", "run_script", "run_chain",
     "MeshfiltersError", "ParameterError", "UnknownFilterError", "ScriptError", "InputError", "FitError",

@@ -119,3 +119,26 @@ def has(name: str) -> bool:
 
 
 __all__ = ["FilterSpec", "register", "get", "has", "all_filters", "MeshfiltersError"]
+
+
+def reference_markdown() -> str:
+    """The README's filter reference, generated from the declarations."""
+    out = []
+    for name, spec in sorted(_REGISTRY.items()):
+        out.append(f"### `{name}` — {spec.display_name}\n")
+        out.append(spec.description.replace("|", "\\|") + "\n")
+        out.append("| parameter | type | default | allowed | description |")
+        out.append("|---|---|---|---|---|")
+        for p in spec.params:
+            d = p.default if not hasattr(p.default, "shape") else ""
+            cells = [f"`{p.name}`", p.kind, f"`{d!r}`", p.allowed(), p.description]
+            out.append("| " + " | ".join(c.replace("|", "\\|") for c in cells) + " |")
+        out.append(f"\nReturns: {', '.join(f'`{k}`' for k in spec.returns) or '(nothing)'}\n")
+    return "\n".join(out)
+
+
+def readme_with_reference(text: str) -> str:
+    """``text`` (the README) with the block between the reference markers regenerated."""
+    start, end = "<!-- reference:start -->", "<!-- reference:end -->"
+    a, b = text.index(start) + len(start), text.index(end)
+    return text[:a] + "\n" + reference_markdown() + "\n" + text[b:]

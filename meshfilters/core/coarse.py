@@ -100,9 +100,15 @@ def default_pixel(points_xy: np.ndarray, n: int) -> float:
     return float(max(spacing, np.sqrt(area / 16e6)))
 
 
-def robust_background_height(points: np.ndarray, frame: PlaneFrame, sign: str = "auto", n_ctrl: int = 8,
-                             gamma: float = 1e-2, k: float = 3.0, rounds: int = 6):
-    """Signed heights over a robust low-order background (Monge patch on ``frame``).
+def robust_background_height(points: np.ndarray, frame: PlaneFrame, sign: str = "auto",
+                             schedule: tuple = (6, 8, 12, 12, 12, 12), gamma: float = 1e-3, k: float = 3.0):
+    """Signed heights over a robust background (Monge patch on ``frame``).
+
+    Each round fits a B-spline with ``schedule[i]`` control points per direction
+    to the current inliers, then rejects the points beyond ``k`` robust sigmas
+    (both tails in the first round, then the relief side); coarse to fine, so the
+    first rounds cannot follow the relief and the last ones follow the
+    background's own shape (e.g. a rim that turns up).
 
     Returns (height (n,), inlier (n,) bool, noise sigma, sign +-1).
     """
@@ -110,17 +116,17 @@ def robust_background_height(points: np.ndarray, frame: PlaneFrame, sign: str = 
     c = frame.plane_coords(P)
     uv = np.clip(c[:, :2] / frame.size, 0.0, 1.0)
     z = c[:, 2:3]
-    fitter = BSplineFitter(n_ctrl, n_ctrl)
+    fitters = {n: BSplineFitter(n, n) for n in set(schedule)}
     inlier = np.ones(P.shape[0], dtype=bool)
     s = 1 if sign in ("auto", "raised") else -1
     sigma = np.inf
     # a scalar Monge fit: reuse the 3-D fitter on (0, 0, z)
     zero = np.zeros((P.shape[0], 2))
     Z = np.hstack([zero, z])
-    for it in range(rounds):
+    for it, n_ctrl in enumerate(schedule):
         if inlier.sum() < n_ctrl * n_ctrl:
             raise FitError("too few background points left for the robust first background")
-        surf, _ = fitter.fit(uv[inlier], Z[inlier], gamma)
+        surf, _ = fitters[n_ctrl].fit(uv[inlier], Z[inlier], gamma)
         r = z[:, 0] - surf.evaluate(uv)[:, 2]
         med = np.median(r[inlier])
         sigma = 1.4826 * np.median(np.abs(r[inlier] - med)) + 1e-12
@@ -135,48 +141,101 @@ def robust_background_height(points: np.ndarray, frame: PlaneFrame, sign: str = 
             new = np.abs(r) <= lim  # first round: reject both tails
         else:
             new = (s * r <= lim) & (s * r >= -2 * lim)
-        if it > 1 and np.array_equal(new, inlier):
+        if it >= len(schedule) - 2 and np.array_equal(new, inlier):
             break
         inlier = new
     return r, inlier, float(sigma), s
 
 
+def _regions_from_heights(xy: np.ndarray, hs: np.ndarray, t: float, closing: float, margin: float,
+                          min_region: float, px: float):
+    """Hysteresis threshold of the sign-corrected heights ``hs`` on a raster
+    (regions above t/2 that reach above t), main regions kept, narrow
+    concavities closed, holes filled, grown by ``margin``.  Returns (mask, regions)."""
+    ras = Raster(xy, px)
+    high, _ = ras.rasterise(hs > t)
+    low, _ = ras.rasterise(hs > 0.5 * t)
+    speck = ras.disc(1.5 * px)
+    high = ndimage.binary_opening(high, structure=speck)
+    low = ndimage.binary_opening(low, structure=speck)
+    lab, nlab = ndimage.label(low, structure=np.ones((3, 3)))
+    if nlab == 0 or not high.any():
+        return np.zeros(xy.shape[0], bool), 0
+    seeded = np.zeros(nlab + 1, dtype=bool)
+    seeded[np.unique(lab[high & (lab > 0)])] = True
+    seeded[0] = False
+    areas = np.bincount(lab.ravel(), minlength=nlab + 1).astype(float)
+    areas[~seeded] = 0
+    keep = np.flatnonzero(areas >= min_region * areas.max())
+    keep = keep[keep > 0]
+    img = np.isin(lab, keep)
+    img = ras.close(img, closing)
+    img = ndimage.binary_fill_holes(img)
+    img = ras.grow(img, margin)
+    return ras.lookup(img), int(len(keep))
+
+
 def coarse_segmentation(points: np.ndarray, normal_hint: np.ndarray, sign: str = "auto", threshold: float = 0.0,
                         closing: float = 1.5, margin: float = 1.0, min_region: float = 0.02,
-                        pixel: float = 0.0) -> CoarseResult:
+                        pixel: float = 0.0, refine: bool = True) -> CoarseResult:
     """Automatic coarse segmentation (outer contour + safety margin).
+
+    Pass 1 thresholds heights over a robust low-order Monge patch; pass 2
+    (``refine``) refits the background as the pipeline does -- plane
+    parametrisation, 4x4 base reparametrisation, a 16x16 B-spline with the pass-1
+    region (grown by 2 x margin) as ignore area -- and thresholds again, which
+    matters where the background turns up steeply.
 
     Parameters
     ----------
     points : (n, 3) float;  normal_hint : (3,) outward direction.
     sign : 'auto' | 'raised' | 'engraved'
-    threshold : height threshold in mesh units; 0 = 4 x the robust noise sigma.
+    threshold : height threshold in mesh units; 0 = 4 x the robust noise sigma
+        (regions above half of it that reach above it are kept).
     closing : radius of the disc that closes narrow concavities (mouths up to
         2 x closing wide are closed), mesh units.
     margin : safety margin the contour is grown by, mesh units.
     min_region : regions smaller than this fraction of the largest are dropped.
     pixel : raster pixel size; 0 = about the vertex spacing.
     """
+    from .bspline import foot_points
+    from .parametrisation import parametrise
+
     P = np.asarray(points, dtype=np.float64)
     frame = frame_all(P, normal_hint)
     h, inlier, sigma, s = robust_background_height(P, frame, sign)
     t = threshold if threshold > 0 else 4.0 * sigma
-    cand = s * h > t
     xy = frame.plane_coords(P)[:, :2]
     px = pixel if pixel > 0 else default_pixel(xy, P.shape[0])
-    ras = Raster(xy, px)
-    img, _ = ras.rasterise(cand)
-    img = ndimage.binary_opening(img, structure=ras.disc(1.5 * px))  # drop speckle
-    lab, nlab = ndimage.label(img, structure=np.ones((3, 3)))
-    if nlab == 0:
-        return CoarseResult(np.zeros(P.shape[0], bool), s, h, sigma, t, 0)
-    areas = np.bincount(lab.ravel())[1:]
-    keep = np.flatnonzero(areas >= min_region * areas.max()) + 1
-    img = np.isin(lab, keep)
-    img = ras.close(img, closing)
-    img = ndimage.binary_fill_holes(img)
-    img = ras.grow(img, margin)
-    return CoarseResult(ras.lookup(img), s, h, sigma, t, int(len(keep)))
+    mask, regions = _regions_from_heights(xy, s * h, t, closing, margin, min_region, px)
+    for _ in range(1 if refine else 0):  # pass 2
+        if not mask.any():
+            break
+        ign = _regions_from_heights(xy, s * h, t, closing, 2 * margin + closing, min_region, px)[0]
+        par = parametrise(P, frame, fit_mask=~ign)
+        fit = np.flatnonzero(par.patch & ~ign)
+        rng = np.random.default_rng(0)
+        sub = np.sort(rng.choice(fit, min(fit.size, 60_000), replace=False))
+        try:
+            surf, _ = BSplineFitter(16, 16).fit(par.uv[sub], P[sub], 1e-3)
+        except FitError:
+            surf = None
+        if surf is not None:
+            fp = foot_points(surf, P, par.uv)
+            h2 = np.einsum("ij,ij->i", P - fp.points, fp.normals)
+            if np.dot(fp.normals.mean(axis=0), normal_hint) < 0:
+                h2 = -h2
+            bgv = h2[fit]
+            med = np.median(bgv)
+            sigma = float(1.4826 * np.median(np.abs(bgv - med)) + 1e-12)
+            h = np.where(par.patch, h2 - med, 0.0)
+            t = threshold if threshold > 0 else 4.0 * sigma
+            new, regions = _regions_from_heights(xy, s * h, t, closing, margin, min_region, px)
+            grew = (new & ~mask).sum() > 0.01 * max(mask.sum(), 1)
+            mask = new
+            if not grew:
+                break
+    return CoarseResult(mask, s, h, sigma, t, regions)
 
 
 def mask_with_margin(points: np.ndarray, normal_hint: np.ndarray, mask: np.ndarray, margin: float,

@@ -128,7 +128,7 @@ def frame_all(points: np.ndarray, normal_hint: np.ndarray | None = None) -> Plan
     d = P - c
     q = np.column_stack([d @ ax[0], d @ ax[1]])
     lo, hi = q.min(axis=0), q.max(axis=0)
-    pad = 1e-9 * max(float(np.ptp(q)), 1.0)
+    pad = 0.02 * (hi - lo) + 1e-9  # so edge points project inside, not clamped onto the border
     lo, hi = lo - pad, hi + pad
     return PlaneFrame(c + lo[0] * ax[0] + lo[1] * ax[1], ax[0], ax[1], ax[2], hi - lo)
 
@@ -191,4 +191,9 @@ def parametrise(points: np.ndarray, frame, fit_mask: np.ndarray | None = None, b
     idx = np.flatnonzero(patch)
     fp = foot_points(best, P[idx], uv[idx])
     uv[idx] = fp.uv
+    # the patch is where the closest point on the base surface lies inside the
+    # rectangle: a vertex whose foot point is clamped onto the border has a
+    # tangential offset and no valid parameter
+    inside = np.all((fp.uv > 0.0) & (fp.uv < 1.0), axis=1)
+    patch[idx[~inside]] = False
     return Parametrisation(uv=uv, patch=patch, rms=rms, rounds=rounds)

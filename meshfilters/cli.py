@@ -1,0 +1,249 @@
+"""The ``meshfilters`` command.
+
+    meshfilters run SCRIPT INPUT OUTPUT [--set FILTER.PARAM=VALUE ...] [--quiet] [--overwrite]
+    meshfilters list
+    meshfilters info FILTER
+    meshfilters synth OUTPUT.ply [--background ...] [--relief ...] [--vertices N] [--noise S] [--seed K] [--engraved]
+    meshfilters demo [OUTDIR]
+    meshfilters study [--background ...] [--noise S] [--out DIR]
+
+Errors are one line on stderr (``meshfilters: error: ...``) and exit status 2.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+import sys
+import time
+
+import numpy as np
+
+log = logging.getLogger("meshfilters")
+
+
+class _Usage(Exception):
+    pass
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, no usage dump
+        raise _Usage(f"{self.prog}: {message}")
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="meshfilters", description="Reverse engineering of reliefs from 3D scans: MeshLab/pymeshlab filters.")
+    sub = p.add_subparsers(dest="cmd", required=True, parser_class=_Parser)
+    r = sub.add_parser("run", help="run a .mlx script (a path or a bundled name: relief, relief_from_quality) on a mesh")
+    r.add_argument("script")
+    r.add_argument("input")
+    r.add_argument("output", help="binary PLY with quality (= height), relief_label, colours and selection flags")
+    r.add_argument("--set", action="append", default=[], metavar="FILTER.PARAM=VALUE", help="override a parameter (repeatable)")
+    r.add_argument("--quiet", action="store_true", help="no stage reports on stderr")
+    r.add_argument("--overwrite", action="store_true", help="allow OUTPUT to be the INPUT file")
+    sub.add_parser("list", help="list our filters")
+    i = sub.add_parser("info", help="describe a filter and its parameters")
+    i.add_argument("filter")
+    s = sub.add_parser("synth", help="write a ground-truth scan (PLY) and its truth (.truth.npz)")
+    s.add_argument("output")
+    s.add_argument("--background", default="cylinder")
+    s.add_argument("--relief", default="figure")
+    s.add_argument("--vertices", type=int, default=150_000)
+    s.add_argument("--noise", type=float, default=0.08)
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--engraved", action="store_true")
+    d = sub.add_parser("demo", help="generate a ground-truth scan, run 'relief' on it, print the accuracy")
+    d.add_argument("outdir", nargs="?", default="meshfilters_demo")
+    d.add_argument("--vertices", type=int, default=150_000)
+    d.add_argument("--background", default="cylinder")
+    d.add_argument("--relief", default="figure")
+    d.add_argument("--quiet", action="store_true")
+    st = sub.add_parser("study", help="the paper's Fig. 3: eps_B / eps_I over gamma and control nets")
+    st.add_argument("args", nargs=argparse.REMAINDER)
+    return p
+
+
+def _parse_overrides(items: list[str]) -> dict[str, str]:
+    out = {}
+    for it in items:
+        key, eq, value = it.partition("=")
+        if not eq or "." not in key:
+            raise _Usage(f"--set expects FILTER.PARAM=VALUE, got '{it}'")
+        out[key.strip()] = value
+    return out
+
+
+def _progress(name: str, seconds: float) -> None:
+    log.info("%-52s %7.2f s", name, seconds)
+
+
+def _load(ms, path: str) -> None:
+    from . import meshset as mds
+    from .io import load_mesh
+
+    load_mesh(ms, path)
+    if mds.get_scalar(ms, mds.INPUT_INDEX) is None:
+        mds.set_scalar(ms, mds.INPUT_INDEX, np.arange(ms.current_mesh().vertex_number(), dtype=np.float64))
+
+
+def cmd_run(a) -> int:
+    import pymeshlab
+
+    from .script import run_script
+    from .errors import InputError
+    from .io import save_output
+
+    if os.path.exists(a.output) and os.path.exists(a.input) and os.path.samefile(a.input, a.output) and not a.overwrite:
+        raise InputError(f"output '{a.output}' is the input file; pass --overwrite to replace it")
+    overrides = _parse_overrides(a.set)
+    ms = pymeshlab.MeshSet()
+    t0 = time.perf_counter()
+    _load(ms, a.input)
+    _progress(f"load {os.path.basename(a.input)} ({ms.current_mesh().vertex_number()} vertices)", time.perf_counter() - t0)
+    run_script(ms, a.script, overrides=overrides, progress=_progress)
+    t0 = time.perf_counter()
+    save_output(ms, a.output, overwrite=True)
+    _progress(f"save {os.path.basename(a.output)}", time.perf_counter() - t0)
+    return 0
+
+
+def cmd_list(a) -> int:
+    from .registry import all_filters
+
+    for name, spec in sorted(all_filters().items()):
+        print(f"{name:52s} {spec.display_name}")
+    return 0
+
+
+def cmd_info(a) -> int:
+    from . import print_filter_parameter_list
+
+    print_filter_parameter_list(a.filter)
+    return 0
+
+
+def _check_choice(what, value, choices):
+    from .errors import ParameterError
+
+    if value not in choices:
+        raise ParameterError(f"--{what} must be one of {', '.join(choices)}; got '{value}'")
+
+
+def cmd_synth(a) -> int:
+    from . import synthetic
+    from .errors import ParameterError
+
+    _check_choice("background", a.background, synthetic.BACKGROUNDS)
+    _check_choice("relief", a.relief, synthetic.RELIEFS)
+    if not 1_000 <= a.vertices <= 5_000_000:
+        raise ParameterError(f"--vertices must be in [1000, 5000000]; got {a.vertices}")
+    if not 0 <= a.noise <= 10:
+        raise ParameterError(f"--noise must be in [0, 10] mm; got {a.noise}")
+    if not a.output.lower().endswith(".ply"):
+        raise ParameterError(f"output '{a.output}' must end in .ply")
+    scan = synthetic.make_scan(a.background, a.relief, a.vertices, a.noise, a.seed, engraved=a.engraved)
+    ply, truth = synthetic.save_scan(scan, a.output)
+    print(f"wrote {ply} ({scan.vertices.shape[0]} vertices) and {truth}")
+    return 0
+
+
+def evaluate_output(ms, truth: dict) -> dict:
+    """Accuracy of the results on ``ms`` (current mesh) against a synthetic truth."""
+    from . import meshset as mds
+    from .evaluate import background_scores, height_scores, segmentation_scores
+
+    idx = mds.get_scalar(ms, mds.INPUT_INDEX)
+    idx = np.arange(ms.current_mesh().vertex_number()) if idx is None else idx.astype(np.int64)
+    t = {k: (np.asarray(v)[idx] if isinstance(v, np.ndarray) and v.shape[:1] == truth["label"].shape else v)
+         for k, v in truth.items()}
+    label = mds.get_scalar(ms, mds.LABEL) > 0.5
+    coarse = mds.get_scalar(ms, mds.COARSE) > 0.5
+    patch = mds.get_scalar(ms, mds.PATCH) > 0.5
+    uv = np.column_stack([mds.get_scalar(ms, mds.FOOT_U), mds.get_scalar(ms, mds.FOOT_V)])
+    surf, _ = mds.read_background(ms, "demo")
+    out = {"svm": segmentation_scores(label, t["label"] == 1, t["hidden"]),
+           "coarse": segmentation_scores(coarse, t["label"] == 1, t["hidden"])}
+    out.update(background_scores(surf, uv, t, coarse, patch))
+    out.update(height_scores(mds.get_quality(ms), mds.vertices(ms), t, patch))
+    return out
+
+
+def cmd_demo(a) -> int:
+    import pymeshlab
+
+    from . import synthetic
+    from .script import run_script
+    from .io import save_output
+
+    _check_choice("background", a.background, synthetic.BACKGROUNDS)
+    _check_choice("relief", a.relief, synthetic.RELIEFS)
+    os.makedirs(a.outdir, exist_ok=True)
+    t0 = time.perf_counter()
+    scan = synthetic.make_scan(a.background, a.relief, a.vertices, 0.08, 0)
+    ply, truth_path = synthetic.save_scan(scan, os.path.join(a.outdir, "scan.ply"))
+    _progress(f"ground-truth scan: {a.relief} on {a.background}, {scan.vertices.shape[0]} vertices, sigma 0.08", time.perf_counter() - t0)
+    ms = pymeshlab.MeshSet()
+    _load(ms, ply)
+    t1 = time.perf_counter()
+    run_script(ms, "relief", progress=_progress)
+    total = time.perf_counter() - t1
+    out = os.path.join(a.outdir, "relief.ply")
+    save_output(ms, out, overwrite=True)
+    res = evaluate_output(ms, scan.truth)
+    res["pipeline_seconds"] = total
+    print(f"scan      {ply}\ntruth     {truth_path}\nresult    {out}  (quality = height, relief_label, colours, selection)")
+    print(f"relief IoU            {res['svm']['iou']:.4f}   (coarse segmentation alone: {res['coarse']['iou']:.4f})")
+    print(f"hidden bg recall      {res['svm']['hidden_recall']:.4f}   (coarse: {res['coarse']['hidden_recall']:.4f})")
+    print(f"eps_I                 {res['eps_I']:.4f} mm   eps_B {res['eps_B']:.4f} mm")
+    print(f"relief height MAE     {res['height_mae']:.4f} mm")
+    print(f"pipeline time         {total:.1f} s")
+    with open(os.path.join(a.outdir, "accuracy.json"), "w") as fh:
+        json.dump(res, fh, indent=1)
+    return 0
+
+
+def cmd_study(a) -> int:
+    from . import study
+
+    return study.main(a.args, prog="meshfilters study")
+
+
+def main(argv=None) -> int:
+    import pymeshlab
+
+    from .errors import MeshfiltersError
+
+    try:
+        a = _parser().parse_args(argv)
+    except _Usage as e:
+        print(f"meshfilters: error: {e}", file=sys.stderr)
+        return 2
+    quiet = getattr(a, "quiet", False)
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(logging.Formatter("%(message)s"))
+    log.handlers[:] = [handler]
+    log.setLevel(logging.WARNING if quiet else logging.INFO)
+    log.propagate = False
+    try:
+        return {"run": cmd_run, "list": cmd_list, "info": cmd_info, "synth": cmd_synth, "demo": cmd_demo,
+                "study": cmd_study}[a.cmd](a)
+    except _Usage as e:
+        print(f"meshfilters: error: {e}", file=sys.stderr)
+        return 2
+    except MeshfiltersError as e:
+        print(f"meshfilters: error: {e}", file=sys.stderr)
+        return 2
+    except pymeshlab.PyMeshLabException as e:
+        print(f"meshfilters: error: pymeshlab: {str(e).strip().splitlines()[0] if str(e).strip() else e}", file=sys.stderr)
+        return 2
+    except OSError as e:
+        print(f"meshfilters: error: {e.filename or ''}: {e.strerror or e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("meshfilters: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

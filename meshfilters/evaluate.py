@@ -1,0 +1,50 @@
+"""Accuracy against ground truth (pure arrays; the synthetic scans' truth).
+
+``iou``            IoU of the relief labels with the true relief (all vertices)
+``hidden_recall``  fraction of hidden background (internal holes, pockets behind
+                   narrow mouths) labelled background
+``eps_I``          mean distance from the true background points inside the
+                   ignore area (the coarse region, within the patch) to the fitted background
+``eps_B``          the same over the fitting region (patch minus ignore area)
+``height_mae``     mean |h - h_true| over true relief vertices in the patch, where
+                   h_true is the true height of the *measured* vertex,
+                   (vertex - true foot point) . true normal (the noiseless truth
+                   'height' differs from it by the scanner noise itself)
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .core.bspline import BSplineSurface, foot_points
+
+
+def segmentation_scores(pred: np.ndarray, truth_label: np.ndarray, hidden: np.ndarray) -> dict:
+    """pred, truth_label, hidden : (n,) -> {'iou', 'hidden_recall', 'false_pos', 'false_neg'}."""
+    p = np.asarray(pred, dtype=bool)
+    t = np.asarray(truth_label, dtype=bool)
+    hid = np.asarray(hidden, dtype=bool)
+    union = (p | t).sum()
+    return {"iou": float((p & t).sum() / union) if union else 1.0,
+            "hidden_recall": float((~p[hid]).mean()) if hid.any() else 1.0,
+            "false_pos": int((p & ~t).sum()), "false_neg": int((t & ~p).sum())}
+
+
+def background_scores(surface: BSplineSurface, uv: np.ndarray, truth: dict, ignore: np.ndarray,
+                      patch: np.ndarray) -> dict:
+    """eps_I / eps_B of ``surface`` against the true background points.
+
+    uv : (n, 2) start parameters, ignore / patch : (n,) bool.
+    """
+    B = np.asarray(truth["background_point"], dtype=np.float64)
+    fp = foot_points(surface, B, uv)
+    ign = ignore & patch
+    fit = patch & ~ignore
+    return {"eps_I": float(fp.distance[ign].mean()) if ign.any() else float("nan"),
+            "eps_B": float(fp.distance[fit].mean()) if fit.any() else float("nan")}
+
+
+def height_scores(h: np.ndarray, vertices: np.ndarray, truth: dict, patch: np.ndarray) -> dict:
+    V = np.asarray(vertices, dtype=np.float64)
+    true_h = np.einsum("ij,ij->i", V - truth["background_point"], truth["background_normal"])
+    rel = (np.asarray(truth["label"]) == 1) & patch
+    return {"height_mae": float(np.abs(h[rel] - true_h[rel]).mean()) if rel.any() else float("nan")}
