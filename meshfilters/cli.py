@@ -97,6 +97,15 @@ def cmd_run(a) -> int:
     if os.path.exists(a.output) and os.path.exists(a.input) and os.path.samefile(a.input, a.output) and not a.overwrite:
         raise InputError(f"output '{a.output}' is the input file; pass --overwrite to replace it")
     overrides = _parse_overrides(a.set)
+    out_dir = os.path.dirname(os.path.abspath(a.output))
+    if not os.path.isdir(out_dir):
+        raise InputError(f"output directory '{out_dir}' does not exist")
+    if not a.output.lower().endswith(".ply"):
+        raise InputError(f"output file '{a.output}' must be a .ply file")
+    # the script and the overrides are checked before the mesh is even loaded
+    from .script import _plan, load_script
+
+    _plan(load_script(a.script), overrides)
     ms = pymeshlab.MeshSet()
     t0 = time.perf_counter()
     _load(ms, a.input)

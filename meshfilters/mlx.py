@@ -565,7 +565,9 @@ def _probe(python_names: Iterable[str]) -> None:
     if not todo:
         return
     results: dict[str, Any] = {}
-    if hasattr(os, "fork"):
+    for _attempt in range(2):  # a probe process can fail under load: try twice
+        if results or not hasattr(os, "fork"):
+            break
         try:
             proc = subprocess.run(
                 [sys.executable, "-c", _PROBE_PROGRAM, str(_PROBE_TIMEOUT), json.dumps(list(_NO_PROBE_WORDS))],

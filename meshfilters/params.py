@@ -213,6 +213,8 @@ class Param:
         if self.kind == "float":
             return repr(float(value))
         if self.kind == "points":
+            if isinstance(value, str):
+                value = self.parse_text("to_text", value)
             arr = np.asarray(value, dtype=float).reshape(-1, 3)
             return "; ".join(" ".join(repr(float(x)) for x in row) for row in arr)
         return str(value)

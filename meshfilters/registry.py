@@ -122,9 +122,13 @@ __all__ = ["FilterSpec", "register", "get", "has", "all_filters", "MeshfiltersEr
 
 
 def reference_markdown() -> str:
-    """The README's filter reference, generated from the declarations."""
+    """The README's filter reference, generated from the declarations of the
+    filters this package ships (those defined under ``meshfilters.``; filters
+    registered by other code, e.g. tests, are left out)."""
     out = []
     for name, spec in sorted(_REGISTRY.items()):
+        if not spec.func.__module__.startswith("meshfilters."):
+            continue
         out.append(f"### `{name}` — {spec.display_name}\n")
         out.append(spec.description.replace("|", "\\|") + "\n")
         out.append("| parameter | type | default | allowed | description |")

@@ -147,6 +147,14 @@ def robust_background_height(points: np.ndarray, frame: PlaneFrame, sign: str = 
     return r, inlier, float(sigma), s
 
 
+def auto_threshold(hs: np.ndarray, sigma: float) -> float:
+    """4 x the robust noise sigma, but at least 15 % of the relief height (the
+    99.5th percentile of the sign-corrected heights): on a near noise-free scan
+    (e.g. a GelSight plate, sigma ~0.2 um) background texture would otherwise
+    pass the threshold."""
+    return float(max(4.0 * sigma, 0.15 * np.percentile(hs, 99.5)))
+
+
 def _regions_from_heights(xy: np.ndarray, hs: np.ndarray, t: float, closing: float, margin: float,
                           min_region: float, px: float):
     """Hysteresis threshold of the sign-corrected heights ``hs`` on a raster
@@ -204,7 +212,7 @@ def coarse_segmentation(points: np.ndarray, normal_hint: np.ndarray, sign: str =
     P = np.asarray(points, dtype=np.float64)
     frame = frame_all(P, normal_hint)
     h, inlier, sigma, s = robust_background_height(P, frame, sign)
-    t = threshold if threshold > 0 else 4.0 * sigma
+    t = threshold if threshold > 0 else auto_threshold(s * h, sigma)
     xy = frame.plane_coords(P)[:, :2]
     px = pixel if pixel > 0 else default_pixel(xy, P.shape[0])
     mask, regions = _regions_from_heights(xy, s * h, t, closing, margin, min_region, px)
@@ -212,6 +220,8 @@ def coarse_segmentation(points: np.ndarray, normal_hint: np.ndarray, sign: str =
         if not mask.any():
             break
         ign = _regions_from_heights(xy, s * h, t, closing, 2 * margin + closing, min_region, px)[0]
+        if ign.mean() > 0.6:
+            break  # too little background left for a fine refit: keep pass 1
         par = parametrise(P, frame, fit_mask=~ign)
         fit = np.flatnonzero(par.patch & ~ign)
         rng = np.random.default_rng(0)
@@ -229,7 +239,7 @@ def coarse_segmentation(points: np.ndarray, normal_hint: np.ndarray, sign: str =
             med = np.median(bgv)
             sigma = float(1.4826 * np.median(np.abs(bgv - med)) + 1e-12)
             h = np.where(par.patch, h2 - med, 0.0)
-            t = threshold if threshold > 0 else 4.0 * sigma
+            t = threshold if threshold > 0 else auto_threshold(s * h, sigma)
             new, regions = _regions_from_heights(xy, s * h, t, closing, margin, min_region, px)
             grew = (new & ~mask).sum() > 0.01 * max(mask.sum(), 1)
             mask = new

@@ -28,7 +28,7 @@ NAME = "compute_selection_by_relief_coarse_per_vertex"
               choices=("automatic", "selection", "quality", "polygon")),
         Param("margin", "float", 1.0, "Safety margin the region is grown by, mesh units.", low=0.0),
         Param("relief_sign", "enum", "auto", "Raised or engraved relief (automatic source).", choices=SIGNS),
-        Param("threshold", "float", 0.0, "Height threshold (automatic source), mesh units; 0 = 4 x the robust noise level.", low=0.0),
+        Param("threshold", "float", 0.0, "Height threshold (automatic source), mesh units; 0 = 4 x the robust noise level, at least 15 % of the relief height.", low=0.0),
         Param("closing", "float", 1.5, "Radius closing narrow concavities (automatic source), mesh units; mouths up to twice this are closed.", low=0.0),
         Param("fill_holes", "bool", True, "Fill holes of the region, as an outer contour does (selection and quality sources).") ,
         Param("quality_threshold", "float", 0.5, "Vertices with quality above this are relief (quality source)."),

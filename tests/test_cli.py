@@ -1,0 +1,336 @@
+"""The ``meshfilters`` command, run in a subprocess (``python -m meshfilters.cli``)."""
+from __future__ import annotations
+
+import hashlib
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import meshfilters
+from meshfilters import mlx
+from meshfilters.io import read_ply_vertex_properties
+
+REPO = Path(__file__).resolve().parent.parent
+SELECTED = 32  # vcg::tri::Mesh vertex flag bit "selected"
+
+
+def cli(*args, cwd, timeout=120):
+    env = dict(os.environ)
+    env["PYTHONPATH"] = str(REPO) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+    return subprocess.run([sys.executable, "-m", "meshfilters.cli", *map(str, args)], cwd=cwd, env=env,
+                          capture_output=True, text=True, timeout=timeout)
+
+
+def sha(path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def assert_one_line_error(r, *needles):
+    assert r.returncode == 2, (r.returncode, r.stdout, r.stderr)
+    assert "Traceback" not in r.stderr and "Traceback" not in r.stdout, r.stderr
+    lines = r.stderr.strip("\n").splitlines()
+    assert len(lines) == 1, r.stderr
+    assert lines[0].startswith("meshfilters: error:"), lines[0]
+    for n in needles:
+        assert n in lines[0], (n, lines[0])
+    return lines[0]
+
+
+# ------------------------------------------------------------------ fixtures
+@pytest.fixture(scope="module")
+def synth(tmp_path_factory):
+    """``meshfilters synth`` of a 20k-vertex figure on a plane (run once per module)."""
+    d = tmp_path_factory.mktemp("synth")
+    r = cli("synth", "scan.ply", "--vertices", 20000, "--relief", "figure", "--background", "plane", cwd=d)
+    return d, r
+
+
+@pytest.fixture(scope="module")
+def scan(synth):
+    d, r = synth
+    assert r.returncode == 0, r.stderr
+    return d / "scan.ply", d / "scan.truth.npz"
+
+
+@pytest.fixture(scope="module")
+def relief_run(scan, tmp_path_factory):
+    d = tmp_path_factory.mktemp("relief")
+    src = scan[0]
+    before = sha(src)
+    r = cli("run", "relief", src, d / "out.ply", "--quiet", cwd=d)
+    return r, d / "out.ply", src, before
+
+
+# ------------------------------------------------------------------ list / info
+def test_list_prints_every_filter(tmp_path):
+    r = cli("list", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    names = [line.split()[0] for line in r.stdout.splitlines() if line.strip()]
+    shipped = [f for f in meshfilters.filter_list() if meshfilters.registry.get(f).func.__module__.startswith("meshfilters.")]
+    assert sorted(names) == shipped
+    for name in shipped:
+        assert meshfilters.registry.get(name).display_name in r.stdout
+
+
+def test_info_prints_parameters(tmp_path):
+    r = cli("info", "generate_relief_background_bspline", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    spec = meshfilters.registry.get("generate_relief_background_bspline")
+    assert spec.display_name in r.stdout
+    for p in spec.params:
+        assert f"{p.name} : {p.kind}" in r.stdout
+        assert p.allowed() in r.stdout
+    for k in spec.returns:
+        assert k in r.stdout
+
+
+def test_info_unknown_filter(tmp_path):
+    r = cli("info", "no_such_filter", cwd=tmp_path)
+    assert_one_line_error(r, "no_such_filter")
+    assert r.stdout == ""
+
+
+# ------------------------------------------------------------------ synth
+def test_synth_writes_scan_and_truth(synth):
+    d, r = synth
+    assert r.returncode == 0, r.stderr
+    assert (d / "scan.ply").is_file() and (d / "scan.truth.npz").is_file()
+    props = read_ply_vertex_properties(d / "scan.ply")
+    n = len(props["x"])
+    assert 19000 <= n <= 21000
+    truth = np.load(d / "scan.truth.npz")
+    assert truth["label"].shape == (n,)
+    assert 0 < truth["label"].sum() < n
+    assert str(n) in r.stdout
+
+
+# ------------------------------------------------------------------ run relief
+def test_run_relief_output(relief_run):
+    r, out, src, before = relief_run
+    assert r.returncode == 0, r.stderr
+    assert r.stderr == ""  # --quiet: no stage reports
+    props = read_ply_vertex_properties(out)
+    for name in ("quality", "relief_label", "red", "green", "blue", "flags", "input_vertex"):
+        assert name in props, (name, sorted(props))
+    label = props["relief_label"]
+    assert set(np.unique(label)) == {0.0, 1.0}
+    sel = (props["flags"].astype(np.int64) & SELECTED) != 0
+    np.testing.assert_array_equal(sel, label > 0.5)
+    assert np.all(np.isfinite(props["quality"]))
+    rgb = np.column_stack([props["red"], props["green"], props["blue"]])
+    assert len(np.unique(rgb, axis=0)) > 10
+
+
+def test_run_relief_leaves_input_unchanged(relief_run):
+    r, out, src, before = relief_run
+    assert r.returncode == 0, r.stderr
+    assert sha(src) == before
+    assert not [p for p in out.parent.iterdir() if p.name.startswith(".meshfilters-")]
+
+
+def test_run_relief_label_matches_truth(relief_run, scan):
+    r, out, _, _ = relief_run
+    assert r.returncode == 0, r.stderr
+    props = read_ply_vertex_properties(out)
+    idx = props["input_vertex"].astype(np.int64)
+    truth = np.load(scan[1])["label"][idx] == 1
+    pred = props["relief_label"] > 0.5
+    iou = (pred & truth).sum() / (pred | truth).sum()
+    assert iou > 0.8, iou
+
+
+# ------------------------------------------------------------------ run relief_from_quality
+def test_run_relief_from_quality(scan, tmp_path):
+    import pymeshlab
+    from plyfile import PlyData
+
+    ply = PlyData.read(str(scan[0]))
+    V = np.column_stack([ply["vertex"][c] for c in "xyz"]).astype(np.float64)
+    F = np.vstack(ply["face"]["vertex_indices"]).astype(np.int32)
+    outer = np.load(scan[1])["outer"].astype(bool)
+    ms = pymeshlab.MeshSet()
+    ms.add_mesh(pymeshlab.Mesh(vertex_matrix=V, face_matrix=F), "scan")
+    ms.current_mesh().add_vertex_custom_scalar_attribute(outer.astype(np.float64), "outer")
+    ms.compute_scalar_by_function_per_vertex(q="outer")
+    q = ms.current_mesh().vertex_scalar_array()
+    np.testing.assert_array_equal(q > 0.5, outer)
+    inp = tmp_path / "quality.ply"
+    ms.save_current_mesh(str(inp), binary=True, save_vertex_quality=True)
+    before = sha(inp)
+
+    r = cli("run", "relief_from_quality", inp, "out.ply", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert sha(inp) == before
+    # without --quiet: one report per stage, with its time
+    for stage in ("Conditional Vertex Selection", "Relief: Coarse Segmentation",
+                  "Relief: Fit Background B-Spline", "Relief: SVM Segmentation Refinement"):
+        line = next((ln for ln in r.stderr.splitlines() if ln.startswith(stage)), None)
+        assert line is not None, (stage, r.stderr)
+        assert line.rstrip().endswith(" s") and float(line.split()[-2]) >= 0
+    assert "Traceback" not in r.stderr
+
+    props = read_ply_vertex_properties(tmp_path / "out.ply")
+    idx = props["input_vertex"].astype(np.int64)
+    truth = np.load(scan[1])["label"][idx] == 1
+    pred = props["relief_label"] > 0.5
+    iou = (pred & truth).sum() / (pred | truth).sum()
+    assert iou > 0.8, iou
+
+
+# ------------------------------------------------------------------ a mixed script written by us
+MIXED_NAMES = ["meshing_remove_duplicate_vertices", "compute_selection_by_condition_per_vertex",
+               "compute_scalar_by_planarity_per_vertex", "compute_color_by_relief_height_per_vertex"]
+
+
+@pytest.fixture(scope="module")
+def mixed_script(tmp_path_factory):
+    d = tmp_path_factory.mktemp("mixed")
+    fn = d / "mixed.mlx"
+    mlx.write_script([
+        mlx.builtin_step("meshing_remove_duplicate_vertices"),
+        mlx.builtin_step("compute_selection_by_condition_per_vertex", condselect="z > 0"),
+        ("compute_scalar_by_planarity_per_vertex", {"rings": 1, "to_quality": True}),
+        ("compute_color_by_relief_height_per_vertex", {}),
+    ], fn)
+    return fn
+
+
+def test_mixed_script_reads_back(mixed_script):
+    s = mlx.read_script(mixed_script)
+    assert len(s) == 4
+    assert s.steps[0].display_name == mlx.builtin_display_name(MIXED_NAMES[0])
+    assert s.steps[1].display_name == mlx.builtin_display_name(MIXED_NAMES[1])
+    assert s.steps[2].display_name == meshfilters.registry.get(MIXED_NAMES[2]).display_name
+    assert s.steps[3].display_name == meshfilters.registry.get(MIXED_NAMES[3]).display_name
+    assert [a["name"] for a in s.steps[1].params] and s.steps[1].params[0]["value"] == "z > 0"
+    assert s.steps[2].param_attrs("rings")["value"] == "1"
+    assert s.steps[2].param_attrs("to_quality")["value"] == "true"
+
+
+def test_color_filter_needs_quality(tmp_path, scan):
+    """Without a quality the colour step fails with a one-line error (so the script sets it first)."""
+    fn = tmp_path / "noquality.mlx"
+    mlx.write_script([("compute_scalar_by_planarity_per_vertex", {"rings": 1}),
+                      ("compute_color_by_relief_height_per_vertex", {})], fn)
+    r = cli("run", fn, scan[0], "out.ply", "--quiet", cwd=tmp_path)
+    assert_one_line_error(r, "Relief: Colorize by Height and Label")
+    assert not (tmp_path / "out.ply").exists()
+
+
+@pytest.mark.parametrize("extra", [[], ["--set", "compute_scalar_by_planarity_per_vertex.rings=2"]],
+                         ids=["as-written", "set-rings-2"])
+def test_mixed_script_from_cli(mixed_script, scan, tmp_path, extra):
+    r = cli("run", mixed_script, scan[0], "out.ply", *extra, cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    for step in mlx.read_script(mixed_script):
+        assert step.display_name in r.stderr
+    props = read_ply_vertex_properties(tmp_path / "out.ply")
+    for name in ("red", "green", "blue", "quality", "relief_planarity", "flags"):
+        assert name in props, (name, sorted(props))
+    rgb = np.column_stack([props["red"], props["green"], props["blue"]])
+    assert len(np.unique(rgb, axis=0)) > 10
+    np.testing.assert_allclose(props["quality"], props["relief_planarity"])
+    sel = (props["flags"].astype(np.int64) & SELECTED) != 0
+    np.testing.assert_array_equal(sel, props["z"] > 0)
+
+
+def test_set_changes_planarity(mixed_script, scan, tmp_path):
+    a = cli("run", mixed_script, scan[0], "a.ply", "--quiet", cwd=tmp_path)
+    b = cli("run", mixed_script, scan[0], "b.ply", "--quiet",
+            "--set", "compute_scalar_by_planarity_per_vertex.rings=2", cwd=tmp_path)
+    assert a.returncode == 0 and b.returncode == 0, (a.stderr, b.stderr)
+    pa = read_ply_vertex_properties(tmp_path / "a.ply")["relief_planarity"]
+    pb = read_ply_vertex_properties(tmp_path / "b.ply")["relief_planarity"]
+    assert pa.shape == pb.shape and not np.allclose(pa, pb)
+
+
+# ------------------------------------------------------------------ errors
+def test_error_missing_input(tmp_path):
+    r = cli("run", "relief", "missing.ply", "out.ply", cwd=tmp_path)
+    assert_one_line_error(r, "missing.ply")
+    assert not (tmp_path / "out.ply").exists()
+
+
+def test_error_input_not_a_mesh(tmp_path):
+    (tmp_path / "bad.ply").write_text("this is not a mesh\n")
+    r = cli("run", "relief", "bad.ply", "out.ply", cwd=tmp_path)
+    assert_one_line_error(r, "bad.ply")
+    assert not (tmp_path / "out.ply").exists()
+
+
+def test_error_output_is_input(scan, tmp_path):
+    inp = tmp_path / "scan.ply"
+    inp.write_bytes(scan[0].read_bytes())
+    before = sha(inp)
+    r = cli("run", "relief", "scan.ply", "scan.ply", cwd=tmp_path)
+    assert_one_line_error(r, "--overwrite")
+    assert sha(inp) == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["scan.ply"]
+
+
+def test_error_unknown_bundled_script(scan, tmp_path):
+    r = cli("run", "relif", scan[0], "out.ply", "--quiet", cwd=tmp_path)
+    line = assert_one_line_error(r, "relif")
+    assert "relief" in line  # lists / suggests the bundled scripts
+    assert not (tmp_path / "out.ply").exists()
+
+
+def test_error_set_bad_value(scan, tmp_path):
+    r = cli("run", "relief", scan[0], "out.ply", "--set", "generate_relief_background_bspline.gamma=-1",
+            "--quiet", cwd=tmp_path)
+    line = assert_one_line_error(r, "The 'gamma' parameter of generate_relief_background_bspline must be a float "
+                                    "in the range [0.0, inf). Got")
+    assert "-1" in line
+    assert not (tmp_path / "out.ply").exists()
+
+
+def test_error_set_unknown_param(scan, tmp_path):
+    r = cli("run", "relief", scan[0], "out.ply", "--set", "generate_relief_background_bspline.gama=0.1",
+            "--quiet", cwd=tmp_path)
+    assert_one_line_error(r, "generate_relief_background_bspline", "'gama'", "Did you mean", "'gamma'")
+    assert not (tmp_path / "out.ply").exists()
+
+
+def test_error_set_malformed(scan, tmp_path):
+    r = cli("run", "relief", scan[0], "out.ply", "--set", "gamma", cwd=tmp_path)
+    assert_one_line_error(r, "FILTER.PARAM=VALUE")
+    assert not (tmp_path / "out.ply").exists()
+
+
+def test_error_script_unknown_filter(scan, tmp_path):
+    fn = tmp_path / "bad.mlx"
+    fn.write_text("<!DOCTYPE FilterScript>\n<FilterScript>\n"
+                  ' <filter name="Remove Duplicate Vertices"/>\n'
+                  ' <filter name="Relief: No Such Filter"/>\n'
+                  "</FilterScript>\n")
+    r = cli("run", fn, scan[0], "out.ply", "--quiet", cwd=tmp_path)
+    line = assert_one_line_error(r, "Relief: No Such Filter", "filter 2")
+    assert "unknown filter" in line
+    assert not (tmp_path / "out.ply").exists()
+
+
+@pytest.mark.parametrize("args", [
+    ["relif", "{scan}", "out.ply"],
+    ["relief", "{scan}", "out.ply", "--set", "generate_relief_background_bspline.gamma=-1"],
+], ids=["unknown-bundled-script", "set-bad-value"])
+def test_error_is_the_only_stderr_line_without_quiet(scan, tmp_path, args):
+    """Script and --set errors are found before any work, so even without --quiet the
+    error is the ONE line on stderr (no 'load ...' stage report before it)."""
+    r = cli("run", *[a.format(scan=scan[0]) for a in args], cwd=tmp_path)
+    assert_one_line_error(r)
+    assert not (tmp_path / "out.ply").exists()
+
+
+def test_error_output_directory_missing(scan, tmp_path):
+    r = cli("run", "relief", scan[0], tmp_path / "nodir" / "out.ply", "--quiet", cwd=tmp_path)
+    assert_one_line_error(r, "nodir")
+    assert not (tmp_path / "nodir").exists()
+
+
+def test_error_usage_one_line(tmp_path):
+    r = cli("run", "relief", cwd=tmp_path)
+    assert_one_line_error(r)
