@@ -578,6 +578,11 @@ def _probe(python_names: Iterable[str]) -> None:
                     results = json.loads(line[len("MESHFILTERS_PROBE "):])
         except (OSError, subprocess.SubprocessError, ValueError):
             results = {}
+    if not results and len(todo) > 1:
+        # one filter can take the whole probe process down: probe them one by one
+        for n in todo:
+            _probe([n])
+        return
     if not results:
         # the probe process itself failed: remember it for this session only
         for n in todo:
@@ -606,8 +611,22 @@ def _specials() -> set[str]:
 
 
 def _learn(python_name: str, display_name: str) -> None:
-    rec = _PROBED.setdefault(python_name, {"display": None, "params": None})
-    if rec.get("display") != display_name:
+    """Record a display name seen in pymeshlab's own output (builtin_step).
+
+    Only a complete record (display and parameter names) goes into _PROBED: a
+    display-only entry there would stop the parameter probe from ever running
+    for that filter, and unknown built-in Params would then pass unchecked.
+    """
+    rec = _PROBED.get(python_name)
+    if rec is not None and rec.get("params") is not None:
+        rec["display"] = display_name
+        return
+    _probe([python_name])
+    rec = _PROBED.get(python_name)
+    if rec is None or rec.get("params") is None:
+        _PROBED[python_name] = {"display": display_name, "params": None}
+        _UNSAVED.add(python_name)
+    else:
         rec["display"] = display_name
 
 

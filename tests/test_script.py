@@ -200,7 +200,7 @@ def test_bad_enum_value_of_ours(tmp_path):
         meshfilters.run_script(sphere(), fn)
 
 
-@pytest.mark.xfail(reason="open defect: passes alone, but when the whole suite is collected the built-in Param-name check is skipped (cause not found yet; see closing note)", strict=False)
+
 def test_unknown_parameter_of_builtin(tmp_path):
     fn = write(tmp_path, "b.mlx", DEDUP + '<filter name="Conditional Vertex Selection">'
                                   '<Param name="condSelectt" value="x &gt; 0" type="RichString"/></filter>\n')
@@ -259,7 +259,7 @@ def test_percentage_override_of_builtin(tmp_path):
         assert ms2.current_mesh().vertex_number() == 642, value
 
 
-@pytest.mark.xfail(reason="open defect: passes alone, but when the whole suite is collected the built-in Param-name check is skipped (cause not found yet; see closing note)", strict=False)
+
 def test_bad_overrides(tmp_path):
     fn = write(tmp_path, "o.mlx", select("x > 0") + COUNT)
     ms = sphere()
@@ -423,3 +423,13 @@ def test_save_chain_as_script_runs_the_same(tmp_path):
     with pytest.raises(UnknownFilterError, match="chain step 1: unknown filter 'nope'"):
         script.save_chain_as_script([("nope", {})], tmp_path / "x.mlx")
     assert not (tmp_path / "x.mlx").exists()
+
+
+def test_unknown_builtin_param_refused_after_builtin_step(tmp_path):
+    """Regression: builtin_step used to record a display name without parameter
+    names, after which unknown Params of that built-in passed unchecked."""
+    mlx.builtin_step("compute_selection_by_condition_per_vertex", condselect="x > 0")
+    fn = write(tmp_path, "r.mlx", '<filter name="Conditional Vertex Selection">'
+                                  '<Param name="condSelectt" value="x &gt; 0" type="RichString"/></filter>\n')
+    with pytest.raises(ParameterError, match="has no parameter 'condSelectt'"):
+        meshfilters.run_script(sphere(), fn)
