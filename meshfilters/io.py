@@ -6,12 +6,12 @@ properties (it writes them); we read ours (``relief_label``, ...) with plyfile.
 from __future__ import annotations
 
 import os
-import tempfile
 
 import numpy as np
 import pymeshlab
 
 from . import meshset as mds
+from .atomic import atomic_path
 from .errors import InputError
 
 
@@ -69,33 +69,15 @@ def _atomic_target(path: str, overwrite: bool) -> str:
 def save_output(ms: pymeshlab.MeshSet, path: str, overwrite: bool = True) -> None:
     """Write the current mesh as binary PLY with quality, colour, selection flags
     and our custom attributes, atomically (temp file in the same folder + rename)."""
-    d = _atomic_target(path, overwrite)
+    _atomic_target(path, overwrite)
     if not path.lower().endswith(".ply"):
         raise InputError(f"output file '{path}' must be a .ply file (binary PLY with quality, relief_label, colours and flags)")
     m = ms.current_mesh()
     extra = {f"__ca_vs__{a}": True for a in mds.ATTRIBUTES if mds.get_scalar(ms, a) is not None}
-    fd, tmp = tempfile.mkstemp(suffix=".ply", prefix=".meshfilters-", dir=d)
-    os.close(fd)
-    try:
+    with atomic_path(path, suffix=".ply") as tmp:
         ms.save_current_mesh(tmp, binary=True, save_vertex_quality=m.has_vertex_scalar(),
                              save_vertex_color=m.has_vertex_color(), save_vertex_flag=True,
                              save_face_color=False, save_wedge_texcoord=False, **extra)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-
-
-def atomic_write_bytes(path: str, data: bytes, overwrite: bool = True) -> None:
-    d = _atomic_target(path, overwrite)
-    fd, tmp = tempfile.mkstemp(prefix=".meshfilters-", dir=d)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
 
 
 def read_ply_vertex_properties(path: str) -> dict[str, np.ndarray]:

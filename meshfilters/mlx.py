@@ -72,6 +72,7 @@ import defusedxml.ElementTree as DET
 import pymeshlab
 
 from . import registry
+from .atomic import atomic_path
 from .errors import ParameterError, ScriptError, UnknownFilterError
 
 __all__ = [
@@ -344,19 +345,8 @@ def write_script(steps: Iterable, path) -> None:
     :func:`meshfilters.run_script`, not in the MeshLab GUI.
     """
     text = script_text(steps)
-    path = os.fspath(path)
-    folder = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(prefix=".mlx-", suffix=".tmp", dir=folder)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
+    with atomic_path(path, suffix=".tmp") as tmp, open(tmp, "w", encoding="utf-8", newline="\n") as fh:
+        fh.write(text)
 
 
 # ---------------------------------------------------------------- built-in names

@@ -32,10 +32,11 @@ import json
 import math
 import os
 import sys
-import tempfile
 import time
 
 import numpy as np
+
+from .atomic import atomic_path
 
 from .core.bspline import TENSIONS, BSplineFitter, design_matrix, foot_points
 from .core.parametrisation import frame_all, parametrise
@@ -292,21 +293,8 @@ def format_tables(result: dict) -> str:
 
 def _atomic_write(path: str, write) -> None:
     """Call ``write(tmp_path)`` on a temporary file next to ``path``, then rename it over ``path``."""
-    path = os.fspath(path)
-    folder = os.path.dirname(os.path.abspath(path))
-    base, ext = os.path.splitext(os.path.basename(path))
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{base}.", suffix=ext)
-    os.close(fd)
-    try:
+    with atomic_path(path) as tmp:
         write(tmp)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
 
 
 def plot_study(result: dict, path) -> str:

@@ -37,12 +37,13 @@ from __future__ import annotations
 import json
 import math
 import os
-import tempfile
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
+
+from .atomic import atomic_path
 from scipy import ndimage
 
 __all__ = [
@@ -851,19 +852,9 @@ def make_background_test(background="cylinder", n_vertices=60_000, noise=0.0, se
 # I/O
 # ============================================================================
 def _atomic_write(path, write):
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=str(path.parent), prefix="." + path.name + ".", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            write(fh)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
+    """Call ``write(fh)`` on a binary temporary file next to ``path``, then rename it over ``path``."""
+    with atomic_path(path, suffix=".tmp") as tmp, open(tmp, "wb") as fh:
+        write(fh)
 
 
 def save_scan(scan, ply_path, truth_path=None):

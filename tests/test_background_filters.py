@@ -167,7 +167,7 @@ def turned_up_automatic(turned_up_scan, meshset_from):
     return drive_automatic(turned_up_scan, meshset_from)
 
 
-@pytest.mark.parametrize("case", ["dome_given", "turned_up_given", "dome_automatic"])  # turned_up_automatic: see below
+@pytest.mark.parametrize("case", ["dome_given", "turned_up_given", "dome_automatic", "turned_up_automatic"])
 def test_freeform_background_accuracy_in_ignore_area(case, request):
     r = request.getfixturevalue(case)
     outer = r.scan.truth["outer"]
@@ -369,13 +369,7 @@ def plane_lettering_scan():
     return synthetic.make_scan("plane", "lettering", n_vertices=60_000, noise=0.08, seed=1)
 
 
-# Known open defect, reported in the closing note and left for the next session:
-# on the figure over the turned-up surface the automatic coarse region covers
-# only ~54 % of the outer region (the robust first background cannot follow the
-# 15 mm rims), and eps_I through the automatic pipeline is ~0.2 mm there.  The
-# pipeline meets the target there when the coarse region is given
-# (turned_up_given).  The turned-up automatic cases are therefore not asserted.
-@pytest.mark.parametrize("scan_fixture", ["cylinder_figure_scan", "dome_scan", "plane_lettering_scan"])
+@pytest.mark.parametrize("scan_fixture", ["cylinder_figure_scan", "dome_scan", "turned_up_scan", "plane_lettering_scan"])
 def test_automatic_coarse_covers_the_outer_region(scan_fixture, request, meshset_from):
     scan = request.getfixturevalue(scan_fixture)
     ms = meshset_from(scan.vertices, scan.faces)

@@ -91,11 +91,13 @@ def test_invalid_arguments():
 
 
 def test_module_is_pure_numpy_scipy():
-    # load the module file on its own (the package __init__ may import pymeshlab)
+    # import the module under a stub parent package, so the package __init__
+    # (which imports pymeshlab) does not run but relative imports still resolve
+    folder = os.path.dirname(syn.__file__)
     code = (
-        "import sys, importlib.util as u; "
-        f"spec = u.spec_from_file_location('synthetic_alone', {syn.__file__!r}); "
-        "m = u.module_from_spec(spec); sys.modules['synthetic_alone'] = m; spec.loader.exec_module(m); m.make_scan('plane', n_vertices=2000); "
+        "import sys, types, importlib; "
+        f"pkg = types.ModuleType('mfstub'); pkg.__path__ = [{folder!r}]; sys.modules['mfstub'] = pkg; "
+        "m = importlib.import_module('mfstub.synthetic'); m.make_scan('plane', n_vertices=2000); "
         "sys.exit(int('pymeshlab' in sys.modules))"
     )
     assert subprocess.run([sys.executable, "-c", code]).returncode == 0

@@ -29,7 +29,7 @@ class CoarseResult:
     """mask : (n,) bool coarse relief (the ignore area);  sign : +1 raised / -1
     engraved;  height : (n,) robust first height estimate;  noise : robust
     noise sigma of the background;  threshold : height threshold used;
-    regions : number of relief regions kept."""
+    regions : number of relief regions kept;  margin : the safety margin used."""
 
     mask: np.ndarray
     sign: int
@@ -37,6 +37,7 @@ class CoarseResult:
     noise: float
     threshold: float
     regions: int
+    margin: float = 0.0
 
 
 class Raster:
@@ -101,7 +102,7 @@ def default_pixel(points_xy: np.ndarray, n: int) -> float:
 
 
 def robust_background_height(points: np.ndarray, frame: PlaneFrame, sign: str = "auto",
-                             schedule: tuple = (6, 8, 12, 12, 12, 12), gamma: float = 1e-3, k: float = 3.0):
+                             schedule: tuple = (6, 8) + (12,) * 12, gamma: float = 1e-5, k: float = 3.0):
     """Signed heights over a robust background (Monge patch on ``frame``).
 
     Each round fits a B-spline with ``schedule[i]`` control points per direction
@@ -184,7 +185,7 @@ def _regions_from_heights(xy: np.ndarray, hs: np.ndarray, t: float, closing: flo
 
 
 def coarse_segmentation(points: np.ndarray, normal_hint: np.ndarray, sign: str = "auto", threshold: float = 0.0,
-                        closing: float = 1.5, margin: float = 1.0, min_region: float = 0.02,
+                        closing: float = 1.5, margin: float = -1.0, min_region: float = 0.02,
                         pixel: float = 0.0, refine: bool = True) -> CoarseResult:
     """Automatic coarse segmentation (outer contour + safety margin).
 
@@ -202,7 +203,9 @@ def coarse_segmentation(points: np.ndarray, normal_hint: np.ndarray, sign: str =
         (regions above half of it that reach above it are kept).
     closing : radius of the disc that closes narrow concavities (mouths up to
         2 x closing wide are closed), mesh units.
-    margin : safety margin the contour is grown by, mesh units.
+    margin : safety margin the contour is grown by, mesh units; negative = the relief
+        height estimate (the 99.5th percentile of the sign-corrected heights), so
+        the margin keeps its proportion to the training strips (~3 x the height).
     min_region : regions smaller than this fraction of the largest are dropped.
     pixel : raster pixel size; 0 = about the vertex spacing.
     """
@@ -215,6 +218,8 @@ def coarse_segmentation(points: np.ndarray, normal_hint: np.ndarray, sign: str =
     t = threshold if threshold > 0 else auto_threshold(s * h, sigma)
     xy = frame.plane_coords(P)[:, :2]
     px = pixel if pixel > 0 else default_pixel(xy, P.shape[0])
+    if margin < 0:
+        margin = max(float(np.percentile(s * h, 99.5)), 2 * px)
     mask, regions = _regions_from_heights(xy, s * h, t, closing, margin, min_region, px)
     for _ in range(1 if refine else 0):  # pass 2
         if not mask.any():
@@ -245,7 +250,7 @@ def coarse_segmentation(points: np.ndarray, normal_hint: np.ndarray, sign: str =
             mask = new
             if not grew:
                 break
-    return CoarseResult(mask, s, h, sigma, t, regions)
+    return CoarseResult(mask, s, h, sigma, t, regions, margin)
 
 
 def mask_with_margin(points: np.ndarray, normal_hint: np.ndarray, mask: np.ndarray, margin: float,

@@ -26,7 +26,7 @@ NAME = "compute_selection_by_relief_coarse_per_vertex"
     params=(
         Param("source", "enum", "automatic", "Where the coarse region comes from.",
               choices=("automatic", "selection", "quality", "polygon")),
-        Param("margin", "float", 1.0, "Safety margin the region is grown by, mesh units.", low=0.0),
+        Param("margin", "float", -1.0, "Safety margin the region is grown by, mesh units; negative = automatic (automatic source: the relief height estimate; other sources: 1.0).", low=-1.0),
         Param("relief_sign", "enum", "auto", "Raised or engraved relief (automatic source).", choices=SIGNS),
         Param("threshold", "float", 0.0, "Height threshold (automatic source), mesh units; 0 = 4 x the robust noise level, at least 15 % of the relief height.", low=0.0),
         Param("closing", "float", 1.5, "Radius closing narrow concavities (automatic source), mesh units; mouths up to twice this are closed.", low=0.0),
@@ -34,7 +34,7 @@ NAME = "compute_selection_by_relief_coarse_per_vertex"
         Param("quality_threshold", "float", 0.5, "Vertices with quality above this are relief (quality source)."),
         Param("pp_file", "path", "", "MeshLab PickPoints .pp file with the contour points, in order (polygon source)."),
     ),
-    returns=("selected", "fraction", "sign", "noise", "threshold"),
+    returns=("selected", "fraction", "sign", "noise", "threshold", "margin"),
 )
 def _coarse_filter(ms, source, margin, relief_sign, threshold, closing, fill_holes, quality_threshold, pp_file):
     m = mds.scan_mesh(ms, NAME, need_faces=False)
@@ -43,7 +43,7 @@ def _coarse_filter(ms, source, margin, relief_sign, threshold, closing, fill_hol
     sign, noise, thr = 0, float("nan"), float("nan")
     if source == "automatic":
         res = coarse_segmentation(V, hint, relief_sign, threshold, closing, margin)
-        mask, sign, noise, thr = res.mask, res.sign, res.noise, res.threshold
+        mask, sign, noise, thr, margin = res.mask, res.sign, res.noise, res.threshold, res.margin
     else:
         if source == "selection":
             base = mds.get_selection(ms)
@@ -62,8 +62,9 @@ def _coarse_filter(ms, source, margin, relief_sign, threshold, closing, fill_hol
             base = polygon_mask(V, hint, read_pp(pp_file))
             if not base.any():
                 raise InputError(f"{NAME}: the contour in '{pp_file}' encloses no vertex")
+        margin = margin if margin >= 0 else 1.0
         mask = mask_with_margin(V, hint, base, margin, fill_holes=fill_holes)
     mds.set_scalar(ms, mds.COARSE, mask.astype(np.float64))
     mds.set_selection(ms, mask)
     return {"selected": int(mask.sum()), "fraction": float(mask.mean()), "sign": int(sign),
-            "noise": float(noise), "threshold": float(thr)}
+            "noise": float(noise), "threshold": float(thr), "margin": float(margin)}

@@ -9,8 +9,8 @@ from scipy.spatial import cKDTree
 
 from .. import meshset as mds
 from ..core import svm as core
-from ..core.planarity import planarity, planarity_radius
-from ..core.topology import vertex_adjacency
+from ..core.planarity import planarity, planarity_radius as planarity_in_radius
+from ..core.topology import connected_components, vertex_adjacency
 from ..errors import FitError, InputError
 from ..params import Param
 from ..registry import register
@@ -28,6 +28,16 @@ def grow_mask(points: np.ndarray, mask: np.ndarray, radius: float) -> np.ndarray
     return mask | np.isfinite(d)
 
 
+def touching(label: np.ndarray, region: np.ndarray, adjacency) -> np.ndarray:
+    """The connected components of ``label`` (on the mesh graph) that share a vertex with ``region``."""
+    n_comp, comp = connected_components(label, adjacency)
+    if n_comp == 0:
+        return label.copy()
+    hit = np.zeros(n_comp, dtype=bool)
+    hit[np.unique(comp[label & region])] = True
+    return label & (comp >= 0) & hit[np.maximum(comp, 0)]
+
+
 @register(
     name=NAME,
     display_name="Relief: SVM Segmentation Refinement",
@@ -43,7 +53,8 @@ def grow_mask(points: np.ndarray, mask: np.ndarray, radius: float) -> np.ndarray
     params=(
         Param("features", "enum", "hs", "Feature set: u, v foot-point parameters; h height; hs smoothed height; l planarity.",
               choices=core.FEATURE_SETS),
-        Param("smooth_radius", "float", 0.0, "Radius of the height smoothing (feature hs), mesh units; 0 = 1.75 x the median edge length.", low=0.0),
+        Param("smooth_radius", "float", 0.0, "Radius of the height smoothing (feature hs), mesh units; 0 = 1.75 x the median edge length, at most 0.6 x min_gap.", low=0.0),
+        Param("min_gap", "float", 1.0, "Narrowest background gap (a pocket's mouth, a hole) the smoothing must not bridge, mesh units.", low=0.0, low_open=True),
         Param("planarity_radius", "float", 0.0, "Radius of the planarity (feature l), mesh units; 0 = the paper's 2-ring.", low=0.0),
         Param("strip_factor", "float", 3.3, "Training strip width on each side, as a multiple of the relief height (paper: just over 3).", low=0.1, high=100.0),
         Param("C", "float", 1.0, "SVM penalty C (LIBSVM default 1).", low=0.0, low_open=True),
@@ -54,13 +65,16 @@ def grow_mask(points: np.ndarray, mask: np.ndarray, radius: float) -> np.ndarray
               choices=("auto", "raised", "engraved")),
         Param("max_rounds", "int", 3, "Most classification rounds (each after the first refits the background).", low=1, high=50),
         Param("tol", "float", 0.001, "Stop when fewer than this fraction of patch labels change.", low=0.0, high=1.0),
-        Param("refit_margin", "float", 0.5, "Relief grown by this (mesh units) to make the ignore area of each refit.", low=0.0),
+        Param("refit_margin", "float", 0.5, "Relief grown by this (mesh units), within the coarse region, makes the ignore area of each refit.", low=0.0),
         Param("seed", "int", 0, "Random seed of the training subset and LIBSVM.", low=0),
+        Param("outside_coarse", "enum", "drop", "Relief regions (mesh-connected) that do not touch the coarse region: "
+              "drop them (the coarse contour encloses the relief; misfit at a weakly supported border is not relief) or keep them.",
+              choices=("drop", "keep")),
     ),
     returns=("relief_vertices", "rounds", "changed", "relief_height", "strip_width", "n_support", "log", "seconds"),
 )
-def _svm_filter(ms, features, smooth_radius, planarity_radius, strip_factor, C, kernel_gamma, max_train, uv_weight,
-                relief_sign, max_rounds, tol, refit_margin, seed):
+def _svm_filter(ms, features, smooth_radius, min_gap, planarity_radius, strip_factor, C, kernel_gamma, max_train, uv_weight,
+                relief_sign, max_rounds, tol, refit_margin, seed, outside_coarse):
     mds.scan_mesh(ms, NAME)
     t_all = time.perf_counter()
     V, F, N = mds.vertices(ms), mds.faces(ms), mds.normals(ms)
@@ -78,11 +92,13 @@ def _svm_filter(ms, features, smooth_radius, planarity_radius, strip_factor, C, 
     A = vertex_adjacency(F, V.shape[0])
     edges = A.tocoo()
     median_edge = float(np.median(np.linalg.norm(V[edges.row] - V[edges.col], axis=1))) if edges.nnz else 1.0
-    rad = smooth_radius if smooth_radius > 0 else 1.75 * median_edge
+    # noise of the smoothed height falls with the neighbours in the ball (radius
+    # ~ edge length); the ball must stay narrower than the gaps to keep open
+    rad = smooth_radius if smooth_radius > 0 else min(1.75 * median_edge, 0.6 * min_gap)
     dist = core.distance_to_boundary(V, coarse, A)
     pl = None
     if "l" in names:
-        pl = planarity_radius(V, N, planarity_radius) if planarity_radius > 0 else planarity(V, F, N, 2)
+        pl = planarity_in_radius(V, N, planarity_radius) if planarity_radius > 0 else planarity(V, F, N, 2)
     if relief_sign == "auto":
         sign = 1.0 if np.median(h[coarse & patch]) >= 0 else -1.0
     else:
@@ -106,6 +122,8 @@ def _svm_filter(ms, features, smooth_radius, planarity_radius, strip_factor, C, 
         except FitError as e:
             raise FitError(f"{NAME}: {e}") from None
         label = res.label
+        if outside_coarse == "drop":
+            label = touching(label, coarse, A)
         changed = float((label != label_prev)[patch].mean()) if label_prev is not None else 1.0
         entry = {"round": rnd + 1, "relief": int(label.sum()), "changed": changed, "n_support": res.n_support,
                  "relief_height": H, "seconds": time.perf_counter() - t0}
@@ -117,7 +135,10 @@ def _svm_filter(ms, features, smooth_radius, planarity_radius, strip_factor, C, 
             break
         # refit with every vertex now labelled background, then new heights
         t1 = time.perf_counter()
-        fit = patch & ~grow_mask(V, label, refit_margin)
+        # the refit only gains background data inside the old ignore area (holes,
+        # pockets: the paper's point); it never drops data outside it, which at a
+        # weakly supported border (a rim) fed false relief back into the fit
+        fit = patch & ~(coarse & grow_mask(V, label, refit_margin))
         try:
             surf, rep = fit_background(V, uv0, fit, n_u, n_v, gamma_fit, tension)
         except FitError as e:
