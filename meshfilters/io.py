@@ -38,9 +38,32 @@ def load_mesh(ms: pymeshlab.MeshSet, path: str) -> None:
         _restore_ply_properties(ms, path)
 
 
+def _ply_vertex_property_names(path: str) -> set[str]:
+    """Vertex property names from a PLY header (the header only: cheap)."""
+    names, in_vertex = set(), False
+    with open(path, "rb") as fh:
+        if fh.readline().strip() != b"ply":
+            return names
+        for _ in range(10_000):
+            line = fh.readline()
+            if not line or line.strip() == b"end_header":
+                break
+            words = line.split()
+            if words[:1] == [b"element"]:
+                in_vertex = words[1:2] == [b"vertex"]
+            elif in_vertex and words[:1] == [b"property"] and len(words) >= 3:
+                names.add(words[-1].decode("ascii", "replace"))
+    return names
+
+
 def _restore_ply_properties(ms, path: str) -> None:
     from plyfile import PlyData
 
+    try:
+        if not set(mds.ATTRIBUTES) & _ply_vertex_property_names(path):
+            return  # none of ours: skip parsing the body (plyfile reads faces slowly)
+    except OSError:
+        return
     try:
         with open(path, "rb") as fh:
             ply = PlyData.read(fh)

@@ -102,33 +102,40 @@ def default_pixel(points_xy: np.ndarray, n: int) -> float:
 
 
 def robust_background_height(points: np.ndarray, frame: PlaneFrame, sign: str = "auto",
-                             schedule: tuple = (6, 8) + (12,) * 12, gamma: float = 1e-5, k: float = 3.0):
+                             schedule: tuple = (6, 8) + (12,) * 12, gamma: float = 1e-5, k: float = 3.0,
+                             max_points: int = 200_000, seed: int = 0):
     """Signed heights over a robust background (Monge patch on ``frame``).
 
     Each round fits a B-spline with ``schedule[i]`` control points per direction
     to the current inliers, then rejects the points beyond ``k`` robust sigmas
     (both tails in the first round, then the relief side); coarse to fine, so the
     first rounds cannot follow the relief and the last ones follow the
-    background's own shape (e.g. a rim that turns up).
+    background's own shape (e.g. a rim that turns up).  The fine rounds stop
+    when fewer than 0.01 % of the inliers change.  Rounds run on at most
+    ``max_points`` points (a fixed random subset); the heights of all points are
+    evaluated once on the final surface.
 
     Returns (height (n,), inlier (n,) bool, noise sigma, sign +-1).
     """
     P = np.asarray(points, dtype=np.float64)
     c = frame.plane_coords(P)
-    uv = np.clip(c[:, :2] / frame.size, 0.0, 1.0)
-    z = c[:, 2:3]
-    fitters = {n: BSplineFitter(n, n) for n in set(schedule)}
-    inlier = np.ones(P.shape[0], dtype=bool)
+    uv_all = np.clip(c[:, :2] / frame.size, 0.0, 1.0)
+    z_all = c[:, 2]
+    n = P.shape[0]
+    sub = np.arange(n) if n <= max_points else np.sort(np.random.default_rng(seed).choice(n, max_points, replace=False))
+    uv, z = uv_all[sub], z_all[sub]
+    fitters = {m: BSplineFitter(m, m) for m in set(schedule)}
+    inlier = np.ones(sub.size, dtype=bool)
     s = 1 if sign in ("auto", "raised") else -1
     sigma = np.inf
     # a scalar Monge fit: reuse the 3-D fitter on (0, 0, z)
-    zero = np.zeros((P.shape[0], 2))
-    Z = np.hstack([zero, z])
+    Z = np.column_stack([np.zeros((sub.size, 2)), z])
+    surf, med = None, 0.0
     for it, n_ctrl in enumerate(schedule):
         if inlier.sum() < n_ctrl * n_ctrl:
             raise FitError("too few background points left for the robust first background")
         surf, _ = fitters[n_ctrl].fit(uv[inlier], Z[inlier], gamma)
-        r = z[:, 0] - surf.evaluate(uv)[:, 2]
+        r = z - surf.evaluate(uv)[:, 2]
         med = np.median(r[inlier])
         sigma = 1.4826 * np.median(np.abs(r[inlier] - med)) + 1e-12
         r = r - med
@@ -142,10 +149,14 @@ def robust_background_height(points: np.ndarray, frame: PlaneFrame, sign: str = 
             new = np.abs(r) <= lim  # first round: reject both tails
         else:
             new = (s * r <= lim) & (s * r >= -2 * lim)
-        if it >= len(schedule) - 2 and np.array_equal(new, inlier):
-            break
+        settled = np.count_nonzero(new != inlier) < 1e-4 * sub.size
         inlier = new
-    return r, inlier, float(sigma), s
+        if it >= 3 and settled:
+            break
+    r_all = z_all - surf.evaluate(uv_all)[:, 2] - med
+    lim = k * sigma
+    inlier_all = (s * r_all <= lim) & (s * r_all >= -2 * lim)
+    return r_all, inlier_all, float(sigma), s
 
 
 def auto_threshold(hs: np.ndarray, sigma: float) -> float:
