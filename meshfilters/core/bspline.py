@@ -36,6 +36,10 @@ from ..errors import FitError
 
 TENSIONS = ("thin_plate", "membrane", "third")
 
+# gamma is defined for fits of this many points (the paper's 'Angel': 59,587
+# fitted points); see BSplineFitter.fit.
+REFERENCE_POINTS = 60_000
+
 # Weights of the mixed partial terms of each tension functional:
 # list of ((du, dv), weight) with du + dv = derivative order.
 _TENSION_TERMS = {
@@ -383,11 +387,18 @@ class BSplineFitter:
         np.add.at(ab, (bw + Mc.row[keep] - Mc.col[keep], Mc.col[keep]), Mc.data[keep])
         return ab
 
-    def fit(self, uv: np.ndarray, points: np.ndarray, gamma: float = 1e-3, weights: np.ndarray | None = None):
-        """Penalised least-squares fit ``min sum w_i |S(u_i,v_i) - p_i|^2 + gamma T(S)``.
+    def fit(self, uv: np.ndarray, points: np.ndarray, gamma: float = 1e-3, weights: np.ndarray | None = None,
+            reference_points: int | None = REFERENCE_POINTS):
+        """Penalised least-squares fit
+        ``min (m_ref / m) sum w_i |S(u_i,v_i) - p_i|^2 + gamma T(S)``
+        (m = sum of the weights, or the number of points).
 
-        Solves ``(A^T W A + gamma E) c = A^T W P`` for x, y, z together with a
-        banded Cholesky factorisation.
+        Solves ``((m_ref/m) A^T W A + gamma E) c = (m_ref/m) A^T W P`` for x, y, z
+        together with a banded Cholesky factorisation.  With the data term a
+        plain sum (the paper's Eq. 2, ``reference_points=None``) the same gamma
+        smooths less the denser the scan; scaling it by ``m_ref / m`` makes
+        gamma mean what it meant for the paper's ~60k-point fits at any density
+        (for m = m_ref it is exactly the paper's functional).
 
         Parameters
         ----------
@@ -395,6 +406,8 @@ class BSplineFitter:
         points : (m, 3) float
         gamma : float >= 0
         weights : (m,) float >= 0, optional
+        reference_points : int or None
+            m_ref; None for the unscaled sum.
 
         Returns
         -------
@@ -438,6 +451,9 @@ class BSplineFitter:
                 f"{zero_weakness} of {n} control points have no data in their support and gamma = 0: "
                 "the system is singular (use gamma > 0 to bridge the ignore area)"
             )
+        if reference_points:
+            m_eff = float(w.sum()) if weights is not None else float(m)  # weights count as repeats
+            gamma = gamma * m_eff / float(reference_points)  # same minimiser as scaling the data term
         M = N + gamma * self.E
         # scale to unit diagonal for a meaningful condition estimate
         d = np.sqrt(np.maximum(np.asarray(M.diagonal()), 1e-300))
