@@ -67,16 +67,19 @@ def relief_height_estimate(h_signed: np.ndarray, coarse: np.ndarray) -> float:
 
 
 def smoothed(values: np.ndarray, points: np.ndarray, radius: float, tree: cKDTree | None = None) -> np.ndarray:
-    """Mean of ``values`` over the ball of ``radius`` around each point (the
-    point included), via a sparse neighbour matrix.  values : (n,) -> (n,)."""
+    """Centre-weighted mean of ``values`` over the ball of ``radius`` around
+    each point: the point itself counts twice, each other point in the ball
+    once (the weighting every benchmark in the README was measured with).
+    values : (n,) -> (n,).  The neighbour pairs come from the KD-tree once; the
+    sums are bincounts (no sparse matrix is built)."""
     tree = tree or cKDTree(points)
     S = tree.sparse_distance_matrix(tree, radius, output_type="coo_matrix")
-    import scipy.sparse as sp
-
     n = points.shape[0]
-    W = sp.csr_matrix((np.ones_like(S.data), (S.row, S.col)), shape=(n, n)) + sp.identity(n, format="csr")
-    cnt = np.asarray(W.sum(axis=1)).ravel()
-    return np.asarray(W @ values).ravel() / cnt
+    off = S.row != S.col  # the point itself is added (twice) below
+    row, col = S.row[off], S.col[off]
+    total = 2.0 * values + np.bincount(row, weights=values[col], minlength=n)
+    count = 2.0 + np.bincount(row, minlength=n)
+    return total / count
 
 
 def build_features(names: tuple[str, ...], uv: np.ndarray, h_signed: np.ndarray, planarity: np.ndarray | None,
