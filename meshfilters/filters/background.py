@@ -88,12 +88,19 @@ def patch_parameters(ms, filter_name):
     return np.column_stack([u, v]), patch
 
 
-def fit_background(V, uv, fit, n_u, n_v, gamma, tension):
-    """Fit and measure: returns (surface, report dict).  Pure arrays in, arrays out."""
+def fit_background(V, uv, fit, n_u, n_v, gamma, tension, measure_points: int = 200_000):
+    """Fit and measure: returns (surface, report dict).  Pure arrays in, arrays out.
+
+    eps_B (mean closest-point distance of the fitted points) is measured on at
+    most ``measure_points`` of them (a fixed random subset; its standard error
+    is then negligible against the noise)."""
     fitter = BSplineFitter(n_u, n_v, 3, tension)
     surf, rep = fitter.fit(uv[fit], V[fit], gamma)
     t0 = time.perf_counter()
-    fp = foot_points(surf, V[fit], uv[fit])
+    idx = np.flatnonzero(fit)
+    if idx.size > measure_points:
+        idx = np.sort(np.random.default_rng(0).choice(idx, measure_points, replace=False))
+    fp = foot_points(surf, V[idx], uv[idx])
     return surf, {"eps_B": float(fp.distance.mean()), "rms": float(np.sqrt(np.mean(fp.distance ** 2))),
                   "n_points": rep.n_points, "zero_weakness": rep.zero_weakness, "rcond": rep.rcond,
                   "fit_seconds": rep.seconds, "measure_seconds": time.perf_counter() - t0}
