@@ -53,7 +53,7 @@ def touching(label: np.ndarray, region: np.ndarray, adjacency) -> np.ndarray:
     params=(
         Param("features", "enum", "hs", "Feature set: u, v foot-point parameters; h height; hs smoothed height; l planarity.",
               choices=core.FEATURE_SETS),
-        Param("smooth_radius", "float", 0.0, "Radius of the height smoothing (feature hs), mesh units; 0 = 1.75 x the median edge length, at most 0.6 x min_gap.", low=0.0),
+        Param("smooth_radius", "float", 0.0, "Radius of the height smoothing (feature hs), mesh units; 0 = the median distance to the 16th nearest vertex (about 15 neighbours in the ball), at most 0.6 x min_gap.", low=0.0),
         Param("min_gap", "float", 1.0, "Narrowest background gap (a pocket's mouth, a hole) the smoothing must not bridge, mesh units.", low=0.0, low_open=True),
         Param("planarity_radius", "float", 0.0, "Radius of the planarity (feature l), mesh units; 0 = the paper's 2-ring.", low=0.0),
         Param("strip_factor", "float", 3.3, "Training strip width on each side, as a multiple of the relief height (paper: just over 3).", low=0.1, high=100.0),
@@ -90,11 +90,18 @@ def _svm_filter(ms, features, smooth_radius, min_gap, planarity_radius, strip_fa
         raise InputError(f"{NAME}: the coarse region has no vertex inside the patch")
     names = tuple(features.split(","))
     A = vertex_adjacency(F, V.shape[0])
-    edges = A.tocoo()
-    median_edge = float(np.median(np.linalg.norm(V[edges.row] - V[edges.col], axis=1))) if edges.nnz else 1.0
-    # noise of the smoothed height falls with the neighbours in the ball (radius
-    # ~ edge length); the ball must stay narrower than the gaps to keep open
-    rad = smooth_radius if smooth_radius > 0 else min(1.75 * median_edge, 0.6 * min_gap)
+    tree = cKDTree(V)
+    if smooth_radius > 0:
+        rad = smooth_radius
+    else:
+        # the ball that holds ~15 neighbours (the noise of hs falls as 1/sqrt of
+        # the count); measured by nearest-neighbour distances, which unlike edge
+        # lengths are not inflated by the noise on dense scans; never wider than
+        # the gaps to keep open
+        smp = V[np.random.default_rng(seed).choice(V.shape[0], min(V.shape[0], 5000), replace=False)]
+        k = min(16, V.shape[0])
+        d16, _ = tree.query(smp, k=[k])
+        rad = min(float(np.median(d16)), 0.6 * min_gap)
     dist = core.distance_to_boundary(V, coarse, A)
     pl = None
     if "l" in names:
@@ -106,7 +113,6 @@ def _svm_filter(ms, features, smooth_radius, min_gap, planarity_radius, strip_fa
     n_u, n_v = int(meta.get("nu", 16)), int(meta.get("nv", 16))
     gamma_fit = float(meta.get("gamma", 1e-3))
     tension = meta.get("tension", "thin_plate")
-    tree = cKDTree(V)
     label_prev = None
     rounds_log = []
     res = None
