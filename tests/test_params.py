@@ -75,7 +75,7 @@ def _other_valid(p):
             continue
         if v != d:
             return v
-    pytest.skip(f"no other valid value found for {p.name}")
+    pytest.fail(f"no other valid value found for {p.name}: extend _other_valid for this kind of range")
 
 
 def _message_prefix(filter_name, p):
