@@ -53,38 +53,31 @@ def _check_count(name, value, minimum=0):
     return ivalue
 
 
-def _check_vertices(vertices):
-    """Return ``vertices`` as a float64 ``(n, 3)`` array (a view when possible).
-
-    The result is never written to by this package.
-    """
-    arr = np.asarray(vertices)
-    if arr.ndim != 2 or arr.shape[1] != 3:
-        raise InputError(f"vertices must be an (n, 3) float array, got shape {arr.shape}")
+def _check_float3(values, name, n_rows=None):
+    """Return ``values`` as a float64 ``(n, 3)`` array of finite values (a view
+    when possible, never written to); ``n_rows`` fixes n (one row per vertex)."""
+    arr = np.asarray(values)
+    if arr.ndim != 2 or arr.shape[1] != 3 or (n_rows is not None and arr.shape[0] != n_rows):
+        rows = f" with n = {n_rows} (one per vertex)" if n_rows is not None else ""
+        raise InputError(f"{name} must be an (n, 3) float array{rows}, got shape {arr.shape}")
     if arr.dtype == bool or not (np.issubdtype(arr.dtype, np.floating)
                                  or np.issubdtype(arr.dtype, np.integer)):
-        raise InputError(f"vertices must be an (n, 3) float array, got dtype {arr.dtype}")
+        raise InputError(f"{name} must be an (n, 3) float array, got dtype {arr.dtype}")
     arr = np.asarray(arr, dtype=np.float64)
     if not np.all(np.isfinite(arr)):
-        raise InputError("vertices must be an (n, 3) float array of finite values, "
+        raise InputError(f"{name} must be an (n, 3) float array of finite values, "
                          f"got {int(np.count_nonzero(~np.isfinite(arr)))} non-finite entries")
     return arr
+
+
+def _check_vertices(vertices):
+    """Return ``vertices`` as a float64 ``(n, 3)`` array (a view when possible)."""
+    return _check_float3(vertices, "vertices")
 
 
 def _check_normals(normals, n_vertices):
     """Return ``normals`` as a float64 ``(n, 3)`` array of finite values."""
-    arr = np.asarray(normals)
-    if arr.ndim != 2 or arr.shape != (n_vertices, 3):
-        raise InputError(f"normals must be an (n, 3) float array with n = {n_vertices} "
-                         f"(one per vertex), got shape {arr.shape}")
-    if arr.dtype == bool or not (np.issubdtype(arr.dtype, np.floating)
-                                 or np.issubdtype(arr.dtype, np.integer)):
-        raise InputError(f"normals must be an (n, 3) float array, got dtype {arr.dtype}")
-    arr = np.asarray(arr, dtype=np.float64)
-    if not np.all(np.isfinite(arr)):
-        raise InputError("normals must be an (n, 3) float array of finite values, "
-                         f"got {int(np.count_nonzero(~np.isfinite(arr)))} non-finite entries")
-    return arr
+    return _check_float3(normals, "normals", n_vertices)
 
 
 def _check_faces(faces, n_vertices):
