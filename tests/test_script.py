@@ -56,11 +56,6 @@ def _cache_dir(tmp_path_factory):
     """Keep the probe cache of built-in names inside pytest's temporary folder."""
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("MESHFILTERS_CACHE_DIR", str(tmp_path_factory.mktemp("mf-cache")))
-        # start from the probe state of a fresh process (other modules ran first)
-        mp.setattr(mlx, "_PROBED", {})
-        mp.setattr(mlx, "_UNSAVED", set())
-        mp.setattr(mlx, "_CACHE_LOADED", False)
-        mp.setattr(mlx, "_SPECIALS_PROBED", False)
         yield
 
 
