@@ -4,6 +4,7 @@
     meshfilters list
     meshfilters info FILTER
     meshfilters synth OUTPUT.ply [--background ...] [--relief ...] [--vertices N] [--noise S] [--seed K] [--engraved]
+                      [--noise-model normal|isotropic]
     meshfilters demo [OUTDIR]
     meshfilters study [--background ...] [--noise S] [--out DIR]
 
@@ -53,6 +54,8 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--noise", type=float, default=0.08)
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--engraved", action="store_true")
+    s.add_argument("--noise-model", default="normal",
+                   help="normal: depth noise along the surface normal (default); isotropic: on all three axes")
     d = sub.add_parser("demo", help="generate a ground-truth scan, run 'relief' on it, print the accuracy")
     d.add_argument("outdir", nargs="?", default="meshfilters_demo")
     d.add_argument("--vertices", type=int, default=150_000)
@@ -145,13 +148,15 @@ def cmd_synth(a) -> int:
 
     _check_choice("background", a.background, synthetic.BACKGROUNDS)
     _check_choice("relief", a.relief, synthetic.RELIEFS)
+    _check_choice("noise-model", a.noise_model, synthetic.NOISE_MODELS)
     if not 1_000 <= a.vertices <= 5_000_000:
         raise ParameterError(f"--vertices must be in [1000, 5000000]; got {a.vertices}")
     if not 0 <= a.noise <= 10:
         raise ParameterError(f"--noise must be in [0, 10] mm; got {a.noise}")
     if not a.output.lower().endswith(".ply"):
         raise ParameterError(f"output '{a.output}' must end in .ply")
-    scan = synthetic.make_scan(a.background, a.relief, a.vertices, a.noise, a.seed, engraved=a.engraved)
+    scan = synthetic.make_scan(a.background, a.relief, a.vertices, a.noise, a.seed, engraved=a.engraved,
+                               noise_model=a.noise_model)
     ply, truth = synthetic.save_scan(scan, a.output)
     print(f"wrote {ply} ({scan.vertices.shape[0]} vertices) and {truth}")
     return 0

@@ -27,7 +27,16 @@ Construction
    clamped smoothstep (a 0.4 mm steep step at the boundary) and ``top`` a
    smooth sculpted field (constant plus a few Gaussians), ``top >= 0.35``.
    ``engraved=True`` negates ``h``.
-4. Vertices are ``B + h * N + noise``.
+4. Vertices are ``B + h * N + noise``.  The default noise model is a
+   scanner's depth noise: Gaussian along the background normal (the line of
+   sight of a scanner facing the surface; a GelSight or structured-light
+   height map has its noise in depth, its samples on the pixel grid).  The
+   ``isotropic`` model adds the same sigma on all three axes: its tangential
+   part moves a sample along the surface while its truth stays at the
+   pre-noise position, so near the relief boundary the truth label of a
+   sample is no longer a property of the scan (with the exact boundary known,
+   classifying by the observed position gives IoU ~0.976 on the figure and
+   ~0.937 on the lettering at sigma 0.08).  It is kept for robustness studies.
 
 The module is pure numpy/scipy.
 """
@@ -48,6 +57,7 @@ from scipy import ndimage
 __all__ = [
     "BACKGROUNDS",
     "RELIEFS",
+    "NOISE_MODELS",
     "STEP_WIDTH",
     "SyntheticScan",
     "make_scan",
@@ -64,6 +74,7 @@ RELIEFS = ("figure", "lettering", "none")
 
 #: Width (mm) over which the relief height rises from 0 to its plateau.
 STEP_WIDTH = 0.4
+NOISE_MODELS = ("normal", "isotropic")
 
 # ----------------------------------------------------------------------------
 # background parameters (mm / degrees)
@@ -706,11 +717,13 @@ def _background_meta(background):
     return meta
 
 
-def _build(background, relief, n_vertices, noise, seed, engraved, relief_height, kind):
+def _build(background, relief, n_vertices, noise, seed, engraved, relief_height, kind, noise_model="normal"):
     _check_background(background)
     _check_relief(relief)
     if noise < 0:
         raise ValueError("noise must be >= 0")
+    if noise_model not in NOISE_MODELS:
+        raise ValueError(f"noise_model must be one of {NOISE_MODELS}; got {noise_model!r}")
     rng_grid, rng_noise, rng_poly = (np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(3))
     domain = background_domain(background)
     st, faces, nx, ny = _sample_and_triangulate(domain, n_vertices, rng_grid)
@@ -718,7 +731,12 @@ def _build(background, relief, n_vertices, noise, seed, engraved, relief_height,
     rel = relief_fields(relief, st, relief_height=relief_height, engraved=engraved)
     height = rel["height"]
     clean = bp + height[:, None] * bn
-    vertices = clean + rng_noise.normal(0.0, noise, size=clean.shape) if noise > 0 else clean.copy()
+    if noise <= 0:
+        vertices = clean.copy()
+    elif noise_model == "isotropic":
+        vertices = clean + rng_noise.normal(0.0, noise, size=clean.shape)
+    else:
+        vertices = clean + rng_noise.normal(0.0, noise, size=len(clean))[:, None] * bn
     truth = {
         "label": rel["label"].astype(np.int8),
         "height": height,
@@ -737,6 +755,7 @@ def _build(background, relief, n_vertices, noise, seed, engraved, relief_height,
         "relief": relief,
         "engraved": bool(engraved),
         "noise": float(noise),
+        "noise_model": noise_model,
         "seed": int(seed),
         "n_vertices": int(n),
         "n_vertices_requested": int(n_vertices),
@@ -754,7 +773,7 @@ def _build(background, relief, n_vertices, noise, seed, engraved, relief_height,
 
 
 def make_scan(background="cylinder", relief="figure", n_vertices=150_000, noise=0.08, seed=0, engraved=False,
-              relief_height=1.0) -> SyntheticScan:
+              relief_height=1.0, noise_model="normal") -> SyntheticScan:
     """Build a synthetic relief scan with exact truth.
 
     Parameters
@@ -773,13 +792,16 @@ def make_scan(background="cylinder", relief="figure", n_vertices=150_000, noise=
     n_vertices : int
         Approximate number of vertices (within ~1%).
     noise : float
-        Standard deviation (mm) of isotropic Gaussian noise on the vertices.
+        Standard deviation (mm) of the Gaussian scanner noise.
     seed : int
         Seed for the sampling jitter and the noise.
     engraved : bool
         Cut the relief into the surface (negative height) instead of raising it.
     relief_height : float
         Height scale of the relief (mm); the top varies in ~[0.35, 1.1] times this.
+    noise_model : str
+        ``normal`` (default): depth noise along the background normal;
+        ``isotropic``: the same sigma on each axis (see the module notes).
 
     Returns
     -------
@@ -787,7 +809,7 @@ def make_scan(background="cylinder", relief="figure", n_vertices=150_000, noise=
         ``vertices`` (n, 3), ``faces`` (f, 3) int32, ``truth`` dict (see
         :class:`SyntheticScan`; ``ignore`` equals ``outer``) and ``meta``.
     """
-    scan, _ = _build(background, relief, n_vertices, noise, seed, engraved, relief_height, "scan")
+    scan, _ = _build(background, relief, n_vertices, noise, seed, engraved, relief_height, "scan", noise_model)
     return scan
 
 
@@ -811,7 +833,8 @@ def _inside_polygon(p, poly):
     return inside
 
 
-def make_background_test(background="cylinder", n_vertices=60_000, noise=0.0, seed=0) -> SyntheticScan:
+def make_background_test(background="cylinder", n_vertices=60_000, noise=0.0, seed=0,
+                         noise_model="normal") -> SyntheticScan:
     """Plain background with an irregular "ignore area" (the paper's Fig. 2(a) test).
 
     Parameters
@@ -824,6 +847,8 @@ def make_background_test(background="cylinder", n_vertices=60_000, noise=0.0, se
         Gaussian noise standard deviation (mm).
     seed : int
         Seed for jitter, noise and the polygon shape.
+    noise_model : str
+        ``normal`` or ``isotropic``, as in :func:`make_scan`.
 
     Returns
     -------
@@ -834,7 +859,7 @@ def make_background_test(background="cylinder", n_vertices=60_000, noise=0.0, se
         of the patch's smaller dimension across.  The polygon vertices are in
         ``meta["ignore_polygon_st"]`` (JSON string).
     """
-    scan, rng_poly = _build(background, "none", n_vertices, noise, seed, False, 1.0, "background_test")
+    scan, rng_poly = _build(background, "none", n_vertices, noise, seed, False, 1.0, "background_test", noise_model)
     s0, s1, t0, t1 = background_domain(background)
     radius = 0.175 * min(s1 - s0, t1 - t0)
     poly = _star_polygon(rng_poly, radius)

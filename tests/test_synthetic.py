@@ -321,15 +321,33 @@ def test_lettering_hidden_on_scan_matches_connectivity():
 
 
 # --------------------------------------------------------------------------- noise, determinism
-def test_noise_sigma():
+def test_noise_sigma_depth_model():
+    """Default noise: sigma along the background normal, nothing tangential."""
     scan = make_scan("cylinder", "figure", n_vertices=20_000, noise=0.08, seed=4)
     t = scan.truth
     clean = t["background_point"] + t["height"][:, None] * t["background_normal"]
     resid = scan.vertices - clean
+    along = np.einsum("ij,ij->i", resid, t["background_normal"])
+    assert abs(along.mean()) < 0.005
+    assert along.std() == pytest.approx(0.08, rel=0.05)
+    tangential = resid - along[:, None] * t["background_normal"]
+    assert np.abs(tangential).max() < 1e-12
+    assert scan.meta["noise_model"] == "normal"
+
+
+def test_noise_sigma_isotropic_model():
+    scan = make_scan("cylinder", "figure", n_vertices=20_000, noise=0.08, seed=4, noise_model="isotropic")
+    t = scan.truth
+    clean = t["background_point"] + t["height"][:, None] * t["background_normal"]
+    resid = scan.vertices - clean
     assert abs(resid.mean()) < 0.005
-    assert resid.std() == pytest.approx(0.08, rel=0.05)
-    # isotropic
     np.testing.assert_allclose(resid.std(axis=0), 0.08, rtol=0.05)
+    assert scan.meta["noise_model"] == "isotropic"
+
+
+def test_unknown_noise_model_is_refused():
+    with pytest.raises(ValueError, match="noise_model"):
+        make_scan("plane", n_vertices=1000, noise_model="gaussian")
 
 
 def test_determinism():
