@@ -9,6 +9,15 @@ pockets behind narrow mouths -- found automatically.
 3. on a raster of the plane: narrow concavities closed (morphological closing
    with a disc), holes filled, then grown by the safety margin;
 4. looked up back per vertex.
+
+A relief whose height is comparable to the scanner noise (e.g. tops of
+0.2-0.5 mm over sigma 0.08 mm) escapes per-vertex tests: the ``k`` sigma
+rejection keeps most of its vertices among the background inliers, the
+background follows it and the threshold finds little or nothing.  Such a
+relief shows up as a spatially coherent elevation of the smoothed heights
+left outside the region (:func:`relief_left_outside`); the segmentation is
+then redone on local means (a Gaussian of ``LOCAL_SIGMA_PX`` pixels, noise
+about 7x lower) -- in the background's rejection and in the threshold.
 """
 from __future__ import annotations
 
@@ -22,6 +31,11 @@ from .bspline import BSplineFitter
 from .parametrisation import PlaneFrame, frame_all
 
 SIGNS = ("auto", "raised", "engraved")
+AVERAGING = ("auto", "vertex", "local")
+
+#: Gaussian sigma (raster pixels, ~ vertex spacings) of the local means: ~50
+#: vertices under the kernel, the noise of a mean ~1/7 of a vertex's.
+LOCAL_SIGMA_PX = 2.0
 
 
 @dataclass
@@ -29,7 +43,10 @@ class CoarseResult:
     """mask : (n,) bool coarse relief (the ignore area);  sign : +1 raised / -1
     engraved;  height : (n,) robust first height estimate;  noise : robust
     noise sigma of the background;  threshold : height threshold used;
-    regions : number of relief regions kept;  margin : the safety margin used."""
+    regions : number of relief regions kept;  margin : the safety margin used;
+    averaging : 'vertex' (per-vertex heights thresholded) or 'local' (local means
+    thresholded: ``threshold`` then applies to the local-mean heights, ``noise``
+    stays the per-vertex sigma)."""
 
     mask: np.ndarray
     sign: int
@@ -38,6 +55,7 @@ class CoarseResult:
     threshold: float
     regions: int
     margin: float = 0.0
+    averaging: str = "vertex"
 
 
 class Raster:
@@ -93,6 +111,40 @@ class Raster:
         return ero[pad:-pad, pad:-pad]
 
 
+class LocalMean:
+    """Gaussian-weighted local means of per-point values on a :class:`Raster`
+    (normalised convolution: empty pixels and points of weight 0 carry no weight).
+
+    sigma_px : Gaussian sigma in pixels;  weight : (n,) optional point weights."""
+
+    def __init__(self, ras: Raster, sigma_px: float, weight: np.ndarray | None = None):
+        self.ras, self.sigma_px = ras, float(sigma_px)
+        self.weight = None if weight is None else np.asarray(weight, dtype=np.float64)
+        self.count = self._pixel_sums(self.weight)
+        self.den = ndimage.gaussian_filter(self.count, self.sigma_px, mode="constant")
+
+    def _pixel_sums(self, values):
+        n_pix = self.ras.shape[0] * self.ras.shape[1]
+        return np.bincount(self.ras.flat, weights=values, minlength=n_pix).astype(np.float64).reshape(self.ras.shape)
+
+    def pixels(self, values: np.ndarray) -> np.ndarray:
+        """(H, W) local means (0 where no weight is near)."""
+        v = np.asarray(values, dtype=np.float64)
+        num = ndimage.gaussian_filter(self._pixel_sums(v if self.weight is None else v * self.weight),
+                                      self.sigma_px, mode="constant")
+        return num / np.maximum(self.den, 1e-300)
+
+    def mean(self, values: np.ndarray) -> np.ndarray:
+        """(n,) the local mean at each point's pixel."""
+        return self.ras.lookup(self.pixels(values))
+
+
+def _robust_sigma(x: np.ndarray):
+    """(median, 1.4826 x MAD + 1e-12)."""
+    med = np.median(x)
+    return med, float(1.4826 * np.median(np.abs(x - med)) + 1e-12)
+
+
 def default_pixel(points_xy: np.ndarray, n: int) -> float:
     """About the mean vertex spacing, bounded to keep the raster under ~16M pixels."""
     span = np.ptp(points_xy, axis=0)
@@ -103,7 +155,7 @@ def default_pixel(points_xy: np.ndarray, n: int) -> float:
 
 def robust_background_height(points: np.ndarray, frame: PlaneFrame, sign: str = "auto",
                              schedule: tuple = (6, 8) + (12,) * 12, gamma: float = 1e-5, k: float = 3.0,
-                             max_points: int = 200_000, seed: int = 0):
+                             max_points: int = 200_000, seed: int = 0, local: float = 0.0):
     """Signed heights over a robust background (Monge patch on ``frame``).
 
     Each round fits a B-spline with ``schedule[i]`` control points per direction
@@ -114,6 +166,13 @@ def robust_background_height(points: np.ndarray, frame: PlaneFrame, sign: str = 
     when fewer than 0.01 % of the inliers change.  Rounds run on at most
     ``max_points`` points (a fixed random subset); the heights of all points are
     evaluated once on the final surface.
+
+    ``local`` > 0 (a Gaussian sigma in raster pixels of about the vertex
+    spacing): a point is also rejected when the local mean of the residuals
+    around it is beyond ``k`` robust sigmas of those local means, and the sign
+    (``sign='auto'``) is taken from the local means.  This keeps a relief out of
+    the background fit even where it is lower than ``k`` sigmas of the noise
+    of a single vertex.
 
     Returns (height (n,), inlier (n,) bool, noise sigma, sign +-1).
     """
@@ -131,6 +190,9 @@ def robust_background_height(points: np.ndarray, frame: PlaneFrame, sign: str = 
     # a scalar Monge fit: reuse the 3-D fitter on (0, 0, z)
     Z = np.column_stack([np.zeros((sub.size, 2)), z])
     surf, med = None, 0.0
+    if local > 0:
+        xy = c[sub, :2]
+        lmean = LocalMean(Raster(xy, default_pixel(xy, sub.size)), local)
     for it, n_ctrl in enumerate(schedule):
         if inlier.sum() < n_ctrl * n_ctrl:
             raise FitError("too few background points left for the robust first background")
@@ -139,16 +201,23 @@ def robust_background_height(points: np.ndarray, frame: PlaneFrame, sign: str = 
         med = np.median(r[inlier])
         sigma = 1.4826 * np.median(np.abs(r[inlier] - med)) + 1e-12
         r = r - med
+        if local > 0:
+            rm = lmean.mean(r)
+            rm_med, rm_sigma = _robust_sigma(rm[inlier])
+            rm = rm - rm_med
         if sign == "auto" and it == 1:
             # the relief is the heavier tail beyond the noise
-            up = np.clip(r - k * sigma, 0, None).sum()
-            dn = np.clip(-r - k * sigma, 0, None).sum()
+            x, xs = (rm, rm_sigma) if local > 0 else (r, sigma)
+            up = np.clip(x - k * xs, 0, None).sum()
+            dn = np.clip(-x - k * xs, 0, None).sum()
             s = 1 if up >= dn else -1
         lim = k * sigma
         if it == 0:
             new = np.abs(r) <= lim  # first round: reject both tails
         else:
             new = (s * r <= lim) & (s * r >= -2 * lim)
+        if local > 0:
+            new &= (np.abs(rm) <= k * rm_sigma) if it == 0 else (s * rm <= k * rm_sigma)
         settled = np.count_nonzero(new != inlier) < 1e-4 * sub.size
         inlier = new
         if it >= 3 and settled:
@@ -156,6 +225,11 @@ def robust_background_height(points: np.ndarray, frame: PlaneFrame, sign: str = 
     r_all = z_all - surf.evaluate(uv_all)[:, 2] - med
     lim = k * sigma
     inlier_all = (s * r_all <= lim) & (s * r_all >= -2 * lim)
+    if local > 0:
+        xy = c[:, :2]
+        rm_all = LocalMean(Raster(xy, default_pixel(xy, n)), local).mean(r_all)
+        rm_med, rm_sigma = _robust_sigma(rm_all[inlier_all])
+        inlier_all &= s * (rm_all - rm_med) <= k * rm_sigma
     return r_all, inlier_all, float(sigma), s
 
 
@@ -168,13 +242,14 @@ def auto_threshold(hs: np.ndarray, sigma: float) -> float:
 
 
 def _regions_from_heights(xy: np.ndarray, hs: np.ndarray, t: float, closing: float, margin: float,
-                          min_region: float, px: float):
+                          min_region: float, px: float, within: np.ndarray | None = None):
     """Hysteresis threshold of the sign-corrected heights ``hs`` on a raster
-    (regions above t/2 that reach above t), main regions kept, narrow
-    concavities closed, holes filled, grown by ``margin``.  Returns (mask, regions)."""
+    (regions above t/2 that reach above t; the low set limited to ``within``
+    if given), main regions kept, narrow concavities closed, holes filled,
+    grown by ``margin``.  Returns (mask, regions)."""
     ras = Raster(xy, px)
     high, _ = ras.rasterise(hs > t)
-    low, _ = ras.rasterise(hs > 0.5 * t)
+    low, _ = ras.rasterise(hs > 0.5 * t if within is None else (hs > 0.5 * t) & within)
     speck = ras.disc(1.5 * px)
     high = ndimage.binary_opening(high, structure=speck)
     low = ndimage.binary_opening(low, structure=speck)
@@ -195,9 +270,40 @@ def _regions_from_heights(xy: np.ndarray, hs: np.ndarray, t: float, closing: flo
     return ras.lookup(img), int(len(keep))
 
 
+def relief_left_outside(xy: np.ndarray, hs: np.ndarray, mask: np.ndarray, px: float,
+                        valid: np.ndarray | None = None, sigma_px: float = LOCAL_SIGMA_PX, k: float = 5.0) -> bool:
+    """Whether the heights outside ``mask`` still hold a relief.
+
+    The heights of the ``valid`` points outside the mask are averaged locally
+    (Gaussian of ``sigma_px`` pixels of size ``px``); noise averages out, a relief
+    -- even one lower than the noise of a single vertex -- does not.  True when
+    the local means depart from their median by more than ``k`` robust sigmas
+    (of those local means, either side) over a connected area of at least the
+    kernel's footprint (4 pi sigma_px^2 pixels, ~50 vertices): more than a noise
+    blob.  Only pixels well covered by outside points count (at least half the
+    typical kernel weight), so the edges of the data and of the mask add no noise.
+
+    xy : (n, 2) plane coordinates;  hs : (n,) sign-corrected heights;  mask : (n,) bool.
+    """
+    out = ~np.asarray(mask, dtype=bool)
+    if valid is not None:
+        out &= np.asarray(valid, dtype=bool)
+    if out.sum() < 4 * np.pi * sigma_px ** 2:
+        return False
+    lm = LocalMean(Raster(xy, px), sigma_px, weight=out.astype(np.float64))
+    m = lm.pixels(np.where(out, hs, 0.0))
+    occ = lm.count > 0
+    use = occ & (lm.den >= 0.5 * np.median(lm.den[occ]))
+    med, sig = _robust_sigma(m[use])
+    lab, nlab = ndimage.label(use & (np.abs(m - med) > k * sig))
+    if nlab == 0:
+        return False
+    return bool(np.bincount(lab.ravel())[1:].max() >= 4 * np.pi * sigma_px ** 2)
+
+
 def coarse_segmentation(points: np.ndarray, normal_hint: np.ndarray, sign: str = "auto", threshold: float = 0.0,
                         closing: float = 1.5, margin: float = -1.0, min_region: float = 0.02,
-                        pixel: float = 0.0, refine: bool = True) -> CoarseResult:
+                        pixel: float = 0.0, refine: bool = True, averaging: str = "auto") -> CoarseResult:
     """Automatic coarse segmentation (outer contour + safety margin).
 
     Pass 1 thresholds heights over a robust low-order Monge patch; pass 2
@@ -219,23 +325,63 @@ def coarse_segmentation(points: np.ndarray, normal_hint: np.ndarray, sign: str =
         the margin keeps its proportion to the training strips (~3 x the height).
     min_region : regions smaller than this fraction of the largest are dropped.
     pixel : raster pixel size; 0 = about the vertex spacing.
+    averaging : 'vertex' -- per-vertex heights in the background's rejection and
+        the threshold; 'local' -- local means over ``LOCAL_SIGMA_PX`` pixels in
+        both (for a relief as low as a few noise sigmas; the threshold then applies
+        to the local means); 'auto' -- per vertex, redone with local means when
+        the heights outside the region still hold a relief (:func:`relief_left_outside`).
     """
+    if averaging not in AVERAGING:
+        raise ValueError(f"averaging must be one of {AVERAGING}; got {averaging!r}")
+    P = np.asarray(points, dtype=np.float64)
+    frame = frame_all(P, normal_hint)
+    xy = frame.plane_coords(P)[:, :2]
+    px = pixel if pixel > 0 else default_pixel(xy, P.shape[0])
+    args = (P, normal_hint, frame, xy, px, sign, threshold, closing, margin, min_region, refine)
+    res, fitted = _segment(*args, local=averaging == "local")
+    if averaging == "auto" and relief_left_outside(xy, res.sign * res.height, res.mask, px, fitted):
+        res, _ = _segment(*args, local=True)
+    return res
+
+
+def _local_heights(ras: Raster, sigma_px: float, hs: np.ndarray, weight: np.ndarray | None = None):
+    """Local means of the heights ``hs`` (Gaussian of ``sigma_px`` pixels) and
+    where they reach half their local maximum (the maximum within 2 sigma, which
+    from a step's edge sees 98 % of the plateau).  The blur moves the contour of a
+    threshold below half the step outwards (by ~1.3 sigma at a tenth of it); the
+    half-maximum contour of a blurred step stays on the step, whatever its height.
+    Returns (local means (n,), half-maximum mask (n,) bool)."""
+    img = LocalMean(ras, sigma_px, weight).pixels(hs)
+    ref = ndimage.maximum_filter(img, footprint=ras.disc(2 * sigma_px * ras.pixel), mode="nearest")
+    return ras.lookup(img), ras.lookup(img >= 0.5 * ref)
+
+
+def _segment(P, normal_hint, frame, xy, px, sign, threshold, closing, margin, min_region, refine, local):
+    """The two passes of :func:`coarse_segmentation` with per-vertex (``local``
+    False) or local-mean heights.  Returns (CoarseResult, fitted (n,) bool: the
+    points the last background was fitted to, whose heights are residuals --
+    the pass-2 patch outside its ignore area, or all points after pass 1)."""
     from .bspline import foot_points
     from .parametrisation import parametrise
 
-    P = np.asarray(points, dtype=np.float64)
-    frame = frame_all(P, normal_hint)
-    h, inlier, sigma, s = robust_background_height(P, frame, sign)
-    t = threshold if threshold > 0 else auto_threshold(s * h, sigma)
-    xy = frame.plane_coords(P)[:, :2]
-    px = pixel if pixel > 0 else default_pixel(xy, P.shape[0])
+    sl = LOCAL_SIGMA_PX if local else 0.0
+    ras = Raster(xy, px) if local else None
+    h, inlier, sigma, s = robust_background_height(P, frame, sign, local=sl)
+    fitted = np.ones(P.shape[0], dtype=bool)
+    # detection heights: per vertex, or local means (with their own noise level)
+    if local:
+        hd, within = _local_heights(ras, sl, s * h)
+        t_sigma = _robust_sigma(hd[inlier])[1]
+    else:
+        hd, t_sigma, within = s * h, sigma, None
+    t = threshold if threshold > 0 else auto_threshold(hd, t_sigma)
     if margin < 0:
         margin = max(float(np.percentile(s * h, 99.5)), 2 * px)
-    mask, regions = _regions_from_heights(xy, s * h, t, closing, margin, min_region, px)
+    mask, regions = _regions_from_heights(xy, hd, t, closing, margin, min_region, px, within)
     for _ in range(1 if refine else 0):  # pass 2
         if not mask.any():
             break
-        ign = _regions_from_heights(xy, s * h, t, closing, 2 * margin + closing, min_region, px)[0]
+        ign = _regions_from_heights(xy, hd, t, closing, 2 * margin + closing, min_region, px, within)[0]
         if ign.mean() > 0.6:
             break  # too little background left for a fine refit: keep pass 1
         par = parametrise(P, frame, fit_mask=~ign)
@@ -255,13 +401,19 @@ def coarse_segmentation(points: np.ndarray, normal_hint: np.ndarray, sign: str =
             med = np.median(bgv)
             sigma = float(1.4826 * np.median(np.abs(bgv - med)) + 1e-12)
             h = np.where(par.patch, h2 - med, 0.0)
-            t = threshold if threshold > 0 else auto_threshold(s * h, sigma)
-            new, regions = _regions_from_heights(xy, s * h, t, closing, margin, min_region, px)
+            fitted = par.patch & ~ign
+            if local:
+                hd, within = _local_heights(ras, sl, s * h, par.patch.astype(np.float64))
+                t_sigma = _robust_sigma(hd[fit])[1]
+            else:
+                hd, t_sigma = s * h, sigma
+            t = threshold if threshold > 0 else auto_threshold(hd, t_sigma)
+            new, regions = _regions_from_heights(xy, hd, t, closing, margin, min_region, px, within)
             grew = (new & ~mask).sum() > 0.01 * max(mask.sum(), 1)
             mask = new
             if not grew:
                 break
-    return CoarseResult(mask, s, h, sigma, t, regions, margin)
+    return CoarseResult(mask, s, h, sigma, t, regions, margin, "local" if local else "vertex"), fitted
 
 
 def mask_with_margin(points: np.ndarray, normal_hint: np.ndarray, mask: np.ndarray, margin: float,
