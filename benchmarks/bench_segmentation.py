@@ -1,6 +1,6 @@
 """Segmentation benchmark (issue 4): the methods side by side on ground-truth scans.
 
-    python benchmarks/bench_segmentation.py [--vertices 150000] [--cases all]
+    python benchmarks/bench_segmentation.py [--vertices 150000] [--cases all] [--noise-model normal|isotropic]
 
 For each scan (sigma 0.08 mm): the automatic coarse segmentation alone; a plain
 threshold on h over the same first background (3 and 4 robust sigmas); the SVM
@@ -10,6 +10,8 @@ IoU of the relief, recall of hidden background (holes + pockets behind 1.2 /
 1.8 mm mouths), eps_I of the background in force, time.  ``IoU*`` leaves out
 the true relief vertices on the sub-noise foot of the step (0 < true height <
 sigma/2), which no per-vertex classifier can see: a diagnostic, not the score.
+The last row is the default filter: the SVM loop, then the boundary placed at
+the foot of the fitted step (meshfilters.core.boundary).
 """
 from __future__ import annotations
 
@@ -41,15 +43,19 @@ FIRST = ["compute_selection_by_relief_coarse_per_vertex", "compute_texcoord_by_r
          "generate_relief_background_bspline", "compute_scalar_by_relief_height_per_vertex"]
 
 
-def run_case(background, relief, n, seed=0):
-    scan = synthetic.make_scan(background, relief, n, 0.08, seed)
-    t = scan.truth
+def _first(scan):
     ms = pymeshlab.MeshSet()
     ms.add_mesh(pymeshlab.Mesh(vertex_matrix=scan.vertices, face_matrix=scan.faces), "scan")
     t0 = time.perf_counter()
     for name in FIRST:
         meshfilters.apply_filter(ms, name)
-    t_first = time.perf_counter() - t0
+    return ms, time.perf_counter() - t0
+
+
+def run_case(background, relief, n, seed=0, noise_model="normal"):
+    scan = synthetic.make_scan(background, relief, n, 0.08, seed, noise_model=noise_model)
+    t = scan.truth
+    ms, t_first = _first(scan)
     V, F, N = mds.vertices(ms), mds.faces(ms), mds.normals(ms)
     coarse = mds.get_scalar(ms, mds.COARSE) > 0.5
     patch = mds.get_scalar(ms, mds.PATCH) > 0.5
@@ -85,27 +91,40 @@ def run_case(background, relief, n, seed=0):
         X = core.build_features(feats, uv, hs_, pl, hsm, H, 1.0)
         res = core.train_and_classify(X, coarse, dist, 3.3 * H, patch, max_train=4000)
         add("SVM " + ",".join(feats) + " (1 round)", res.label, time.perf_counter() - t1, eps_first)
+    ms_svm, _ = _first(scan)
+    t1 = time.perf_counter()
+    out = meshfilters.apply_filter(ms_svm, "compute_selection_by_relief_svm_per_vertex", boundary="svm")
+    secs = time.perf_counter() - t1
+    surf, _ = mds.read_background(ms_svm, "bench")
+    uv2 = np.column_stack([mds.get_scalar(ms_svm, mds.FOOT_U), mds.get_scalar(ms_svm, mds.FOOT_V)])
+    eps_loop = background_scores(surf, uv2, t, coarse, patch)["eps_I"]
+    add(f"SVM default + loop ({out['rounds']} rounds)", mds.get_scalar(ms_svm, mds.LABEL) > 0.5, secs, eps_loop)
     t1 = time.perf_counter()
     out = meshfilters.apply_filter(ms, "compute_selection_by_relief_svm_per_vertex")
     secs = time.perf_counter() - t1
-    surf, _ = mds.read_background(ms, "bench")
-    uv2 = np.column_stack([mds.get_scalar(ms, mds.FOOT_U), mds.get_scalar(ms, mds.FOOT_V)])
-    eps_loop = background_scores(surf, uv2, t, coarse, patch)["eps_I"]
-    add(f"SVM default + loop ({out['rounds']} rounds)", mds.get_scalar(ms, mds.LABEL) > 0.5, secs, eps_loop)
-    return rows
+    b = out["boundary"]
+    add("  + step boundary (the default)", mds.get_scalar(ms, mds.LABEL) > 0.5, secs, eps_loop)
+    info = (f"step width {b['step_width']:.3f}, foot {b['foot']:.3f} from the mid-height contour, "
+            f"contour wobble {b['wobble']:.3f}, blur {b['blur']:.3f}, reach {b['reach']:.2f}; "
+            f"boundary stage {b['seconds']:.2f} s" if "skipped" not in b else "boundary skipped: " + b["skipped"])
+    return rows, info
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--vertices", type=int, default=150_000)
     ap.add_argument("--cases", default="all", help="comma list of " + ", ".join(CASES))
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--noise-model", default="normal", choices=synthetic.NOISE_MODELS,
+                    help="scanner depth noise along the normal (default) or isotropic")
     a = ap.parse_args(argv)
     names = list(CASES) if a.cases == "all" else a.cases.split(",")
-    print(f"# {' '.join(sys.argv)}  (nproc {os.cpu_count()}, {a.vertices} vertices, sigma 0.08 mm)")
+    print(f"# {' '.join(sys.argv)}  (nproc {os.cpu_count()}, {a.vertices} vertices, sigma 0.08 mm "
+          f"{a.noise_model} noise, seed {a.seed})")
     for name in names:
         bg, rel = CASES[name]
-        rows = run_case(bg, rel, a.vertices)
-        print(f"\n## {name}")
+        rows, info = run_case(bg, rel, a.vertices, a.seed, a.noise_model)
+        print(f"\n## {name}   ({info})")
         print(f"{'method':34s} {'IoU':>7s} {'IoU*':>7s} {'hidden':>7s} {'eps_I':>8s} {'time s':>7s}")
         for r in rows:
             print(f"{r[0]:34s} {r[1]:7.4f} {r[2]:7.4f} {r[3]:7.3f} {r[4]:8.4f} {r[5]:7.2f}")

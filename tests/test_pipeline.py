@@ -1,6 +1,7 @@
-"""The whole relief pipeline against ground truth (issue targets where met; the
-measured shortfalls are reported in the closing note, not hidden here), and on
-the real GelSight scan of engraved grooves of known depth."""
+"""The whole relief pipeline against ground truth (the issue's targets: IoU >=
+0.97 and hidden-background recall >= 0.95 for figures on cylinder and freeform
+backgrounds, IoU >= 0.93 for lettering; sigma 0.08 mm depth noise), and on the
+real GelSight scan of engraved grooves of known depth."""
 from __future__ import annotations
 
 import os
@@ -45,10 +46,9 @@ def test_relief_script_segments_figure_on_cylinder(figure_run):
     coarse = mds.get_scalar(ms, mds.COARSE) > 0.5
     svm = segmentation_scores(label, t["label"] == 1, t["hidden"])
     crs = segmentation_scores(coarse, t["label"] == 1, t["hidden"])
-    # measured 0.949 (seed 3) to 0.960 (seed 0) at 150k; the issue asks 0.97,
-    # not reached: the sub-noise foot of the step caps it near there (note)
-    assert svm["iou"] >= 0.94
-    assert svm["hidden_recall"] >= 0.94  # measured 0.949 (seed 3) to 0.973 (seed 0); issue: 0.95
+    # measured 0.984 / 0.973 (seed 3)
+    assert svm["iou"] >= 0.97
+    assert svm["hidden_recall"] >= 0.95
     assert crs["hidden_recall"] < 0.05  # the coarse outer contour misses holes and pockets ...
     assert svm["iou"] > crs["iou"] + 0.1  # ... and the SVM finds them
     np.testing.assert_array_equal(mds.get_selection(ms), label)
@@ -68,6 +68,43 @@ def test_svm_beats_plain_threshold_on_same_background(figure_run):
         assert svm_iou > thr
 
 
+def test_step_boundary_beats_the_svm_alone(figure_run):
+    """The final step-foot placement improves on the SVM's own boundary, and the
+    fitted step is the generator's (smoothstep 0.4 mm wide)."""
+    scan, ms, results = figure_run
+    t = scan.truth
+    svm = [r for r in results if "boundary" in r][0]
+    b = svm["boundary"]
+    assert b["method"] == "step" and "skipped" not in b
+    assert b["step_width"] == pytest.approx(synthetic.STEP_WIDTH, abs=0.06)
+    # the automatic reach was enough: no wider search was needed
+    assert b["reach"] == pytest.approx(max(2 * b["radius"], svm["relief_height"]))
+    label = mds.get_scalar(ms, mds.LABEL) > 0.5
+    ms2 = _meshset(scan)
+    for name in PIPE:
+        meshfilters.apply_filter(ms2, name)
+    out = ms2.compute_selection_by_relief_svm_per_vertex(boundary="svm")
+    assert out["boundary"] == {"method": "svm"}
+    only_svm = mds.get_scalar(ms2, mds.LABEL) > 0.5
+    s_step = segmentation_scores(label, t["label"] == 1, t["hidden"])
+    s_svm = segmentation_scores(only_svm, t["label"] == 1, t["hidden"])
+    assert s_step["iou"] > s_svm["iou"] + 0.01
+    # only vertices near the SVM's boundary were re-decided
+    changed = label != only_svm
+    assert changed.sum() <= b["band"]
+
+
+@pytest.mark.parametrize("background, seed", [("dome", 1), ("turned_up", 2)])
+def test_figure_on_freeform_backgrounds_meets_targets(background, seed):
+    scan = synthetic.make_scan(background, "figure", 150_000, 0.08, seed)
+    ms = _meshset(scan)
+    run_script(ms, "relief")
+    t = scan.truth
+    s = segmentation_scores(mds.get_scalar(ms, mds.LABEL) > 0.5, t["label"] == 1, t["hidden"])
+    # measured 0.987 / 0.974 (dome, seed 1) and 0.989 / 0.976 (turned-up, seed 2)
+    assert s["iou"] >= 0.97 and s["hidden_recall"] >= 0.95
+
+
 def test_refit_loop_reports_rounds_and_converges(figure_run):
     _, _, results = figure_run
     svm = [r for r in results if "rounds" in r and "log" in r][0]
@@ -84,7 +121,7 @@ def test_lettering_on_plane_finds_the_counters():
     t = scan.truth
     s = segmentation_scores(mds.get_scalar(ms, mds.LABEL) > 0.5, t["label"] == 1, t["hidden"])
     assert s["hidden_recall"] >= 0.95
-    assert s["iou"] >= 0.85  # issue target 0.93: not reached (see note)
+    assert s["iou"] >= 0.93  # measured 0.973 / 0.988 (seed 2)
 
 
 def test_engraved_relief_has_negative_heights_and_is_segmented():
@@ -98,7 +135,7 @@ def test_engraved_relief_has_negative_heights_and_is_segmented():
     rel = t["label"] == 1
     assert np.median(h[rel & (t["height"] < -0.3)]) < -0.3
     s = segmentation_scores(label, rel, t["hidden"])
-    assert s["iou"] >= 0.92 and s["hidden_recall"] >= 0.93  # measured 0.934 / 0.949
+    assert s["iou"] >= 0.97 and s["hidden_recall"] >= 0.95  # measured 0.987 / 0.961
 
 
 def test_one_feature_fast_prediction_equals_direct_prediction():

@@ -9,6 +9,7 @@ from scipy.spatial import cKDTree
 
 from .. import meshset as mds
 from ..core import svm as core
+from ..core.boundary import neighbourhood_scale, refine_boundary
 from ..core.planarity import planarity, planarity_radius as planarity_in_radius
 from ..core.topology import connected_components, vertex_adjacency
 from ..errors import FitError, InputError
@@ -46,9 +47,11 @@ def touching(label: np.ndarray, region: np.ndarray, adjacency) -> np.ndarray:
         "trained on strips either side of the coarse boundary (width strip_factor x the relief height, labelled "
         "by their side) and applied to every patch vertex; then refits the background with every vertex now "
         "labelled background (holes, pockets), recomputes heights and classifies again until fewer than 'tol' "
-        "of the labels change or max_rounds. Writes relief_label, the selection, quality = height and the "
-        "refitted background layers. Default features: the height smoothed over smooth_radius (see README for "
-        "the ablation behind this choice)."
+        "of the labels change or max_rounds. Then (boundary='step') the vertices near the boundary are re-decided "
+        "at the foot of the relief's step: a smoothstep profile fitted to the heights against the distance to the "
+        "mid-height contour. Writes relief_label, the selection, quality = height and the refitted background "
+        "layers. Default features: the height smoothed over smooth_radius (see README for the ablation behind "
+        "this choice)."
     ),
     params=(
         Param("features", "enum", "hs", "Feature set: u, v foot-point parameters; h height; hs smoothed height; l planarity.",
@@ -67,14 +70,21 @@ def touching(label: np.ndarray, region: np.ndarray, adjacency) -> np.ndarray:
         Param("tol", "float", 0.001, "Stop when fewer than this fraction of patch labels change.", low=0.0, high=1.0),
         Param("refit_margin", "float", 0.5, "Relief grown by this (mesh units), within the coarse region, makes the ignore area of each refit.", low=0.0),
         Param("seed", "int", 0, "Random seed of the training subset and LIBSVM.", low=0),
+        Param("boundary", "enum", "step", "Final boundary: 'step' re-decides the vertices within boundary_reach of the SVM's "
+              "boundary at the foot of the fitted step profile; 'svm' keeps the SVM's labels.", choices=("step", "svm")),
+        Param("boundary_radius", "float", 0.0, "Smoothing width of the height for the mid-height contour, mesh units; "
+              "0 = 1.1 x the median distance to the 16th nearest vertex.", low=0.0),
+        Param("boundary_reach", "float", 0.0, "How far from the SVM's boundary vertices are re-decided, and the radius the "
+              "step's plateau is looked for in, mesh units; 0 = max(2 x boundary_radius, relief height).", low=0.0),
         Param("outside_coarse", "enum", "drop", "Relief regions (mesh-connected) that do not touch the coarse region: "
               "drop them (the coarse contour encloses the relief; misfit at a weakly supported border is not relief) or keep them.",
               choices=("drop", "keep")),
     ),
-    returns=("relief_vertices", "rounds", "changed", "relief_height", "strip_width", "n_support", "log", "seconds"),
+    returns=("relief_vertices", "rounds", "changed", "relief_height", "strip_width", "n_support", "boundary", "log",
+             "seconds"),
 )
 def _svm_filter(ms, features, smooth_radius, min_gap, planarity_radius, strip_factor, C, kernel_gamma, max_train, uv_weight,
-                relief_sign, max_rounds, tol, refit_margin, seed, outside_coarse):
+                relief_sign, max_rounds, tol, refit_margin, seed, boundary, boundary_radius, boundary_reach, outside_coarse):
     mds.scan_mesh(ms, NAME)
     t_all = time.perf_counter()
     V, F, N = mds.vertices(ms), mds.faces(ms), mds.normals(ms)
@@ -158,6 +168,11 @@ def _svm_filter(ms, features, smooth_radius, min_gap, planarity_radius, strip_fa
         entry["refit_eps_B"] = rep["eps_B"]
         entry["refit_seconds"] = time.perf_counter() - t1
     label = label_prev & patch
+    bnd = {"method": boundary}
+    if boundary == "step":
+        bnd.update(_step_boundary(V, F, uv, sign * h, label, patch, surf, rounds_log[-1]["relief_height"],
+                                  boundary_radius, boundary_reach, seed))
+        label = bnd.pop("label")
     mds.set_scalar(ms, mds.LABEL, label.astype(np.float64))
     mds.set_selection(ms, label)
     if refitted:
@@ -167,4 +182,33 @@ def _svm_filter(ms, features, smooth_radius, min_gap, planarity_radius, strip_fa
         mds.write_background(ms, surf, {"gamma": gamma_fit, "tension": tension})
     return {"relief_vertices": int(label.sum()), "rounds": len(rounds_log), "changed": rounds_log[-1]["changed"],
             "relief_height": rounds_log[-1]["relief_height"], "strip_width": res.strip_width,
-            "n_support": res.n_support, "log": rounds_log, "seconds": time.perf_counter() - t_all}
+            "n_support": res.n_support, "boundary": bnd, "log": rounds_log, "seconds": time.perf_counter() - t_all}
+
+
+def _step_boundary(V, F, uv, h_signed, label, patch, surf, relief_height, radius, reach, seed):
+    """Run :func:`refine_boundary` on the vertices' foot points; returns a report dict with the new ``label``."""
+    t0 = time.perf_counter()
+    q = V.copy()
+    idx = np.flatnonzero(patch)
+    q[idx] = surf.evaluate(uv[idx])
+    if radius <= 0:
+        radius = 1.1 * neighbourhood_scale(q[idx], seed=seed)
+    auto_reach = reach <= 0
+    if auto_reach:
+        reach = max(2.0 * radius, relief_height)
+    res = refine_boundary(q, F, uv, h_signed, label, patch, radius, reach, seed)
+    for _ in range(2):  # a gentle step wider than the automatic reach: look farther
+        if not (auto_reach and res.width_at_limit):
+            break
+        reach *= 2.0
+        res = refine_boundary(q, F, uv, h_signed, label, patch, radius, reach, seed)
+    out = {"label": res.label, "changed": res.changed, "band": res.band, "radius": radius, "reach": reach,
+           "wobble": res.wobble, "seconds": time.perf_counter() - t0}
+    if res.fit is None:
+        out["skipped"] = res.reason
+        log.info("  boundary: kept the SVM's labels (%s)", res.reason)
+    else:
+        out.update(step_width=res.fit.width, step_offset=res.fit.offset, blur=res.fit.blur, foot=res.fit.foot)
+        log.info("  boundary: step width %.3f, foot %.3f from the mid-height contour, %d of %d vertices changed, %.2f s",
+                 res.fit.width, res.fit.foot, res.changed, res.band, out["seconds"])
+    return out

@@ -1,0 +1,149 @@
+"""The step-foot boundary placement (meshfilters.core.boundary) against analytic truth."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.spatial import cKDTree
+
+from meshfilters.core.boundary import (
+    contour_distance,
+    fit_step_profile,
+    local_linear,
+    neighbourhood_scale,
+    refine_boundary,
+    smoothstep,
+)
+
+
+def _grid(n=121, size=12.0, jitter=0.3, seed=0):
+    """Jittered planar grid over [-size/2, size/2]^2, triangulated (points (m, 3), faces (f, 3))."""
+    rng = np.random.default_rng(seed)
+    t = np.linspace(-size / 2, size / 2, n)
+    X, Y = np.meshgrid(t, t)
+    step = t[1] - t[0]
+    X = X + rng.uniform(-jitter, jitter, X.shape) * step
+    Y = Y + rng.uniform(-jitter, jitter, Y.shape) * step
+    P = np.column_stack([X.ravel(), Y.ravel(), np.zeros(X.size)])
+    i, j = np.meshgrid(np.arange(n - 1), np.arange(n - 1))
+    a = (j * n + i).ravel()
+    b, c, d = a + 1, a + n, a + n + 1
+    faces = np.vstack([np.column_stack([a, b, d]), np.column_stack([a, d, c])]).astype(np.int64)
+    return P, faces, step
+
+
+def test_smoothstep_is_clamped_c1():
+    x = np.array([-1.0, 0.0, 0.25, 0.5, 1.0, 2.0])
+    np.testing.assert_allclose(smoothstep(x), [0, 0, 0.15625, 0.5, 1, 1])
+
+
+def test_local_linear_reproduces_a_linear_field_exactly():
+    P, _, step = _grid(61, 6.0)
+    values = 0.3 + 0.7 * P[:, 0] - 0.2 * P[:, 1]
+    idx = np.arange(0, P.shape[0], 7)
+    out = local_linear(values, P, P[:, :2], idx, 3 * step, cKDTree(P), 40)
+    np.testing.assert_allclose(out, values[idx], atol=1e-9)
+
+
+def test_local_linear_ignores_unusable_neighbours():
+    P, _, step = _grid(41, 4.0)
+    values = np.where(P[:, 0] > 0, 100.0, 1.0)
+    usable = P[:, 0] <= 0
+    idx = np.flatnonzero(np.abs(P[:, 0]) < step)
+    out = local_linear(values, P, P[:, :2], idx, 3 * step, cKDTree(P), 40, usable=usable)
+    np.testing.assert_allclose(out, 1.0, atol=1e-9)
+
+
+def test_contour_distance_to_a_circle():
+    """F = r - 2 on the mesh: the zero set is the circle of radius 2, and the
+    signed distance of every vertex to it is r - 2 (to within the segment chords)."""
+    P, faces, step = _grid(161, 8.0, jitter=0.3, seed=1)
+    r = np.hypot(P[:, 0], P[:, 1])
+    idx = np.flatnonzero(np.abs(r - 2.0) < 1.0)
+    d, nseg = contour_distance(r - 2.0, faces, P, idx)
+    assert nseg > 100
+    # chord sag of a segment about one edge long on a radius-2 circle is < step^2 / 16
+    np.testing.assert_allclose(d, r[idx] - 2.0, atol=step ** 2 / 4)  # exact to segments: only chord sag
+
+
+def test_contour_distance_is_nan_without_a_contour():
+    P, faces, _ = _grid(11, 2.0)
+    d, nseg = contour_distance(np.ones(P.shape[0]), faces, P, np.arange(P.shape[0]))
+    assert nseg == 0 and np.all(np.isnan(d))
+
+
+@pytest.mark.parametrize("width, blur", [(0.4, 0.0), (0.4, 0.05), (0.8, 0.03), (0.15, 0.02)])
+def test_fit_step_profile_recovers_width_and_offset(width, blur):
+    rng = np.random.default_rng(3)
+    d = rng.uniform(-1.2, 1.2, 40_000)
+    shift = 0.04
+    # exact profile, blurred by perturbing the positions, plus height noise
+    d_obs = d + rng.normal(0, blur, d.size) if blur else d
+    y = smoothstep((d - shift) / width + 0.5) + rng.normal(0, 0.1, d.size)
+    fit = fit_step_profile(d_obs, y, reach=1.2, blur_min=blur, blur_max=blur)
+    assert fit.offset == pytest.approx(shift, abs=0.012)
+    assert fit.width == pytest.approx(width, abs=0.03)
+    assert fit.foot == pytest.approx(shift - width / 2, abs=0.02)
+    assert fit.amplitude == pytest.approx(1.0, abs=0.03)
+
+
+def _disc_relief(noise=0.0, seed=0, n=181, size=12.0, radius=3.0, width=0.4, top=0.6):
+    """A disc of radius ``radius`` raised ``top`` with a smoothstep step of ``width``
+    on a plane; heights with Gaussian noise.  Returns points, faces, heights, true label."""
+    P, faces, step = _grid(n, size, seed=seed)
+    r = np.hypot(P[:, 0], P[:, 1])
+    q = np.clip((radius - r) / width, 0.0, 1.0)
+    h = top * smoothstep(q)
+    h = h + np.random.default_rng(seed + 7).normal(0, noise, h.size) if noise else h
+    return P, faces, h, r < radius, step
+
+
+def test_refine_boundary_moves_a_shrunken_label_to_the_foot():
+    """The label the SVM would give (h above ~0.1: part-way up the step) is
+    moved out to the true foot of a noisy disc relief."""
+    P, faces, h, truth, step = _disc_relief(noise=0.03, seed=2)
+    r = np.hypot(P[:, 0], P[:, 1])
+    label = r < 2.85                       # 0.15 inside the foot
+    patch = np.ones(P.shape[0], bool)
+    radius = 1.1 * neighbourhood_scale(P)
+    res = refine_boundary(P, faces, P[:, :2], h, label, patch, radius, reach=1.0)
+    assert res.fit is not None, res.reason
+    assert not res.width_at_limit and res.reason == ""
+    assert res.fit.width == pytest.approx(0.4, abs=0.06)
+    iou_before = (label & truth).sum() / (label | truth).sum()
+    iou_after = (res.label & truth).sum() / (res.label | truth).sum()
+    assert iou_before < 0.91 and iou_after > 0.98
+    # the new boundary is within a fraction of the vertex spacing of r = 3
+    rad_in = r[res.label].max()
+    rad_out = r[~res.label & (r < 4)].min()
+    assert abs(rad_in - 3.0) < step and abs(rad_out - 3.0) < step
+    # far from the old boundary nothing changed
+    far = np.abs(r - 2.85) > 1.0
+    np.testing.assert_array_equal(res.label[far], label[far])
+
+
+def test_refine_boundary_is_deterministic():
+    P, faces, h, _, _ = _disc_relief(noise=0.05, seed=4, n=121)
+    r = np.hypot(P[:, 0], P[:, 1])
+    label = r < 2.9
+    patch = np.ones(P.shape[0], bool)
+    a = refine_boundary(P, faces, P[:, :2], h, label, patch, 0.4, 1.0, seed=5)
+    b = refine_boundary(P, faces, P[:, :2], h, label, patch, 0.4, 1.0, seed=5)
+    np.testing.assert_array_equal(a.label, b.label)
+    assert a.fit.width == b.fit.width and a.wobble == b.wobble
+
+
+def test_refine_boundary_keeps_labels_without_a_step():
+    """Flat noise with an arbitrary label: no step, nothing is re-decided."""
+    P, faces, _ = _grid(81, 8.0)
+    h = np.random.default_rng(0).normal(0, 0.05, P.shape[0])
+    label = np.hypot(P[:, 0], P[:, 1]) < 2
+    res = refine_boundary(P, faces, P[:, :2], h, label, np.ones(P.shape[0], bool), 0.3, 1.0)
+    assert res.fit is None and res.reason
+    np.testing.assert_array_equal(res.label, label)
+
+
+def test_refine_boundary_with_no_relief_is_a_no_op():
+    P, faces, _ = _grid(21, 2.0)
+    label = np.zeros(P.shape[0], bool)
+    res = refine_boundary(P, faces, P[:, :2], np.zeros(P.shape[0]), label, np.ones(P.shape[0], bool), 0.3, 1.0)
+    assert res.fit is None and res.changed == 0
