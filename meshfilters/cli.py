@@ -196,7 +196,8 @@ def cmd_demo(a) -> int:
     t0 = time.perf_counter()
     scan = synthetic.make_scan(a.background, a.relief, a.vertices, 0.08, 0)
     ply, truth_path = synthetic.save_scan(scan, os.path.join(a.outdir, "scan.ply"))
-    _progress(f"ground-truth scan: {a.relief} on {a.background}, {scan.vertices.shape[0]} vertices, sigma 0.08", time.perf_counter() - t0)
+    _progress(f"ground-truth scan: {a.relief} on {a.background}, {scan.vertices.shape[0]} vertices, "
+              "sigma 0.08 mm depth noise", time.perf_counter() - t0)
     ms = pymeshlab.MeshSet()
     _load(ms, ply)
     t1 = time.perf_counter()
