@@ -147,3 +147,15 @@ def test_refine_boundary_with_no_relief_is_a_no_op():
     label = np.zeros(P.shape[0], bool)
     res = refine_boundary(P, faces, P[:, :2], np.zeros(P.shape[0]), label, np.ones(P.shape[0], bool), 0.3, 1.0)
     assert res.fit is None and res.changed == 0
+
+
+def test_refine_boundary_keeps_labels_when_the_step_is_not_resolved():
+    """Vertex spacing (0.6) wider than the step (0.4): the fitted 'step' is the
+    sampling's blur, and a foot placed from it would eat small holes."""
+    P, faces, h, truth, step = _disc_relief(noise=0.03, seed=2, n=21, size=12.0)
+    assert step > 0.5
+    r = np.hypot(P[:, 0], P[:, 1])
+    label = r < 2.85
+    res = refine_boundary(P, faces, P[:, :2], h, label, np.ones(P.shape[0], bool), 1.1 * neighbourhood_scale(P), 2.0)
+    assert res.fit is None and "not resolved by the sampling" in res.reason
+    np.testing.assert_array_equal(res.label, label)

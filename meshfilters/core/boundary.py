@@ -279,7 +279,8 @@ def _grow(tree_pts: np.ndarray, mask: np.ndarray, radius: float, query: np.ndarr
 
 def refine_boundary(points: np.ndarray, faces: np.ndarray, coords: np.ndarray, height: np.ndarray,
                     label: np.ndarray, patch: np.ndarray, radius: float, reach: float, seed: int = 0,
-                    min_segments: int = 20) -> BoundaryResult:
+                    min_segments: int = 20, min_width_spacings: float = 1.0,
+                    min_step_samples: int = 200) -> BoundaryResult:
     """Re-decide the vertices near the relief boundary: relief where they lie
     inside the foot of the fitted step (module notes).
 
@@ -291,6 +292,13 @@ def refine_boundary(points: np.ndarray, faces: np.ndarray, coords: np.ndarray, h
     current boundary vertices are re-decided, and the radius the step
     amplitude is looked for in.  Vertices farther than ``reach`` from the
     current boundary keep their label.  Deterministic for a given ``seed``.
+
+    The step must be resolved by the sampling, or the labels are kept: its
+    fitted width at least ``min_width_spacings`` mean vertex spacings (the
+    spacing is 0.443 x the distance to the 16th nearest vertex, the side of
+    the area per vertex), and at least ``min_step_samples`` vertices on its
+    rise.  A coarser scan blurs the step into the sampling, and a foot placed
+    from it eats small holes.
     """
     t0 = time.perf_counter()
     n = points.shape[0]
@@ -430,6 +438,12 @@ def refine_boundary(points: np.ndarray, faces: np.ndarray, coords: np.ndarray, h
     if not 0.7 + 1e-9 < fit.amplitude < 1.3 - 1e-9:
         return skipped(f"the profile is not a step (fitted plateau {fit.amplitude:.3g} of the local amplitude)",
                        ib.size, wobble)
+    spacing = 0.443 * scale
+    y = height[ib] / np.where(A[ib] > 0, A[ib], np.nan)
+    rise = int(np.count_nonzero((np.abs(sd[ib] - fit.offset) < 0.5 * fit.width) & (y > 0.1) & (y < 0.9)))
+    if fit.width < min_width_spacings * spacing or rise < min_step_samples:
+        return skipped(f"the step is not resolved by the sampling (width {fit.width:.3g} against a vertex spacing "
+                       f"of {spacing:.3g}, {rise} vertices on its rise)", ib.size, wobble)
 
     new = label.copy()
     decide = ib[np.isfinite(sd[ib])]
