@@ -159,3 +159,28 @@ def test_refine_boundary_keeps_labels_when_the_step_is_not_resolved():
     res = refine_boundary(P, faces, P[:, :2], h, label, np.ones(P.shape[0], bool), 1.1 * neighbourhood_scale(P), 2.0)
     assert res.fit is None and "not resolved by the sampling" in res.reason
     np.testing.assert_array_equal(res.label, label)
+
+
+def test_each_relief_region_gets_its_own_step():
+    """Two discs, steps 0.3 and 0.8 wide: each region's fit finds its own width,
+    and both boundaries land on their feet."""
+    P, faces, step = _grid(241, 20.0, seed=6)
+    h = np.zeros(P.shape[0])
+    truth = np.zeros(P.shape[0], bool)
+    label = np.zeros(P.shape[0], bool)
+    for cx, width in ((-5.0, 0.3), (5.0, 0.8)):
+        r = np.hypot(P[:, 0] - cx, P[:, 1])
+        h += 0.6 * smoothstep((3.0 - r) / width)
+        truth |= r < 3.0
+        label |= r < 3.0 - 0.3 * width     # part-way up the step, like the SVM
+    h += np.random.default_rng(8).normal(0, 0.02, h.size)
+    patch = np.ones(P.shape[0], bool)
+    res = refine_boundary(P, faces, P[:, :2], h, label, patch, 1.1 * neighbourhood_scale(P), 1.5)
+    assert res.fit is not None, res.reason
+    widths = sorted(f.width for f in res.extra["regions"].values())
+    assert len(widths) == 2
+    assert widths[0] == pytest.approx(0.3, abs=0.06) and widths[1] == pytest.approx(0.8, abs=0.1)
+    iou = (res.label & truth).sum() / (res.label | truth).sum()
+    assert iou > 0.985
+    one = refine_boundary(P, faces, P[:, :2], h, label, patch, 1.1 * neighbourhood_scale(P), 1.5, per_region=False)
+    assert (one.label & truth).sum() / (one.label | truth).sum() < iou

@@ -39,6 +39,8 @@ import numpy as np
 from scipy.ndimage import gaussian_filter1d
 from scipy.spatial import cKDTree
 
+from .topology import connected_components, vertex_adjacency
+
 __all__ = [
     "StepFit",
     "BoundaryResult",
@@ -280,7 +282,7 @@ def _grow(tree_pts: np.ndarray, mask: np.ndarray, radius: float, query: np.ndarr
 def refine_boundary(points: np.ndarray, faces: np.ndarray, coords: np.ndarray, height: np.ndarray,
                     label: np.ndarray, patch: np.ndarray, radius: float, reach: float, seed: int = 0,
                     min_segments: int = 20, min_width_spacings: float = 1.0,
-                    min_step_samples: int = 200) -> BoundaryResult:
+                    min_step_samples: int = 200, per_region: bool = True) -> BoundaryResult:
     """Re-decide the vertices near the relief boundary: relief where they lie
     inside the foot of the fitted step (module notes).
 
@@ -299,6 +301,12 @@ def refine_boundary(points: np.ndarray, faces: np.ndarray, coords: np.ndarray, h
     the area per vertex), and at least ``min_step_samples`` vertices on its
     rise.  A coarser scan blurs the step into the sampling, and a foot placed
     from it eats small holes.
+
+    per_region : with several relief regions (mesh-connected components of
+    ``label``), a region with at least 4 x ``min_step_samples`` vertices near
+    its boundary gets its own step fit (e.g. a steep-walled groove beside a
+    rounded one); the others use the fit of all of them.  The fits are in
+    ``extra['regions']``.
     """
     t0 = time.perf_counter()
     n = points.shape[0]
@@ -430,23 +438,51 @@ def refine_boundary(points: np.ndarray, faces: np.ndarray, coords: np.ndarray, h
     F, sd, nseg, fit = profile(A, wobble, float(np.hypot(wobble, noise)))
     if nseg < min_segments or not np.isfinite(fit.rms):
         return skipped(f"the mid-height contour has only {nseg} segments", ib.size, wobble)
-    if fit.width >= 1.5 * reach - 1e-9 or fit.width <= 0:
-        out = skipped(f"no step found in the profile (fitted width {fit.width:.3g} at the search limit "
-                      f"1.5 x reach {reach:.3g})", ib.size, wobble)
-        out.width_at_limit = fit.width > 0
-        return out
-    if not 0.7 + 1e-9 < fit.amplitude < 1.3 - 1e-9:
-        return skipped(f"the profile is not a step (fitted plateau {fit.amplitude:.3g} of the local amplitude)",
-                       ib.size, wobble)
     spacing = 0.443 * scale
-    y = height[ib] / np.where(A[ib] > 0, A[ib], np.nan)
-    rise = int(np.count_nonzero((np.abs(sd[ib] - fit.offset) < 0.5 * fit.width) & (y > 0.1) & (y < 0.9)))
-    if fit.width < min_width_spacings * spacing or rise < min_step_samples:
-        return skipped(f"the step is not resolved by the sampling (width {fit.width:.3g} against a vertex spacing "
-                       f"of {spacing:.3g}, {rise} vertices on its rise)", ib.size, wobble)
+    y = np.clip(height / np.where(A > 0, A, np.nan), -0.5, 1.5)
+
+    def invalid(fit, where):
+        """Why ``fit`` (of the vertices ``where``) is not a usable step, or ''."""
+        if fit.width >= 1.5 * reach - 1e-9 or fit.width <= 0:
+            return (f"no step found in the profile (fitted width {fit.width:.3g} at the search limit "
+                    f"1.5 x reach {reach:.3g})")
+        if not 0.7 + 1e-9 < fit.amplitude < 1.3 - 1e-9:
+            return f"the profile is not a step (fitted plateau {fit.amplitude:.3g} of the local amplitude)"
+        rise = int(np.count_nonzero((np.abs(sd[where] - fit.offset) < 0.5 * fit.width)
+                                    & (y[where] > 0.1) & (y[where] < 0.9)))
+        if fit.width < min_width_spacings * spacing or rise < min_step_samples:
+            return (f"the step is not resolved by the sampling (width {fit.width:.3g} against a vertex spacing "
+                    f"of {spacing:.3g}, {rise} vertices on its rise)")
+        return ""
+
+    why = invalid(fit, ib)
+    if why:
+        out = skipped(why, ib.size, wobble)
+        out.width_at_limit = why.startswith("no step found") and fit.width > 0
+        return out
+
+    # one step per relief region where the region has enough of its own
+    # data (different grooves or motifs can have different flanks); the
+    # vertices near the boundary belong to the region of their nearest relief vertex
+    decide = ib[np.isfinite(sd[ib])]
+    foot = np.full(n, fit.foot)
+    regions = {}
+    if per_region and decide.size:
+        n_comp, comp = connected_components(inside, vertex_adjacency(faces, n))
+        if n_comp > 1:
+            rel_idx = np.flatnonzero(inside)
+            _, j = cKDTree(points[rel_idx]).query(points[decide], k=1)
+            owner = comp[rel_idx[j]]
+            counts = np.bincount(owner, minlength=n_comp)
+            for r in np.flatnonzero(counts >= 4 * min_step_samples):
+                where = decide[owner == r]
+                fr = fit_step_profile(sd[where], y[where], reach, wobble, float(np.hypot(wobble, noise)))
+                if np.isfinite(fr.rms) and not invalid(fr, where):
+                    foot[where] = fr.foot
+                    regions[int(r)] = fr
 
     new = label.copy()
-    decide = ib[np.isfinite(sd[ib])]
-    new[decide] = sd[decide] > fit.foot
+    new[decide] = sd[decide] > foot[decide]
     return BoundaryResult(new, int((new != label).sum()), int(decide.size), fit, radius, reach, wobble, "",
-                          time.perf_counter() - t0, extra={"segments": nseg, "pass1": fit1, "noise": noise})
+                          time.perf_counter() - t0,
+                          extra={"segments": nseg, "pass1": fit1, "noise": noise, "regions": regions})
