@@ -5,9 +5,14 @@ pockets behind narrow mouths -- found automatically.
 1. a robust first background: a Monge patch ``h = f(x, y)`` over the
    least-squares plane, a low-order B-spline refitted with the relief points
    rejected (iteratively, threshold from the robust noise level);
-2. a threshold on the signed height, the main regions kept;
-3. on a raster of the plane: narrow concavities closed (morphological closing
-   with a disc), holes filled, then grown by the safety margin;
+2. a (hysteresis) threshold on the signed height, on a raster of the plane
+   (pixel ~ the vertex spacing); noise specks are told from relief by their
+   size in vertices, not by their width in pixels (an opening only trims spurs
+   off an edge), so a stroke a couple of vertex spacings wide (lettering on a
+   sparse scan) survives;
+3. narrow concavities closed (morphological closing with a disc), the main
+   regions kept (judged after the closing, which joins the fragments of one
+   relief), holes filled, then grown by the safety margin;
 4. looked up back per vertex.
 
 A relief whose height is comparable to the scanner noise (e.g. tops of
@@ -36,6 +41,12 @@ AVERAGING = ("auto", "vertex", "local")
 #: Gaussian sigma (raster pixels, ~ vertex spacings) of the local means: ~50
 #: vertices under the kernel, the noise of a mean ~1/7 of a vertex's.
 LOCAL_SIGMA_PX = 2.0
+
+#: A hysteresis seed (a connected region above the threshold) holds at least
+#: this many vertices: above 4 noise sigmas a noise speck is a single vertex
+#: (two adjacent ones: ~1e-9 per vertex), while a relief stroke only a couple
+#: of vertex spacings wide must still seed its region.
+MIN_SEED_VERTICES = 2
 
 
 @dataclass
@@ -241,33 +252,62 @@ def auto_threshold(hs: np.ndarray, sigma: float) -> float:
     return float(max(4.0 * sigma, 0.15 * np.percentile(hs, 99.5)))
 
 
+def _drop_specks(ras: Raster, img: np.ndarray, min_vertices: int) -> np.ndarray:
+    """``img`` without its 8-connected components holding fewer than
+    ``min_vertices`` of the raster's points."""
+    lab, nlab = ndimage.label(img, structure=np.ones((3, 3)))
+    if nlab == 0:
+        return img
+    ok = np.bincount(ras.lookup(lab), minlength=nlab + 1) >= min_vertices
+    ok[0] = False
+    return ok[lab]
+
+
 def _regions_from_heights(xy: np.ndarray, hs: np.ndarray, t: float, closing: float, margin: float,
                           min_region: float, px: float, within: np.ndarray | None = None):
     """Hysteresis threshold of the sign-corrected heights ``hs`` on a raster
-    (regions above t/2 that reach above t; the low set limited to ``within``
-    if given), main regions kept, narrow concavities closed, holes filled,
-    grown by ``margin``.  Returns (mask, regions)."""
+    (regions above t/2 that reach above t with at least ``MIN_SEED_VERTICES``
+    vertices; the low set limited to ``within`` if given), narrow concavities
+    closed, main regions kept (judged after the closing: ``min_region`` x the
+    largest), holes filled, grown by ``margin``.  Returns (mask, number of
+    hysteresis regions kept)."""
     ras = Raster(xy, px)
     high, _ = ras.rasterise(hs > t)
     low, _ = ras.rasterise(hs > 0.5 * t if within is None else (hs > 0.5 * t) & within)
-    speck = ras.disc(1.5 * px)
-    high = ndimage.binary_opening(high, structure=speck)
-    low = ndimage.binary_opening(low, structure=speck)
+    # Specks are told by their size in vertices, not by their width: the pixel
+    # is about the vertex spacing, so an opening (the former speck removal, a disc
+    # of 1.5 pixels on both sets) erased every structure less than ~3 vertex
+    # spacings wide -- on a sparse scan whole letters (2 mm strokes at 0.6-0.9 mm
+    # spacing).  A noise speck above t (>= 4 sigma) is a single vertex; seeds
+    # need more.  The low set's isolated specks need no removal (hysteresis keeps
+    # only seeded regions), only the spurs on its edges (below).
+    high = _drop_specks(ras, high, MIN_SEED_VERTICES)
     lab, nlab = ndimage.label(low, structure=np.ones((3, 3)))
     if nlab == 0 or not high.any():
         return np.zeros(xy.shape[0], bool), 0
     seeded = np.zeros(nlab + 1, dtype=bool)
     seeded[np.unique(lab[high & (lab > 0)])] = True
     seeded[0] = False
-    areas = np.bincount(lab.ravel(), minlength=nlab + 1).astype(float)
-    areas[~seeded] = 0
+    # an opening (a disc of 1.5 pixels) trims the noise spurs off a region's
+    # edge; what it takes off is put back where it is more than a speck (a narrow
+    # stroke, a few vertex spacings wide, rather than a spur of a few vertices)
+    speck = ras.disc(1.5 * px)
+    opened = ndimage.binary_opening(low, structure=speck)
+    img = seeded[lab] & (opened | _drop_specks(ras, low & ~opened, int(np.count_nonzero(speck))))
+    # the main regions are judged once narrow gaps are closed: a relief sampled
+    # at the limit of its stroke width falls apart into fragments on the raster,
+    # and a fragment is part of its letter, not a small region of its own
+    closed = ras.close(img, closing)
+    lab2, nlab2 = ndimage.label(closed, structure=np.ones((3, 3)))
+    areas = np.bincount(lab2.ravel(), weights=img.ravel().astype(float), minlength=nlab2 + 1)
+    areas[0] = 0
     keep = np.flatnonzero(areas >= min_region * areas.max())
     keep = keep[keep > 0]
-    img = np.isin(lab, keep)
-    img = ras.close(img, closing)
-    img = ndimage.binary_fill_holes(img)
+    kept = np.isin(lab2, keep)
+    regions = np.unique(lab[kept & img]).size  # hysteresis regions kept
+    img = ndimage.binary_fill_holes(kept)
     img = ras.grow(img, margin)
-    return ras.lookup(img), int(len(keep))
+    return ras.lookup(img), int(regions)
 
 
 def relief_left_outside(xy: np.ndarray, hs: np.ndarray, mask: np.ndarray, px: float,
@@ -323,7 +363,8 @@ def coarse_segmentation(points: np.ndarray, normal_hint: np.ndarray, sign: str =
     margin : safety margin the contour is grown by, mesh units; negative = the relief
         height estimate (the 99.5th percentile of the sign-corrected heights), so
         the margin keeps its proportion to the training strips (~3 x the height).
-    min_region : regions smaller than this fraction of the largest are dropped.
+    min_region : regions (after the closing) smaller than this fraction of the
+        largest are dropped.
     pixel : raster pixel size; 0 = about the vertex spacing.
     averaging : 'vertex' -- per-vertex heights in the background's rejection and
         the threshold; 'local' -- local means over ``LOCAL_SIGMA_PX`` pixels in
