@@ -39,6 +39,7 @@ import numpy as np
 from scipy.ndimage import gaussian_filter1d
 from scipy.spatial import cKDTree
 
+from .svm import relief_height_estimate
 from .topology import connected_components, vertex_adjacency
 
 __all__ = [
@@ -320,7 +321,8 @@ def refine_boundary(points: np.ndarray, faces: np.ndarray, coords: np.ndarray, h
     inside, outside = label & patch, ~label & patch
     if not inside.any() or not outside.any():
         return skipped("the patch has no boundary between relief and background")
-    band = patch & _grow(points, inside, reach, points) & _grow(points, outside, reach, points)
+    near_relief = _grow(points, inside, reach, points)
+    band = patch & near_relief & _grow(points, outside, reach, points)
     ib = np.flatnonzero(band)
     if ib.size == 0:
         return skipped("no vertex near the boundary")
@@ -334,7 +336,7 @@ def refine_boundary(points: np.ndarray, faces: np.ndarray, coords: np.ndarray, h
     hh = np.full(n, np.nan)
     hh[i1] = local_linear(height, points, coords, i1, radius, tree, k, usable=patch)
 
-    relief_height = float(np.percentile(height[inside], 90))
+    relief_height = relief_height_estimate(height, inside)
     # The step amplitude is a smooth field: it is evaluated at anchors (a
     # random subset of the vertices, ~36 per disc of radius reach) from a
     # random subset of candidate neighbours (~150 per disc), and spread to
@@ -429,7 +431,7 @@ def refine_boundary(points: np.ndarray, faces: np.ndarray, coords: np.ndarray, h
     # extra blur beyond the wobble: at most the scanner noise (its tangential
     # part moves samples along the surface; it is estimated from the heights
     # of the background away from the relief)
-    far = outside & ~_grow(points, inside, reach, points)
+    far = outside & ~near_relief
     hf = height[far] if far.sum() >= 20 else height[outside]
     noise = float(1.4826 * np.median(np.abs(hf - np.median(hf))))
     amp = A[ib][np.isfinite(A[ib])]
