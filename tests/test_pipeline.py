@@ -108,7 +108,9 @@ def test_figure_on_freeform_backgrounds_meets_targets(background, seed):
 def test_refit_loop_reports_rounds_and_converges(figure_run):
     _, _, results = figure_run
     svm = [r for r in results if "rounds" in r and "log" in r][0]
-    assert 1 <= svm["rounds"] <= 3
+    # the holes and pockets need at least one refit; every round is logged
+    assert svm["rounds"] >= 2 and len(svm["log"]) == svm["rounds"]
+    assert all("refit_eps_B" in e for e in svm["log"][:-1])
     assert svm["log"][0]["changed"] == 1.0
     assert svm["rounds"] == 3 or svm["changed"] < 0.001
     assert all(e["seconds"] > 0 for e in svm["log"])
