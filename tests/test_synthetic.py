@@ -93,7 +93,7 @@ def test_invalid_arguments():
 def test_module_is_pure_numpy_scipy():
     # import the module under a stub parent package, so the package __init__
     # (which imports pymeshlab) does not run but relative imports still resolve
-    folder = os.path.dirname(syn.__file__)
+    folder = os.path.dirname(os.path.dirname(os.path.abspath(syn.__file__)))  # the meshfilters folder
     code = (
         "import sys, types, importlib; "
         f"pkg = types.ModuleType('mfstub'); pkg.__path__ = [{folder!r}]; sys.modules['mfstub'] = pkg; "

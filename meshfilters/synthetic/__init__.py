@@ -51,7 +51,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .atomic import atomic_path
+from ..atomic import atomic_path
 from scipy import ndimage
 
 __all__ = [
