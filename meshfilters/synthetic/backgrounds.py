@@ -1,0 +1,163 @@
+"""Background surfaces of the synthetic scans: parameter domains, exact points and outward normals."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+BACKGROUNDS = ("plane", "cylinder", "dome", "turned_up")
+
+# ----------------------------------------------------------------------------
+# background parameters (mm / degrees)
+# ----------------------------------------------------------------------------
+_PLANE_SIZE = (100.0, 80.0)
+_PLANE_TILT_X_DEG = 4.0
+_PLANE_TILT_Y_DEG = -3.0
+
+_CYL_RADIUS = 50.0
+_CYL_LENGTH = 120.0
+_CYL_SPAN_DEG = 100.0
+
+_DOME_SIZE = (100.0, 100.0)
+_DOME_RX = 150.0  # radius of curvature at the apex in the x-z plane
+_DOME_RY = 250.0  # radius of curvature at the apex in the y-z plane
+
+_TURNED_SIZE = (100.0, 90.0)
+_TURNED_RISE = 6.0  # rise of each rim (mm); corners rise 2x
+_TURNED_WIDTH = 15.0  # width of the rising band at each edge (mm)
+
+
+def _check_background(background):
+    if background not in BACKGROUNDS:
+        raise ValueError(f"unknown background {background!r}; expected one of {BACKGROUNDS}")
+
+
+def background_domain(background):
+    """Parameter domain of a background patch.
+
+    Parameters
+    ----------
+    background : str
+        One of :data:`BACKGROUNDS`.
+
+    Returns
+    -------
+    tuple of float
+        ``(s_min, s_max, t_min, t_max)`` in mm; the patch is centred at
+        ``(0, 0)``.
+    """
+    _check_background(background)
+    if background == "plane":
+        w, h = _PLANE_SIZE
+    elif background == "cylinder":
+        w, h = _CYL_RADIUS * math.radians(_CYL_SPAN_DEG), _CYL_LENGTH
+    elif background == "dome":
+        w, h = _DOME_SIZE
+    else:
+        w, h = _TURNED_SIZE
+    return (-w / 2.0, w / 2.0, -h / 2.0, h / 2.0)
+
+
+def _plane_rotation():
+    ax = math.radians(_PLANE_TILT_X_DEG)
+    ay = math.radians(_PLANE_TILT_Y_DEG)
+    rx = np.array([[1.0, 0.0, 0.0], [0.0, math.cos(ax), -math.sin(ax)], [0.0, math.sin(ax), math.cos(ax)]])
+    ry = np.array([[math.cos(ay), 0.0, math.sin(ay)], [0.0, 1.0, 0.0], [-math.sin(ay), 0.0, math.cos(ay)]])
+    return ry @ rx
+
+
+def _rim(u, half, width):
+    """C2 rim profile: 0 for |u| <= half - width, ((|u| - (half - width)) / width)**3 beyond.
+
+    Returns the value and its derivative with respect to ``u``.
+    """
+    q = np.clip((np.abs(u) - (half - width)) / width, 0.0, None)
+    return q**3, 3.0 * q**2 / width * np.sign(u)
+
+
+def background_surface(background, st):
+    """Evaluate a background surface and its outward unit normal.
+
+    Parameters
+    ----------
+    background : str
+        One of :data:`BACKGROUNDS`.
+    st : array_like, shape (m, 2)
+        Surface coordinates in mm (see :class:`SyntheticScan`).
+
+    Returns
+    -------
+    points : ndarray, shape (m, 3)
+        Background points ``B(s, t)`` in mm.
+    normals : ndarray, shape (m, 3)
+        Outward unit normals (exact formulas, ``B_s x B_t`` normalised).
+
+    Notes
+    -----
+    * ``plane``: ``B = Rot @ (s, t, 0)`` with Rot a tilt of 4 deg about x and
+      -3 deg about y; ``N = Rot @ (0, 0, 1)``.
+    * ``cylinder``: radius 50, axis along y, patch facing +z:
+      ``B = (R sin(s/R), t, R cos(s/R))``, ``N = (sin(s/R), 0, cos(s/R))``.
+    * ``dome``: elliptic paraboloid ``z = -(x^2 / (2*150) + y^2 / (2*250))``.
+    * ``turned_up``: ``z = 6 * (r(x) + r(y))`` with the C2 rim
+      ``r(u) = max(0, (|u| - (L - 15)) / 15)^3`` (L the half size).
+    """
+    _check_background(background)
+    st = np.asarray(st, dtype=np.float64)
+    s, t = st[:, 0], st[:, 1]
+    m = st.shape[0]
+    if background == "plane":
+        rot = _plane_rotation()
+        local = np.zeros((m, 3))
+        local[:, 0] = s
+        local[:, 1] = t
+        points = local @ rot.T
+        normals = np.broadcast_to(rot[:, 2], (m, 3)).copy()
+        return points, normals
+    if background == "cylinder":
+        theta = s / _CYL_RADIUS
+        normals = np.empty((m, 3))
+        normals[:, 0] = np.sin(theta)
+        normals[:, 1] = 0.0
+        normals[:, 2] = np.cos(theta)
+        points = _CYL_RADIUS * normals
+        points[:, 1] = t
+        return points, normals
+    if background == "dome":
+        z = -(s * s / (2.0 * _DOME_RX) + t * t / (2.0 * _DOME_RY))
+        fx = -s / _DOME_RX
+        fy = -t / _DOME_RY
+    else:
+        w, h = _TURNED_SIZE
+        rx, dx = _rim(s, w / 2.0, _TURNED_WIDTH)
+        ry, dy = _rim(t, h / 2.0, _TURNED_WIDTH)
+        z = _TURNED_RISE * (rx + ry)
+        fx = _TURNED_RISE * dx
+        fy = _TURNED_RISE * dy
+    points = np.empty((m, 3))
+    points[:, 0] = s
+    points[:, 1] = t
+    points[:, 2] = z
+    normals = np.empty((m, 3))
+    normals[:, 0] = -fx
+    normals[:, 1] = -fy
+    normals[:, 2] = 1.0
+    normals /= np.sqrt(1.0 + fx * fx + fy * fy)[:, None]
+    return points, normals
+
+
+
+def _background_meta(background):
+    s0, s1, t0, t1 = background_domain(background)
+    meta = {"s_min": s0, "s_max": s1, "t_min": t0, "t_max": t1, "patch_width_mm": s1 - s0, "patch_height_mm": t1 - t0}
+    if background == "plane":
+        meta.update(plane_tilt_x_deg=_PLANE_TILT_X_DEG, plane_tilt_y_deg=_PLANE_TILT_Y_DEG)
+    elif background == "cylinder":
+        meta.update(cylinder_radius=_CYL_RADIUS, cylinder_length=_CYL_LENGTH, cylinder_span_deg=_CYL_SPAN_DEG,
+                    cylinder_axis="y", cylinder_facing="+z")
+    elif background == "dome":
+        meta.update(dome_kind="elliptic_paraboloid", dome_radius_x=_DOME_RX, dome_radius_y=_DOME_RY)
+    else:
+        meta.update(turned_up_rise=_TURNED_RISE, turned_up_width=_TURNED_WIDTH)
+    return meta
