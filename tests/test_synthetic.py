@@ -10,7 +10,7 @@ import pytest
 from scipy import ndimage
 
 from meshfilters import synthetic as syn
-from meshfilters.synthetic.shapes import _relief_bbox
+from meshfilters.synthetic.shapes import relief_bbox
 from meshfilters.synthetic import (
     BACKGROUNDS,
     RELIEFS,
@@ -32,7 +32,7 @@ def clean_scans():
 
 
 def _raster(relief, dx=0.05, pad=2.0):
-    lo = _relief_bbox(relief)
+    lo = relief_bbox(relief)
     u = np.arange(lo[0] - pad, lo[1] + pad, dx)
     v = np.arange(lo[2] - pad, lo[3] + pad, dx)
     uu, vv = np.meshgrid(u, v)

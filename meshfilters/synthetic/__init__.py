@@ -3,8 +3,9 @@
 A synthetic scan is a triangle mesh sampled from a smooth *background* surface
 (plane, cylinder, dome, turned-up lid) on which a *relief* (a figure, a word of
 block letters, or nothing) is superimposed as an offset height field along the
-background's outward normal, then perturbed by isotropic Gaussian scanner
-noise.  Because everything is built analytically from surface coordinates
+background's outward normal, then perturbed by Gaussian scanner noise: by
+default depth noise along the background normal (``noise_model="normal"``),
+optionally isotropic (``noise_model="isotropic"``).  Because everything is built analytically from surface coordinates
 ``(s, t)`` (in mm), the truth of every vertex is known exactly: the noiseless
 foot point on the background, the outward normal there, the signed relief
 height, the relief label, and the background areas an outer contour of the
@@ -13,7 +14,7 @@ relief would miss (internal holes and pockets behind narrow mouths).
 Construction
 ------------
 1. A jittered grid of ``(s, t)`` samples covers the background patch (uniform
-   jitter of +-0.35 of the local spacing, plus a smooth 0.8-1.2 density
+   jitter of +-0.35 of the local spacing, plus a smooth ~0.83-1.23 density
    variation).  Each grid cell is split into two triangles along the diagonal
    chosen by the Delaunay (incircle) criterion, or -- when jitter makes the
    cell non-convex -- along the only valid diagonal.  This gives an irregular,
@@ -27,8 +28,8 @@ Construction
    clamped smoothstep (a 0.4 mm steep step at the boundary) and ``top`` a
    smooth sculpted field (constant plus a few Gaussians), ``top >= 0.35``.
    ``engraved=True`` negates ``h``.
-4. Vertices are ``B + h * N + noise``.  The default noise model is a
-   scanner's depth noise: Gaussian along the background normal (the line of
+4. Vertices are ``B + h * N + noise``.  The default noise model
+   (``noise_model="normal"``) is a scanner's depth noise: Gaussian along the background normal (the line of
    sight of a scanner facing the surface; a GelSight or structured-light
    height map has its noise in depth, its samples on the pixel grid).  The
    ``isotropic`` model adds the same sigma on all three axes: its tangential
@@ -38,7 +39,16 @@ Construction
    classifying by the observed position gives IoU ~0.976 on the figure and
    ~0.937 on the lettering at sigma 0.08).  It is kept for robustness studies.
 
-The module is pure numpy/scipy.
+Modules
+-------
+``backgrounds``  the background surfaces: domains, exact points and normals.
+``shapes``       2-D signed-distance primitives and the figure / lettering designs.
+``reliefs``      relief fields: label, height profile, hidden and outer truth.
+``sampling``     jittered grid, locally Delaunay triangulation, scanner noise.
+``scans``        :class:`SyntheticScan`, :func:`make_scan`, :func:`make_background_test`.
+``io``           :func:`save_scan` (binary PLY + ``.truth.npz``), :func:`load_truth`.
+
+The package is pure numpy/scipy (plyfile, imported by :func:`save_scan` only).
 """
 
 from __future__ import annotations
@@ -46,8 +56,8 @@ from __future__ import annotations
 from .backgrounds import BACKGROUNDS, background_domain, background_surface
 from .io import load_truth, save_scan
 from .reliefs import RELIEFS, STEP_WIDTH, relief_fields
-from .scans import NOISE_MODELS, SyntheticScan, make_background_test, make_scan
-
+from .sampling import NOISE_MODELS
+from .scans import SyntheticScan, make_background_test, make_scan
 
 __all__ = [
     "BACKGROUNDS",

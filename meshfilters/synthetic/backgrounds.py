@@ -9,13 +9,13 @@ import numpy as np
 BACKGROUNDS = ("plane", "cylinder", "dome", "turned_up")
 
 # ----------------------------------------------------------------------------
-# background parameters (mm / degrees)
+# background scenes (mm / degrees); each patch is centred at (s, t) = (0, 0)
 # ----------------------------------------------------------------------------
 _PLANE_SIZE = (100.0, 80.0)
-_PLANE_TILT_X_DEG = 4.0
+_PLANE_TILT_X_DEG = 4.0  # tilted so that the plane is not axis aligned
 _PLANE_TILT_Y_DEG = -3.0
 
-_CYL_RADIUS = 50.0
+_CYL_RADIUS = 50.0  # the paper's cylinder
 _CYL_LENGTH = 120.0
 _CYL_SPAN_DEG = 100.0
 
@@ -28,7 +28,8 @@ _TURNED_RISE = 6.0  # rise of each rim (mm); corners rise 2x
 _TURNED_WIDTH = 15.0  # width of the rising band at each edge (mm)
 
 
-def _check_background(background):
+def check_background(background):
+    """Raise ValueError unless ``background`` is one of :data:`BACKGROUNDS`."""
     if background not in BACKGROUNDS:
         raise ValueError(f"unknown background {background!r}; expected one of {BACKGROUNDS}")
 
@@ -47,7 +48,7 @@ def background_domain(background):
         ``(s_min, s_max, t_min, t_max)`` in mm; the patch is centred at
         ``(0, 0)``.
     """
-    _check_background(background)
+    check_background(background)
     if background == "plane":
         w, h = _PLANE_SIZE
     elif background == "cylinder":
@@ -74,6 +75,58 @@ def _rim(u, half, width):
     """
     q = np.clip((np.abs(u) - (half - width)) / width, 0.0, None)
     return q**3, 3.0 * q**2 / width * np.sign(u)
+
+
+def _plane(s, t):
+    m = len(s)
+    rot = _plane_rotation()
+    local = np.zeros((m, 3))
+    local[:, 0] = s
+    local[:, 1] = t
+    points = local @ rot.T
+    normals = np.broadcast_to(rot[:, 2], (m, 3)).copy()
+    return points, normals
+
+
+def _cylinder(s, t):
+    theta = s / _CYL_RADIUS
+    normals = np.empty((len(s), 3))
+    normals[:, 0] = np.sin(theta)
+    normals[:, 1] = 0.0
+    normals[:, 2] = np.cos(theta)
+    points = _CYL_RADIUS * normals
+    points[:, 1] = t
+    return points, normals
+
+
+def _dome_height(s, t):
+    """``z(s, t)`` of the dome and its partial derivatives."""
+    z = -(s * s / (2.0 * _DOME_RX) + t * t / (2.0 * _DOME_RY))
+    return z, -s / _DOME_RX, -t / _DOME_RY
+
+
+def _turned_up_height(s, t):
+    """``z(s, t)`` of the turned-up lid and its partial derivatives."""
+    w, h = _TURNED_SIZE
+    rx, dx = _rim(s, w / 2.0, _TURNED_WIDTH)
+    ry, dy = _rim(t, h / 2.0, _TURNED_WIDTH)
+    return _TURNED_RISE * (rx + ry), _TURNED_RISE * dx, _TURNED_RISE * dy
+
+
+def _height_field(s, t, height):
+    """Points and upward unit normals of the graph ``z = f(s, t)``; ``height`` returns ``(f, f_s, f_t)``."""
+    z, fx, fy = height(s, t)
+    m = len(s)
+    points = np.empty((m, 3))
+    points[:, 0] = s
+    points[:, 1] = t
+    points[:, 2] = z
+    normals = np.empty((m, 3))
+    normals[:, 0] = -fx
+    normals[:, 1] = -fy
+    normals[:, 2] = 1.0
+    normals /= np.sqrt(1.0 + fx * fx + fy * fy)[:, None]
+    return points, normals
 
 
 def background_surface(background, st):
@@ -103,52 +156,18 @@ def background_surface(background, st):
     * ``turned_up``: ``z = 6 * (r(x) + r(y))`` with the C2 rim
       ``r(u) = max(0, (|u| - (L - 15)) / 15)^3`` (L the half size).
     """
-    _check_background(background)
+    check_background(background)
     st = np.asarray(st, dtype=np.float64)
     s, t = st[:, 0], st[:, 1]
-    m = st.shape[0]
     if background == "plane":
-        rot = _plane_rotation()
-        local = np.zeros((m, 3))
-        local[:, 0] = s
-        local[:, 1] = t
-        points = local @ rot.T
-        normals = np.broadcast_to(rot[:, 2], (m, 3)).copy()
-        return points, normals
+        return _plane(s, t)
     if background == "cylinder":
-        theta = s / _CYL_RADIUS
-        normals = np.empty((m, 3))
-        normals[:, 0] = np.sin(theta)
-        normals[:, 1] = 0.0
-        normals[:, 2] = np.cos(theta)
-        points = _CYL_RADIUS * normals
-        points[:, 1] = t
-        return points, normals
-    if background == "dome":
-        z = -(s * s / (2.0 * _DOME_RX) + t * t / (2.0 * _DOME_RY))
-        fx = -s / _DOME_RX
-        fy = -t / _DOME_RY
-    else:
-        w, h = _TURNED_SIZE
-        rx, dx = _rim(s, w / 2.0, _TURNED_WIDTH)
-        ry, dy = _rim(t, h / 2.0, _TURNED_WIDTH)
-        z = _TURNED_RISE * (rx + ry)
-        fx = _TURNED_RISE * dx
-        fy = _TURNED_RISE * dy
-    points = np.empty((m, 3))
-    points[:, 0] = s
-    points[:, 1] = t
-    points[:, 2] = z
-    normals = np.empty((m, 3))
-    normals[:, 0] = -fx
-    normals[:, 1] = -fy
-    normals[:, 2] = 1.0
-    normals /= np.sqrt(1.0 + fx * fx + fy * fy)[:, None]
-    return points, normals
+        return _cylinder(s, t)
+    return _height_field(s, t, _dome_height if background == "dome" else _turned_up_height)
 
 
-
-def _background_meta(background):
+def background_meta(background):
+    """JSON-able description of a background scene (domain, sizes, curvature)."""
     s0, s1, t0, t1 = background_domain(background)
     meta = {"s_min": s0, "s_max": s1, "t_min": t0, "t_max": t1, "patch_width_mm": s1 - s0, "patch_height_mm": t1 - t0}
     if background == "plane":

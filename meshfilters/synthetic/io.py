@@ -16,6 +16,39 @@ def _atomic_write(path, write):
         write(fh)
 
 
+def _write_ply(path, vertices, faces, comment):
+    """Binary little-endian PLY of ``vertices`` (x y z double) and triangles (uint8 count, int32 indices)."""
+    from plyfile import PlyData, PlyElement
+
+    v = np.ascontiguousarray(vertices, dtype="<f8")
+    f = np.ascontiguousarray(faces, dtype="<i4")
+    vert = v.view([("x", "<f8"), ("y", "<f8"), ("z", "<f8")]).reshape(-1)
+    face = f.view([("vertex_indices", "<i4", (3,))]).reshape(-1)
+    ply = PlyData(
+        [
+            PlyElement.describe(vert, "vertex"),
+            PlyElement.describe(face, "face", len_types={"vertex_indices": "u1"}, val_types={"vertex_indices": "i4"}),
+        ],
+        text=False,
+        byte_order="<",
+        comments=[comment],
+    )
+    # plyfile serialises list properties row by row (~12 s for 4M faces), so
+    # we let plyfile produce the header and write the payload in exactly the
+    # layout plyfile uses for binary little-endian: vertex records, then per
+    # face a uint8 count followed by three int32 indices.
+    packed = np.empty(len(f), dtype=np.dtype([("n", "u1"), ("v", "<i4", (3,))], align=False))
+    packed["n"] = 3
+    packed["v"] = f
+
+    def write(fh):
+        fh.write(ply.header.encode("ascii") + b"\n")
+        fh.write(vert.tobytes())
+        fh.write(packed.tobytes())
+
+    _atomic_write(path, write)
+
+
 def save_scan(scan, ply_path, truth_path=None):
     """Write a scan as binary PLY plus its truth as ``.npz``.
 
@@ -36,39 +69,10 @@ def save_scan(scan, ply_path, truth_path=None):
         ``(ply_path, truth_path)``.  Both files are written atomically
         (temporary file in the same directory, then ``os.replace``).
     """
-    from plyfile import PlyData, PlyElement
-
     ply_path = Path(ply_path)
     truth_path = ply_path.with_suffix(".truth.npz") if truth_path is None else Path(truth_path)
-
-    v = np.ascontiguousarray(scan.vertices, dtype="<f8")
-    f = np.ascontiguousarray(scan.faces, dtype="<i4")
-    vert = v.view([("x", "<f8"), ("y", "<f8"), ("z", "<f8")]).reshape(-1)
-    face = f.view([("vertex_indices", "<i4", (3,))]).reshape(-1)
-    ply = PlyData(
-        [
-            PlyElement.describe(vert, "vertex"),
-            PlyElement.describe(face, "face", len_types={"vertex_indices": "u1"}, val_types={"vertex_indices": "i4"}),
-        ],
-        text=False,
-        byte_order="<",
-        comments=[f"meshfilters.synthetic {scan.meta.get('background')}/{scan.meta.get('relief')}"],
-    )
-    # plyfile serialises list properties row by row (~12 s for 4M faces), so
-    # we let plyfile produce the header and write the payload in exactly the
-    # layout plyfile uses for binary little-endian: vertex records, then per
-    # face a uint8 count followed by three int32 indices.
-    packed = np.empty(len(f), dtype=np.dtype([("n", "u1"), ("v", "<i4", (3,))], align=False))
-    packed["n"] = 3
-    packed["v"] = f
-
-    def write_ply(fh):
-        fh.write(ply.header.encode("ascii") + b"\n")
-        fh.write(vert.tobytes())
-        fh.write(packed.tobytes())
-
-    _atomic_write(ply_path, write_ply)
-
+    comment = f"meshfilters.synthetic {scan.meta.get('background')}/{scan.meta.get('relief')}"
+    _write_ply(ply_path, scan.vertices, scan.faces, comment)
     arrays = {k: np.asarray(val) for k, val in scan.truth.items()}
     arrays["meta"] = np.array(json.dumps(scan.meta, sort_keys=True))
     _atomic_write(truth_path, lambda fh: np.savez(fh, **arrays))

@@ -8,14 +8,24 @@ from functools import lru_cache
 import numpy as np
 from scipy import ndimage
 
-from .shapes import (_FIG_BASE, _FIG_BUMPS, _FIG_HOLES, _FIG_POCKETS, _LET_BASE, _LET_BUMPS, _LET_COUNTERS,
-                     _LET_HALF_STROKE, _LET_WORD, _bumps, _figure_sdf, _lettering_sdf, _relief_bbox)
+from .shapes import design_meta, figure_sdf, lettering_sdf, relief_bbox, top_field
 
 RELIEFS = ("figure", "lettering", "none")
 
 #: Width (mm) over which the relief height rises from 0 to its plateau.
 STEP_WIDTH = 0.4
+
 _RASTER_DX = 0.05  # raster resolution (mm) for the lettering counters
+_RASTER_MARGIN = 1.0  # background ring (mm) around the footprint's box: the raster's outside is connected
+_HOLE_DILATION = 3  # raster cells (0.15 mm) a counter grows into its 2 mm strokes, so that a point whose
+#                     nearest raster cell is a stroke cell still finds its counter
+_NEAR_PAD = 1.0  # margin (mm) around the footprint's box within which the sdf is evaluated (+inf beyond)
+
+
+def check_relief(relief):
+    """Raise ValueError unless ``relief`` is one of :data:`RELIEFS`."""
+    if relief not in RELIEFS:
+        raise ValueError(f"unknown relief {relief!r}; expected one of {RELIEFS}")
 
 
 @lru_cache(maxsize=None)
@@ -26,14 +36,14 @@ def _relief_raster(relief):
     boolean images indexed ``[iv, iu]`` with cell centres ``(u0 + iu*dx, v0 + iv*dx)``.
     ``holes`` is ``binary_fill_holes(label) & ~label``.
     """
-    u_lo, u_hi, v_lo, v_hi = _relief_bbox(relief)
+    u_lo, u_hi, v_lo, v_hi = relief_bbox(relief)
     dx = _RASTER_DX
-    u0, v0 = u_lo - 1.0, v_lo - 1.0
-    nu = int(math.ceil((u_hi + 1.0 - u0) / dx)) + 1
-    nv = int(math.ceil((v_hi + 1.0 - v0) / dx)) + 1
+    u0, v0 = u_lo - _RASTER_MARGIN, v_lo - _RASTER_MARGIN
+    nu = int(math.ceil((u_hi + _RASTER_MARGIN - u0) / dx)) + 1
+    nv = int(math.ceil((v_hi + _RASTER_MARGIN - v0) / dx)) + 1
     uu, vv = np.meshgrid(u0 + dx * np.arange(nu), v0 + dx * np.arange(nv))
     p = np.column_stack([uu.ravel(), vv.ravel()])
-    sdf = _figure_sdf(p)[0] if relief == "figure" else _lettering_sdf(p)
+    sdf = figure_sdf(p)[0] if relief == "figure" else lettering_sdf(p)
     label = (sdf < 0).reshape(nv, nu)
     holes = ndimage.binary_fill_holes(label) & ~label
     return u0, v0, dx, label, holes
@@ -41,13 +51,36 @@ def _relief_raster(relief):
 
 @lru_cache(maxsize=None)
 def _dilated_holes(relief):
-    u0, v0, dx, label, holes = _relief_raster(relief)
-    return ndimage.binary_dilation(holes, iterations=3)
+    holes = _relief_raster(relief)[4]
+    return ndimage.binary_dilation(holes, iterations=_HOLE_DILATION)
 
 
-def _check_relief(relief):
-    if relief not in RELIEFS:
-        raise ValueError(f"unknown relief {relief!r}; expected one of {RELIEFS}")
+def _lettering_outer(p, d):
+    """Inside the lettering's outer contour: the strokes (``d < 0``) and their counters (raster lookup)."""
+    u0, v0, dx = _relief_raster("lettering")[:3]
+    holes_r = _dilated_holes("lettering")
+    iu = np.clip(np.rint((p[:, 0] - u0) / dx).astype(np.int64), 0, holes_r.shape[1] - 1)
+    iv = np.clip(np.rint((p[:, 1] - v0) / dx).astype(np.int64), 0, holes_r.shape[0] - 1)
+    return (d < 0) | holes_r[iv, iu]
+
+
+def _near_fields(relief, p, relief_height, engraved, step_width):
+    """``(sdf, label, height, outer)`` at points ``p`` (k, 2) near the relief."""
+    if relief == "figure":
+        d, solid = figure_sdf(p)
+        o = solid < 0
+    else:
+        d = lettering_sdf(p)
+        o = _lettering_outer(p, d)
+    lab = d < 0
+    q = np.clip(-d / step_width, 0.0, 1.0)
+    h = np.zeros(len(p))
+    inside = np.flatnonzero(lab)
+    qi = q[inside]
+    h[inside] = relief_height * (qi * qi * (3.0 - 2.0 * qi)) * top_field(relief, p[inside])
+    if engraved:
+        h = -h
+    return d, lab, h, o
 
 
 def relief_fields(relief, st, relief_height=1.0, engraved=False, step_width=STEP_WIDTH):
@@ -96,52 +129,27 @@ def relief_fields(relief, st, relief_height=1.0, engraved=False, step_width=STEP
     (``top >= 0.35`` everywhere), so ``h > 0`` exactly where ``label``, and
     ``h >= 0.35 * relief_height`` where ``sdf <= -step_width``.
     """
-    _check_relief(relief)
+    check_relief(relief)
     st = np.asarray(st, dtype=np.float64).reshape(-1, 2)
     m = st.shape[0]
-    sdf = np.full(m, np.inf)
-    label = np.zeros(m, dtype=bool)
-    height = np.zeros(m, dtype=np.float64)
-    hidden = np.zeros(m, dtype=bool)
-    outer = np.zeros(m, dtype=bool)
+    out = dict(sdf=np.full(m, np.inf), label=np.zeros(m, dtype=bool), height=np.zeros(m, dtype=np.float64),
+               hidden=np.zeros(m, dtype=bool), outer=np.zeros(m, dtype=bool))
     if relief == "none":
-        return dict(sdf=sdf, label=label, height=height, hidden=hidden, outer=outer)
-
-    u_lo, u_hi, v_lo, v_hi = _relief_bbox(relief)
-    pad = 1.0
-    near = np.flatnonzero(
-        (st[:, 0] > u_lo - pad) & (st[:, 0] < u_hi + pad) & (st[:, 1] > v_lo - pad) & (st[:, 1] < v_hi + pad)
-    )
-    p = st[near]
-    if relief == "figure":
-        d, solid = _figure_sdf(p)
-        o = solid < 0
-        base, bumps = _FIG_BASE, _FIG_BUMPS
-    else:
-        d = _lettering_sdf(p)
-        u0, v0, dx, lab_r, _ = _relief_raster(relief)
-        holes_r = _dilated_holes(relief)
-        iu = np.clip(np.rint((p[:, 0] - u0) / dx).astype(np.int64), 0, holes_r.shape[1] - 1)
-        iv = np.clip(np.rint((p[:, 1] - v0) / dx).astype(np.int64), 0, holes_r.shape[0] - 1)
-        o = (d < 0) | holes_r[iv, iu]
-        base, bumps = _LET_BASE, _LET_BUMPS
-    lab = d < 0
-    q = np.clip(-d / step_width, 0.0, 1.0)
-    h = np.zeros(len(p))
-    inside = np.flatnonzero(lab)
-    qi = q[inside]
-    h[inside] = relief_height * (qi * qi * (3.0 - 2.0 * qi)) * _bumps(p[inside], base, bumps)
-    if engraved:
-        h = -h
-    sdf[near] = d
-    label[near] = lab
-    height[near] = h
-    outer[near] = o | lab
-    hidden[near] = o & ~lab
-    return dict(sdf=sdf, label=label, height=height, hidden=hidden, outer=outer)
+        return out
+    u_lo, u_hi, v_lo, v_hi = relief_bbox(relief)
+    near = np.flatnonzero((st[:, 0] > u_lo - _NEAR_PAD) & (st[:, 0] < u_hi + _NEAR_PAD)
+                          & (st[:, 1] > v_lo - _NEAR_PAD) & (st[:, 1] < v_hi + _NEAR_PAD))
+    d, lab, h, o = _near_fields(relief, st[near], relief_height, engraved, step_width)
+    out["sdf"][near] = d
+    out["label"][near] = lab
+    out["height"][near] = h
+    out["outer"][near] = o | lab
+    out["hidden"][near] = o & ~lab
+    return out
 
 
-def _relief_meta(relief):
+def relief_meta(relief):
+    """JSON-able description of a relief: extent, area, holes and pockets, hidden area (a fresh dict)."""
     return dict(_relief_meta_cached(relief))
 
 
@@ -158,22 +166,11 @@ def _relief_meta_cached(relief):
         "relief_t_max": float(v0 + dx * iv.max()),
         "relief_area_mm2": float(label.sum() * dx * dx),
     }
-    if relief == "figure":
-        meta["relief_description"] = "person waving: torso stadium, head disc, capsule arms/legs"
-        meta["relief_n_holes"] = len(_FIG_HOLES)
-        meta["relief_hole_diameters_mm"] = ",".join(f"{2 * h[3]:g}" for h in _FIG_HOLES)
-        meta["relief_n_pockets"] = len(_FIG_POCKETS)
-        meta["relief_pocket_cavity_diameters_mm"] = ",".join(f"{2 * c[3]:g}" for c, _ in _FIG_POCKETS)
-        meta["relief_pocket_mouth_widths_mm"] = ",".join(f"{2 * ch[5]:g}" for _, ch in _FIG_POCKETS)
+    meta.update(design_meta(relief))
+    if relief == "figure":  # the pockets are open: fill_holes misses them, the exact truth does not
         uu, vv = np.meshgrid(u0 + dx * np.arange(label.shape[1]), v0 + dx * np.arange(label.shape[0]))
-        hid = relief_fields("figure", np.column_stack([uu.ravel(), vv.ravel()]))["hidden"]
-        meta["relief_hidden_area_mm2"] = float(hid.sum() * dx * dx)
+        hidden = relief_fields("figure", np.column_stack([uu.ravel(), vv.ravel()]))["hidden"]
     else:
-        meta["relief_description"] = f"block letters {_LET_WORD!r}"
-        meta["relief_word"] = _LET_WORD
-        meta["relief_letter_height_mm"] = 16.0 + 2 * _LET_HALF_STROKE
-        meta["relief_stroke_width_mm"] = 2 * _LET_HALF_STROKE
-        meta["relief_n_holes"] = int(sum(_LET_COUNTERS[c] for c in _LET_WORD))
-        meta["relief_n_pockets"] = 0
-        meta["relief_hidden_area_mm2"] = float(holes.sum() * dx * dx)
+        hidden = holes
+    meta["relief_hidden_area_mm2"] = float(hidden.sum() * dx * dx)
     return meta

@@ -1,4 +1,4 @@
-"""Sampling of a background patch: jittered grid, locally Delaunay triangulation."""
+"""Sampling of a background patch (jittered grid, locally Delaunay triangulation) and scanner noise."""
 
 from __future__ import annotations
 
@@ -6,19 +6,85 @@ import math
 
 import numpy as np
 
-_JITTER = 0.35
+NOISE_MODELS = ("normal", "isotropic")
+
+_JITTER = 0.35  # uniform jitter in grid spacings; < 0.5 keeps every cell a simple (maybe non-convex) quad
 _DENSITY_AMPLITUDE = 0.1  # per-axis; combined density factor ~0.83..1.23
+_MIN_GRID = 4  # fewest samples along a side: the straight (unjittered) border rows still leave interior ones
+_MIN_VERTICES = _MIN_GRID * _MIN_GRID
 
 
-# ============================================================================
-# sampling and triangulation
-# ============================================================================
 def _warp(x, sign):
     """Monotone map of [0, 1] onto itself with derivative 1 +- a cos(2 pi x)."""
     return x + sign * _DENSITY_AMPLITUDE / (2.0 * math.pi) * np.sin(2.0 * math.pi * x)
 
 
-def _sample_and_triangulate(domain, n_vertices, rng):
+def _jittered_grid(domain, n_vertices, rng):
+    """``(st, nx, ny)``: an ``ny x nx`` jittered, density-warped grid over ``domain``, row-major."""
+    s0, s1, t0, t1 = domain
+    w, h = s1 - s0, t1 - t0
+    n_vertices = int(n_vertices)
+    if n_vertices < _MIN_VERTICES:
+        raise ValueError(f"n_vertices must be at least {_MIN_VERTICES}")
+    nx = max(_MIN_GRID, int(round(math.sqrt(n_vertices * w / h))))
+    ny = max(_MIN_GRID, int(round(n_vertices / nx)))
+    ju = rng.uniform(-_JITTER, _JITTER, size=(ny, nx))
+    jv = rng.uniform(-_JITTER, _JITTER, size=(ny, nx))
+    ju[:, 0] = ju[:, -1] = 0.0  # keep the patch boundary straight
+    jv[0, :] = jv[-1, :] = 0.0
+    x = (np.arange(nx)[None, :] + ju) / (nx - 1)
+    y = (np.arange(ny)[:, None] + jv) / (ny - 1)
+    st = np.empty((ny * nx, 2))
+    st[:, 0] = (s0 + w * _warp(x, 1.0)).ravel()
+    st[:, 1] = (t0 + h * _warp(y, -1.0)).ravel()
+    return st, nx, ny
+
+
+def _cross(o, p, q):
+    """z of ``(p - o) x (q - o)`` per row."""
+    return (p[:, 0] - o[:, 0]) * (q[:, 1] - o[:, 1]) - (p[:, 1] - o[:, 1]) * (q[:, 0] - o[:, 0])
+
+
+def _split_along_bd(pa, pb, pc, pd):
+    """Per cell ``a b c d`` (CCW): True to split along ``b-d``, False along ``a-c``.
+
+    A reflex corner can only be split by the diagonal through it; a convex cell
+    takes the Delaunay diagonal (``b-d`` when ``d`` is inside the circumcircle of
+    ``a, b, c``).
+    """
+    reflex_a = _cross(pd, pa, pb) <= 0
+    reflex_b = _cross(pa, pb, pc) <= 0
+    reflex_c = _cross(pb, pc, pd) <= 0
+    reflex_d = _cross(pc, pd, pa) <= 0
+    ad, bd, cd = pa - pd, pb - pd, pc - pd
+    incircle = (
+        (ad * ad).sum(1) * (bd[:, 0] * cd[:, 1] - cd[:, 0] * bd[:, 1])
+        + (bd * bd).sum(1) * (cd[:, 0] * ad[:, 1] - ad[:, 0] * cd[:, 1])
+        + (cd * cd).sum(1) * (ad[:, 0] * bd[:, 1] - bd[:, 0] * ad[:, 1])
+    )
+    return reflex_b | reflex_d | (~(reflex_a | reflex_c) & (incircle > 0))
+
+
+def _triangulate_grid(st, nx, ny):
+    """Two counter-clockwise triangles per grid cell, int32 (f, 3)."""
+    idx = np.arange(ny * nx, dtype=np.int64).reshape(ny, nx)
+    a = idx[:-1, :-1].ravel()
+    b = idx[:-1, 1:].ravel()
+    c = idx[1:, 1:].ravel()
+    d = idx[1:, :-1].ravel()
+    use_bd = _split_along_bd(st[a], st[b], st[c], st[d])
+    faces = np.empty((2 * len(a), 3), dtype=np.int32)
+    first, second = faces[0::2], faces[1::2]
+    first[:, 0] = a
+    first[:, 1] = b
+    first[:, 2] = np.where(use_bd, d, c)
+    second[:, 0] = np.where(use_bd, b, a)
+    second[:, 1] = c
+    second[:, 2] = d
+    return faces
+
+
+def sample_and_triangulate(domain, n_vertices, rng):
     """Jittered-grid samples of a rectangle and a locally Delaunay triangulation.
 
     Parameters
@@ -37,52 +103,18 @@ def _sample_and_triangulate(domain, n_vertices, rng):
     nx, ny : int
         Grid size.
     """
-    s0, s1, t0, t1 = domain
-    w, h = s1 - s0, t1 - t0
-    n_vertices = int(n_vertices)
-    if n_vertices < 16:
-        raise ValueError("n_vertices must be at least 16")
-    nx = max(4, int(round(math.sqrt(n_vertices * w / h))))
-    ny = max(4, int(round(n_vertices / nx)))
-    ju = rng.uniform(-_JITTER, _JITTER, size=(ny, nx))
-    jv = rng.uniform(-_JITTER, _JITTER, size=(ny, nx))
-    ju[:, 0] = ju[:, -1] = 0.0  # keep the patch boundary straight
-    jv[0, :] = jv[-1, :] = 0.0
-    x = (np.arange(nx)[None, :] + ju) / (nx - 1)
-    y = (np.arange(ny)[:, None] + jv) / (ny - 1)
-    st = np.empty((ny * nx, 2))
-    st[:, 0] = (s0 + w * _warp(x, 1.0)).ravel()
-    st[:, 1] = (t0 + h * _warp(y, -1.0)).ravel()
+    st, nx, ny = _jittered_grid(domain, n_vertices, rng)
+    return st, _triangulate_grid(st, nx, ny), nx, ny
 
-    idx = np.arange(ny * nx, dtype=np.int64).reshape(ny, nx)
-    a = idx[:-1, :-1].ravel()
-    b = idx[:-1, 1:].ravel()
-    c = idx[1:, 1:].ravel()
-    d = idx[1:, :-1].ravel()
-    pa, pb, pc, pd = st[a], st[b], st[c], st[d]
 
-    def cross(o, p, q):
-        return (p[:, 0] - o[:, 0]) * (q[:, 1] - o[:, 1]) - (p[:, 1] - o[:, 1]) * (q[:, 0] - o[:, 0])
+def add_noise(clean, normals, noise, noise_model, rng):
+    """Vertices ``clean`` (n, 3) plus Gaussian scanner noise of sigma ``noise`` (mm).
 
-    # a reflex corner can only be split by the diagonal through it
-    reflex_a = cross(pd, pa, pb) <= 0
-    reflex_b = cross(pa, pb, pc) <= 0
-    reflex_c = cross(pb, pc, pd) <= 0
-    reflex_d = cross(pc, pd, pa) <= 0
-    # incircle test: is d inside the circumcircle of (a, b, c)?
-    ad, bd, cd = pa - pd, pb - pd, pc - pd
-    incircle = (
-        (ad * ad).sum(1) * (bd[:, 0] * cd[:, 1] - cd[:, 0] * bd[:, 1])
-        + (bd * bd).sum(1) * (cd[:, 0] * ad[:, 1] - ad[:, 0] * cd[:, 1])
-        + (cd * cd).sum(1) * (ad[:, 0] * bd[:, 1] - bd[:, 0] * ad[:, 1])
-    )
-    use_bd = reflex_b | reflex_d | (~(reflex_a | reflex_c) & (incircle > 0))
-    faces = np.empty((2 * len(a), 3), dtype=np.int32)
-    first, second = faces[0::2], faces[1::2]
-    first[:, 0] = a
-    first[:, 1] = b
-    first[:, 2] = np.where(use_bd, d, c)
-    second[:, 0] = np.where(use_bd, b, a)
-    second[:, 1] = c
-    second[:, 2] = d
-    return st, faces, nx, ny
+    ``normal``: depth noise, one draw per vertex along its background normal;
+    ``isotropic``: an independent draw on each axis.  ``noise <= 0``: a copy.
+    """
+    if noise <= 0:
+        return clean.copy()
+    if noise_model == "isotropic":
+        return clean + rng.normal(0.0, noise, size=clean.shape)
+    return clean + rng.normal(0.0, noise, size=len(clean))[:, None] * normals

@@ -8,11 +8,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .backgrounds import _background_meta, _check_background, background_domain, background_surface
-from .reliefs import STEP_WIDTH, _check_relief, _relief_meta, relief_fields
-from .sampling import _sample_and_triangulate
+from .backgrounds import background_domain, background_meta, background_surface, check_background
+from .reliefs import STEP_WIDTH, check_relief, relief_fields, relief_meta
+from .sampling import NOISE_MODELS, add_noise, sample_and_triangulate
 
-NOISE_MODELS = ("normal", "isotropic")
+_IGNORE_RADIUS_FRACTION = 0.175  # ignore polygon radius / the patch's smaller side: ~35% across
+_STAR_CORNERS = (7, 10)  # the ignore polygon has 7-9 corners (integers' upper end excluded)
+_STAR_ANGLE_JITTER = 0.3  # corner angles jittered by +-0.3 of the even angular spacing
+_STAR_RADIUS_RANGE = (0.7, 1.3)  # corner radii, relative: irregular, yet still star-shaped
+_POLYGON_DECIMALS = 6  # the polygon in the meta JSON, rounded to 1e-6 mm
 
 
 @dataclass(frozen=True)
@@ -62,30 +66,20 @@ class SyntheticScan:
     meta: dict
 
 
-
-def _build(background, relief, n_vertices, noise, seed, engraved, relief_height, kind, noise_model="normal"):
-    _check_background(background)
-    _check_relief(relief)
+def _check_arguments(background, relief, noise, noise_model):
+    check_background(background)
+    check_relief(relief)
     if noise < 0:
         raise ValueError("noise must be >= 0")
     if noise_model not in NOISE_MODELS:
         raise ValueError(f"noise_model must be one of {NOISE_MODELS}; got {noise_model!r}")
-    rng_grid, rng_noise, rng_poly = (np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(3))
-    domain = background_domain(background)
-    st, faces, nx, ny = _sample_and_triangulate(domain, n_vertices, rng_grid)
-    bp, bn = background_surface(background, st)
-    rel = relief_fields(relief, st, relief_height=relief_height, engraved=engraved)
-    height = rel["height"]
-    clean = bp + height[:, None] * bn
-    if noise <= 0:
-        vertices = clean.copy()
-    elif noise_model == "isotropic":
-        vertices = clean + rng_noise.normal(0.0, noise, size=clean.shape)
-    else:
-        vertices = clean + rng_noise.normal(0.0, noise, size=len(clean))[:, None] * bn
-    truth = {
+
+
+def _truth(rel, bp, bn, st):
+    """The per-vertex truth dict of :class:`SyntheticScan` (``ignore`` = ``outer``)."""
+    return {
         "label": rel["label"].astype(np.int8),
-        "height": height,
+        "height": rel["height"],
         "background_point": bp,
         "background_normal": bn,
         "st": st,
@@ -93,8 +87,13 @@ def _build(background, relief, n_vertices, noise, seed, engraved, relief_height,
         "outer": rel["outer"],
         "ignore": rel["outer"].copy(),
     }
+
+
+def _meta(kind, background, relief, engraved, noise, noise_model, seed, n_vertices, relief_height, st, faces,
+          grid):
+    """The JSON-able construction record of :class:`SyntheticScan`."""
     n = len(st)
-    s0, s1, t0, t1 = domain
+    s0, s1, t0, t1 = background_domain(background)
     meta = {
         "kind": kind,
         "background": background,
@@ -108,14 +107,27 @@ def _build(background, relief, n_vertices, noise, seed, engraved, relief_height,
         "n_faces": int(len(faces)),
         "relief_height": float(relief_height),
         "step_width": float(STEP_WIDTH),
-        "grid_nx": int(nx),
-        "grid_ny": int(ny),
+        "grid_nx": int(grid[0]),
+        "grid_ny": int(grid[1]),
         "mean_spacing_mm": float(math.sqrt((s1 - s0) * (t1 - t0) / n)),
         "units": "mm",
     }
-    meta.update(_background_meta(background))
-    meta.update(_relief_meta(relief))
-    return SyntheticScan(vertices=vertices, faces=faces, truth=truth, meta=meta), rng_poly
+    meta.update(background_meta(background))
+    meta.update(relief_meta(relief))
+    return meta
+
+
+def _build(background, relief, n_vertices, noise, seed, engraved, relief_height, kind, noise_model="normal"):
+    """The scan, and the generator left for the ignore polygon of :func:`make_background_test`."""
+    _check_arguments(background, relief, noise, noise_model)
+    rng_grid, rng_noise, rng_poly = (np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(3))
+    st, faces, nx, ny = sample_and_triangulate(background_domain(background), n_vertices, rng_grid)
+    bp, bn = background_surface(background, st)
+    rel = relief_fields(relief, st, relief_height=relief_height, engraved=engraved)
+    vertices = add_noise(bp + rel["height"][:, None] * bn, bn, noise, noise_model, rng_noise)
+    meta = _meta(kind, background, relief, engraved, noise, noise_model, seed, n_vertices, relief_height, st,
+                 faces, (nx, ny))
+    return SyntheticScan(vertices=vertices, faces=faces, truth=_truth(rel, bp, bn, st), meta=meta), rng_poly
 
 
 def make_scan(background="cylinder", relief="figure", n_vertices=150_000, noise=0.08, seed=0, engraved=False,
@@ -138,7 +150,8 @@ def make_scan(background="cylinder", relief="figure", n_vertices=150_000, noise=
     n_vertices : int
         Approximate number of vertices (within ~1%).
     noise : float
-        Standard deviation (mm) of the Gaussian scanner noise.
+        Standard deviation (mm) of the Gaussian scanner noise; by default
+        along the background normal (see ``noise_model``).
     seed : int
         Seed for the sampling jitter and the noise.
     engraved : bool
@@ -147,7 +160,7 @@ def make_scan(background="cylinder", relief="figure", n_vertices=150_000, noise=
         Height scale of the relief (mm); the top varies in ~[0.35, 1.1] times this.
     noise_model : str
         ``normal`` (default): depth noise along the background normal;
-        ``isotropic``: the same sigma on each axis (see the module notes).
+        ``isotropic``: the same sigma on each axis (see the package notes).
 
     Returns
     -------
@@ -160,9 +173,11 @@ def make_scan(background="cylinder", relief="figure", n_vertices=150_000, noise=
 
 
 def _star_polygon(rng, radius):
-    k = int(rng.integers(7, 10))
-    ang = (np.arange(k) + rng.uniform(-0.3, 0.3, k)) * (2.0 * math.pi / k) + rng.uniform(0, 2.0 * math.pi)
-    rad = radius * rng.uniform(0.7, 1.3, k)
+    """A random star-shaped polygon about (0, 0), corners (k, 2) in angular order."""
+    k = int(rng.integers(*_STAR_CORNERS))
+    jitter = rng.uniform(-_STAR_ANGLE_JITTER, _STAR_ANGLE_JITTER, k)
+    ang = (np.arange(k) + jitter) * (2.0 * math.pi / k) + rng.uniform(0, 2.0 * math.pi)
+    rad = radius * rng.uniform(*_STAR_RADIUS_RANGE, k)
     return np.column_stack([rad * np.cos(ang), rad * np.sin(ang)])
 
 
@@ -190,7 +205,7 @@ def make_background_test(background="cylinder", n_vertices=60_000, noise=0.0, se
     n_vertices : int
         Approximate number of vertices.
     noise : float
-        Gaussian noise standard deviation (mm).
+        Standard deviation (mm) of the Gaussian scanner noise, as in :func:`make_scan`.
     seed : int
         Seed for jitter, noise and the polygon shape.
     noise_model : str
@@ -207,12 +222,12 @@ def make_background_test(background="cylinder", n_vertices=60_000, noise=0.0, se
     """
     scan, rng_poly = _build(background, "none", n_vertices, noise, seed, False, 1.0, "background_test", noise_model)
     s0, s1, t0, t1 = background_domain(background)
-    radius = 0.175 * min(s1 - s0, t1 - t0)
+    radius = _IGNORE_RADIUS_FRACTION * min(s1 - s0, t1 - t0)
     poly = _star_polygon(rng_poly, radius)
     scan.truth["ignore"] = _inside_polygon(scan.truth["st"], poly)
     scan.meta.update(
         ignore_n_vertices=int(len(poly)),
         ignore_radius_mm=float(radius),
-        ignore_polygon_st=json.dumps(np.round(poly, 6).tolist()),
+        ignore_polygon_st=json.dumps(np.round(poly, _POLYGON_DECIMALS).tolist()),
     )
     return scan

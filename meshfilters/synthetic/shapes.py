@@ -1,4 +1,9 @@
-"""2-D relief footprints: signed-distance primitives and the figure and lettering designs."""
+"""2-D relief footprints: signed-distance primitives and the figure and lettering designs.
+
+Everything here is in the relief's own coordinates ``p = (u, v)`` in mm (the
+background's ``(s, t)``), centred on ``(0, 0)``, with ``p`` of shape (m, 2).
+Signed distances are negative inside.
+"""
 
 from __future__ import annotations
 
@@ -7,9 +12,9 @@ from functools import lru_cache
 
 import numpy as np
 
-# ============================================================================
-# 2-D signed distance primitives (negative inside); p has shape (m, 2)
-# ============================================================================
+# ----------------------------------------------------------------------------
+# signed distance primitives
+# ----------------------------------------------------------------------------
 def _dist_segment(p, a, b):
     a = np.asarray(a, dtype=np.float64)
     ab = np.asarray(b, dtype=np.float64) - a
@@ -84,15 +89,16 @@ def _merge_bbox(boxes):
 
 
 def _bumps(p, base, bumps):
+    """``base`` plus a sum of isotropic Gaussians ``(cx, cy, amplitude, sigma)``."""
     out = np.full(len(p), base, dtype=np.float64)
     for cx, cy, amp, sig in bumps:
         out += amp * np.exp(-((p[:, 0] - cx) ** 2 + (p[:, 1] - cy) ** 2) / (2.0 * sig * sig))
     return out
 
 
-# ============================================================================
-# reliefs
-# ============================================================================
+# ----------------------------------------------------------------------------
+# the designs
+# ----------------------------------------------------------------------------
 # Figure: a person waving, ~42 x 50 mm, centred on the patch centre.
 _FIG_SOLID = (
     ("capsule", 0.0, -5.0, 0.0, 5.0, 8.5),  # torso (17 x 27 mm stadium)
@@ -113,6 +119,8 @@ _FIG_POCKETS = (
     (("disc", 2.0, 2.5, 3.0), ("capsule", 2.0, 2.5, 12.0, 2.5, 0.6)),  # 6 mm cavity, 1.2 mm mouth
     (("disc", -2.0, -4.5, 2.75), ("capsule", -2.0, -4.5, -12.0, -4.5, 0.9)),  # 5.5 mm cavity, 1.8 mm mouth
 )
+# Top of the figure: a sculpted (not flat) plateau, base + Gaussians in units of
+# relief_height, >= 0.35 everywhere so the relief never thins out to nothing.
 _FIG_BASE = 0.5
 _FIG_BUMPS = (  # (u, v, amplitude, sigma) in units of relief_height / mm
     (0.0, 19.0, 0.35, 3.5),
@@ -124,6 +132,7 @@ _FIG_BUMPS = (  # (u, v, amplitude, sigma) in units of relief_height / mm
 
 # Lettering: the word "BOARD"; centre-line letter height 16 mm, strokes 2 mm
 # wide (outer letter height 18 mm), 2.5 mm gaps between letters.
+_LET_HEIGHT = 16.0  # centre-line height of a letter (mm)
 _LET_HALF_STROKE = 1.0
 _LET_GAP = 2.5
 _LETTERS = {
@@ -155,8 +164,8 @@ _LETTERS = {
 }
 _LET_WORD = "BOARD"
 _LET_COUNTERS = {"B": 2, "O": 1, "A": 1, "R": 1, "D": 1}
-_LET_BASE = 0.55
-_LET_BUMPS = (
+_LET_BASE = 0.55  # as the figure's top: base + Gaussians >= 0.35
+_LET_BUMPS = (  # (u, v, amplitude, sigma)
     (-22.0, 2.0, 0.35, 7.0),
     (0.0, -3.0, 0.30, 6.0),
     (22.0, 3.0, 0.40, 7.0),
@@ -180,22 +189,53 @@ def _word_paths():
     paths = []
     for ch in _LET_WORD:  # a handful of letters
         width, strokes = _LETTERS[ch]
-        paths.extend(_move_path(p, x, -8.0) for p in strokes)
+        paths.extend(_move_path(p, x, -_LET_HEIGHT / 2.0) for p in strokes)
         x += width + 2 * _LET_HALF_STROKE + _LET_GAP
     return tuple(paths)
 
 
-def _figure_sdf(p):
+def figure_sdf(p):
+    """``(sdf, solid_sdf)`` of the figure: the footprint with its holes and pockets cut, and the uncut solid."""
     solid = _union(p, _FIG_SOLID, _sdf_prim)
     cuts = _union(p, _FIG_HOLES + tuple(q for pocket in _FIG_POCKETS for q in pocket), _sdf_prim)
     return np.maximum(solid, -cuts), solid
 
 
-def _lettering_sdf(p):
+def lettering_sdf(p):
+    """Signed distance of the lettering's footprint (strokes of half width ``_LET_HALF_STROKE``)."""
     return _union(p, _word_paths(), _dist_path) - _LET_HALF_STROKE
 
 
-def _relief_bbox(relief):
+def relief_bbox(relief):
+    """``(u_min, u_max, v_min, v_max)`` enclosing the footprint of ``figure`` or ``lettering``."""
     if relief == "figure":
         return _merge_bbox(_prim_bbox(q) for q in _FIG_SOLID)
     return _merge_bbox(_path_bbox(q, _LET_HALF_STROKE) for q in _word_paths())
+
+
+def top_field(relief, p):
+    """Sculpted top of ``figure`` or ``lettering`` at ``p``, in units of the relief height (>= 0.35)."""
+    if relief == "figure":
+        return _bumps(p, _FIG_BASE, _FIG_BUMPS)
+    return _bumps(p, _LET_BASE, _LET_BUMPS)
+
+
+def design_meta(relief):
+    """JSON-able description of the design of ``figure`` or ``lettering`` (holes, pockets, strokes)."""
+    if relief == "figure":
+        return {
+            "relief_description": "person waving: torso stadium, head disc, capsule arms/legs",
+            "relief_n_holes": len(_FIG_HOLES),
+            "relief_hole_diameters_mm": ",".join(f"{2 * h[3]:g}" for h in _FIG_HOLES),
+            "relief_n_pockets": len(_FIG_POCKETS),
+            "relief_pocket_cavity_diameters_mm": ",".join(f"{2 * c[3]:g}" for c, _ in _FIG_POCKETS),
+            "relief_pocket_mouth_widths_mm": ",".join(f"{2 * ch[5]:g}" for _, ch in _FIG_POCKETS),
+        }
+    return {
+        "relief_description": f"block letters {_LET_WORD!r}",
+        "relief_word": _LET_WORD,
+        "relief_letter_height_mm": _LET_HEIGHT + 2 * _LET_HALF_STROKE,
+        "relief_stroke_width_mm": 2 * _LET_HALF_STROKE,
+        "relief_n_holes": int(sum(_LET_COUNTERS[c] for c in _LET_WORD)),
+        "relief_n_pockets": 0,
+    }
