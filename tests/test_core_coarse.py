@@ -1,0 +1,316 @@
+"""Unit tests of ``meshfilters.core.coarse`` on synthetic rasters and scans whose
+answer is known by construction: a tilted plane + gentle paraboloid carrying a
+box of known height, Gaussian noise of known sigma, shapes whose morphological
+closing is known from their geometry."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from meshfilters.core.coarse import (LocalMean, Raster, auto_threshold, coarse_segmentation, mask_with_margin,
+                                     polygon_mask, relief_left_outside, robust_background_height)
+from meshfilters.core.parametrisation import frame_all
+from meshfilters.errors import FitError
+
+UP = np.array([0.0, 0.0, 1.0])
+
+
+def grid_xy(n: int, spacing: float = 1.0, jitter: float = 0.0, seed: int = 0) -> np.ndarray:
+    """(n*n, 2) vertices of an n x n grid of ``spacing``, jittered by up to
+    ``jitter`` spacings."""
+    i, j = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+    xy = np.column_stack([i.ravel(), j.ravel()]).astype(np.float64)
+    if jitter:
+        xy += np.random.default_rng(seed).uniform(-jitter, jitter, xy.shape)
+    return xy * spacing
+
+
+def lattice_disc(r: int) -> np.ndarray:
+    """(2r+1, 2r+1) bool: integer offsets (a, b) with a^2 + b^2 <= r^2."""
+    a, b = np.mgrid[-r:r + 1, -r:r + 1]
+    return a * a + b * b <= r * r
+
+
+# ------------------------------------------------------------------ Raster
+def test_raster_round_trip_with_one_vertex_a_pixel():
+    """Vertices at pixel centres (jittered inside their pixel): rasterise then
+    lookup gives every vertex its own value back; empty pixels (the 2-pixel
+    border) take the value of the nearest occupied pixel."""
+    n, px = 30, 0.5
+    # offsets in [0, 0.6) pixel, none on the first row / column: the raster starts
+    # 2 pixels before the minimum, so every vertex is in a pixel of its own
+    u = np.random.default_rng(1).uniform(0.0, 0.6, (n * n, 2))
+    u[grid_xy(n) == 0] = 0.0
+    xy = grid_xy(n, px) + u * px
+    ras = Raster(xy, px)
+    mask = np.random.default_rng(2).random(n * n) < 0.4
+    img, occ = ras.rasterise(mask)
+    assert img.dtype == bool and img.shape == occ.shape == ras.shape
+    assert occ.sum() == n * n  # one vertex a pixel
+    assert np.array_equal(ras.lookup(img), mask)
+    # an empty pixel takes the value of the nearest occupied one
+    ij = np.argwhere(~occ)
+    occ_ij = np.argwhere(occ)
+    for p in ij[::37]:
+        d = ((occ_ij - p) ** 2).sum(axis=1)
+        nearest = occ_ij[d == d.min()]
+        assert img[tuple(p)] in {bool(img[tuple(q)]) for q in nearest}
+
+
+def test_raster_majority_vote():
+    # three vertices in one pixel, two of them relief -> relief; one of three -> not
+    xy = np.array([[0.1, 0.1], [0.2, 0.3], [0.3, 0.2], [5.1, 5.1], [5.2, 5.3], [5.3, 5.2]])
+    ras = Raster(xy, 1.0)
+    img, occ = ras.rasterise(np.array([1, 1, 0, 1, 0, 0], bool))
+    assert occ.sum() == 2
+    assert np.array_equal(ras.lookup(img), [True] * 3 + [False] * 3)
+
+
+def test_raster_grow_is_a_disc_dilation():
+    px, radius = 0.5, 1.5  # 3 pixels
+    ras = Raster(np.array([[0.0, 0.0], [20.0, 20.0]]), px)
+    img = np.zeros(ras.shape, bool)
+    img[20, 25] = True
+    grown = ras.grow(img, radius)
+    expected = np.zeros(ras.shape, bool)
+    expected[17:24, 22:29] = lattice_disc(3)
+    assert np.array_equal(grown, expected)
+    assert np.array_equal(ras.grow(img, 0.0), img)
+
+
+def two_blocks(gap: int):
+    """A raster with two 20 x 15 pixel blocks facing each other across ``gap``
+    empty columns (pixel 1).  Returns (raster, image, (rows, gap columns))."""
+    ras = Raster(np.array([[0.0, 0.0], [60.0, 60.0]]), 1.0)
+    img = np.zeros(ras.shape, bool)
+    img[10:30, 5:20] = True
+    img[10:30, 20 + gap:35 + gap] = True
+    return ras, img, (slice(10, 30), slice(20, 20 + gap))
+
+
+def test_raster_close_fills_a_gap_narrower_than_the_disc():
+    """Radius 3: a gap of 5 empty pixels (centres of its edges 6 apart, = 2r) is
+    bridged; the closing only adds pixels, and away from the blocks' ends (more
+    than r rows) the whole gap is filled."""
+    ras, img, (rows, cols) = two_blocks(5)
+    closed = ras.close(img, 3.0)
+    assert np.all(closed[img])  # extensive
+    assert np.all(closed[14:26, cols])  # the bridge
+    assert not closed[:6].any() and not closed[34:].any()  # nothing far away
+
+
+def test_raster_close_keeps_a_gap_wider_than_the_disc():
+    """Radius 3, a gap of 7 pixels (> 2r): no disc-sized bridge; the two convex
+    blocks are their own closing."""
+    ras, img, (rows, cols) = two_blocks(7)
+    closed = ras.close(img, 3.0)
+    assert not closed[:, 23].any()  # the gap's middle column stays open
+    assert np.array_equal(closed, img)
+
+
+def test_raster_close_has_no_border_effect():
+    """A block touching the edge of the image is not eroded there."""
+    ras = Raster(np.array([[0.0, 0.0], [30.0, 30.0]]), 1.0)
+    img = np.zeros(ras.shape, bool)
+    img[:12, :12] = True
+    assert np.array_equal(ras.close(img, 4.0), img)
+    full = np.ones(ras.shape, bool)
+    assert ras.close(full, 4.0).all()
+
+
+# ------------------------------------------------------------------ LocalMean
+def test_local_mean_of_a_constant_is_the_constant():
+    xy = grid_xy(40, 1.0, 0.45, seed=3)
+    xy = xy[np.random.default_rng(4).random(xy.shape[0]) < 0.7]  # holes: empty pixels
+    ras = Raster(xy, 1.0)
+    np.testing.assert_allclose(LocalMean(ras, 2.0).mean(np.full(xy.shape[0], -1.75)), -1.75, rtol=1e-12)
+    w = np.random.default_rng(5).uniform(0.0, 2.0, xy.shape[0])
+    w[::5] = 0.0  # weight-0 points carry no weight but still get the local mean
+    np.testing.assert_allclose(LocalMean(ras, 2.0, w).mean(np.full(xy.shape[0], 4.0)), 4.0, rtol=1e-12)
+
+
+def test_local_mean_keeps_a_linear_field_in_the_interior():
+    """One vertex a pixel at the pixel centre: the Gaussian is symmetric, so away
+    from the edges (beyond its truncation, 4 sigma) a linear field is unchanged,
+    and a step is not (the test can tell)."""
+    n = 40
+    xy = grid_xy(n) + 0.5
+    ras = Raster(xy, 1.0)
+    f = 0.3 * xy[:, 0] - 1.2 * xy[:, 1]
+    lm = LocalMean(ras, 1.5)
+    inner = np.all((xy > 7) & (xy < n - 7), axis=1)
+    np.testing.assert_allclose(lm.mean(f)[inner], f[inner], atol=1e-9)
+    step = (xy[:, 0] > n / 2).astype(float)
+    assert np.abs(lm.mean(step) - step)[inner].max() > 0.2
+
+
+# ------------------------------------------------------------------ auto_threshold
+def test_auto_threshold_both_branches():
+    hs = np.linspace(0.0, 1.0, 1001)  # 99.5th percentile exactly 0.995
+    assert auto_threshold(hs, 0.1) == pytest.approx(0.4)  # noise branch: 4 sigma
+    assert auto_threshold(hs, 0.01) == pytest.approx(0.15 * 0.995)  # relief branch
+
+
+# ------------------------------------------------------------------ the synthetic scan
+SIGMA = 0.05
+BOX = (15.0, 25.0)  # the box's side, in x and y (mm)
+
+
+def scan(depth: float = 1.0, hole: tuple | None = None, seed: int = 0):
+    """A 40 x 40 mm jittered grid (spacing 0.4 mm, 10k vertices) over a tilted
+    plane plus a gentle paraboloid (0.4 mm over the patch), a box of ``depth``
+    (negative: engraved) over BOX^2, optionally with a background-level square
+    hole (lo, hi) inside, and Gaussian noise of SIGMA along z.
+    Returns (points, in_box (relief vertices), background)."""
+    xy = grid_xy(100, 0.4, 0.3, seed)
+    x, y = xy[:, 0], xy[:, 1]
+    base = 0.05 * x + 0.02 * y + 0.4 * ((x - 20.0) ** 2 + (y - 20.0) ** 2) / 800.0
+    inside = lambda lo, hi: (x >= lo) & (x <= hi) & (y >= lo) & (y <= hi)  # noqa: E731
+    relief = inside(*BOX)
+    if hole is not None:
+        relief &= ~inside(*hole)
+    z = base + depth * relief + np.random.default_rng(seed + 100).normal(0.0, SIGMA, x.size)
+    return np.column_stack([x, y, z]), relief, ~relief
+
+
+def box_distance(P, lo=BOX[0], hi=BOX[1]):
+    """Distance in (x, y) from each point to the square [lo, hi]^2 (0 inside)."""
+    d = np.maximum(np.maximum(lo - P[:, :2], P[:, :2] - hi), 0.0)
+    return np.linalg.norm(d, axis=1)
+
+
+@pytest.mark.parametrize("depth", [1.0, -1.0])
+def test_robust_background_height_of_a_raised_or_engraved_box(depth):
+    P, relief, bg = scan(depth)
+    h, inlier, noise, s = robust_background_height(P, frame_all(P, UP))
+    assert s == (1 if depth > 0 else -1)
+    assert noise == pytest.approx(SIGMA, rel=0.2)
+    # background heights are the noise: centred, within a few sigma
+    assert abs(np.median(h[bg])) < 0.2 * SIGMA
+    assert np.abs(h[bg]).max() < 5.5 * SIGMA
+    assert np.std(h[bg]) == pytest.approx(SIGMA, rel=0.2)
+    # the box stands at its height over the background (along the plane normal,
+    # cos(tilt) ~ 0.9986), and is not a background inlier
+    assert np.median(h[relief]) == pytest.approx(depth, abs=3 * SIGMA)
+    assert not inlier[relief].any()
+    assert inlier[bg].mean() > 0.99
+
+
+def test_coarse_segmentation_is_the_box_grown_by_the_margin():
+    """The mask is the set within ``margin`` of the box, up to the raster (pixel
+    ~ the 0.4 mm spacing): a pixel each for the rasterised edge, the growth and
+    the lookup, and the speck opening trims the jagged edge column (up to a pixel
+    inwards) and rounds the corners."""
+    P, relief, _ = scan()
+    margin = 4.0
+    res = coarse_segmentation(P, UP, margin=margin)
+    assert res.sign == 1 and res.margin == margin and res.regions == 1
+    assert res.noise == pytest.approx(SIGMA, rel=0.2)
+    d = box_distance(P)
+    px = 0.4
+    assert res.mask[relief].all()
+    assert res.mask[d <= margin - 3 * px].all()
+    assert not res.mask[d >= margin + 2 * px].any()
+    # as many vertices as lie within the margin, give or take a pixel and a half
+    # inwards (the trimmed edge) and half a pixel outwards
+    assert (d <= margin - 1.5 * px).sum() <= res.mask.sum() <= (d <= margin + 0.5 * px).sum()
+
+
+def test_coarse_segmentation_default_margin_is_the_relief_height():
+    P, relief, _ = scan(depth=1.5)
+    res = coarse_segmentation(P, UP)
+    assert res.margin == pytest.approx(1.5, abs=0.2)
+    d = box_distance(P)
+    assert res.mask[d <= res.margin - 0.8].all()
+    assert not res.mask[d >= res.margin + 0.8].any()
+
+
+def test_coarse_segmentation_fills_an_internal_hole():
+    """A ring: the box with a 6 x 6 mm hole at background level.  Growing by the
+    2 mm margin from its rim leaves the centre of the hole; the outer contour
+    holds it all."""
+    hole = (17.0, 23.0)
+    P, relief, _ = scan(hole=hole)
+    res = coarse_segmentation(P, UP, margin=2.0)
+    assert res.sign == 1
+    in_hole = box_distance(P, *hole) == 0
+    assert in_hole.sum() > 150 and res.mask[in_hole].all()
+    assert res.mask[relief].all()
+    assert not res.mask[box_distance(P) >= 2.8].any()
+
+
+# ------------------------------------------------------------------ mask_with_margin / polygon_mask
+def tilted(xy: np.ndarray) -> np.ndarray:
+    """Vertices on the plane z = 0.3 x - 0.2 y + 1 (an isometry of the plane
+    keeps distances measured in it: use the 3-D distances)."""
+    return np.column_stack([xy, 0.3 * xy[:, 0] - 0.2 * xy[:, 1] + 1.0])
+
+
+def test_mask_with_margin_grows_by_the_margin():
+    P = tilted(grid_xy(50, 1.0, 0.3, seed=6))
+    centre = P[np.argmin(np.linalg.norm(P[:, :2] - 25.0, axis=1))]
+    mask = np.linalg.norm(P - centre, axis=1) <= 4.0
+    out = mask_with_margin(P, UP, mask, 5.0)
+    # distance (in the plane) to the nearest mask vertex
+    d = np.linalg.norm(P[:, None, :] - P[mask][None], axis=2).min(axis=1)
+    assert np.all(out[mask])
+    assert out[d <= 5.0 - 1.5].all()
+    assert not out[d >= 5.0 + 1.5].any()
+    np.testing.assert_array_equal(mask_with_margin(P, UP, mask, 0.0), mask)
+
+
+def test_mask_with_margin_fills_holes():
+    P = tilted(grid_xy(40, 1.0, 0.3, seed=7))
+    r = np.linalg.norm(P[:, :2] - 20.0, axis=1)
+    ring = (r >= 5.0) & (r <= 9.0)
+    out = mask_with_margin(P, UP, ring, 0.0, fill_holes=True)
+    assert out[r <= 8.5].all() and not out[r >= 9.5].any()
+    # not filled without the option
+    assert not mask_with_margin(P, UP, ring, 0.0)[r < 4.5].any()
+
+
+def test_polygon_mask_selects_the_vertices_inside():
+    xy = grid_xy(30, 1.0)
+    P = tilted(xy)
+    sq = np.array([[5.5, 5.5], [20.5, 5.5], [20.5, 12.5], [5.5, 12.5]])  # no vertex on an edge
+    got = polygon_mask(P, UP, tilted(sq))
+    inside = (xy[:, 0] > 5.5) & (xy[:, 0] < 20.5) & (xy[:, 1] > 5.5) & (xy[:, 1] < 12.5)
+    assert inside.sum() == 15 * 7
+    assert np.array_equal(got, inside)
+    tri = np.array([[0.5, 0.5], [27.8, 0.5], [0.5, 27.8]])  # hypotenuse x + y = 28.3
+    in_tri = (xy[:, 0] > 0.5) & (xy[:, 1] > 0.5) & (xy.sum(axis=1) < 28.3)
+    assert np.array_equal(polygon_mask(P, UP, tilted(tri)), in_tri)
+
+
+def test_polygon_mask_needs_three_points():
+    P = tilted(grid_xy(5))
+    with pytest.raises(FitError):
+        polygon_mask(P, UP, P[:2])
+
+
+# ------------------------------------------------------------------ relief_left_outside
+def noisy_plane(seed: int):
+    """80 x 80 unit grid, unit white noise heights, a 20 x 20 masked corner."""
+    xy = grid_xy(80, 1.0, 0.3, seed)
+    hs = np.random.default_rng(seed + 50).standard_normal(xy.shape[0])
+    mask = (xy[:, 0] < 20) & (xy[:, 1] < 20)
+    return xy, hs, mask
+
+
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+def test_relief_left_outside_sees_a_low_bump(sign):
+    """A disc of height 2 sigma, radius 6 (~110 vertices), outside the mask: per
+    vertex it is lost in the noise, its local mean (noise ~ sigma / 7) is not."""
+    xy, hs, mask = noisy_plane(8)
+    bump = np.linalg.norm(xy - [55.0, 50.0], axis=1) <= 6.0
+    assert relief_left_outside(xy, hs + sign * 2.0 * bump, mask, 1.0)
+    # the same bump inside the mask is not left outside
+    covered = mask | bump
+    assert not relief_left_outside(xy, hs + sign * 2.0 * bump, covered, 1.0)
+
+
+@pytest.mark.parametrize("seed", [9, 10, 11])
+def test_relief_left_outside_pure_noise_is_not_a_relief(seed):
+    xy, hs, mask = noisy_plane(seed)
+    # the masked corner holds a tall relief: it is excluded
+    assert not relief_left_outside(xy, hs + 10.0 * mask, mask, 1.0)
