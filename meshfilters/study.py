@@ -3,11 +3,14 @@
 A synthetic background with an irregular 'ignore area' (:func:`make_background_test`,
 the paper's Fig. 2(a) test) is parametrised once (Sec. 3.2: the least-squares plane
 of all the data, then the 4x4 base surface), and for every control net
-``n x n`` and tension weight ``gamma`` a bicubic B-spline minimising (Eq. 2)::
+``n x n`` and tension weight ``gamma`` a bicubic B-spline minimising (Eq. 2, its
+data term scaled by 60000/m)::
 
-    sum_i |S(u_i, v_i) - p_i|^2 + gamma * int S_uu^2 + 2 S_uv^2 + S_vv^2 du dv
+    (60000 / m) * sum_i |S(u_i, v_i) - p_i|^2 + gamma * int S_uu^2 + 2 S_uv^2 + S_vv^2 du dv
 
-is fitted to the points outside the ignore area.  Each fit is measured by
+is fitted to the m points outside the ignore area.  The factor 60000/m (README,
+"Units and scale of gamma") makes a gamma smooth the same at any scan density;
+for m = 60,000 it is the paper's plain sum.  Each fit is measured by
 closest-point (foot-point) distances, in mm:
 
 ``eps_B_data``  mean distance of the fitting points (noisy, as scanned) to the
@@ -33,6 +36,7 @@ import math
 import os
 import sys
 import time
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -55,12 +59,16 @@ PAPER_NET = 16
 #: Weiss's rule quoted in Sec. 3.3: the gamma whose data residual is 1.15 x the
 #: residual without smoothing (here: at the smallest gamma that could be fitted).
 WEISS_FACTOR = 1.15
+#: Bicubic surfaces, as in the paper.
+DEGREE = 3
 
 _TABLES = (
     ("eps_B_data", "eps_B, data residual (paper's eps_B): mean distance of the fitting points to the surface"),
     ("eps_B_true", "eps_B, true surface: mean distance of the noiseless background of the fitting region to the surface"),
     ("eps_I", "eps_I: mean distance of the noiseless background inside the ignore area to the surface"),
 )
+#: Per-cell tables of float values (NaN where the fit failed).
+_CELL_FLOAT_TABLES = ("eps_B_data", "eps_B_true", "eps_I", "eps_I_max", "fit_seconds", "measure_seconds")
 
 
 # ------------------------------------------------------------------ the study
@@ -116,15 +124,132 @@ def _weiss_gamma(gammas, row):
     return float(g[within].max())
 
 
+@dataclass(frozen=True)
+class _StudyData:
+    """The test scan split into the fitting points and the ignore area, with their (u, v)."""
+
+    n_vertices: int
+    n_fit: int
+    n_ignore: int
+    uv_fit: np.ndarray  # (m, 2) parameters of the fitting points
+    uv_ign: np.ndarray  # (k, 2) parameters of the ignore-area points
+    P_fit: np.ndarray  # (m, 3) fitting points as scanned (noisy)
+    T_fit: np.ndarray  # (m, 3) their noiseless true background points
+    T_ign: np.ndarray  # (k, 3) noiseless true background inside the ignore area
+    noiseless: bool  # the data are the truth: measure them once
+    facts: dict  # JSON-able scan and parametrisation facts for the result
+
+
+def _check_study(background, noise, n_vertices, gammas, nets, tension):
+    """Validated ``(noise, gammas, nets)``; ParameterError on a bad argument."""
+    if background not in BACKGROUNDS:
+        raise ParameterError(f"background must be one of {BACKGROUNDS}, got {background!r}")
+    if tension not in TENSIONS:
+        raise ParameterError(f"tension must be one of {TENSIONS}, got {tension!r}")
+    noise = float(noise)
+    if not (math.isfinite(noise) and noise >= 0.0):
+        raise ParameterError(f"noise must be a finite float >= 0 (mm), got {noise!r}")
+    if int(n_vertices) < 100:
+        raise ParameterError(f"n_vertices must be an int >= 100, got {n_vertices!r}")
+    gammas, nets = _check_grid(gammas, nets)
+    return noise, gammas, nets
+
+
+def _study_data(background, noise, n_vertices, seed) -> _StudyData:
+    """Build the test scan, parametrise it once (fit mask: outside the ignore area) and split it."""
+    scan = make_background_test(background, n_vertices=int(n_vertices), noise=noise, seed=int(seed))
+    V = scan.vertices
+    truth_pts = scan.truth["background_point"]
+    ignore = np.asarray(scan.truth["ignore"], dtype=bool)
+    hint = scan.truth["background_normal"].mean(axis=0)
+
+    t0 = time.perf_counter()
+    frame = frame_all(V, hint)
+    par = parametrise(V, frame, fit_mask=~ignore)
+    param_seconds = time.perf_counter() - t0
+    fit = par.patch & ~ignore
+    ign = par.patch & ignore
+    if ign.sum() == 0:
+        raise FitError("the ignore area of the test scan contains no vertex inside the parametrisation rectangle")
+    uv_fit = par.uv[fit]
+    clamped = np.any((uv_fit <= 0.0) | (uv_fit >= 1.0), axis=1)
+    facts = {
+        "n_fit_clamped": int(clamped.sum()),
+        "patch_size_mm": [float(x) for x in frame.size],
+        "parametrisation_rms": [float(x) for x in par.rms],
+        "parametrisation_rounds": int(par.rounds),
+        "parametrisation_seconds": param_seconds,
+    }
+    return _StudyData(n_vertices=int(V.shape[0]), n_fit=int(fit.sum()), n_ignore=int(ign.sum()),
+                      uv_fit=uv_fit, uv_ign=par.uv[ign], P_fit=V[fit], T_fit=truth_pts[fit],
+                      T_ign=truth_pts[ign], noiseless=noise == 0.0, facts=facts)
+
+
+def _measure(surf, data: _StudyData) -> dict:
+    """Foot-point distances of one fitted surface: the cell values of every table but the fit time."""
+    t1 = time.perf_counter()
+    fp_data = foot_points(surf, data.P_fit, data.uv_fit)
+    fp_true = fp_data if data.noiseless else foot_points(surf, data.T_fit, data.uv_fit)
+    fp_ign = foot_points(surf, data.T_ign, data.uv_ign)
+    seconds = time.perf_counter() - t1
+    unconverged = (np.count_nonzero(~fp_data.converged)
+                   + (0 if data.noiseless else np.count_nonzero(~fp_true.converged))
+                   + np.count_nonzero(~fp_ign.converged))
+    return {
+        "measure_seconds": seconds,
+        "eps_B_data": float(fp_data.distance.mean()),
+        "eps_B_true": float(fp_true.distance.mean()),
+        "eps_I": float(fp_ign.distance.mean()),
+        "eps_I_max": float(fp_ign.distance.max()),
+        "foot_unconverged": int(unconverged),
+    }
+
+
+def _sweep(data: _StudyData, nets, gammas, tension, report) -> dict:
+    """Fit and measure every (net, gamma) cell: the per-cell tables and the per-net zero weakness.
+
+    A FitError leaves NaN (None for the counts) in the cell and its message in ``errors``.
+    ``report(n)`` is called when net ``n`` is done.
+    """
+    rows, cols = len(nets), len(gammas)
+    tables = {key: _nan_grid(rows, cols) for key in _CELL_FLOAT_TABLES}
+    tables["foot_unconverged"] = [[None] * cols for _ in range(rows)]
+    tables["errors"] = [[None] * cols for _ in range(rows)]
+    zero_weakness = []
+    for r, n in enumerate(nets):
+        fitter = BSplineFitter(n, n, DEGREE, tension)
+        zero_weakness.append(_zero_weakness(data.uv_fit, fitter))
+        for c, gamma in enumerate(gammas):
+            try:
+                surf, rep = fitter.fit(data.uv_fit, data.P_fit, gamma)
+            except FitError as e:
+                tables["errors"][r][c] = str(e)
+                continue
+            tables["fit_seconds"][r][c] = rep.seconds
+            for key, value in _measure(surf, data).items():
+                tables[key][r][c] = value
+        report(n)
+    tables["zero_weakness"] = zero_weakness
+    return tables
+
+
 def gamma_control_study(background: str = "cylinder", noise: float = 0.0, n_vertices: int = 60_000,
                         gammas=DEFAULT_GAMMAS, nets=DEFAULT_NETS, seed: int = 0,
                         tension: str = "thin_plate", progress=None) -> dict:
     """The paper's Fig. 3 on a synthetic background with known truth.
 
+    Every cell fits :class:`~meshfilters.core.bspline.BSplineFitter` to the points
+    outside the ignore area, minimising
+    ``(60000 / m) * sum |S(u_i, v_i) - p_i|^2 + gamma * tension`` over the m fitted
+    points: the data term is scaled by 60000/m (README, "Units and scale of gamma"),
+    so a gamma means the same smoothing at any ``n_vertices``; at m = 60,000 it is
+    the paper's Eq. 2.
+
     Parameters
     ----------
     background : one of :data:`meshfilters.synthetic.BACKGROUNDS`
-    noise : float >= 0, Gaussian scanner noise (mm)
+    noise : float >= 0, Gaussian scanner noise (mm), along the background normal
+        (the synthetic scans' default depth noise)
     n_vertices : int, approximate vertex count (the paper's test: ~60k)
     gammas : sequence of float >= 0, tension weights (table columns)
     nets : sequence of int >= 4, ``n`` of the ``n x n`` control nets (table rows)
@@ -143,102 +268,44 @@ def gamma_control_study(background: str = "cylinder", noise: float = 0.0, n_vert
     scan and parametrisation facts (``n_fit``, ``n_ignore``, ``n_fit_clamped`` =
     fitting points whose parameters lie on the boundary of [0, 1]^2, ...).
     """
-    if background not in BACKGROUNDS:
-        raise ParameterError(f"background must be one of {BACKGROUNDS}, got {background!r}")
-    if tension not in TENSIONS:
-        raise ParameterError(f"tension must be one of {TENSIONS}, got {tension!r}")
-    noise = float(noise)
-    if not (math.isfinite(noise) and noise >= 0.0):
-        raise ParameterError(f"noise must be a finite float >= 0 (mm), got {noise!r}")
-    if int(n_vertices) < 100:
-        raise ParameterError(f"n_vertices must be an int >= 100, got {n_vertices!r}")
-    gammas, nets = _check_grid(gammas, nets)
+    noise, gammas, nets = _check_study(background, noise, n_vertices, gammas, nets, tension)
     t_start = time.perf_counter()
+    data = _study_data(background, noise, n_vertices, seed)
 
-    scan = make_background_test(background, n_vertices=int(n_vertices), noise=noise, seed=int(seed))
-    V = scan.vertices
-    truth_pts = scan.truth["background_point"]
-    ignore = np.asarray(scan.truth["ignore"], dtype=bool)
-    hint = scan.truth["background_normal"].mean(axis=0)
-
-    t0 = time.perf_counter()
-    frame = frame_all(V, hint)
-    par = parametrise(V, frame, fit_mask=~ignore)
-    param_seconds = time.perf_counter() - t0
-    fit = par.patch & ~ignore
-    ign = par.patch & ignore
-    uv_fit, uv_ign = par.uv[fit], par.uv[ign]
-    P_fit, T_fit, T_ign = V[fit], truth_pts[fit], truth_pts[ign]
-    noiseless = noise == 0.0  # then the data are the truth: measure once
-    if ign.sum() == 0:
-        raise FitError("the ignore area of the test scan contains no vertex inside the parametrisation rectangle")
-
-    rows, cols = len(nets), len(gammas)
-    eps_B_data, eps_B_true = _nan_grid(rows, cols), _nan_grid(rows, cols)
-    eps_I, eps_I_max = _nan_grid(rows, cols), _nan_grid(rows, cols)
-    fit_seconds, measure_seconds = _nan_grid(rows, cols), _nan_grid(rows, cols)
-    unconverged = [[None] * cols for _ in range(rows)]
-    errors = [[None] * cols for _ in range(rows)]
-    zero_weakness = []
-    for r, n in enumerate(nets):
-        fitter = BSplineFitter(n, n, 3, tension)
-        zero_weakness.append(_zero_weakness(uv_fit, fitter))
-        for c, gamma in enumerate(gammas):
-            try:
-                surf, rep = fitter.fit(uv_fit, P_fit, gamma)
-            except FitError as e:
-                errors[r][c] = str(e)
-                continue
-            fit_seconds[r][c] = rep.seconds
-            t1 = time.perf_counter()
-            fp_data = foot_points(surf, P_fit, uv_fit)
-            fp_true = fp_data if noiseless else foot_points(surf, T_fit, uv_fit)
-            fp_ign = foot_points(surf, T_ign, uv_ign)
-            measure_seconds[r][c] = time.perf_counter() - t1
-            eps_B_data[r][c] = float(fp_data.distance.mean())
-            eps_B_true[r][c] = float(fp_true.distance.mean())
-            eps_I[r][c] = float(fp_ign.distance.mean())
-            eps_I_max[r][c] = float(fp_ign.distance.max())
-            unconverged[r][c] = int(np.count_nonzero(~fp_data.converged)
-                                    + (0 if noiseless else np.count_nonzero(~fp_true.converged))
-                                    + np.count_nonzero(~fp_ign.converged))
+    def report(n):
         if progress is not None:
             progress(f"{background} noise {noise:g}: net {n}x{n} done "
                      f"({time.perf_counter() - t_start:.1f} s)")
 
-    clamped = np.any((uv_fit <= 0.0) | (uv_fit >= 1.0), axis=1)
-    return {
+    tables = _sweep(data, nets, gammas, tension, report)
+    return _result(background, noise, seed, tension, n_vertices, gammas, nets, data, tables, t_start)
+
+
+def _result(background, noise, seed, tension, n_vertices, gammas, nets, data: _StudyData, tables, t_start) -> dict:
+    """The result dict of :func:`gamma_control_study` (keys in the order it has always had)."""
+    out = {
         "background": background,
         "noise": noise,
         "seed": int(seed),
         "tension": tension,
-        "degree": 3,
+        "degree": DEGREE,
         "units": "mm",
         "n_vertices_requested": int(n_vertices),
-        "n_vertices": int(V.shape[0]),
-        "n_fit": int(fit.sum()),
-        "n_ignore": int(ign.sum()),
-        "n_fit_clamped": int(clamped.sum()),
-        "patch_size_mm": [float(x) for x in frame.size],
-        "parametrisation_rms": [float(x) for x in par.rms],
-        "parametrisation_rounds": int(par.rounds),
-        "parametrisation_seconds": param_seconds,
+        "n_vertices": data.n_vertices,
+        "n_fit": data.n_fit,
+        "n_ignore": data.n_ignore,
+        **data.facts,
         "gammas": gammas,
         "nets": nets,
-        "eps_B_data": eps_B_data,
-        "eps_B_true": eps_B_true,
-        "eps_I": eps_I,
-        "eps_I_max": eps_I_max,
-        "zero_weakness": zero_weakness,
-        "fit_seconds": fit_seconds,
-        "measure_seconds": measure_seconds,
-        "foot_unconverged": unconverged,
-        "errors": errors,
-        "best_gamma": {key: [_best_gamma(gammas, row) for row in grid]
-                       for key, grid in (("eps_I", eps_I), ("eps_B_true", eps_B_true), ("eps_B_data", eps_B_data))},
-        "weiss_gamma": [_weiss_gamma(gammas, row) for row in eps_B_data],
-        "seconds": time.perf_counter() - t_start,
     }
+    for key in ("eps_B_data", "eps_B_true", "eps_I", "eps_I_max", "zero_weakness", "fit_seconds",
+                "measure_seconds", "foot_unconverged", "errors"):
+        out[key] = tables[key]
+    out["best_gamma"] = {key: [_best_gamma(gammas, row) for row in tables[key]]
+                         for key in ("eps_I", "eps_B_true", "eps_B_data")}
+    out["weiss_gamma"] = [_weiss_gamma(gammas, row) for row in tables["eps_B_data"]]
+    out["seconds"] = time.perf_counter() - t_start
+    return out
 
 
 # --------------------------------------------------------------------- output

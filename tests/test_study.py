@@ -48,8 +48,9 @@ def test_noiseless_cylinder_ignore_area_is_recovered(tiny):
 
 
 def test_noise_floor_of_the_data_residual():
-    """With noise sigma the data residual is ~ sigma sqrt(2/pi) (normal component of
-    isotropic noise), while the true-surface eps_B stays well below it."""
+    """With noise sigma (depth noise along the normal, the synthetic default) the data
+    residual is ~ E|N(0, sigma)| = sigma sqrt(2/pi), while the true-surface eps_B stays
+    well below it."""
     sigma = 0.08
     r = gamma_control_study("plane", noise=sigma, n_vertices=15_000, gammas=(1e-3,), nets=(8,), seed=3)
     floor = sigma * math.sqrt(2.0 / math.pi)
