@@ -39,6 +39,8 @@ import numpy as np
 from scipy.ndimage import gaussian_filter1d
 from scipy.spatial import cKDTree
 
+from .neighbours import near_mask, neighbourhood_scale
+from .robust import robust_location_scale, robust_sigma
 from .svm import relief_height_estimate
 from .topology import connected_components, vertex_adjacency
 
@@ -49,8 +51,9 @@ __all__ = [
     "local_linear",
     "contour_distance",
     "fit_step_profile",
-    "neighbourhood_scale",
     "refine_boundary",
+    "BoundaryOptions",
+    "place_boundary",
 ]
 
 
@@ -99,20 +102,6 @@ def smoothstep(x: np.ndarray) -> np.ndarray:
     """Clamped C1 smoothstep ``3x^2 - 2x^3`` on [0, 1] (0 below, 1 above)."""
     x = np.clip(x, 0.0, 1.0)
     return x * x * (3.0 - 2.0 * x)
-
-
-def neighbourhood_scale(points: np.ndarray, k: int = 16, sample: int = 5000, seed: int = 0,
-                        tree: cKDTree | None = None) -> float:
-    """Median distance from a vertex to its ``k``-th nearest neighbour
-    (points (n, 3); a random sample of ``sample`` vertices)."""
-    n = points.shape[0]
-    if n < 2:
-        return 0.0
-    tree = tree or cKDTree(points)
-    rng = np.random.default_rng(seed)
-    idx = rng.choice(n, min(n, sample), replace=False)
-    d, _ = tree.query(points[idx], k=[min(k, n)])
-    return float(np.median(d))
 
 
 def local_linear(values: np.ndarray, points: np.ndarray, coords: np.ndarray, index: np.ndarray, radius: float,
@@ -273,11 +262,257 @@ def fit_step_profile(d: np.ndarray, y: np.ndarray, reach: float, blur_min: float
     return StepFit(o, w, s, a, rms, int(cw.sum()))
 
 
-def _grow(tree_pts: np.ndarray, mask: np.ndarray, radius: float, query: np.ndarray) -> np.ndarray:
-    if not mask.any():
-        return np.zeros(query.shape[0], dtype=bool)
-    d, _ = cKDTree(tree_pts[mask]).query(query, k=1, distance_upper_bound=radius)
-    return np.isfinite(d)
+#: Neighbours of the local-linear smoothing: about 16 per disc of the
+#: neighbourhood scale, over the Gaussian's 1.5-radius support; at least 24
+#: (a plane fit needs a margin over 3) and at most 200 (cost).
+SMOOTH_NEIGHBOURS_PER_SCALE = 16.0
+SMOOTH_NEIGHBOURS_RANGE = (24, 200)
+
+#: The step amplitude is a smooth field: evaluated at ~36 anchors per disc of
+#: radius reach (at least 200 anchors), from ~150 random relief neighbours per
+#: disc (at most 300 looked up), and spread by inverse distance to the 4
+#: nearest anchors.
+ANCHORS_PER_DISC, MIN_ANCHORS = 36.0, 200
+CANDIDATES_PER_DISC, MAX_CANDIDATES = 150.0, 300
+SPREAD_ANCHORS = 4
+
+#: A first-pass amplitude below this fraction of the relief height is no step
+#: (a vertex whose only relief neighbours are the step's own foot).
+MIN_AMPLITUDE_FRACTION = 0.25
+#: The plateau is looked for from 0.6 step widths past the fitted middle
+#: (just above the top of a smoothstep) over half the reach, with >= 3 samples;
+#: a plateau below 0.3 x the first-pass amplitude is distrusted.
+PLATEAU_START_WIDTHS, PLATEAU_DEPTH_REACH, PLATEAU_MIN_SAMPLES = 0.6, 0.5, 3
+PLATEAU_MIN_FRACTION = 0.3
+#: Heights over the amplitude are clipped to this range for the profile
+#: (outliers of a noisy vertex must not dominate a least-squares bin).
+PROFILE_CLIP = (-0.5, 1.5)
+#: The contour's wobble is compared within 0.3 x reach of the contour, from
+#: at least 20 paired distances, after a 5-MAD outlier cut.
+WOBBLE_ZONE_REACH, WOBBLE_MIN_PAIRS, WOBBLE_OUTLIER_MADS = 0.3, 20, 5.0
+#: A step must stand above this many noise sigmas to be placed.
+MIN_STEP_SNR = 4.0
+#: The side of the area per vertex, as a fraction of the distance to the 16th
+#: nearest vertex: sqrt(pi / 16), 16 vertices in a disc of that radius.
+SPACING_PER_SCALE = 0.443
+#: A fitted width at 1.5 x reach is the search limit: no step was found.
+WIDTH_LIMIT_REACH = 1.5
+#: Vertices "on the rise" of the step: between 10 % and 90 % of its height.
+RISE_RANGE = (0.1, 0.9)
+#: A relief region gets its own step fit with this many x min_step_samples
+#: vertices near its boundary.
+REGION_SAMPLES_FACTOR = 4
+
+
+@dataclass
+class _Band:
+    """The vertices near the current boundary and what every pass shares:
+    ``ib`` re-decided (within reach of both sides), ``i1`` within reach of
+    those (the neighbourhoods), the smoothed height ``hh``, the KD-tree and
+    neighbour count of the smoothing."""
+
+    points: np.ndarray
+    faces: np.ndarray
+    coords: np.ndarray
+    height: np.ndarray
+    patch: np.ndarray
+    inside: np.ndarray
+    outside: np.ndarray
+    near_relief: np.ndarray
+    ib: np.ndarray
+    i1: np.ndarray
+    radius: float
+    reach: float
+    scale: float
+    tree: cKDTree
+    k: int
+    hh: np.ndarray
+
+
+def _band(points, faces, coords, height, label, patch, radius, reach, seed):
+    """The :class:`_Band` of the boundary of ``label`` within ``patch``, or a
+    reason string when there is nothing to refine."""
+    inside, outside = label & patch, ~label & patch
+    if not inside.any() or not outside.any():
+        return "the patch has no boundary between relief and background"
+    near_relief = near_mask(points, inside, reach)
+    band = patch & near_relief & near_mask(points, outside, reach)
+    ib = np.flatnonzero(band)
+    if ib.size == 0:
+        return "no vertex near the boundary"
+    near = patch & near_mask(points, band, reach)
+    i1 = np.flatnonzero(near)
+    scale = neighbourhood_scale(points[near], seed=seed)
+    if scale <= 0:
+        return "degenerate neighbourhoods"
+    tree = cKDTree(points)
+    k = int(np.clip(SMOOTH_NEIGHBOURS_PER_SCALE * (1.5 * radius / scale) ** 2, *SMOOTH_NEIGHBOURS_RANGE))
+    hh = np.full(points.shape[0], np.nan)
+    hh[i1] = local_linear(height, points, coords, i1, radius, tree, k, usable=patch)
+    return _Band(points, faces, coords, height, patch, inside, outside, near_relief, ib, i1, radius, reach,
+                 scale, tree, k, hh)
+
+
+class _AmplitudeField:
+    """A smooth field over the band's neighbourhoods: a function of the relief
+    neighbours within reach, evaluated at random anchors and spread to every
+    vertex of ``i1`` by inverse-distance weights (constants above)."""
+
+    def __init__(self, b: _Band, label: np.ndarray, seed: int):
+        pts, i1, n = b.points, b.i1, b.points.shape[0]
+        rng = np.random.default_rng(seed + 1)
+        disc = 16.0 * (b.reach / b.scale) ** 2                 # vertices within reach of one
+        anchors = i1[rng.random(i1.size) < min(1.0, ANCHORS_PER_DISC / disc)]
+        if anchors.size < min(i1.size, MIN_ANCHORS):
+            anchors = i1[rng.choice(i1.size, min(i1.size, MIN_ANCHORS), replace=False)]
+        cand = np.flatnonzero(label & b.patch & (rng.random(n) < min(1.0, CANDIDATES_PER_DISC / disc)))
+        if cand.size == 0:
+            cand = np.flatnonzero(label & b.patch)
+        self.anchors, self.cand, self.reach = anchors, cand, b.reach
+        self.ctree = cKDTree(pts[cand])
+        self.k_reach = int(min(cand.size, MAX_CANDIDATES))
+        _, a_nb = cKDTree(pts[anchors]).query(pts[i1], k=min(SPREAD_ANCHORS, anchors.size))
+        self.a_nb = a_nb.reshape(i1.size, -1)
+        self.a_w = 1.0 / (np.linalg.norm(pts[i1][:, None, :] - pts[anchors][self.a_nb], axis=2) + 1e-3 * b.radius)
+        self.points = pts
+
+    def __call__(self, fn, chunk: int = 20_000) -> np.ndarray:
+        """fn(nb (c, k) vertex indices, ok (c, k)) -> (c,) at the anchors, from the
+        candidate neighbours within reach; spread to i1 (NaN-aware weights)."""
+        vals = np.empty(self.anchors.size)
+        for lo in range(0, self.anchors.size, chunk):
+            d, j = self.ctree.query(self.points[self.anchors[lo:lo + chunk]], k=self.k_reach,
+                                    distance_upper_bound=self.reach)
+            if d.ndim == 1:
+                d, j = d[:, None], j[:, None]
+            ok = np.isfinite(d)
+            vals[lo:lo + chunk] = fn(self.cand[np.where(ok, j, 0)], ok)
+        v = vals[self.a_nb]
+        w = np.where(np.isfinite(v), self.a_w, 0.0)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            out = (w * np.where(np.isfinite(v), v, 0.0)).sum(axis=1) / w.sum(axis=1)
+        return np.where(w.sum(axis=1) > 0, out, np.nan)
+
+
+def _on_band(b: _Band, values_i1: np.ndarray) -> np.ndarray:
+    out = np.full(b.points.shape[0], np.nan)
+    out[b.i1] = values_i1
+    return out
+
+
+def _profile(b: _Band, A: np.ndarray, blur_min: float, blur_max: float | None = None):
+    """The mid-height contour of amplitude ``A`` and the step fitted to the
+    profile across it.  Returns (signed distances (n,), segments, StepFit)."""
+    F = np.where(np.isfinite(A), b.hh - 0.5 * A, np.nan)
+    sd = np.full(b.points.shape[0], np.nan)
+    sd[b.i1], nseg = contour_distance(F, b.faces, b.points, b.i1)
+    y = _relative_height(b, A)
+    use = b.ib[np.isfinite(sd[b.ib]) & np.isfinite(y[b.ib])]
+    return sd, nseg, fit_step_profile(sd[use], y[use], b.reach, blur_min, blur_max)
+
+
+def _relative_height(b: _Band, A: np.ndarray) -> np.ndarray:
+    return np.clip(b.height / np.where(A > 0, A, np.nan), *PROFILE_CLIP)
+
+
+def _amplitudes(b: _Band, field_: _AmplitudeField, relief_height: float, min_segments: int):
+    """Pass 1 (the highest smoothed relief height within reach) and pass 2 (the
+    plateau just inside the fitted top).  Returns (A (n,), signed distances of
+    pass 1) or a reason string."""
+    hh = b.hh
+    a1 = field_(lambda nb, ok: np.where(ok & np.isfinite(hh[nb]), hh[nb], -np.inf).max(axis=1))
+    a1 = np.where(a1 > MIN_AMPLITUDE_FRACTION * relief_height, a1, np.nan)
+    sd, nseg, fit1 = _profile(b, _on_band(b, a1), 0.0)
+    if nseg < min_segments or not np.isfinite(fit1.rms):
+        return f"the mid-height contour has only {nseg} segments"
+    lo_ = fit1.offset + PLATEAU_START_WIDTHS * fit1.width
+    hi_ = lo_ + PLATEAU_DEPTH_REACH * b.reach
+
+    def plateau(nb, ok):
+        sel = ok & (sd[nb] > lo_) & (sd[nb] <= hi_)      # NaN distances compare False
+        cnt = sel.sum(axis=1)
+        vals = np.where(sel, b.height[nb], np.nan)
+        vals[cnt < PLATEAU_MIN_SAMPLES] = 0.0             # rows without a plateau: no all-NaN median
+        return np.where(cnt >= PLATEAU_MIN_SAMPLES, np.nanmedian(vals, axis=1), np.nan)
+
+    a2 = field_(plateau)
+    a2 = np.where(a2 > PLATEAU_MIN_FRACTION * a1, a2, a1)
+    return _on_band(b, a2), sd, fit1
+
+
+def _contour_wobble(b: _Band, A: np.ndarray, sd: np.ndarray, seed: int) -> float:
+    """The contour's own standard deviation: two contours from two random
+    halves of the vertices, compared near the contour, where they can cross
+    (each half has twice the variance of the whole: var(diff) = 4 var(whole))."""
+    n = b.points.shape[0]
+    half = np.random.default_rng(seed).random(n) < 0.5
+    zone = b.i1[np.isfinite(sd[b.i1]) & (np.abs(sd[b.i1]) < WOBBLE_ZONE_REACH * b.reach + 2.0 * b.radius)]
+    query = b.ib[np.isfinite(sd[b.ib]) & (np.abs(sd[b.ib]) < WOBBLE_ZONE_REACH * b.reach)]
+    sds = []
+    Fh = np.full(n, np.nan)
+    for part in (half, ~half):
+        Fh[:] = np.nan
+        Fh[zone] = local_linear(b.height, b.points, b.coords, zone, b.radius, b.tree, b.k,
+                                usable=b.patch & part) - 0.5 * A[zone]
+        sds.append(contour_distance(Fh, b.faces, b.points, query)[0])
+    diff = sds[0] - sds[1]
+    diff = diff[np.isfinite(diff)]
+    if diff.size < WOBBLE_MIN_PAIRS:
+        return 0.0
+    med, mad = robust_location_scale(diff)
+    diff = diff[np.abs(diff - med) <= WOBBLE_OUTLIER_MADS * mad + 1e-30]
+    return float(diff.std() / 2.0)
+
+
+def _background_noise(b: _Band) -> float:
+    """The scanner noise from the heights of the background away from the
+    relief (its tangential part blurs the step: the extra blur's bound)."""
+    far = b.outside & ~b.near_relief
+    hf = b.height[far] if far.sum() >= 20 else b.height[b.outside]
+    return robust_sigma(hf)
+
+
+def _why_not_a_step(b: _Band, fit: StepFit, where: np.ndarray, sd: np.ndarray, y: np.ndarray,
+                    min_width_spacings: float, min_step_samples: int) -> str:
+    """Why ``fit`` (of the vertices ``where``) is not a usable step, or ''."""
+    if fit.width >= WIDTH_LIMIT_REACH * b.reach - 1e-9 or fit.width <= 0:
+        return (f"no step found in the profile (fitted width {fit.width:.3g} at the search limit "
+                f"1.5 x reach {b.reach:.3g})")
+    if not 0.7 + 1e-9 < fit.amplitude < 1.3 - 1e-9:
+        return f"the profile is not a step (fitted plateau {fit.amplitude:.3g} of the local amplitude)"
+    rise = int(np.count_nonzero((np.abs(sd[where] - fit.offset) < 0.5 * fit.width)
+                                & (y[where] > RISE_RANGE[0]) & (y[where] < RISE_RANGE[1])))
+    spacing = SPACING_PER_SCALE * b.scale
+    if fit.width < min_width_spacings * spacing or rise < min_step_samples:
+        return (f"the step is not resolved by the sampling (width {fit.width:.3g} against a vertex spacing "
+                f"of {spacing:.3g}, {rise} vertices on its rise)")
+    return ""
+
+
+def _region_feet(b: _Band, fit: StepFit, decide: np.ndarray, sd, y, blur, check, min_samples: int):
+    """The foot of every vertex of ``decide``: its relief region's own fit where
+    the region (a mesh-connected component of the relief) has enough data near
+    its boundary, else ``fit``'s.  The vertices near the boundary belong to the
+    region of their nearest relief vertex.  Returns (foot (n,), {region: fit})."""
+    n = b.points.shape[0]
+    foot = np.full(n, fit.foot)
+    regions = {}
+    if not decide.size:
+        return foot, regions
+    n_comp, comp = connected_components(b.inside, vertex_adjacency(b.faces, n))
+    if n_comp <= 1:
+        return foot, regions
+    rel_idx = np.flatnonzero(b.inside)
+    _, j = cKDTree(b.points[rel_idx]).query(b.points[decide], k=1)
+    owner = comp[rel_idx[j]]
+    counts = np.bincount(owner, minlength=n_comp)
+    for r in np.flatnonzero(counts >= REGION_SAMPLES_FACTOR * min_samples):
+        where = decide[owner == r]
+        fr = fit_step_profile(sd[where], y[where], b.reach, *blur)
+        if np.isfinite(fr.rms) and not check(fr, where):
+            foot[where] = fr.foot
+            regions[int(r)] = fr
+    return foot, regions
 
 
 def refine_boundary(points: np.ndarray, faces: np.ndarray, coords: np.ndarray, height: np.ndarray,
@@ -297,194 +532,99 @@ def refine_boundary(points: np.ndarray, faces: np.ndarray, coords: np.ndarray, h
     current boundary keep their label.  Deterministic for a given ``seed``.
 
     The step must be resolved by the sampling, or the labels are kept: its
-    fitted width at least ``min_width_spacings`` mean vertex spacings (the
-    spacing is 0.443 x the distance to the 16th nearest vertex, the side of
-    the area per vertex), and at least ``min_step_samples`` vertices on its
-    rise.  A coarser scan blurs the step into the sampling, and a foot placed
-    from it eats small holes.
+    fitted width at least ``min_width_spacings`` mean vertex spacings, and at
+    least ``min_step_samples`` vertices on its rise.  A coarser scan blurs the
+    step into the sampling, and a foot placed from it eats small holes.
 
-    per_region : with several relief regions (mesh-connected components of
-    ``label``), a region with at least 4 x ``min_step_samples`` vertices near
-    its boundary gets its own step fit (e.g. a steep-walled groove beside a
-    rounded one); the others use the fit of all of them.  The fits are in
-    ``extra['regions']``.
+    per_region : a relief region with at least 4 x ``min_step_samples``
+    vertices near its boundary gets its own step fit (e.g. a steep-walled
+    groove beside a rounded one); the others use the fit of all of them.
+    The fits are in ``extra['regions']``.
     """
     t0 = time.perf_counter()
-    n = points.shape[0]
-    label = np.asarray(label, dtype=bool)
-    patch = np.asarray(patch, dtype=bool)
+    label, patch = np.asarray(label, dtype=bool), np.asarray(patch, dtype=bool)
 
-    def skipped(reason, band=0, wobble=0.0):
+    def skipped(reason, band=0, wobble=0.0, at_limit=False):
         return BoundaryResult(label.copy(), 0, band, None, radius, reach, wobble, reason,
-                              seconds=time.perf_counter() - t0)
+                              seconds=time.perf_counter() - t0, width_at_limit=at_limit)
 
-    inside, outside = label & patch, ~label & patch
-    if not inside.any() or not outside.any():
-        return skipped("the patch has no boundary between relief and background")
-    near_relief = _grow(points, inside, reach, points)
-    band = patch & near_relief & _grow(points, outside, reach, points)
-    ib = np.flatnonzero(band)
-    if ib.size == 0:
-        return skipped("no vertex near the boundary")
-    near = patch & _grow(points, band, reach, points)
-    i1 = np.flatnonzero(near)
-    tree = cKDTree(points)
-    scale = neighbourhood_scale(points[near], seed=seed)
-    if scale <= 0:
-        return skipped("degenerate neighbourhoods", ib.size)
-    k = int(np.clip(16.0 * (1.5 * radius / scale) ** 2, 24, 200))
-    hh = np.full(n, np.nan)
-    hh[i1] = local_linear(height, points, coords, i1, radius, tree, k, usable=patch)
-
-    relief_height = relief_height_estimate(height, inside)
-    # The step amplitude is a smooth field: it is evaluated at anchors (a
-    # random subset of the vertices, ~36 per disc of radius reach) from a
-    # random subset of candidate neighbours (~150 per disc), and spread to
-    # every vertex by inverse-distance weighting of the 4 nearest anchors.
-    rng_a = np.random.default_rng(seed + 1)
-    disc = 16.0 * (reach / scale) ** 2                 # vertices within reach of one
-    anchors = i1[rng_a.random(i1.size) < min(1.0, 36.0 / disc)]
-    if anchors.size < min(i1.size, 200):
-        anchors = i1[rng_a.choice(i1.size, min(i1.size, 200), replace=False)]
-    cand = np.flatnonzero(label & patch & (rng_a.random(n) < min(1.0, 150.0 / disc)))
-    if cand.size == 0:
-        cand = np.flatnonzero(label & patch)
-    ctree = cKDTree(points[cand])
-    k_reach = int(min(cand.size, 300))
-    _, a_nb = cKDTree(points[anchors]).query(points[i1], k=min(4, anchors.size))
-    a_nb = a_nb.reshape(i1.size, -1)
-    a_w = 1.0 / (np.linalg.norm(points[i1][:, None, :] - points[anchors][a_nb], axis=2) + 1e-3 * radius)
-
-    def over_reach(fn, chunk=20_000):
-        """fn(nb (c, k) vertex indices, ok (c, k)) -> (c,) at the anchors, from the
-        candidate neighbours within reach; spread to i1 (NaN-aware weights)."""
-        vals = np.empty(anchors.size)
-        for lo in range(0, anchors.size, chunk):
-            d, j = ctree.query(points[anchors[lo:lo + chunk]], k=k_reach, distance_upper_bound=reach)
-            if d.ndim == 1:
-                d, j = d[:, None], j[:, None]
-            ok = np.isfinite(d)
-            nb = cand[np.where(ok, j, 0)]
-            vals[lo:lo + chunk] = fn(nb, ok)
-        v = vals[a_nb]
-        w = np.where(np.isfinite(v), a_w, 0.0)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            out = (w * np.where(np.isfinite(v), v, 0.0)).sum(axis=1) / w.sum(axis=1)
-        return np.where(w.sum(axis=1) > 0, out, np.nan)
-
-    # step amplitude, pass 1: the highest smoothed height of relief vertices within reach
-    a1 = over_reach(lambda nb, ok: np.where(ok & np.isfinite(hh[nb]), hh[nb], -np.inf).max(axis=1))
-    a1 = np.where(a1 > 0.25 * relief_height, a1, np.nan)
-    A = np.full(n, np.nan)
-    A[i1] = a1
-
-    def profile(A, blur_min, blur_max=None):
-        F = np.where(np.isfinite(A), hh - 0.5 * A, np.nan)
-        sd = np.full(n, np.nan)
-        sd[i1], nseg = contour_distance(F, faces, points, i1)
-        y = np.clip(height / np.where(A > 0, A, np.nan), -0.5, 1.5)
-        use = ib[np.isfinite(sd[ib]) & np.isfinite(y[ib])]
-        fit = fit_step_profile(sd[use], y[use], reach, blur_min, blur_max)
-        return F, sd, nseg, fit
-
-    F, sd, nseg, fit1 = profile(A, 0.0)
-    if nseg < min_segments or not np.isfinite(fit1.rms):
-        return skipped(f"the mid-height contour has only {nseg} segments", ib.size)
-
-    # pass 2: the plateau next to the step (median raw height just inside the fitted top)
-    lo_, hi_ = fit1.offset + 0.6 * fit1.width, fit1.offset + 0.6 * fit1.width + 0.5 * reach
-
-    def plateau(nb, ok):
-        sel = ok & (sd[nb] > lo_) & (sd[nb] <= hi_)      # NaN distances compare False
-        cnt = sel.sum(axis=1)
-        vals = np.where(sel, height[nb], np.nan)
-        vals[cnt < 3] = 0.0                               # rows without a plateau: no all-NaN median
-        return np.where(cnt >= 3, np.nanmedian(vals, axis=1), np.nan)
-
-    a2 = over_reach(plateau)
-    a2 = np.where(a2 > 0.3 * a1, a2, a1)
-    A = np.full(n, np.nan)
-    A[i1] = a2
-
-    # the contour's own wobble: two contours from two random halves of the
-    # vertices (only near the contour, where they can cross)
-    rng = np.random.default_rng(seed)
-    half = rng.random(n) < 0.5
-    zone = i1[np.isfinite(sd[i1]) & (np.abs(sd[i1]) < 0.3 * reach + 2.0 * radius)]
-    query = ib[np.isfinite(sd[ib]) & (np.abs(sd[ib]) < 0.3 * reach)]
-    sds = []
-    Fh = np.full(n, np.nan)
-    for part in (half, ~half):
-        Fh[:] = np.nan
-        Fh[zone] = local_linear(height, points, coords, zone, radius, tree, k, usable=patch & part) - 0.5 * A[zone]
-        sds.append(contour_distance(Fh, faces, points, query)[0])
-    diff = sds[0] - sds[1]
-    diff = diff[np.isfinite(diff)]
-    wobble = 0.0
-    if diff.size >= 20:
-        med = np.median(diff)
-        mad = 1.4826 * np.median(np.abs(diff - med))
-        diff = diff[np.abs(diff - med) <= 5.0 * mad + 1e-30]
-        # each half has twice the variance of the whole: var(diff) = 4 var(whole)
-        wobble = float(diff.std() / 2.0)
-
-    # extra blur beyond the wobble: at most the scanner noise (its tangential
-    # part moves samples along the surface; it is estimated from the heights
-    # of the background away from the relief)
-    far = outside & ~near_relief
-    hf = height[far] if far.sum() >= 20 else height[outside]
-    noise = float(1.4826 * np.median(np.abs(hf - np.median(hf))))
-    amp = A[ib][np.isfinite(A[ib])]
-    if amp.size == 0 or np.median(amp) < 4.0 * noise:
-        return skipped("no step above the noise near the boundary", ib.size, wobble)
-    F, sd, nseg, fit = profile(A, wobble, float(np.hypot(wobble, noise)))
+    b = _band(points, faces, coords, height, label, patch, radius, reach, seed)
+    if isinstance(b, str):
+        return skipped(b, 0)
+    amp = _amplitudes(b, _AmplitudeField(b, label, seed), relief_height_estimate(height, b.inside), min_segments)
+    if isinstance(amp, str):
+        return skipped(amp, b.ib.size)
+    A, sd1, fit1 = amp
+    wobble = _contour_wobble(b, A, sd1, seed)
+    noise = _background_noise(b)
+    a_ib = A[b.ib][np.isfinite(A[b.ib])]
+    if a_ib.size == 0 or np.median(a_ib) < MIN_STEP_SNR * noise:
+        return skipped("no step above the noise near the boundary", b.ib.size, wobble)
+    blur = (wobble, float(np.hypot(wobble, noise)))
+    sd, nseg, fit = _profile(b, A, *blur)
     if nseg < min_segments or not np.isfinite(fit.rms):
-        return skipped(f"the mid-height contour has only {nseg} segments", ib.size, wobble)
-    spacing = 0.443 * scale
-    y = np.clip(height / np.where(A > 0, A, np.nan), -0.5, 1.5)
+        return skipped(f"the mid-height contour has only {nseg} segments", b.ib.size, wobble)
+    y = _relative_height(b, A)
 
-    def invalid(fit, where):
-        """Why ``fit`` (of the vertices ``where``) is not a usable step, or ''."""
-        if fit.width >= 1.5 * reach - 1e-9 or fit.width <= 0:
-            return (f"no step found in the profile (fitted width {fit.width:.3g} at the search limit "
-                    f"1.5 x reach {reach:.3g})")
-        if not 0.7 + 1e-9 < fit.amplitude < 1.3 - 1e-9:
-            return f"the profile is not a step (fitted plateau {fit.amplitude:.3g} of the local amplitude)"
-        rise = int(np.count_nonzero((np.abs(sd[where] - fit.offset) < 0.5 * fit.width)
-                                    & (y[where] > 0.1) & (y[where] < 0.9)))
-        if fit.width < min_width_spacings * spacing or rise < min_step_samples:
-            return (f"the step is not resolved by the sampling (width {fit.width:.3g} against a vertex spacing "
-                    f"of {spacing:.3g}, {rise} vertices on its rise)")
-        return ""
+    def check(f, where):
+        return _why_not_a_step(b, f, where, sd, y, min_width_spacings, min_step_samples)
 
-    why = invalid(fit, ib)
+    why = check(fit, b.ib)
     if why:
-        out = skipped(why, ib.size, wobble)
-        out.width_at_limit = why.startswith("no step found") and fit.width > 0
-        return out
-
-    # one step per relief region where the region has enough of its own
-    # data (different grooves or motifs can have different flanks); the
-    # vertices near the boundary belong to the region of their nearest relief vertex
-    decide = ib[np.isfinite(sd[ib])]
-    foot = np.full(n, fit.foot)
-    regions = {}
-    if per_region and decide.size:
-        n_comp, comp = connected_components(inside, vertex_adjacency(faces, n))
-        if n_comp > 1:
-            rel_idx = np.flatnonzero(inside)
-            _, j = cKDTree(points[rel_idx]).query(points[decide], k=1)
-            owner = comp[rel_idx[j]]
-            counts = np.bincount(owner, minlength=n_comp)
-            for r in np.flatnonzero(counts >= 4 * min_step_samples):
-                where = decide[owner == r]
-                fr = fit_step_profile(sd[where], y[where], reach, wobble, float(np.hypot(wobble, noise)))
-                if np.isfinite(fr.rms) and not invalid(fr, where):
-                    foot[where] = fr.foot
-                    regions[int(r)] = fr
-
+        return skipped(why, b.ib.size, wobble, at_limit=why.startswith("no step found") and fit.width > 0)
+    decide = b.ib[np.isfinite(sd[b.ib])]
+    foot, regions = (_region_feet(b, fit, decide, sd, y, blur, check, min_step_samples) if per_region
+                     else (np.full(points.shape[0], fit.foot), {}))
     new = label.copy()
     new[decide] = sd[decide] > foot[decide]
     return BoundaryResult(new, int((new != label).sum()), int(decide.size), fit, radius, reach, wobble, "",
                           time.perf_counter() - t0,
                           extra={"segments": nseg, "pass1": fit1, "noise": noise, "regions": regions})
+
+
+#: The automatic smoothing width of h_hat, in neighbourhood scales (the
+#: distance to the 16th nearest vertex): ~20 vertices under the Gaussian.
+RADIUS_PER_SCALE = 1.1
+#: A gentle step wider than the automatic reach is looked for again with the
+#: reach doubled, at most this many times.
+REACH_DOUBLINGS = 2
+
+
+@dataclass(frozen=True)
+class BoundaryOptions:
+    """radius : smoothing width of the height for the mid-height contour, mesh
+    units; 0 = 1.1 x the median distance to the 16th nearest vertex.  reach :
+    how far from the SVM's boundary vertices are re-decided and the step's
+    plateau is looked for, mesh units; 0 = max(2 x radius, relief height),
+    doubled up to twice while no step is found within it.  seed : random seed."""
+
+    radius: float = 0.0
+    reach: float = 0.0
+    seed: int = 0
+
+
+def place_boundary(points: np.ndarray, faces: np.ndarray, surface, foot_uv: np.ndarray, height_signed: np.ndarray,
+                   label: np.ndarray, patch: np.ndarray, relief_height: float,
+                   options: BoundaryOptions = BoundaryOptions()) -> BoundaryResult:
+    """:func:`refine_boundary` on the vertices' foot points on ``surface`` (a
+    :class:`~meshfilters.core.bspline.BSplineSurface`), with the automatic
+    radius and reach of :class:`BoundaryOptions`.
+
+    points : (n, 3);  foot_uv : (n, 2);  height_signed : (n,) relief positive;
+    label, patch : (n,) bool;  relief_height : the relief's typical height.
+    """
+    t0 = time.perf_counter()
+    q = np.array(points, dtype=np.float64, copy=True)
+    idx = np.flatnonzero(patch)
+    q[idx] = surface.evaluate(foot_uv[idx])
+    radius = options.radius if options.radius > 0 else RADIUS_PER_SCALE * neighbourhood_scale(q[idx], seed=options.seed)
+    auto_reach = options.reach <= 0
+    reach = max(2.0 * radius, relief_height) if auto_reach else options.reach
+    res = refine_boundary(q, faces, foot_uv, height_signed, label, patch, radius, reach, options.seed)
+    for _ in range(REACH_DOUBLINGS):
+        if not (auto_reach and res.width_at_limit):
+            break
+        reach *= 2.0
+        res = refine_boundary(q, faces, foot_uv, height_signed, label, patch, radius, reach, options.seed)
+    res.seconds = time.perf_counter() - t0
+    return res

@@ -34,6 +34,11 @@ from scipy import ndimage
 from ..errors import FitError
 from .bspline import BSplineFitter
 from .parametrisation import PlaneFrame, frame_all
+from .robust import robust_location_scale
+
+#: Added to every robust sigma here, so a noise-free (synthetic or exactly
+#: planar) background still gives a finite threshold ratio.
+NOISE_FLOOR = 1e-12
 
 SIGNS = ("auto", "raised", "engraved")
 AVERAGING = ("auto", "vertex", "local")
@@ -151,9 +156,9 @@ class LocalMean:
 
 
 def _robust_sigma(x: np.ndarray):
-    """(median, 1.4826 x MAD + 1e-12)."""
-    med = np.median(x)
-    return med, float(1.4826 * np.median(np.abs(x - med)) + 1e-12)
+    """(median, robust sigma + NOISE_FLOOR)."""
+    med, sigma = robust_location_scale(x)
+    return med, sigma + NOISE_FLOOR
 
 
 def default_pixel(points_xy: np.ndarray, n: int) -> float:
@@ -209,8 +214,7 @@ def robust_background_height(points: np.ndarray, frame: PlaneFrame, sign: str = 
             raise FitError("too few background points left for the robust first background")
         surf, _ = fitters[n_ctrl].fit(uv[inlier], Z[inlier], gamma)
         r = z - surf.evaluate(uv)[:, 2]
-        med = np.median(r[inlier])
-        sigma = 1.4826 * np.median(np.abs(r[inlier] - med)) + 1e-12
+        med, sigma = _robust_sigma(r[inlier])
         r = r - med
         if local > 0:
             rm = lmean.mean(r)
@@ -402,7 +406,7 @@ def _segment(P, normal_hint, frame, xy, px, sign, threshold, closing, margin, mi
     False) or local-mean heights.  Returns (CoarseResult, fitted (n,) bool: the
     points the last background was fitted to, whose heights are residuals --
     the pass-2 patch outside its ignore area, or all points after pass 1)."""
-    from .bspline import foot_points
+    from .background import signed_heights
     from .parametrisation import parametrise
 
     sl = LOCAL_SIGMA_PX if local else 0.0
@@ -434,13 +438,8 @@ def _segment(P, normal_hint, frame, xy, px, sign, threshold, closing, margin, mi
         except FitError:
             surf = None
         if surf is not None:
-            fp = foot_points(surf, P, par.uv)
-            h2 = np.einsum("ij,ij->i", P - fp.points, fp.normals)
-            if np.dot(fp.normals.mean(axis=0), normal_hint) < 0:
-                h2 = -h2
-            bgv = h2[fit]
-            med = np.median(bgv)
-            sigma = float(1.4826 * np.median(np.abs(bgv - med)) + 1e-12)
+            h2 = signed_heights(surf, P, par.uv, normal_hint).height
+            med, sigma = _robust_sigma(h2[fit])
             h = np.where(par.patch, h2 - med, 0.0)
             fitted = par.patch & ~ign
             if local:
@@ -489,3 +488,27 @@ def polygon_mask(points: np.ndarray, normal_hint: np.ndarray, polygon: np.ndarra
     xy = frame.plane_coords(P)[:, :2]
     pxy = frame.plane_coords(poly)[:, :2]
     return Path(pxy, closed=False).contains_points(xy)
+
+
+#: The background under a given region is judged from a Monge patch of this
+#: many control points per direction: enough to follow a cylinder or a dome
+#: across the scan, too few to follow a relief.
+SIGN_CTRL = 4
+
+
+def region_sign(points: np.ndarray, normal_hint: np.ndarray, mask: np.ndarray) -> int:
+    """+1 if the ``mask`` region stands out of the background (raised), -1 if
+    it is sunk into it (engraved): the median height of its points over a
+    smooth Monge patch fitted to the points outside it, against the median of
+    those points.  points : (n, 3);  mask : (n,) bool with points on both sides."""
+    P = np.asarray(points, dtype=np.float64)
+    mask = np.asarray(mask, dtype=bool)
+    if mask.all() or not mask.any():
+        raise FitError("the region and the rest of the scan must both hold vertices to tell raised from engraved")
+    frame = frame_all(P, normal_hint)
+    c = frame.plane_coords(P)
+    uv = np.clip(c[:, :2] / frame.size, 0.0, 1.0)
+    Z = np.column_stack([np.zeros((P.shape[0], 2)), c[:, 2]])
+    surf, _ = BSplineFitter(SIGN_CTRL, SIGN_CTRL).fit(uv[~mask], Z[~mask], 1e-3)
+    r = c[:, 2] - surf.evaluate(uv)[:, 2]
+    return 1 if np.median(r[mask]) >= np.median(r[~mask]) else -1

@@ -197,3 +197,56 @@ def parametrise(points: np.ndarray, frame, fit_mask: np.ndarray | None = None, b
     inside = np.all((fp.uv > 0.0) & (fp.uv < 1.0), axis=1)
     patch[idx[~inside]] = False
     return Parametrisation(uv=uv, patch=patch, rms=rms, rounds=rounds)
+
+
+PATCH_MODES = ("automatic", "three_points", "all_data")
+
+
+@dataclass(frozen=True)
+class PatchOptions:
+    """How the patch is parametrised.  mode : 'automatic' (the plane of the
+    background outside the ignore area, the rectangle = the ignored relief's
+    extent plus ``margin`` x its diameter; all the data when nothing is
+    ignored), 'three_points' (the paper's picked points: the first two give
+    one side, the third the height) or 'all_data';  base_ctrl x base_ctrl base
+    surface, at most ``max_rounds`` rounds of fit + closest-point
+    reparametrisation (the paper: 4 x 4)."""
+
+    mode: str = "automatic"
+    margin: float = 0.4
+    base_ctrl: int = 4
+    max_rounds: int = 5
+
+    def __post_init__(self):
+        if self.mode not in PATCH_MODES:
+            raise FitError(f"mode must be one of {PATCH_MODES}, got {self.mode!r}")
+
+
+def patch_frame(points: np.ndarray, normal_hint: np.ndarray, ignore: np.ndarray, options: PatchOptions,
+                picked: np.ndarray | None = None) -> PlaneFrame:
+    """The plane and rectangle of :class:`PatchOptions` (``picked`` : (3, 3)
+    for 'three_points')."""
+    P = np.asarray(points, dtype=np.float64)
+    ignore = np.asarray(ignore, dtype=bool)
+    if options.mode == "three_points":
+        if picked is None:
+            raise FitError("three_points mode needs the three picked points")
+        return frame_from_three_points(picked, normal_hint)
+    if options.mode == "all_data" or not ignore.any():
+        return frame_all(P, normal_hint)
+    return frame_around(P[~ignore], P[ignore], options.margin, normal_hint)
+
+
+def parametrise_patch(points: np.ndarray, normal_hint: np.ndarray, ignore: np.ndarray,
+                      options: PatchOptions = PatchOptions(),
+                      picked: np.ndarray | None = None) -> tuple[PlaneFrame, Parametrisation]:
+    """The frame (:func:`patch_frame`) and the patch's parameters, with the base
+    surface fitted to the vertices outside ``ignore`` (n,) bool."""
+    ignore = np.asarray(ignore, dtype=bool)
+    if (~ignore).sum() < 3:
+        raise FitError("fewer than 3 vertices are outside the ignore area")
+    frame = patch_frame(points, normal_hint, ignore, options, picked)
+    par = parametrise(points, frame, fit_mask=~ignore, base_ctrl=options.base_ctrl, max_rounds=options.max_rounds)
+    if not par.patch.any():
+        raise FitError("the rectangle contains no vertex")
+    return frame, par

@@ -1,0 +1,134 @@
+"""The background surface and the height field over it (paper Sec. 3.3, 4.1).
+
+One bicubic B-spline is fitted to the patch vertices outside the ignore area
+(:func:`fit_background`); every patch vertex then gets its foot point on it and
+its signed height along the surface's outward normal (:func:`signed_heights`).
+This module is the one place where heights over a fitted surface are computed
+and oriented; the coarse segmentation's refined pass uses it too.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+from ..errors import FitError
+from .bspline import TENSIONS, BSplineFitter, BSplineSurface, foot_points
+
+#: eps_B is measured on at most this many fitted points (a fixed random
+#: subset): its standard error is then negligible against any scanner noise,
+#: and the foot points of a 2M-vertex fit would cost seconds.
+MEASURE_POINTS = 200_000
+
+
+@dataclass(frozen=True)
+class FitOptions:
+    """The background's control net, tension weight and functional (the paper's
+    defaults: 16 x 16, gamma 1e-3, thin plate)."""
+
+    n_u: int = 16
+    n_v: int = 16
+    gamma: float = 1e-3
+    tension: str = "thin_plate"
+
+    def __post_init__(self):
+        if self.n_u < 4 or self.n_v < 4:
+            raise FitError(f"a bicubic control net needs at least 4 x 4 points, got {self.n_u} x {self.n_v}")
+        if not self.gamma >= 0:
+            raise FitError(f"gamma must be >= 0, got {self.gamma}")
+        if self.tension not in TENSIONS:
+            raise FitError(f"tension must be one of {TENSIONS}, got {self.tension!r}")
+
+
+@dataclass(frozen=True)
+class FitSummary:
+    """What a background fit reports: ``eps_B`` (mean closest-point distance of
+    the fitted points, on at most :data:`MEASURE_POINTS` of them) and ``rms``,
+    the number of fitted points, control points with no data in their support
+    (``zero_weakness``), a reciprocal condition estimate and the times."""
+
+    eps_B: float
+    rms: float
+    n_points: int
+    zero_weakness: int
+    rcond: float
+    fit_seconds: float
+    measure_seconds: float
+
+
+@dataclass(frozen=True)
+class Heights:
+    """Foot points and heights of m points: ``height`` (m,) signed along the
+    outward normal; ``foot_uv`` (m, 2); ``converged`` (m,) bool; the Newton
+    ``iterations``; ``orientation`` +-1, the factor that turned the surface's
+    own normal outward."""
+
+    height: np.ndarray
+    foot_uv: np.ndarray
+    converged: np.ndarray
+    iterations: int
+    orientation: float
+
+
+@lru_cache(maxsize=8)
+def shared_fitter(n_u: int, n_v: int, tension: str = "thin_plate") -> BSplineFitter:
+    """A :class:`BSplineFitter` for the control net, built once and reused by
+    every refit (its knots and tension matrix do not depend on the data)."""
+    return BSplineFitter(n_u, n_v, 3, tension)
+
+
+def fit_background(points: np.ndarray, uv: np.ndarray, fit_mask: np.ndarray,
+                   options: FitOptions = FitOptions()) -> tuple[BSplineSurface, FitSummary]:
+    """Fit the background to the ``fit_mask`` points and measure it.
+
+    points : (n, 3);  uv : (n, 2) parameters;  fit_mask : (n,) bool.
+    Raises FitError when the fit is ill-posed (too few points, singular system).
+    """
+    fit_mask = np.asarray(fit_mask, dtype=bool)
+    fitter = shared_fitter(options.n_u, options.n_v, options.tension)
+    surf, rep = fitter.fit(uv[fit_mask], points[fit_mask], options.gamma)
+    t0 = time.perf_counter()
+    idx = np.flatnonzero(fit_mask)
+    if idx.size > MEASURE_POINTS:
+        idx = np.sort(np.random.default_rng(0).choice(idx, MEASURE_POINTS, replace=False))
+    fp = foot_points(surf, points[idx], uv[idx])
+    summary = FitSummary(eps_B=float(fp.distance.mean()), rms=float(np.sqrt(np.mean(fp.distance ** 2))),
+                         n_points=rep.n_points, zero_weakness=rep.zero_weakness, rcond=rep.rcond,
+                         fit_seconds=rep.seconds, measure_seconds=time.perf_counter() - t0)
+    return surf, summary
+
+
+def outward_orientation(surface_normals: np.ndarray, reference: np.ndarray) -> float:
+    """+1 if the surface normals agree on average with ``reference`` (a (3,)
+    outward direction, or (m, 3) per-point mesh normals), else -1."""
+    reference = np.asarray(reference, dtype=np.float64)
+    agree = surface_normals @ reference if reference.ndim == 1 else np.einsum("ij,ij->i", surface_normals, reference)
+    return 1.0 if agree.mean() >= 0 else -1.0
+
+
+def signed_heights(surface: BSplineSurface, points: np.ndarray, uv0: np.ndarray,
+                   reference: np.ndarray) -> Heights:
+    """Foot points of ``points`` (m, 3) on ``surface`` from the start parameters
+    ``uv0`` (m, 2) and their heights along the outward normal, positive out of
+    the material; ``reference`` orients the normal (see :func:`outward_orientation`)."""
+    fp = foot_points(surface, points, uv0)
+    orient = outward_orientation(fp.normals, reference) if len(points) else 1.0
+    h = orient * np.einsum("ij,ij->i", points - fp.points, fp.normals)
+    return Heights(h, fp.uv, fp.converged, fp.iterations, orient)
+
+
+def patch_heights(surface: BSplineSurface, points: np.ndarray, uv: np.ndarray, patch: np.ndarray,
+                  normals: np.ndarray) -> tuple[np.ndarray, np.ndarray, Heights]:
+    """:func:`signed_heights` of the patch vertices, spread to all n vertices.
+
+    Returns (height (n,), 0 outside the patch; foot_uv (n, 2), ``uv`` outside
+    the patch; the patch's :class:`Heights`)."""
+    idx = np.flatnonzero(patch)
+    hp = signed_heights(surface, points[idx], uv[idx], normals[idx])
+    h = np.zeros(points.shape[0])
+    h[idx] = hp.height
+    foot_uv = np.array(uv, dtype=np.float64, copy=True)
+    foot_uv[idx] = hp.foot_uv
+    return h, foot_uv, hp

@@ -1,0 +1,229 @@
+"""SVM refinement of the segmentation with background refits (paper Sec. 4.2).
+
+Each round trains LIBSVM's RBF C-SVC on strips either side of the coarse
+boundary (:mod:`meshfilters.core.svm`), classifies every patch vertex, and --
+until fewer than ``tol`` of the labels change -- refits the background with
+every vertex now labelled background (holes, pockets) and recomputes the
+heights.  Pure numpy/scipy/scikit-learn.
+
+The settings the README's ablation settled (feature ``hs``, C = 1, LIBSVM's
+kernel width, strips of 3.3 x the relief height, 4000 training vertices,
+relief regions off the coarse region dropped) are fields of
+:class:`RefineOptions` with those defaults, not filter parameters.
+"""
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from ..errors import FitError
+from . import svm
+from .background import FitOptions, fit_background, patch_heights
+from .bspline import BSplineSurface
+from .neighbours import near_mask, neighbourhood_scale
+from .planarity import planarity, planarity_radius
+from .topology import connected_components, vertex_adjacency
+
+log = logging.getLogger("meshfilters")
+
+#: The smoothing ball of the ``hs`` feature is at most this fraction of the
+#: narrowest gap to keep open: a ball wider than ~half a pocket's mouth
+#: averages the walls on both sides into it and bridges the gap.
+GAP_FRACTION = 0.6
+
+
+@dataclass(frozen=True)
+class RefineOptions:
+    """Options of :func:`refine_segmentation`.
+
+    min_gap : narrowest background gap (a pocket's mouth, a hole) the height
+        smoothing must not bridge, mesh units.
+    smooth_radius : radius of the ``hs`` smoothing; 0 = the median distance to
+        the 16th nearest vertex, at most ``GAP_FRACTION`` x ``min_gap``.
+    max_rounds, tol : at most this many classification rounds; stop when fewer
+        than ``tol`` of the patch labels change.
+    refit_margin : the relief grown by this, within the coarse region, is the
+        ignore area of each refit (mesh units).
+    seed : random seed of the training subset, LIBSVM and the scale sample.
+    The remaining fields are the ablation's settled choices (module notes).
+    """
+
+    min_gap: float = 1.0
+    smooth_radius: float = 0.0
+    max_rounds: int = 3
+    tol: float = 1e-3
+    refit_margin: float = 0.5
+    seed: int = 0
+    features: str = "hs"
+    C: float = 1.0
+    kernel_gamma: float = 0.0
+    strip_factor: float = 3.3
+    max_train: int = 4000
+    uv_weight: float = 1.0
+    planarity_radius: float = 0.0
+    outside_coarse: str = "drop"
+
+    def __post_init__(self):
+        if self.features not in svm.FEATURE_SETS:
+            raise FitError(f"features must be one of {svm.FEATURE_SETS}, got {self.features!r}")
+        if self.outside_coarse not in ("drop", "keep"):
+            raise FitError(f"outside_coarse must be 'drop' or 'keep', got {self.outside_coarse!r}")
+        if self.max_rounds < 1 or self.min_gap <= 0:
+            raise FitError("max_rounds must be >= 1 and min_gap > 0")
+
+
+@dataclass(frozen=True)
+class RoundReport:
+    """One classification round: relief vertices, fraction of patch labels
+    changed, support vectors, the relief height estimate, its time; and when
+    a refit followed, the refit's eps_B and time (NaN otherwise)."""
+
+    round: int
+    relief: int
+    changed: float
+    n_support: int
+    relief_height: float
+    seconds: float
+    refit_eps_B: float = float("nan")
+    refit_seconds: float = float("nan")
+
+
+@dataclass(frozen=True)
+class Refinement:
+    """Result of :func:`refine_segmentation`: ``label`` (n,) bool relief;
+    ``height`` (n,) and ``foot_uv`` (n, 2) over ``surface`` (the last refit, or
+    the input surface when no refit ran: ``refitted``); the ``rounds``; the
+    last ``relief_height`` (mesh units), ``strip_width``, ``n_support``; the
+    smoothing radius used; total seconds."""
+
+    label: np.ndarray
+    height: np.ndarray
+    foot_uv: np.ndarray
+    surface: BSplineSurface
+    refitted: bool
+    rounds: tuple[RoundReport, ...]
+    relief_height: float
+    strip_width: float
+    n_support: int
+    smooth_radius: float
+    seconds: float
+
+
+@dataclass
+class _Scan:
+    """What every round needs of the scan, computed once."""
+
+    points: np.ndarray
+    normals: np.ndarray
+    uv0: np.ndarray
+    patch: np.ndarray
+    coarse: np.ndarray
+    sign: float
+    adjacency: object
+    tree: cKDTree
+    dist: np.ndarray
+    planarity: np.ndarray | None
+    radius: float
+    names: tuple[str, ...] = field(default=())
+
+
+def smoothing_radius(points: np.ndarray, tree: cKDTree, options: RefineOptions) -> float:
+    """The ``hs`` smoothing radius (see :class:`RefineOptions`)."""
+    if options.smooth_radius > 0:
+        return options.smooth_radius
+    scale = neighbourhood_scale(points, seed=options.seed, tree=tree)
+    return min(scale, GAP_FRACTION * options.min_gap)
+
+
+def components_touching(label: np.ndarray, region: np.ndarray, adjacency) -> np.ndarray:
+    """The mesh-connected components of ``label`` that share a vertex with ``region``."""
+    n_comp, comp = connected_components(label, adjacency)
+    if n_comp == 0:
+        return label.copy()
+    hit = np.zeros(n_comp, dtype=bool)
+    hit[np.unique(comp[label & region])] = True
+    return label & (comp >= 0) & hit[np.maximum(comp, 0)]
+
+
+def _prepare(points, faces, normals, uv0, patch, coarse, sign, options) -> _Scan:
+    names = tuple(options.features.split(","))
+    tree = cKDTree(points)
+    A = vertex_adjacency(faces, points.shape[0])
+    pl = None
+    if "l" in names:
+        pl = (planarity_radius(points, normals, options.planarity_radius) if options.planarity_radius > 0
+              else planarity(points, faces, normals, 2))
+    return _Scan(points, normals, uv0, patch, coarse, float(sign), A, tree,
+                 svm.distance_to_boundary(points, coarse, A), pl, smoothing_radius(points, tree, options), names)
+
+
+def _classify(scan: _Scan, height: np.ndarray, foot_uv: np.ndarray, options: RefineOptions):
+    """One SVM round: (label (n,) bool, relief height, SVMResult)."""
+    hsig = scan.sign * height
+    H = svm.relief_height_estimate(hsig, scan.coarse & scan.patch)
+    hs = svm.smoothed(hsig, scan.points, scan.radius, scan.tree) if "hs" in scan.names else None
+    pl = None if scan.planarity is None else scan.sign * scan.planarity
+    X = svm.build_features(scan.names, foot_uv, hsig, pl, hs, H, options.uv_weight)
+    res = svm.train_and_classify(X, scan.coarse, scan.dist, options.strip_factor * H, scan.patch, options.C,
+                                 options.kernel_gamma, options.max_train, options.seed)
+    label = res.label
+    if options.outside_coarse == "drop":
+        label = components_touching(label, scan.coarse, scan.adjacency)
+    return label, H, res
+
+
+def _refit(scan: _Scan, label: np.ndarray, foot_uv: np.ndarray, fit: FitOptions, options: RefineOptions):
+    """Refit the background with the relief grown by ``refit_margin`` ignored,
+    but only inside the coarse region: a refit gains the holes and pockets as
+    data and never drops data outside the old ignore area (at a weakly
+    supported border, such as a rim, that fed false relief back into the fit).
+    Returns (surface, eps_B, height (n,), foot_uv (n, 2))."""
+    keep = scan.patch & ~(scan.coarse & near_mask(scan.points, label, options.refit_margin))
+    try:
+        surf, summary = fit_background(scan.points, scan.uv0, keep, fit)
+    except FitError as e:
+        raise FitError(f"refit: {e}") from None
+    h, foot_uv, _ = patch_heights(surf, scan.points, foot_uv, scan.patch, scan.normals)
+    return surf, summary.eps_B, h, foot_uv
+
+
+def refine_segmentation(points: np.ndarray, faces: np.ndarray, normals: np.ndarray, uv0: np.ndarray,
+                        patch: np.ndarray, coarse: np.ndarray, sign: float, surface: BSplineSurface,
+                        height: np.ndarray, foot_uv: np.ndarray, fit: FitOptions = FitOptions(),
+                        options: RefineOptions = RefineOptions()) -> Refinement:
+    """The SVM rounds with refits (module notes).
+
+    points, normals : (n, 3);  faces : (f, 3);  uv0 : (n, 2) the patch
+    parameters the background is fitted over;  patch, coarse : (n,) bool;
+    sign : +1 raised / -1 engraved relief;  surface, height (n,), foot_uv
+    (n, 2) : the first background and the heights over it;  fit : the
+    background's options for the refits.
+    """
+    t_all = time.perf_counter()
+    if not (coarse & patch).any():
+        raise FitError("the coarse region has no vertex inside the patch")
+    scan = _prepare(points, faces, normals, uv0, patch, coarse, sign, options)
+    foot_uv = np.array(foot_uv, dtype=np.float64, copy=True)
+    rounds, label_prev, refitted = [], None, False
+    for rnd in range(options.max_rounds):
+        t0 = time.perf_counter()
+        label, H, res = _classify(scan, height, foot_uv, options)
+        changed = float((label != label_prev)[patch].mean()) if label_prev is not None else 1.0
+        report = dict(round=rnd + 1, relief=int(label.sum()), changed=changed, n_support=res.n_support,
+                      relief_height=H, seconds=time.perf_counter() - t0)
+        log.info("  svm round %d: %d relief vertices, %.3f%% changed, %d support vectors, %.2f s",
+                 rnd + 1, report["relief"], 100 * changed, res.n_support, report["seconds"])
+        label_prev = label
+        if changed < options.tol or rnd == options.max_rounds - 1:
+            rounds.append(RoundReport(**report))
+            break
+        t1 = time.perf_counter()
+        surface, eps_b, height, foot_uv = _refit(scan, label, foot_uv, fit, options)
+        refitted = True
+        rounds.append(RoundReport(**report, refit_eps_B=eps_b, refit_seconds=time.perf_counter() - t1))
+    return Refinement(label_prev & patch, height, foot_uv, surface, refitted, tuple(rounds), H,
+                      res.strip_width, res.n_support, scan.radius, time.perf_counter() - t_all)
