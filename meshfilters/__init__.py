@@ -1,7 +1,13 @@
 """meshfilters: MeshLab/pymeshlab filters that reverse-engineer reliefs from 3D scans.
 
-After ``import meshfilters`` every filter is also a ``pymeshlab.MeshSet`` method,
-the way pymeshlab binds its own::
+The method runs on arrays with no pymeshlab at all (:mod:`meshfilters.core`)::
+
+    from meshfilters.core import extract_relief
+    result = extract_relief(vertices, faces)
+
+With pymeshlab installed, ``import meshfilters`` also registers the filters
+and binds each one as a ``pymeshlab.MeshSet`` method, the way pymeshlab binds
+its own::
 
     import pymeshlab, meshfilters
     ms = pymeshlab.MeshSet()
@@ -11,51 +17,58 @@ the way pymeshlab binds its own::
 """
 from __future__ import annotations
 
-import pymeshlab
+import importlib.util
 
-from . import filters as _filters  # noqa: F401  (registers every filter)
 from .errors import (FitError, InputError, MeshfiltersError, ParameterError, ScriptError,
                      UnknownFilterError)
-from .registry import all_filters, get
 
 __version__ = "0.1.0"
 
 
+def _pymeshlab_installed() -> bool:
+    try:
+        return importlib.util.find_spec("pymeshlab") is not None
+    except (ImportError, ValueError):  # blocked, or a broken installation
+        return False
+
+
+HAS_PYMESHLAB = _pymeshlab_installed()
+if HAS_PYMESHLAB:
+    from . import filters as _filters  # noqa: F401  (registers and binds every filter)
+
+
+def _filter_layer():
+    """The registry of filters, or a clear error where pymeshlab is missing."""
+    if not HAS_PYMESHLAB:
+        raise ImportError("meshfilters' filters need pymeshlab (pip install pymeshlab); "
+                          "meshfilters.core runs the method on arrays without it")
+    from . import registry
+    return registry
+
+
 def filter_list() -> list[str]:
     """Python names of our filters, sorted."""
-    return sorted(all_filters())
+    return sorted(_filter_layer().all_filters())
 
 
-def apply_filter(ms: pymeshlab.MeshSet, name: str, **params) -> dict:
-    """Apply our filter ``name`` to ``ms`` with ``params``; returns its result dict."""
-    return get(name)(ms, **params)
+def apply_filter(ms, name: str, **params) -> dict:
+    """Apply our filter ``name`` to ``ms`` (a pymeshlab.MeshSet) with ``params``; returns its result dict."""
+    return _filter_layer().get(name)(ms, **params)
 
 
 def print_filter_parameter_list(name: str) -> None:
     """Print a filter's description and its parameters with types, defaults and ranges."""
-    print(get(name).describe())
+    print(_filter_layer().get(name).describe())
 
 
-def _bind(name: str):
-    spec = get(name)
-
-    def method(self, **params):
-        return spec(self, **params)
-
-    method.__name__ = name
-    method.__doc__ = spec.describe()
-    return method
+def __getattr__(name):  # run_script / run_chain load the script runner on first use
+    if name in ("run_script", "run_chain"):
+        _filter_layer()
+        from . import script
+        return getattr(script, name)
+    raise AttributeError(f"module 'meshfilters' has no attribute {name!r}")
 
 
-for _name in all_filters():
-    if hasattr(pymeshlab.MeshSet, _name) and not getattr(getattr(pymeshlab.MeshSet, _name), "_meshfilters", False):
-        raise RuntimeError(f"filter {_name} would shadow a pymeshlab MeshSet method")
-    _m = _bind(_name)
-    _m._meshfilters = True
-    setattr(pymeshlab.MeshSet, _name, _m)
-
-
-from .script import run_chain, run_script  # noqa: E402
 __all__ = [
     "filter_list", "apply_filter", "print_filter_parameter_list", "run_script", "run_chain",
     "MeshfiltersError", "ParameterError", "UnknownFilterError", "ScriptError", "InputError", "FitError",

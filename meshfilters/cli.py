@@ -172,7 +172,7 @@ def evaluate_output(ms, truth: dict) -> dict:
     t = {k: (np.asarray(v)[idx] if isinstance(v, np.ndarray) and v.shape[:1] == truth["label"].shape else v)
          for k, v in truth.items()}
     label = mds.get_scalar(ms, mds.LABEL) > 0.5
-    coarse = mds.get_scalar(ms, mds.COARSE) > 0.5
+    coarse = mds.coarse_region(ms, "demo")[0]
     patch = mds.get_scalar(ms, mds.PATCH) > 0.5
     uv = np.column_stack([mds.get_scalar(ms, mds.FOOT_U), mds.get_scalar(ms, mds.FOOT_V)])
     surf, _ = mds.read_background(ms, "demo")

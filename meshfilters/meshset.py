@@ -8,7 +8,8 @@ vertex quality       signed relief height in mesh units (+ raised along the
 vertex selection     the relief (``relief_label == 1``)
 vertex colour        preview colours from the height / label
 ``relief_label``     1 relief, 0 background (custom scalar attribute)
-``relief_coarse``    1 inside the coarse segmentation (the ignore area)
+``relief_coarse``    the coarse segmentation (the ignore area): the relief's
+                     sign inside it (+1 raised, -1 engraved), 0 outside
 ``relief_patch``     1 inside the parametrisation rectangle
 ``relief_u/v``       parameters of the base-surface parametrisation, [0, 1]
 ``relief_foot_u/v``  parameters of the foot point on the fitted background
@@ -35,8 +36,9 @@ import re
 import numpy as np
 import pymeshlab
 
+from .core.background import FitOptions
 from .core.bspline import BSplineSurface, grid_faces
-from .errors import InputError
+from .errors import FitError, InputError
 
 LABEL = "relief_label"
 COARSE = "relief_coarse"
@@ -121,6 +123,21 @@ def set_scalar(ms, name: str, values) -> None:
     ms.compute_new_custom_scalar_attribute_per_vertex(name=name, expr=tmp)
 
 
+def coarse_region(ms, filter_name: str) -> tuple[np.ndarray, int]:
+    """The coarse region (n,) bool and the relief's sign (+1 raised, -1
+    engraved), from ``relief_coarse`` (see the module notes)."""
+    c = require_scalar(ms, COARSE, filter_name, "compute_selection_by_relief_coarse_per_vertex")
+    mask = np.abs(c) > 0.5
+    return mask, (-1 if mask.any() and np.median(c[mask]) < 0 else 1)
+
+
+def set_coarse_region(ms, mask: np.ndarray, sign: int) -> None:
+    """Write the coarse region with the relief's sign into ``relief_coarse`` and select it."""
+    mask = np.asarray(mask, dtype=bool)
+    set_scalar(ms, COARSE, np.where(mask, float(np.sign(sign) or 1), 0.0))
+    set_selection(ms, mask)
+
+
 def get_quality(ms) -> np.ndarray | None:
     m = ms.current_mesh()
     if not m.has_vertex_scalar():
@@ -132,6 +149,23 @@ def set_quality(ms, values) -> None:
     tmp = _tmp_name()
     ms.current_mesh().add_vertex_custom_scalar_attribute(np.ascontiguousarray(values, dtype=np.float64), tmp)
     ms.compute_scalar_by_function_per_vertex(q=tmp)
+
+
+def set_heights(ms, height: np.ndarray, foot_uv: np.ndarray) -> None:
+    """Heights into vertex quality, foot-point parameters into relief_foot_u / _v."""
+    set_quality(ms, height)
+    set_scalar(ms, FOOT_U, foot_uv[:, 0])
+    set_scalar(ms, FOOT_V, foot_uv[:, 1])
+
+
+def heights_and_feet(ms, filter_name: str) -> tuple[np.ndarray, np.ndarray]:
+    """(height (n,), foot_uv (n, 2)) of the height filter."""
+    h = get_quality(ms)
+    fu, fv = get_scalar(ms, FOOT_U), get_scalar(ms, FOOT_V)
+    if h is None or fu is None or fv is None:
+        raise InputError(f"{filter_name}: no heights and foot points on the current mesh; "
+                         "run compute_scalar_by_relief_height_per_vertex first")
+    return h, np.column_stack([fu, fv])
 
 
 def get_selection(ms) -> np.ndarray:
@@ -196,8 +230,9 @@ def write_background(ms, surface: BSplineSurface, meta: dict, resolution: int = 
     return bg, net
 
 
-def read_background(ms, filter_name: str) -> tuple[BSplineSurface, dict]:
-    """Rebuild the fitted background from its control-net layer."""
+def read_background(ms, filter_name: str) -> tuple[BSplineSurface, FitOptions]:
+    """Rebuild the fitted background from its control-net layer; with the
+    options it was fitted with (what a refit needs)."""
     mid = find_layer(ms, NET_LAYER)
     if mid is None:
         raise InputError(f"{filter_name}: no '{NET_LAYER}' layer in the MeshSet; run generate_relief_background_bspline first")
@@ -210,4 +245,8 @@ def read_background(ms, filter_name: str) -> tuple[BSplineSurface, dict]:
     C = np.array(ms.mesh(mid).vertex_matrix(), dtype=np.float64)
     if C.shape[0] != nu * nv:
         raise InputError(f"{filter_name}: layer '{lab}' has {C.shape[0]} vertices, expected {nu}x{nv}")
-    return BSplineSurface(C.reshape(nu, nv, 3), deg), meta
+    try:
+        fit = FitOptions(nu, nv, float(meta.get("gamma", 1e-3)), meta.get("tension", "thin_plate"))
+    except (ValueError, FitError) as e:
+        raise InputError(f"{filter_name}: layer '{lab}' does not describe a background fit: {e}") from None
+    return BSplineSurface(C.reshape(nu, nv, 3), deg), fit

@@ -43,7 +43,7 @@ def run_background(ms, mode, **fit):
 def attributes(ms):
     uv = np.column_stack([mds.get_scalar(ms, mds.U), mds.get_scalar(ms, mds.V)])
     patch = mds.get_scalar(ms, mds.PATCH) > 0.5
-    ignore = mds.get_scalar(ms, mds.COARSE) > 0.5
+    ignore = mds.coarse_region(ms, "test")[0]
     return uv, patch, ignore
 
 
@@ -96,7 +96,7 @@ def test_cylinder_background_accuracy(case, request):
     # the ignore area is exactly the polygon: margin 0, no hole filling
     np.testing.assert_array_equal(r.ignore, r.scan.truth["ignore"])
     assert r.patch.mean() >= 0.99  # 'all_data': (nearly) every vertex in the rectangle
-    assert r.meta["nu"] == "16" and r.meta["nv"] == "16" and float(r.meta["gamma"]) == 1e-3
+    assert (r.meta.n_u, r.meta.n_v, r.meta.gamma) == (16, 16, 1e-3)
     assert r.truth_converged.all()
     assert r.eps_I <= 0.02
     assert r.eps_B <= 0.01
@@ -250,8 +250,7 @@ def test_fit_writes_layers_and_keeps_the_scan_current(small_plane):
     assert rep["zero_weakness"] == 0
     # read_background rebuilds the surface a direct core fit gives
     surf, meta = mds.read_background(ms, "test")
-    assert (meta["nu"], meta["nv"], meta["tension"]) == ("16", "16", "thin_plate")
-    assert float(meta["gamma"]) == 1e-3
+    assert (meta.n_u, meta.n_v, meta.tension, meta.gamma) == (16, 16, "thin_plate", 1e-3)
     direct, _ = BSplineFitter(16, 16).fit(uv[fit], scan.vertices[fit], 1e-3)
     np.testing.assert_allclose(surf.control, direct.control, rtol=0, atol=1e-12)
     grid_v, _, _ = surf.grid(96)
@@ -297,7 +296,7 @@ def test_refit_replaces_the_layers(small_plane):
     assert ms.current_mesh().label() == "scan"
     second, meta = mds.read_background(ms, "test")
     assert second.shape == (12, 16) and first.shape == (16, 16)
-    assert float(meta["gamma"]) == 1e-2
+    assert meta.gamma == 1e-2 and meta.n_u == 12
     # and a third time: still one of each
     ms.generate_relief_background_bspline()
     assert len(layer_labels(ms)) == 3
@@ -374,7 +373,7 @@ def test_automatic_coarse_covers_the_outer_region(scan_fixture, request, meshset
     scan = request.getfixturevalue(scan_fixture)
     ms = meshset_from(scan.vertices, scan.faces)
     rep = ms.compute_selection_by_relief_coarse_per_vertex()
-    mask = mds.get_scalar(ms, mds.COARSE) > 0.5
+    mask = mds.coarse_region(ms, "test")[0]
     np.testing.assert_array_equal(mds.get_selection(ms), mask)
     outer = scan.truth["outer"]
     assert mask[outer].mean() >= 0.99

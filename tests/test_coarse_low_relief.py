@@ -35,7 +35,7 @@ def test_low_relief_on_cylinder_runs_through_the_svm():
     reps = {name: meshfilters.apply_filter(ms, name) for name in PIPE}
     t = scan.truth
     relief = t["label"] == 1
-    coarse = mds.get_scalar(ms, mds.COARSE) > 0.5
+    coarse = mds.coarse_region(ms, "test")[0]
     patch = mds.get_scalar(ms, mds.PATCH) > 0.5
     assert coarse[relief].mean() >= 0.99  # measured 0.998: the coarse region holds the relief
     assert coarse[~t["outer"]].mean() < 0.05  # and its safety margin, little else (measured 0.011)

@@ -13,7 +13,6 @@ import pytest
 
 import meshfilters
 from meshfilters import meshset as mds, synthetic
-from meshfilters.core import svm as core_svm
 from meshfilters.evaluate import segmentation_scores
 from meshfilters.io import load_mesh
 from meshfilters.script import run_script
@@ -43,7 +42,7 @@ def test_relief_script_segments_figure_on_cylinder(figure_run):
     scan, ms, results = figure_run
     t = scan.truth
     label = mds.get_scalar(ms, mds.LABEL) > 0.5
-    coarse = mds.get_scalar(ms, mds.COARSE) > 0.5
+    coarse = mds.coarse_region(ms, "test")[0]
     svm = segmentation_scores(label, t["label"] == 1, t["hidden"])
     crs = segmentation_scores(coarse, t["label"] == 1, t["hidden"])
     # measured 0.984 / 0.973 (seed 3)
@@ -59,7 +58,7 @@ def test_svm_beats_plain_threshold_on_same_background(figure_run):
     t = scan.truth
     h = mds.get_quality(ms)
     patch = mds.get_scalar(ms, mds.PATCH) > 0.5
-    coarse = mds.get_scalar(ms, mds.COARSE) > 0.5
+    coarse = mds.coarse_region(ms, "test")[0]
     noise = 1.4826 * np.median(np.abs(h[patch & ~coarse]))
     label = mds.get_scalar(ms, mds.LABEL) > 0.5
     svm_iou = segmentation_scores(label, t["label"] == 1, t["hidden"])["iou"]
@@ -73,25 +72,23 @@ def test_step_boundary_beats_the_svm_alone(figure_run):
     fitted step is the generator's (smoothstep 0.4 mm wide)."""
     scan, ms, results = figure_run
     t = scan.truth
-    svm = [r for r in results if "boundary" in r][0]
-    b = svm["boundary"]
-    assert b["method"] == "step" and "skipped" not in b
+    svm = next(r for r in results if "n_support" in r)
+    b = next(r for r in results if "step_width" in r)
+    assert b["skipped"] == ""
     assert b["step_width"] == pytest.approx(synthetic.STEP_WIDTH, abs=0.06)
     # the automatic reach was enough: no wider search was needed
     assert b["reach"] == pytest.approx(max(2 * b["radius"], svm["relief_height"]))
     label = mds.get_scalar(ms, mds.LABEL) > 0.5
     ms2 = _meshset(scan)
-    for name in PIPE:
+    for name in PIPE + ["compute_selection_by_relief_svm_per_vertex"]:
         meshfilters.apply_filter(ms2, name)
-    out = ms2.compute_selection_by_relief_svm_per_vertex(boundary="svm")
-    assert out["boundary"] == {"method": "svm"}
     only_svm = mds.get_scalar(ms2, mds.LABEL) > 0.5
     s_step = segmentation_scores(label, t["label"] == 1, t["hidden"])
     s_svm = segmentation_scores(only_svm, t["label"] == 1, t["hidden"])
     assert s_step["iou"] > s_svm["iou"] + 0.01
     # only vertices near the SVM's boundary were re-decided
     changed = label != only_svm
-    assert changed.sum() <= b["band"]
+    assert 0 < changed.sum() <= b["band"] and b["changed"] == changed.sum()
 
 
 @pytest.mark.parametrize("background, seed", [("dome", 1), ("turned_up", 2)])
@@ -108,12 +105,14 @@ def test_figure_on_freeform_backgrounds_meets_targets(background, seed):
 def test_refit_loop_reports_rounds_and_converges(figure_run):
     _, _, results = figure_run
     svm = [r for r in results if "rounds" in r and "log" in r][0]
-    # the holes and pockets need at least one refit; every round is logged
+    # the holes and pockets need at least one refit; every round is logged,
+    # and every round but the last records its refit
     assert svm["rounds"] >= 2 and len(svm["log"]) == svm["rounds"]
-    assert all("refit_eps_B" in e for e in svm["log"][:-1])
+    assert all(np.isfinite(e["refit_eps_B"]) and e["refit_eps_B"] < 0.1 for e in svm["log"][:-1])
+    assert np.isnan(svm["log"][-1]["refit_eps_B"])
     assert svm["log"][0]["changed"] == 1.0
-    assert svm["rounds"] == 3 or svm["changed"] < 0.001
-    assert all(e["seconds"] > 0 for e in svm["log"])
+    # once the holes are background the labels settle: far fewer change in the last round
+    assert svm["log"][-1]["changed"] < 0.01
 
 
 def test_lettering_on_plane_finds_the_counters():
@@ -140,29 +139,6 @@ def test_engraved_relief_has_negative_heights_and_is_segmented():
     assert s["iou"] >= 0.97 and s["hidden_recall"] >= 0.95  # measured 0.987 / 0.961
 
 
-def test_one_feature_fast_prediction_equals_direct_prediction():
-    from sklearn.svm import SVC
-
-    rng = np.random.default_rng(0)
-    x = np.concatenate([rng.normal(0, 0.1, 3000), rng.normal(1, 0.3, 3000)])[:, None]
-    y = np.r_[np.zeros(3000), np.ones(3000)]
-    svc = SVC(gamma=1.0).fit(x[::5], y[::5])
-    X = rng.uniform(-1, 2.5, (100_000, 1))
-    np.testing.assert_array_equal(core_svm.predict(svc, X), svc.predict(X) > 0)
-
-
-def test_training_strips_straddle_the_coarse_boundary(figure_run):
-    scan, ms, _ = figure_run
-    V, F = mds.vertices(ms), mds.faces(ms)
-    from meshfilters.core.topology import vertex_adjacency
-
-    coarse = mds.get_scalar(ms, mds.COARSE) > 0.5
-    d = core_svm.distance_to_boundary(V, coarse, vertex_adjacency(F, V.shape[0]))
-    # boundary vertices are at distance 0, and the distance grows away from it
-    assert d.min() == 0.0
-    assert np.median(d[coarse]) > 1.0 and np.median(d[~coarse]) > 1.0
-
-
 @pytest.mark.skipif(not GELSIGHT.is_file(), reason="../shared/data/real/gelsight_grooves.ply is absent")
 def test_real_gelsight_groove_depths():
     """Engraved grooves of known depth (SOURCE.md: 0.41 and 0.195 mm, +-0.015)
@@ -185,11 +161,14 @@ def test_real_gelsight_groove_depths():
     assert np.all(h[(col > 150) & (col < 240)] > -0.05)  # the flat plate between them stays near 0
 
 
-def test_svm_with_metric_planarity_feature_runs():
-    """Regression: the planarity_radius parameter shadowed the core function."""
+def test_ablation_feature_sets_stay_available_in_the_core():
+    """The filter keeps only the settled feature (hs); the core still runs the
+    others the README's ablation compares (regression: the planarity radius
+    once shadowed the core function)."""
+    from meshfilters.core import RefineOptions, ReliefOptions, extract_relief
+
     scan = synthetic.make_scan("plane", "figure", 20_000, 0.08, 5)
-    ms = _meshset(scan)
-    for name in PIPE:
-        meshfilters.apply_filter(ms, name)
-    out = ms.compute_selection_by_relief_svm_per_vertex(features="h,l", planarity_radius=1.0, max_rounds=1)
-    assert out["relief_vertices"] > 0
+    opts = ReliefOptions(refine=RefineOptions(features="h,l", planarity_radius=1.0, max_rounds=1), boundary=None)
+    res = extract_relief(scan.vertices, scan.faces, options=opts)
+    s = segmentation_scores(res.label, scan.truth["label"] == 1, scan.truth["hidden"])
+    assert s["iou"] > 0.8

@@ -1,5 +1,7 @@
-"""Background surface estimation (paper Sec. 3, 4.1): parametrisation, the
-B-spline fit with an ignore area, and the relief height field."""
+"""Background surface estimation (paper Sec. 3, 4.1) as filters: the patch
+parametrisation, the B-spline fit with an ignore area, and the height field.
+The algorithms are :mod:`meshfilters.core.parametrisation` and
+:mod:`meshfilters.core.background`."""
 from __future__ import annotations
 
 import time
@@ -7,8 +9,9 @@ import time
 import numpy as np
 
 from .. import meshset as mds
-from ..core.bspline import TENSIONS, BSplineFitter, foot_points
-from ..core.parametrisation import frame_all, frame_around, frame_from_three_points, parametrise
+from ..core.background import FitOptions, fit_background, patch_heights
+from ..core.bspline import TENSIONS
+from ..core.parametrisation import PATCH_MODES, PatchOptions, parametrise_patch
 from ..errors import FitError, InputError
 from ..io import read_pp
 from ..params import Param
@@ -17,9 +20,11 @@ from ..registry import register
 PARAM_NAME = "compute_texcoord_by_relief_plane_per_vertex"
 FIT_NAME = "generate_relief_background_bspline"
 HEIGHT_NAME = "compute_scalar_by_relief_height_per_vertex"
+IGNORE_CHOICES = ("coarse", "label", "selection", "none")
 
 
 def ignore_mask(ms, filter_name: str, ignore: str) -> np.ndarray:
+    """The vertices an ``ignore`` choice leaves out of a fit."""
     n = ms.current_mesh().vertex_number()
     if ignore == "none":
         return np.zeros(n, dtype=bool)
@@ -27,7 +32,14 @@ def ignore_mask(ms, filter_name: str, ignore: str) -> np.ndarray:
         return mds.get_selection(ms)
     if ignore == "label":
         return mds.require_scalar(ms, mds.LABEL, filter_name, "compute_selection_by_relief_svm_per_vertex") > 0.5
-    return mds.require_scalar(ms, mds.COARSE, filter_name, "compute_selection_by_relief_coarse_per_vertex") > 0.5
+    return mds.coarse_region(ms, filter_name)[0]
+
+
+def _picked_points(points, pp_file):
+    pts = read_pp(pp_file) if pp_file else np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    if pts.shape[0] != 3:
+        raise InputError(f"{PARAM_NAME}: three_points mode needs exactly 3 points (from 'points' or 'pp_file'), got {pts.shape[0]}")
+    return pts
 
 
 @register(
@@ -41,11 +53,11 @@ def ignore_mask(ms, filter_name: str, ignore: str) -> np.ndarray:
         "and closest-point reparametrisation, repeated while it improves. Writes relief_u, relief_v, relief_patch."
     ),
     params=(
-        Param("mode", "enum", "automatic", "How the plane and rectangle are found.", choices=("automatic", "three_points", "all_data")),
+        Param("mode", "enum", "automatic", "How the plane and rectangle are found.", choices=PATCH_MODES),
         Param("points", "points", "", "Three points 'x y z; x y z; x y z' (three_points mode), if no pp_file."),
         Param("pp_file", "path", "", "MeshLab PickPoints .pp file with the three points (three_points mode)."),
         Param("margin", "float", 0.4, "Margin around the coarse relief, as a fraction of its diameter (paper: 1/3 to 1/2).", low=0.0, high=5.0),
-        Param("ignore", "enum", "coarse", "Vertices not used for the plane and base fit.", choices=("coarse", "label", "selection", "none")),
+        Param("ignore", "enum", "coarse", "Vertices not used for the plane and base fit.", choices=IGNORE_CHOICES),
         Param("base_ctrl", "int", 4, "Control points per direction of the base surface (paper: 4).", low=4, high=12),
         Param("max_rounds", "int", 5, "Most rounds of base fit + closest-point reparametrisation.", low=1, high=50),
     ),
@@ -54,26 +66,14 @@ def ignore_mask(ms, filter_name: str, ignore: str) -> np.ndarray:
 def _parametrise_filter(ms, mode, points, pp_file, margin, ignore, base_ctrl, max_rounds):
     mds.scan_mesh(ms, PARAM_NAME)
     V, N = mds.vertices(ms), mds.normals(ms)
-    hint = N.mean(axis=0)
     ign = ignore_mask(ms, PARAM_NAME, ignore)
-    bg = ~ign
-    if bg.sum() < 3:
+    if (~ign).sum() < 3:
         raise InputError(f"{PARAM_NAME}: fewer than 3 vertices are outside the ignore area ('{ignore}')")
-    if mode == "three_points":
-        pts = read_pp(pp_file) if pp_file else np.asarray(points, dtype=np.float64).reshape(-1, 3)
-        if pts.shape[0] != 3:
-            raise InputError(f"{PARAM_NAME}: three_points mode needs exactly 3 points (from 'points' or 'pp_file'), got {pts.shape[0]}")
-        frame = frame_from_three_points(pts, hint)
-    elif mode == "all_data":
-        frame = frame_all(V, hint)
-    else:
-        if not ign.any():
-            frame = frame_all(V, hint)
-        else:
-            frame = frame_around(V[bg], V[ign], margin, hint)
-    par = parametrise(V, frame, fit_mask=bg, base_ctrl=base_ctrl, max_rounds=max_rounds)
-    if par.patch.sum() == 0:
-        raise InputError(f"{PARAM_NAME}: the rectangle contains no vertex")
+    picked = _picked_points(points, pp_file) if mode == "three_points" else None
+    try:
+        frame, par = parametrise_patch(V, N.mean(axis=0), ign, PatchOptions(mode, margin, base_ctrl, max_rounds), picked)
+    except FitError as e:
+        raise FitError(f"{PARAM_NAME}: {e}") from None
     mds.set_scalar(ms, mds.U, par.uv[:, 0])
     mds.set_scalar(ms, mds.V, par.uv[:, 1])
     mds.set_scalar(ms, mds.PATCH, par.patch.astype(np.float64))
@@ -82,28 +82,11 @@ def _parametrise_filter(ms, mode, points, pp_file, margin, ignore, base_ctrl, ma
 
 
 def patch_parameters(ms, filter_name):
+    """(uv (n, 2), patch (n,) bool) of the parametrisation filter."""
     u = mds.require_scalar(ms, mds.U, filter_name, PARAM_NAME)
     v = mds.require_scalar(ms, mds.V, filter_name, PARAM_NAME)
     patch = mds.require_scalar(ms, mds.PATCH, filter_name, PARAM_NAME) > 0.5
     return np.column_stack([u, v]), patch
-
-
-def fit_background(V, uv, fit, n_u, n_v, gamma, tension, measure_points: int = 200_000):
-    """Fit and measure: returns (surface, report dict).  Pure arrays in, arrays out.
-
-    eps_B (mean closest-point distance of the fitted points) is measured on at
-    most ``measure_points`` of them (a fixed random subset; its standard error
-    is then negligible against the noise)."""
-    fitter = BSplineFitter(n_u, n_v, 3, tension)
-    surf, rep = fitter.fit(uv[fit], V[fit], gamma)
-    t0 = time.perf_counter()
-    idx = np.flatnonzero(fit)
-    if idx.size > measure_points:
-        idx = np.sort(np.random.default_rng(0).choice(idx, measure_points, replace=False))
-    fp = foot_points(surf, V[idx], uv[idx])
-    return surf, {"eps_B": float(fp.distance.mean()), "rms": float(np.sqrt(np.mean(fp.distance ** 2))),
-                  "n_points": rep.n_points, "zero_weakness": rep.zero_weakness, "rcond": rep.rcond,
-                  "fit_seconds": rep.seconds, "measure_seconds": time.perf_counter() - t0}
 
 
 @register(
@@ -111,9 +94,10 @@ def fit_background(V, uv, fit, n_u, n_v, gamma, tension, measure_points: int = 2
     display_name="Relief: Fit Background B-Spline",
     description=(
         "Fits one bicubic tensor-product B-spline with open uniform knots to the patch vertices outside "
-        "the ignore area, minimising sum |S(u_i,v_i) - p_i|^2 + gamma * T(S) with T the thin-plate tension "
-        "int S_uu^2 + 2 S_uv^2 + S_vv^2 over (u, v) in [0, 1]^2 (mesh units), so the surface continues "
-        "smoothly under the relief. Adds the layers relief_background and relief_control_net. Reports eps_B "
+        "the ignore area, minimising (60000 / m) sum |S(u_i,v_i) - p_i|^2 + gamma * T(S) over the m fitted "
+        "points, with T the tension (thin plate: int S_uu^2 + 2 S_uv^2 + S_vv^2) over (u, v) in [0, 1]^2 "
+        "(mesh units), so the surface continues smoothly under the relief and gamma smooths the same at any "
+        "scan density. Adds the layers relief_background and relief_control_net. Reports eps_B "
         "(mean distance of the fitted points to the surface) and the control points with zero weakness."
     ),
     params=(
@@ -122,7 +106,7 @@ def fit_background(V, uv, fit, n_u, n_v, gamma, tension, measure_points: int = 2
         Param("gamma", "float", 1e-3, "Tension weight (dimensionless with u, v in [0, 1] and lengths in mesh units).", low=0.0),
         Param("tension", "enum", "thin_plate", "Tension functional.", choices=TENSIONS),
         Param("ignore", "enum", "coarse", "Vertices left out of the fit: the coarse segmentation, the current relief label, the selection, or none.",
-              choices=("coarse", "label", "selection", "none")),
+              choices=IGNORE_CHOICES),
         Param("resolution", "int", 96, "Samples per direction of the relief_background display layer.", low=8, high=2048),
     ),
     returns=("eps_B", "rms", "n_points", "zero_weakness", "rcond", "fit_seconds"),
@@ -133,24 +117,11 @@ def _fit_filter(ms, n_u, n_v, gamma, tension, ignore, resolution):
     uv, patch = patch_parameters(ms, FIT_NAME)
     fit = patch & ~ignore_mask(ms, FIT_NAME, ignore)
     try:
-        surf, rep = fit_background(V, uv, fit, n_u, n_v, gamma, tension)
+        surf, summary = fit_background(V, uv, fit, FitOptions(n_u, n_v, gamma, tension))
     except FitError as e:
         raise FitError(f"{FIT_NAME}: {e}") from None
     mds.write_background(ms, surf, {"gamma": gamma, "tension": tension}, resolution)
-    return rep
-
-
-def signed_heights(surf, V, uv0, normals):
-    """Foot points and signed heights along the background's outward normal.
-
-    V : (m, 3), uv0 : (m, 2) start parameters, normals : (m, 3) mesh vertex
-    normals (used only to orient the background normal).
-    Returns (h (m,), FootPoints, orientation +-1).
-    """
-    fp = foot_points(surf, V, uv0)
-    orient = 1.0 if np.einsum("ij,ij->i", fp.normals, normals).mean() >= 0 else -1.0
-    h = orient * np.einsum("ij,ij->i", V - fp.points, fp.normals)
-    return h, fp, orient
+    return vars(summary).copy()
 
 
 @register(
@@ -168,17 +139,9 @@ def _height_filter(ms):
     mds.scan_mesh(ms, HEIGHT_NAME)
     t0 = time.perf_counter()
     surf, _ = mds.read_background(ms, HEIGHT_NAME)
-    V, N = mds.vertices(ms), mds.normals(ms)
     uv, patch = patch_parameters(ms, HEIGHT_NAME)
-    idx = np.flatnonzero(patch)
-    h_p, fp, _ = signed_heights(surf, V[idx], uv[idx], N[idx])
-    h = np.zeros(V.shape[0])
-    h[idx] = h_p
-    fu, fv = uv[:, 0].copy(), uv[:, 1].copy()
-    fu[idx], fv[idx] = fp.uv[:, 0], fp.uv[:, 1]
-    mds.set_quality(ms, h)
-    mds.set_scalar(ms, mds.FOOT_U, fu)
-    mds.set_scalar(ms, mds.FOOT_V, fv)
-    return {"patch_vertices": int(idx.size), "converged": float(fp.converged.mean()) if idx.size else 1.0,
-            "iterations": fp.iterations, "h_min": float(h_p.min()), "h_max": float(h_p.max()),
+    h, foot_uv, hp = patch_heights(surf, mds.vertices(ms), uv, patch, mds.normals(ms))
+    mds.set_heights(ms, h, foot_uv)
+    return {"patch_vertices": int(patch.sum()), "converged": float(hp.converged.mean()) if patch.any() else 1.0,
+            "iterations": hp.iterations, "h_min": float(hp.height.min()), "h_max": float(hp.height.max()),
             "seconds": time.perf_counter() - t0}

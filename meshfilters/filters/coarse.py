@@ -1,16 +1,42 @@
 """Coarse segmentation of the relief (the paper's starting point) as a filter."""
 from __future__ import annotations
 
-import numpy as np
-
 from .. import meshset as mds
-from ..core.coarse import SIGNS, coarse_segmentation, mask_with_margin, polygon_mask
-from ..errors import InputError
+from ..core.coarse import SIGNS, mask_with_margin, polygon_mask, region_sign
+from ..core.pipeline import CoarseOptions, segment_coarse
+from ..errors import FitError, InputError
 from ..io import read_pp
 from ..params import Param
 from ..registry import register
 
 NAME = "compute_selection_by_relief_coarse_per_vertex"
+
+#: The safety margin of a coarse region given by the user (selection,
+#: quality, polygon), mesh units, when none is set: about one step width
+#: plus the scan's noise on the generator's and the paper's scans.
+GIVEN_REGION_MARGIN = 1.0
+
+
+def _given_region(ms, m, source, quality_threshold, pp_file, V, hint):
+    """The vertex mask of a user-given coarse region (before its margin)."""
+    if source == "selection":
+        base = mds.get_selection(ms)
+        if not base.any():
+            raise InputError(f"{NAME}: source='selection' but no vertex of '{m.label()}' is selected")
+    elif source == "quality":
+        q = mds.get_quality(ms)
+        if q is None:
+            raise InputError(f"{NAME}: source='quality' but the mesh '{m.label()}' has no vertex quality")
+        base = q > quality_threshold
+        if not base.any():
+            raise InputError(f"{NAME}: no vertex has quality > {quality_threshold}")
+    else:
+        if not pp_file:
+            raise InputError(f"{NAME}: source='polygon' needs pp_file, a MeshLab .pp file of contour points")
+        base = polygon_mask(V, hint, read_pp(pp_file))
+        if not base.any():
+            raise InputError(f"{NAME}: the contour in '{pp_file}' encloses no vertex")
+    return base
 
 
 @register(
@@ -21,13 +47,15 @@ NAME = "compute_selection_by_relief_coarse_per_vertex"
         "of the background fit. 'automatic' thresholds heights over a robust low-order background, keeps "
         "the main regions, closes narrow concavities and fills holes as an outer contour would. Or taken "
         "from the current vertex selection, from vertex quality > quality_threshold, or from a closed "
-        "contour of points picked in MeshLab (.pp file). Writes relief_coarse and selects it."
+        "contour of points picked in MeshLab (.pp file). Writes relief_coarse (the relief's sign inside "
+        "the region: +1 raised, -1 engraved; 0 outside) and selects the region."
     ),
     params=(
         Param("source", "enum", "automatic", "Where the coarse region comes from.",
               choices=("automatic", "selection", "quality", "polygon")),
         Param("margin", "float", -1.0, "Safety margin the region is grown by, mesh units; negative = automatic (automatic source: the relief height estimate; other sources: 1.0).", low=-1.0),
-        Param("relief_sign", "enum", "auto", "Raised or engraved relief (automatic source).", choices=SIGNS),
+        Param("relief_sign", "enum", "auto", "Raised or engraved relief; auto = judged from the heights "
+              "(automatic source: the heavier tail; other sources: the region against a smooth background).", choices=SIGNS),
         Param("threshold", "float", 0.0, "Height threshold (automatic source), mesh units; 0 = 4 x the robust noise level, at least 15 % of the relief height.", low=0.0),
         Param("closing", "float", 1.5, "Radius closing narrow concavities (automatic source), mesh units; mouths up to twice this are closed.", low=0.0),
         Param("fill_holes", "bool", True, "Fill holes of the region, as an outer contour does (selection and quality sources).") ,
@@ -40,31 +68,18 @@ def _coarse_filter(ms, source, margin, relief_sign, threshold, closing, fill_hol
     m = mds.scan_mesh(ms, NAME, need_faces=False)
     V, N = mds.vertices(ms), mds.normals(ms)
     hint = N.mean(axis=0)
-    sign, noise, thr = 0, float("nan"), float("nan")
-    if source == "automatic":
-        res = coarse_segmentation(V, hint, relief_sign, threshold, closing, margin)
-        mask, sign, noise, thr, margin = res.mask, res.sign, res.noise, res.threshold, res.margin
-    else:
-        if source == "selection":
-            base = mds.get_selection(ms)
-            if not base.any():
-                raise InputError(f"{NAME}: source='selection' but no vertex of '{m.label()}' is selected")
-        elif source == "quality":
-            q = mds.get_quality(ms)
-            if q is None:
-                raise InputError(f"{NAME}: source='quality' but the mesh '{m.label()}' has no vertex quality")
-            base = q > quality_threshold
-            if not base.any():
-                raise InputError(f"{NAME}: no vertex has quality > {quality_threshold}")
+    noise, thr = float("nan"), float("nan")
+    try:
+        if source == "automatic":
+            res = segment_coarse(V, hint, CoarseOptions(relief_sign, threshold, closing, margin))
+            mask, sign, noise, thr, margin = res.mask, res.sign, res.noise, res.threshold, res.margin
         else:
-            if not pp_file:
-                raise InputError(f"{NAME}: source='polygon' needs pp_file, a MeshLab .pp file of contour points")
-            base = polygon_mask(V, hint, read_pp(pp_file))
-            if not base.any():
-                raise InputError(f"{NAME}: the contour in '{pp_file}' encloses no vertex")
-        margin = margin if margin >= 0 else 1.0
-        mask = mask_with_margin(V, hint, base, margin, fill_holes=fill_holes)
-    mds.set_scalar(ms, mds.COARSE, mask.astype(np.float64))
-    mds.set_selection(ms, mask)
+            base = _given_region(ms, m, source, quality_threshold, pp_file, V, hint)
+            margin = margin if margin >= 0 else GIVEN_REGION_MARGIN
+            mask = mask_with_margin(V, hint, base, margin, fill_holes=fill_holes)
+            sign = {"raised": 1, "engraved": -1}.get(relief_sign) or region_sign(V, hint, mask)
+    except FitError as e:
+        raise FitError(f"{NAME}: {e}") from None
+    mds.set_coarse_region(ms, mask, sign)
     return {"selected": int(mask.sum()), "fraction": float(mask.mean()), "sign": int(sign),
             "noise": float(noise), "threshold": float(thr), "margin": float(margin)}

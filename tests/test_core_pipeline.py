@@ -1,0 +1,194 @@
+"""The method on arrays (meshfilters.core): the same labels and heights as the
+filter chain, importable without pymeshlab, and the pieces the stages share."""
+from __future__ import annotations
+
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pymeshlab
+import pytest
+
+import meshfilters
+from meshfilters import meshset as mds, synthetic
+from meshfilters.core import (BoundaryOptions, FitOptions, RefineOptions, ReliefOptions, extract_relief,
+                              signed_heights)
+from meshfilters.core.background import fit_background, outward_orientation, shared_fitter
+from meshfilters.core.coarse import region_sign
+from meshfilters.core.neighbours import near_mask, neighbourhood_scale
+from meshfilters.core.refine import components_touching
+from meshfilters.core.robust import robust_location_scale, robust_sigma
+from meshfilters.core.topology import vertex_adjacency
+from meshfilters.errors import FitError
+from meshfilters.evaluate import segmentation_scores
+
+CHAIN = ["compute_selection_by_relief_coarse_per_vertex", "compute_texcoord_by_relief_plane_per_vertex",
+         "generate_relief_background_bspline", "compute_scalar_by_relief_height_per_vertex",
+         "compute_selection_by_relief_svm_per_vertex", "compute_selection_by_relief_step_per_vertex"]
+
+
+def _grid(n=60, size=10.0, seed=0):
+    """A jittered n x n grid on [0, size]^2 (z = 0) and its triangles."""
+    rng = np.random.default_rng(seed)
+    x, y = np.meshgrid(np.linspace(0, size, n), np.linspace(0, size, n), indexing="ij")
+    xy = np.column_stack([x.ravel(), y.ravel()]) + rng.uniform(-0.2, 0.2, (n * n, 2)) * size / n
+    i, j = np.meshgrid(np.arange(n - 1), np.arange(n - 1), indexing="ij")
+    a = (i * n + j).ravel()
+    faces = np.concatenate([np.column_stack([a, a + n, a + 1]), np.column_stack([a + 1, a + n, a + n + 1])])
+    return np.column_stack([xy, np.zeros(n * n)]), faces
+
+
+@pytest.fixture(scope="module")
+def scan():
+    return synthetic.make_scan("plane", "figure", 40_000, 0.08, 5)
+
+
+def test_array_pipeline_equals_the_filter_chain(scan):
+    ms = pymeshlab.MeshSet()
+    ms.add_mesh(pymeshlab.Mesh(vertex_matrix=scan.vertices, face_matrix=scan.faces), "scan")
+    for name in CHAIN:
+        meshfilters.apply_filter(ms, name)
+    res = extract_relief(scan.vertices, scan.faces, mds.normals(ms))
+    coarse, sign = mds.coarse_region(ms, "test")
+    np.testing.assert_array_equal(res.label, mds.get_scalar(ms, mds.LABEL) > 0.5)
+    # the chain passes the background through a MeshLab layer: heights agree to rounding
+    np.testing.assert_allclose(res.height, mds.get_quality(ms), rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(res.coarse, coarse)
+    assert res.sign == sign == 1
+    np.testing.assert_array_equal(res.patch, mds.get_scalar(ms, mds.PATCH) > 0.5)
+    np.testing.assert_allclose(res.foot_uv[:, 0], mds.get_scalar(ms, mds.FOOT_U), rtol=0, atol=1e-12)
+    # and the result is a relief segmentation worth the name
+    s = segmentation_scores(res.label, scan.truth["label"] == 1, scan.truth["hidden"])
+    assert s["iou"] > 0.9
+    assert set(res.seconds) == {"coarse", "parametrisation", "fit", "heights", "refine", "boundary"}
+
+
+def test_pipeline_is_deterministic_and_boundary_optional(scan):
+    opts = ReliefOptions(refine=RefineOptions(max_rounds=2), boundary=None)
+    a = extract_relief(scan.vertices, scan.faces, options=opts)
+    b = extract_relief(scan.vertices, scan.faces, options=opts)
+    np.testing.assert_array_equal(a.label, b.label)
+    np.testing.assert_array_equal(a.height, b.height)
+    assert a.boundary is None and "boundary" not in a.seconds
+    np.testing.assert_array_equal(a.label, a.refinement.label)
+    assert len(a.refinement.rounds) <= 2
+
+
+def test_given_coarse_region_of_an_engraved_relief():
+    scan = synthetic.make_scan("plane", "figure", 30_000, 0.08, 2, engraved=True)
+    rel = scan.truth["label"] == 1
+    coarse = near_mask(scan.vertices, rel, 1.0)
+    res = extract_relief(scan.vertices, scan.faces, coarse=coarse)
+    assert res.sign == -1 and res.coarse_report is None
+    assert np.median(res.height[rel & (scan.truth["height"] < -0.3)]) < -0.3
+    assert segmentation_scores(res.label, rel, scan.truth["hidden"])["iou"] > 0.9
+
+
+def test_core_runs_without_pymeshlab(tmp_path):
+    """meshfilters.core imports and runs with pymeshlab unimportable; the filter
+    layer then says what is missing."""
+    root = Path(__file__).resolve().parent.parent
+    prog = textwrap.dedent(f"""
+        import sys
+        sys.path.insert(0, {str(root)!r})
+        class Block:
+            def find_spec(self, name, path=None, target=None):
+                if name.split('.')[0] == 'pymeshlab':
+                    raise ModuleNotFoundError('blocked: ' + name)
+        sys.meta_path.insert(0, Block())
+        import meshfilters
+        from meshfilters import synthetic
+        from meshfilters.core import extract_relief
+        s = synthetic.make_scan('plane', 'figure', 8000, 0.05, 1)
+        r = extract_relief(s.vertices, s.faces)
+        assert r.label.any() and 'pymeshlab' not in sys.modules
+        try:
+            meshfilters.filter_list()
+        except ImportError as e:
+            assert 'pip install pymeshlab' in str(e)
+        else:
+            raise SystemExit('filter_list worked without pymeshlab')
+        print('ok')
+    """)
+    out = subprocess.run([sys.executable, "-c", prog], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.strip() == "ok"
+
+
+# ------------------------------------------------------------- shared pieces
+def test_robust_sigma_is_the_gaussian_sigma_and_ignores_outliers():
+    rng = np.random.default_rng(0)
+    x = rng.normal(3.0, 0.5, 200_000)
+    x[:20_000] += 50.0  # 10 % outliers (a relief among background heights)
+    med, s = robust_location_scale(x)
+    assert abs(med - 3.0) < 0.1 and abs(s - 0.5) < 0.1
+    assert robust_sigma(rng.normal(0, 2.0, 100_000)) == pytest.approx(2.0, rel=0.02)
+
+
+def test_region_sign_of_raised_and_engraved_bumps_on_a_curved_background():
+    V, _ = _grid(80, 40.0)
+    r2 = (V[:, 0] - 20) ** 2 + (V[:, 1] - 20) ** 2
+    bump = r2 < 36.0
+    base = 0.01 * (V[:, 0] - 20) ** 2          # a trough the bump sits in
+    for s in (1, -1):
+        P = V.copy()
+        P[:, 2] = base + s * 0.5 * bump
+        assert region_sign(P, np.array([0, 0, 1.0]), bump) == s
+        assert region_sign(P * [1, 1, -1], np.array([0, 0, -1.0]), bump) == s   # the hint gives "out"
+    with pytest.raises(FitError):
+        region_sign(V, np.array([0, 0, 1.0]), np.ones(len(V), bool))
+
+
+def test_signed_heights_point_out_of_the_material():
+    V, _ = _grid(30, 10.0)
+    uv = np.clip(V[:, :2] / 10.0, 0.0, 1.0)
+    V[:, :2] = 10.0 * uv
+    surf, summary = fit_background(V, uv, np.ones(len(V), bool), FitOptions(6, 6))
+    assert summary.eps_B < 1e-9 and summary.n_points == len(V)
+    P = V + np.array([0, 0, 0.3])
+    up = signed_heights(surf, P, uv, np.array([0, 0, 1.0]))
+    down = signed_heights(surf, P, uv, np.tile([0, 0, -1.0], (len(P), 1)))
+    np.testing.assert_allclose(up.height, 0.3, atol=1e-9)
+    np.testing.assert_allclose(down.height, -0.3, atol=1e-9)
+    assert up.orientation == -down.orientation
+    assert outward_orientation(np.tile([0, 0, 1.0], (3, 1)), np.array([0, 0.1, -1.0])) == -1.0
+
+
+def test_fitter_is_built_once_per_control_net():
+    assert shared_fitter(8, 8, "thin_plate") is shared_fitter(8, 8, "thin_plate")
+    assert shared_fitter(8, 8, "third") is not shared_fitter(8, 8, "thin_plate")
+
+
+def test_near_mask_grows_by_the_distance():
+    V, _ = _grid(41, 40.0, seed=1)
+    V[:, :2] = np.round(V[:, :2])                 # an exact 1 mm lattice
+    seed = (V[:, 0] == 20) & (V[:, 1] == 20)
+    grown = near_mask(V, seed, 3.0)
+    d = np.hypot(V[:, 0] - 20, V[:, 1] - 20)
+    np.testing.assert_array_equal(grown, d < 3.0)
+    np.testing.assert_array_equal(near_mask(V, seed, 0.0), seed)
+    assert not near_mask(V, np.zeros(len(V), bool), 5.0).any()
+    assert neighbourhood_scale(V) == pytest.approx(2.0, abs=0.3)  # 16th neighbour of a unit lattice
+
+
+def test_components_touching_keeps_regions_that_meet_the_coarse_region():
+    V, F = _grid(30, 30.0)
+    A = vertex_adjacency(F, len(V))
+    left = (V[:, 0] < 8) & (V[:, 1] < 8)
+    right = (V[:, 0] > 20) & (V[:, 1] > 20)
+    region = np.hypot(V[:, 0] - 4, V[:, 1] - 4) < 2
+    np.testing.assert_array_equal(components_touching(left | right, region, A), left)
+
+
+def test_options_refuse_what_cannot_run():
+    with pytest.raises(FitError):
+        FitOptions(3, 16)
+    with pytest.raises(FitError):
+        FitOptions(tension="elastic")
+    with pytest.raises(FitError):
+        RefineOptions(features="xyz")
+    with pytest.raises(FitError):
+        RefineOptions(max_rounds=0)
+    assert BoundaryOptions().radius == 0.0
