@@ -5,7 +5,8 @@
 For each scan (sigma 0.08 mm): the automatic coarse segmentation alone; a plain
 threshold on h over the same first background (3 and 4 robust sigmas); the SVM
 (one round) with the paper's features (u, v, h, l), with h, with (h, l) and
-with the default hs; and the default filter after the refit loop.  Columns:
+with the default hs; and the default refinement after the refit loop.  Every
+method is the meshfilters.core function the filters run, not a copy of it.  Columns:
 IoU of the relief, recall of hidden background (holes + pockets behind 1.2 /
 1.8 mm mouths), eps_I of the background in force, time.  ``IoU*`` leaves out
 the true relief vertices on the sub-noise foot of the step (0 < true height <
@@ -21,15 +22,14 @@ import sys
 import time
 
 import numpy as np
-import pymeshlab
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
-import meshfilters  # noqa: E402
-from meshfilters import meshset as mds, synthetic  # noqa: E402
-from meshfilters.core import svm as core  # noqa: E402
-from meshfilters.core.planarity import planarity  # noqa: E402
-from meshfilters.core.topology import vertex_adjacency  # noqa: E402
+from meshfilters import synthetic  # noqa: E402
+from meshfilters.core import (BoundaryOptions, RefineOptions, fit_background, parametrise_patch,  # noqa: E402
+                              patch_heights, place_boundary, refine_segmentation, segment_coarse)
+from meshfilters.core.robust import robust_sigma  # noqa: E402
+from meshfilters.core.topology import vertex_normals  # noqa: E402
 from meshfilters.evaluate import background_scores, segmentation_scores  # noqa: E402
 
 CASES = {
@@ -39,74 +39,60 @@ CASES = {
     "lettering/plane": ("plane", "lettering"),
     "lettering/cylinder": ("cylinder", "lettering"),
 }
-FIRST = ["compute_selection_by_relief_coarse_per_vertex", "compute_texcoord_by_relief_plane_per_vertex",
-         "generate_relief_background_bspline", "compute_scalar_by_relief_height_per_vertex"]
+#: The paper's features and the ablation's alternatives, one SVM round each.
+ONE_ROUND_FEATURES = ("u,v,h,l", "h", "h,l", "hs")
 
 
-def _first(scan):
-    ms = pymeshlab.MeshSet()
-    ms.add_mesh(pymeshlab.Mesh(vertex_matrix=scan.vertices, face_matrix=scan.faces), "scan")
+def _first_stages(scan):
+    """The pipeline up to the first heights, as meshfilters.core.extract_relief runs it."""
+    V, F = scan.vertices, scan.faces
+    N = vertex_normals(V, F)
     t0 = time.perf_counter()
-    for name in FIRST:
-        meshfilters.apply_filter(ms, name)
-    return ms, time.perf_counter() - t0
+    crs = segment_coarse(V, N.mean(axis=0))
+    _, par = parametrise_patch(V, N.mean(axis=0), crs.mask)
+    surf, _ = fit_background(V, par.uv, par.patch & ~crs.mask)
+    h, foot_uv, _ = patch_heights(surf, V, par.uv, par.patch, N)
+    return dict(V=V, F=F, N=N, coarse=crs.mask, sign=crs.sign, patch=par.patch, uv=par.uv, surf=surf, h=h,
+                foot_uv=foot_uv), time.perf_counter() - t0
+
+
+def _refine(s, options):
+    return refine_segmentation(s["V"], s["F"], s["N"], s["uv"], s["patch"], s["coarse"], s["sign"], s["surf"],
+                               s["h"], s["foot_uv"], options=options)
 
 
 def run_case(background, relief, n, seed=0, noise_model="normal"):
     scan = synthetic.make_scan(background, relief, n, 0.08, seed, noise_model=noise_model)
     t = scan.truth
-    ms, t_first = _first(scan)
-    V, F, N = mds.vertices(ms), mds.faces(ms), mds.normals(ms)
-    coarse = mds.get_scalar(ms, mds.COARSE) > 0.5
-    patch = mds.get_scalar(ms, mds.PATCH) > 0.5
-    h = mds.get_quality(ms)
-    uv = np.column_stack([mds.get_scalar(ms, mds.FOOT_U), mds.get_scalar(ms, mds.FOOT_V)])
-    surf, _ = mds.read_background(ms, "bench")
-    eps_first = background_scores(surf, uv, t, coarse, patch)["eps_I"]
+    s, t_first = _first_stages(scan)
+    coarse, patch = s["coarse"], s["patch"]
+    eps_first = background_scores(s["surf"], s["foot_uv"], t, coarse, patch)["eps_I"]
     truth = t["label"] == 1
     foot = truth & (np.abs(t["height"]) < 0.04)
     rows = []
 
     def add(name, pred, secs, eps):
-        s = segmentation_scores(pred, truth, t["hidden"])
-        keep = ~foot
-        s2 = segmentation_scores(pred[keep], truth[keep], t["hidden"][keep])
-        rows.append((name, s["iou"], s2["iou"], s["hidden_recall"], eps, secs))
+        sc = segmentation_scores(pred, truth, t["hidden"])
+        sc2 = segmentation_scores(pred[~foot], truth[~foot], t["hidden"][~foot])
+        rows.append((name, sc["iou"], sc2["iou"], sc["hidden_recall"], eps, secs))
 
     add("coarse segmentation", coarse, t_first, eps_first)
-    sign = 1.0 if np.median(h[coarse & patch]) >= 0 else -1.0
-    hs_ = sign * h
-    noise = 1.4826 * np.median(np.abs(hs_[patch & ~coarse]))
+    hs_ = s["sign"] * s["h"]
+    noise = robust_sigma(hs_[patch & ~coarse])
     for k in (3, 4):
         add(f"threshold h > {k} sigma", (hs_ > k * noise) & patch, 0.0, eps_first)
-    A = vertex_adjacency(F, V.shape[0])
-    dist = core.distance_to_boundary(V, coarse, A)
-    H = core.relief_height_estimate(hs_, coarse & patch)
-    e = A.tocoo()
-    edge = float(np.median(np.linalg.norm(V[e.row] - V[e.col], axis=1)))
-    pl = sign * planarity(V, F, N, 2)
-    hsm = core.smoothed(hs_, V, min(1.75 * edge, 0.6))
-    for feats in (("u", "v", "h", "l"), ("h",), ("h", "l"), ("hs",)):
-        t1 = time.perf_counter()
-        X = core.build_features(feats, uv, hs_, pl, hsm, H, 1.0)
-        res = core.train_and_classify(X, coarse, dist, 3.3 * H, patch, max_train=4000)
-        add("SVM " + ",".join(feats) + " (1 round)", res.label, time.perf_counter() - t1, eps_first)
-    ms_svm, _ = _first(scan)
-    t1 = time.perf_counter()
-    out = meshfilters.apply_filter(ms_svm, "compute_selection_by_relief_svm_per_vertex", boundary="svm")
-    secs = time.perf_counter() - t1
-    surf, _ = mds.read_background(ms_svm, "bench")
-    uv2 = np.column_stack([mds.get_scalar(ms_svm, mds.FOOT_U), mds.get_scalar(ms_svm, mds.FOOT_V)])
-    eps_loop = background_scores(surf, uv2, t, coarse, patch)["eps_I"]
-    add(f"SVM default + loop ({out['rounds']} rounds)", mds.get_scalar(ms_svm, mds.LABEL) > 0.5, secs, eps_loop)
-    t1 = time.perf_counter()
-    out = meshfilters.apply_filter(ms, "compute_selection_by_relief_svm_per_vertex")
-    secs = time.perf_counter() - t1
-    b = out["boundary"]
-    add("  + step boundary (the default)", mds.get_scalar(ms, mds.LABEL) > 0.5, secs, eps_loop)
-    info = (f"step width {b['step_width']:.3f}, foot {b['foot']:.3f} from the mid-height contour, "
-            f"contour wobble {b['wobble']:.3f}, blur {b['blur']:.3f}, reach {b['reach']:.2f}; "
-            f"boundary stage {b['seconds']:.2f} s" if "skipped" not in b else "boundary skipped: " + b["skipped"])
+    for feats in ONE_ROUND_FEATURES:
+        r = _refine(s, RefineOptions(features=feats, max_rounds=1, outside_coarse="keep"))
+        add(f"SVM {feats} (1 round)", r.label, r.seconds, eps_first)
+    ref = _refine(s, RefineOptions())
+    eps_loop = background_scores(ref.surface, ref.foot_uv, t, coarse, patch)["eps_I"]
+    add(f"SVM default + loop ({len(ref.rounds)} rounds)", ref.label, ref.seconds, eps_loop)
+    b = place_boundary(s["V"], s["F"], ref.surface, ref.foot_uv, s["sign"] * ref.height, ref.label, patch,
+                       ref.relief_height, BoundaryOptions())
+    add("  + step boundary (the default)", b.label, ref.seconds + b.seconds, eps_loop)
+    info = (f"step width {b.fit.width:.3f}, foot {b.fit.foot:.3f} from the mid-height contour, "
+            f"contour wobble {b.wobble:.3f}, blur {b.fit.blur:.3f}, reach {b.reach:.2f}; "
+            f"boundary stage {b.seconds:.2f} s" if b.fit is not None else "boundary skipped: " + b.reason)
     return rows, info
 
 
