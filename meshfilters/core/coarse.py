@@ -377,7 +377,7 @@ def coarse_segmentation(points: np.ndarray, normal_hint: np.ndarray, sign: str =
         the heights outside the region still hold a relief (:func:`relief_left_outside`).
     """
     if averaging not in AVERAGING:
-        raise ValueError(f"averaging must be one of {AVERAGING}; got {averaging!r}")
+        raise FitError(f"averaging must be one of {AVERAGING}; got {averaging!r}")
     P = np.asarray(points, dtype=np.float64)
     frame = frame_all(P, normal_hint)
     xy = frame.plane_coords(P)[:, :2]

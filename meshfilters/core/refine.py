@@ -62,7 +62,7 @@ class RefineOptions:
     C: float = 1.0
     kernel_gamma: float = 0.0
     strip_factor: float = 3.3
-    max_train: int = 4000
+    max_train: int = svm.MAX_TRAIN
     uv_weight: float = 1.0
     planarity_radius: float = 0.0
     outside_coarse: str = "drop"

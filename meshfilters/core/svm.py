@@ -24,6 +24,11 @@ from ..errors import FitError
 
 FEATURE_SETS = ("h", "h,l", "h,hs", "hs", "hs,l", "h,hs,l", "u,v,h,l", "u,v,h")
 
+#: Most training vertices (a class-balanced random subset of the strips):
+#: LIBSVM's training time grows about quadratically, and the README's
+#: ablation saw no gain above a few thousand.
+MAX_TRAIN = 4000
+
 
 @dataclass
 class SVMResult:
@@ -123,7 +128,7 @@ class MinMaxScaler11:
 
 def train_and_classify(X: np.ndarray, coarse: np.ndarray, dist: np.ndarray, strip_width: float,
                        candidates: np.ndarray, C: float = 1.0, kernel_gamma: float = 0.0,
-                       max_train: int = 6000, seed: int = 0, chunk: int = 50_000,
+                       max_train: int = MAX_TRAIN, seed: int = 0, chunk: int = 50_000,
                        inner_offset: float = 0.0) -> SVMResult:
     """Train an RBF SVC on the two strips and classify ``candidates``.
 

@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 
+from ..errors import ParameterError
+
 BACKGROUNDS = ("plane", "cylinder", "dome", "turned_up")
 
 # ----------------------------------------------------------------------------
@@ -31,7 +33,7 @@ _TURNED_WIDTH = 15.0  # width of the rising band at each edge (mm)
 def check_background(background):
     """Raise ValueError unless ``background`` is one of :data:`BACKGROUNDS`."""
     if background not in BACKGROUNDS:
-        raise ValueError(f"unknown background {background!r}; expected one of {BACKGROUNDS}")
+        raise ParameterError(f"unknown background {background!r}; expected one of {BACKGROUNDS}")
 
 
 def background_domain(background):

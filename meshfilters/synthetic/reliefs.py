@@ -6,6 +6,8 @@ import math
 from functools import lru_cache
 
 import numpy as np
+
+from ..errors import ParameterError
 from scipy import ndimage
 
 from .shapes import design_meta, figure_sdf, lettering_sdf, relief_bbox, top_field
@@ -25,7 +27,7 @@ _NEAR_PAD = 1.0  # margin (mm) around the footprint's box within which the sdf i
 def check_relief(relief):
     """Raise ValueError unless ``relief`` is one of :data:`RELIEFS`."""
     if relief not in RELIEFS:
-        raise ValueError(f"unknown relief {relief!r}; expected one of {RELIEFS}")
+        raise ParameterError(f"unknown relief {relief!r}; expected one of {RELIEFS}")
 
 
 @lru_cache(maxsize=None)

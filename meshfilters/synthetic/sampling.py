@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 
+from ..errors import ParameterError
+
 NOISE_MODELS = ("normal", "isotropic")
 
 _JITTER = 0.35  # uniform jitter in grid spacings; < 0.5 keeps every cell a simple (maybe non-convex) quad
@@ -25,7 +27,7 @@ def _jittered_grid(domain, n_vertices, rng):
     w, h = s1 - s0, t1 - t0
     n_vertices = int(n_vertices)
     if n_vertices < _MIN_VERTICES:
-        raise ValueError(f"n_vertices must be at least {_MIN_VERTICES}")
+        raise ParameterError(f"n_vertices must be at least {_MIN_VERTICES}")
     nx = max(_MIN_GRID, int(round(math.sqrt(n_vertices * w / h))))
     ny = max(_MIN_GRID, int(round(n_vertices / nx)))
     ju = rng.uniform(-_JITTER, _JITTER, size=(ny, nx))

@@ -8,6 +8,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import ParameterError
+
 from .backgrounds import background_domain, background_meta, background_surface, check_background
 from .reliefs import STEP_WIDTH, check_relief, relief_fields, relief_meta
 from .sampling import NOISE_MODELS, add_noise, sample_and_triangulate
@@ -70,9 +72,9 @@ def _check_arguments(background, relief, noise, noise_model):
     check_background(background)
     check_relief(relief)
     if noise < 0:
-        raise ValueError("noise must be >= 0")
+        raise ParameterError("noise must be >= 0")
     if noise_model not in NOISE_MODELS:
-        raise ValueError(f"noise_model must be one of {NOISE_MODELS}; got {noise_model!r}")
+        raise ParameterError(f"noise_model must be one of {NOISE_MODELS}; got {noise_model!r}")
 
 
 def _truth(rel, bp, bn, st):

@@ -47,7 +47,7 @@ def _sdf_prim(p, prim):
     if kind == "capsule":
         _, ax, ay, bx, by, r = prim
         return _dist_segment(p, (ax, ay), (bx, by)) - r
-    raise ValueError(kind)
+    raise ValueError(f"unknown primitive {kind!r}")  # a programming error in a design table
 
 
 def _dist_path(p, path):
@@ -56,7 +56,7 @@ def _dist_path(p, path):
         return _dist_segment(p, path[1], path[2])
     if kind == "arc":
         return _dist_arc(p, *path[1:])
-    raise ValueError(kind)
+    raise ValueError(f"unknown primitive {kind!r}")  # a programming error in a design table
 
 
 def _union(p, prims, fn):
