@@ -13,6 +13,7 @@ import pytest
 
 import meshfilters
 from meshfilters import meshset as mds, synthetic
+from meshfilters.core.robust import robust_sigma
 from meshfilters.evaluate import segmentation_scores
 from meshfilters.io import load_mesh
 from meshfilters.script import run_script
@@ -59,7 +60,7 @@ def test_svm_beats_plain_threshold_on_same_background(figure_run):
     h = mds.get_quality(ms)
     patch = mds.get_scalar(ms, mds.PATCH) > 0.5
     coarse = mds.coarse_region(ms, "test")[0]
-    noise = 1.4826 * np.median(np.abs(h[patch & ~coarse]))
+    noise = robust_sigma(h[patch & ~coarse])
     label = mds.get_scalar(ms, mds.LABEL) > 0.5
     svm_iou = segmentation_scores(label, t["label"] == 1, t["hidden"])["iou"]
     for k in (3.0, 4.0):
