@@ -18,11 +18,10 @@ writing, ``meshfilters info`` and the generated parameter tests.
 """
 from __future__ import annotations
 
-import difflib
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any, Callable, Sequence
 
-from .errors import MeshfiltersError, ParameterError, UnknownFilterError
+from .errors import MeshfiltersError, ParameterError, UnknownFilterError, did_you_mean
 from .params import Param
 
 
@@ -39,12 +38,7 @@ class FilterSpec:
         for p in self.params:
             if p.name == name:
                 return p
-        names = [p.name for p in self.params]
-        close = difflib.get_close_matches(name, names, n=3, cutoff=0.5)
-        hint = f" Did you mean {', '.join(repr(c) for c in close)}?" if close else ""
-        raise ParameterError(
-            f"{self.name} has no parameter '{name}'.{hint} Its parameters are: {', '.join(names) or '(none)'}."
-        )
+        raise unknown_parameter(self.name, name, [p.name for p in self.params])
 
     def defaults(self) -> dict[str, Any]:
         return {p.name: p.default for p in self.params}
@@ -78,6 +72,20 @@ class FilterSpec:
         return result
 
 
+# parameter names are short: a looser match than for filter names still finds the typos
+PARAM_HINT_CUTOFF = 0.5
+
+
+def unknown_parameter(filter_name: str, name: str, names: Sequence[str], compared: str | None = None
+                      ) -> ParameterError:
+    """The error for a parameter ``name`` that filter ``filter_name`` (ours or a built-in)
+    does not have; ``compared`` is the form of ``name`` matched against ``names``."""
+    hint = did_you_mean(name if compared is None else compared, names, cutoff=PARAM_HINT_CUTOFF)
+    return ParameterError(
+        f"{filter_name} has no parameter '{name}'.{hint} Its parameters are: {', '.join(names) or '(none)'}."
+    )
+
+
 _REGISTRY: dict[str, FilterSpec] = {}
 _BY_DISPLAY: dict[str, str] = {}
 
@@ -108,9 +116,7 @@ def get(name: str) -> FilterSpec:
         return _REGISTRY[name]
     if name in _BY_DISPLAY:
         return _REGISTRY[_BY_DISPLAY[name]]
-    pool = list(_REGISTRY) + list(_BY_DISPLAY)
-    close = difflib.get_close_matches(name, pool, n=3, cutoff=0.6)
-    hint = f" Did you mean {', '.join(repr(c) for c in close)}?" if close else ""
+    hint = did_you_mean(name, list(_REGISTRY) + list(_BY_DISPLAY))
     raise UnknownFilterError(f"Unknown filter '{name}'.{hint} 'meshfilters list' shows the filters.")
 
 
@@ -118,7 +124,7 @@ def has(name: str) -> bool:
     return name in _REGISTRY or name in _BY_DISPLAY
 
 
-__all__ = ["FilterSpec", "register", "get", "has", "all_filters", "MeshfiltersError"]
+__all__ = ["FilterSpec", "register", "get", "has", "all_filters", "unknown_parameter", "MeshfiltersError"]
 
 
 def reference_markdown() -> str:
