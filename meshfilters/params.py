@@ -5,7 +5,8 @@ validation and coercion (:meth:`Param.validate`), command-line parsing
 (:meth:`Param.parse_text`), reading and writing MeshLab ``<Param>`` elements
 (:meth:`Param.to_mlx_attrs` / :meth:`Param.from_mlx_attrs`), ``meshfilters info``
 (:meth:`Param.describe`) and the generated invalid-parameter tests
-(:meth:`Param.invalid_examples`).
+(:meth:`Param.invalid_examples`).  :func:`mlx_param` gives the same declaration for a
+``<Param>`` of a MeshLab built-in read from a script, from its Rich type.
 
 Every error reads the same way, after scikit-learn::
 
@@ -15,6 +16,7 @@ from __future__ import annotations
 
 import math
 import numbers
+import os
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -24,6 +26,7 @@ from .errors import ParameterError
 
 KINDS = ("bool", "int", "float", "enum", "string", "points", "path")
 
+# kind -> the MeshLab Param type our filters' Params are written with
 _MLX_TYPE = {
     "bool": "RichBool",
     "int": "RichInt",
@@ -73,6 +76,7 @@ class Param:
     low_open: bool = False
     high_open: bool = False
     choices: tuple[str, ...] = field(default_factory=tuple)
+    allowed_words: str = ""  # what is allowed, when the words made from kind and range say it badly
 
     def __post_init__(self):
         if self.kind not in KINDS:
@@ -83,6 +87,8 @@ class Param:
     # ------------------------------------------------------------------ text
     def allowed(self) -> str:
         """What is allowed, in words (used in every error message)."""
+        if self.allowed_words:
+            return self.allowed_words
         if self.kind == "bool":
             return "a bool"
         if self.kind in ("int", "float"):
@@ -111,64 +117,58 @@ class Param:
             f"The '{self.name}' parameter of {filter_name} must be {self.allowed()}. Got {shown!r} instead."
         )
 
+    def check(self, filter_name: str, value: Any) -> Any:
+        """:meth:`parse_text` for a str (command line, script), else :meth:`validate`."""
+        return self.parse_text(filter_name, value) if isinstance(value, str) else self.validate(filter_name, value)
+
     # ------------------------------------------------------------ validation
     def validate(self, filter_name: str, value: Any) -> Any:
         """Return ``value`` coerced to this parameter's type, or raise ParameterError."""
         k = self.kind
-        if k == "bool":
-            if isinstance(value, (bool, np.bool_)):
-                return bool(value)
-            raise self._error(filter_name, value)
         if k in ("int", "float"):
-            if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
-                raise self._error(filter_name, value)
-            if k == "int":
-                if isinstance(value, numbers.Integral):
-                    v = int(value)
-                elif float(value).is_integer():
-                    v = int(value)
-                else:
-                    raise self._error(filter_name, value)
-            else:
-                v = float(value)
-                if math.isnan(v):
-                    raise self._error(filter_name, value)
-            if self.low is not None and (v < self.low or (self.low_open and v == self.low)):
-                raise self._error(filter_name, value)
-            if self.high is not None and (v > self.high or (self.high_open and v == self.high)):
-                raise self._error(filter_name, value)
-            return v
-        if k == "enum":
-            if isinstance(value, str) and value in self.choices:
-                return value
-            raise self._error(filter_name, value)
+            return self._validate_number(filter_name, value)
         if k == "points":
-            if isinstance(value, str):
-                try:
-                    return self.parse_text(filter_name, value)
-                except ParameterError:
-                    raise
+            return self._validate_points(filter_name, value)
+        if k == "bool" and isinstance(value, (bool, np.bool_)):
+            return bool(value)
+        if k == "enum" and isinstance(value, str) and value in self.choices:
+            return value
+        if k in ("string", "path") and isinstance(value, (str, os.PathLike)):
             try:
-                arr = np.asarray(value, dtype=np.float64)
-            except (TypeError, ValueError):
-                raise self._error(filter_name, value) from None
-            if arr.size == 0:
-                return np.zeros((0, 3))
-            if arr.ndim != 2 or arr.shape[1] != 3 or not np.all(np.isfinite(arr)):
-                raise self._error(filter_name, value)
-            return arr.copy()
-        if k in ("string", "path"):
-            if isinstance(value, str):
-                return value
-            try:
-                import os
-
-                if isinstance(value, os.PathLike):
-                    return os.fspath(value)
-            except TypeError:
+                return os.fspath(value)
+            except TypeError:  # a PathLike whose __fspath__ returns neither str nor bytes
                 pass
+        raise self._error(filter_name, value)
+
+    def _validate_number(self, filter_name: str, value: Any) -> int | float:
+        if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
             raise self._error(filter_name, value)
-        raise AssertionError(k)  # unreachable: kinds checked in __post_init__
+        if self.kind == "int":
+            if not (isinstance(value, numbers.Integral) or float(value).is_integer()):
+                raise self._error(filter_name, value)
+            v: int | float = int(value)
+        else:
+            v = float(value)
+            if math.isnan(v):
+                raise self._error(filter_name, value)
+        if self.low is not None and (v < self.low or (self.low_open and v == self.low)):
+            raise self._error(filter_name, value)
+        if self.high is not None and (v > self.high or (self.high_open and v == self.high)):
+            raise self._error(filter_name, value)
+        return v
+
+    def _validate_points(self, filter_name: str, value: Any) -> np.ndarray:
+        if isinstance(value, str):
+            return self.parse_text(filter_name, value)
+        try:
+            arr = np.asarray(value, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise self._error(filter_name, value) from None
+        if arr.size == 0:
+            return np.zeros((0, 3))
+        if arr.ndim != 2 or arr.shape[1] != 3 or not np.all(np.isfinite(arr)):
+            raise self._error(filter_name, value)
+        return arr.copy()
 
     def parse_text(self, filter_name: str, text: str) -> Any:
         """Parse a value written as text (CLI ``--set``, .mlx ``value``), then validate it."""
@@ -220,6 +220,11 @@ class Param:
         return str(value)
 
     # ------------------------------------------------------------------ .mlx
+    def to_mlx_value(self, value: Any) -> str:
+        """The ``value`` attribute of a MeshLab ``<Param>``: :meth:`to_text`, but an enum
+        is stored as the index of its choice."""
+        return str(self.choices.index(value)) if self.kind == "enum" else self.to_text(value)
+
     def to_mlx_attrs(self, value: Any) -> dict[str, str]:
         """Attributes of a MeshLab ``<Param>`` element holding ``value``."""
         attrs = {
@@ -227,14 +232,12 @@ class Param:
             "type": _MLX_TYPE[self.kind],
             "description": self.name.replace("_", " "),
             "tooltip": self.description,
+            "value": self.to_mlx_value(value),
         }
         if self.kind == "enum":
-            attrs["value"] = str(self.choices.index(value))
             attrs["enum_cardinality"] = str(len(self.choices))
             for i, c in enumerate(self.choices):
                 attrs[f"enum_val{i}"] = c
-        else:
-            attrs["value"] = self.to_text(value)
         return attrs
 
     def from_mlx_attrs(self, filter_name: str, attrs: dict[str, str]) -> Any:
@@ -259,3 +262,63 @@ class Param:
                 if self.high_open:
                     out.append(self.high)
         return out
+
+
+# ---------------------------------------------------------------- MeshLab's Params
+def _finite(attrs: dict[str, str]) -> dict[str, Any]:
+    return {"low": -math.inf, "high": math.inf, "low_open": True, "high_open": True,
+            "allowed_words": "a finite float"}
+
+
+def _min_max(attrs: dict[str, str]) -> dict[str, Any]:
+    try:
+        return {"low": float(attrs["min"]), "high": float(attrs["max"])}
+    except (KeyError, ValueError):
+        return _finite(attrs)
+
+
+def _mesh_index(attrs: dict[str, str]) -> dict[str, Any]:
+    return {"low": 0}
+
+
+def _enum_values(attrs: dict[str, str]) -> dict[str, Any]:
+    try:
+        count = int(attrs.get("enum_cardinality", "0"))
+    except ValueError:
+        count = 0
+    return {"choices": tuple(attrs.get(f"enum_val{i}", "") for i in range(count))}
+
+
+def _length(attrs: dict[str, str]) -> dict[str, Any]:
+    return dict(_finite(attrs),
+                allowed_words="a length (a float, pymeshlab.PureValue, pymeshlab.PercentageValue or 'P%')")
+
+
+# MeshLab <Param type> -> (our kind, the declaration's range or choices from the Param's attributes)
+RICH_TYPES = {
+    "RichBool": ("bool", None),
+    "RichInt": ("int", None),
+    "RichMesh": ("int", _mesh_index),            # a layer index
+    "RichFloat": ("float", _finite),
+    "RichDynamicFloat": ("float", _min_max),     # a slider: min and max attributes
+    "RichAbsPerc": ("float", _length),           # stored absolute; a percentage is the runner's business
+    "RichEnum": ("enum", _enum_values),          # value is the index of enum_val0, enum_val1, ...
+    "RichString": ("string", None),
+    "RichOpenFile": ("path", None),
+    "RichSaveFile": ("path", None),
+    "RichFileOpen": ("path", None),
+    "RichFileSave": ("path", None),
+}
+
+
+def mlx_param(attrs: dict[str, str]) -> Param | None:
+    """The declaration of a MeshLab built-in's ``<Param>`` (its name, Rich type, range or
+    choices), or None for types with no kind here (RichColor, RichPosition, RichMatrix44f,
+    ..., an enum without values)."""
+    kind, bounds = RICH_TYPES.get(attrs.get("type", ""), (None, None))
+    if kind is None:
+        return None
+    extra = bounds(attrs) if bounds is not None else {}
+    if kind == "enum" and not extra["choices"]:
+        return None
+    return Param(attrs["name"], kind, None, "", **extra)

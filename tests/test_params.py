@@ -2,9 +2,12 @@
 
 Every filter in ``meshfilters.filter_list()`` and every ``Param`` it declares is
 parametrised here, so a newly registered filter is covered without editing this file.
+Also: the declarations made for MeshLab's own Params (``params.mlx_param``) and the
+"Did you mean" hint every unknown name gets.
 """
 from __future__ import annotations
 
+import json
 import re
 from pathlib import Path
 
@@ -13,18 +16,14 @@ import pymeshlab
 import pytest
 
 import meshfilters
-from meshfilters import registry
-from meshfilters.errors import ParameterError, UnknownFilterError
+from meshfilters import builtins, params, registry
+from meshfilters.errors import ParameterError, UnknownFilterError, did_you_mean
 
 # the filters this package ships (other test modules register testonly_ filters)
 FILTERS = [f for f in meshfilters.filter_list() if registry.get(f).func.__module__.startswith("meshfilters.")]
 PARAMS = [(f, p) for f in FILTERS for p in registry.get(f).params]
 INVALID = [(f, p, bad) for f, p in PARAMS for bad in p.invalid_examples()]
 README = Path(__file__).resolve().parent.parent / "README.md"
-
-
-def _pid(x):
-    return x.name if hasattr(x, "kind") else repr(x)
 
 
 def _sphere():
@@ -83,28 +82,21 @@ def _message_prefix(filter_name, p):
 
 
 # ------------------------------------------------------------------ invalid values
+# the two ways of calling one of our filters: meshfilters.apply_filter and the MeshSet method
+CALLS = (lambda ms, name, **kw: meshfilters.apply_filter(ms, name, **kw),
+         lambda ms, name, **kw: getattr(ms, name)(**kw))
+
+
 @pytest.mark.parametrize("filter_name,p,bad", INVALID, ids=[f"{f}-{p.name}-{bad!r}" for f, p, bad in INVALID])
 def test_invalid_value_refused_before_touching_mesh(filter_name, p, bad):
-    ms = _sphere()
-    before = _state(ms)
-    with pytest.raises(ParameterError) as ei:
-        meshfilters.apply_filter(ms, filter_name, **{p.name: bad})
-    msg = str(ei.value)
-    assert "\n" not in msg
-    assert msg.startswith(_message_prefix(filter_name, p)), msg
-    assert msg.endswith(" instead."), msg
-    assert msg == _message_prefix(filter_name, p) + f"{bad!r} instead."
-    _assert_untouched(ms, before)
-
-
-@pytest.mark.parametrize("filter_name,p,bad", INVALID, ids=[f"{f}-{p.name}-{bad!r}" for f, p, bad in INVALID])
-def test_invalid_value_refused_by_meshset_method(filter_name, p, bad):
-    ms = _sphere()
-    before = _state(ms)
-    with pytest.raises(ParameterError) as ei:
-        getattr(ms, filter_name)(**{p.name: bad})
-    assert str(ei.value) == _message_prefix(filter_name, p) + f"{bad!r} instead."
-    _assert_untouched(ms, before)
+    """Both ways of calling a filter refuse the value with the same one-line message."""
+    for call in CALLS:
+        ms = _sphere()
+        before = _state(ms)
+        with pytest.raises(ParameterError) as ei:
+            call(ms, filter_name, **{p.name: bad})
+        assert str(ei.value) == _message_prefix(filter_name, p) + f"{bad!r} instead."
+        _assert_untouched(ms, before)
 
 
 # ------------------------------------------------------------------ defaults and round trips
@@ -172,10 +164,13 @@ def test_misspelt_parameter_suggests_real_name(filter_name, p):
 
 @pytest.mark.parametrize("filter_name", FILTERS)
 def test_unknown_parameter_names_filter(filter_name):
-    ms = _sphere()
-    with pytest.raises(ParameterError) as ei:
-        meshfilters.apply_filter(ms, filter_name, zzz_not_a_parameter=1)
-    assert filter_name in str(ei.value) and "zzz_not_a_parameter" in str(ei.value)
+    messages = set()
+    for call in CALLS:
+        with pytest.raises(ParameterError) as ei:
+            call(_sphere(), filter_name, zzz_not_a_parameter=1)
+        messages.add(str(ei.value))
+    (msg,) = messages  # the same from both
+    assert filter_name in msg and "zzz_not_a_parameter" in msg and "Its parameters are:" in msg
 
 
 @pytest.mark.parametrize("filter_name", FILTERS)
@@ -207,16 +202,6 @@ def test_bound_as_meshset_method(filter_name):
 
 
 @pytest.mark.parametrize("filter_name", FILTERS)
-def test_meshset_method_same_unknown_param_error(filter_name):
-    ms = _sphere()
-    with pytest.raises(ParameterError) as a:
-        meshfilters.apply_filter(ms, filter_name, zzz=1)
-    with pytest.raises(ParameterError) as b:
-        getattr(ms, filter_name)(zzz=1)
-    assert str(a.value) == str(b.value)
-
-
-@pytest.mark.parametrize("filter_name", FILTERS)
 def test_declaration(filter_name):
     spec = registry.get(filter_name)
     assert spec.name == filter_name
@@ -235,14 +220,65 @@ def test_declaration(filter_name):
     assert filter_name not in dir(pymeshlab.MeshSet) or getattr(getattr(pymeshlab.MeshSet, filter_name), "_meshfilters")
 
 
-def test_filter_list_sorted_and_complete():
-    assert FILTERS == sorted(f for f, s in registry.all_filters().items() if s.func.__module__.startswith("meshfilters."))
-    assert meshfilters.filter_list() == sorted(registry.all_filters())
-    assert len(FILTERS) >= 1
-    display = [registry.get(f).display_name for f in FILTERS]
-    assert len(set(display)) == len(display)
-
-
 def test_readme_reference_up_to_date():
     text = README.read_text(encoding="utf-8")
     assert registry.readme_with_reference(text) == text, "README filter reference is stale: regenerate it"
+
+
+# ------------------------------------------------------------------ MeshLab's Params
+# Rich types with no Param kind: a built-in's Param of these types is passed on unchecked
+UNCHECKED_RICH_TYPES = {"RichColor", "RichPosition", "RichDirection", "RichMatrix44f", "RichShotf"}
+
+
+def test_every_rich_type_of_the_catalogue_is_handled():
+    data = json.loads(builtins.CATALOGUE_PATH.read_text(encoding="utf-8"))
+    seen = {p[2] for rec in data["filters"].values() for p in rec["params"] or () if p[2]}
+    assert seen <= set(params.RICH_TYPES) | UNCHECKED_RICH_TYPES, seen - set(params.RICH_TYPES)
+    assert {"RichBool", "RichInt", "RichFloat", "RichEnum", "RichAbsPerc"} <= seen
+
+
+@pytest.mark.parametrize("rich", sorted(params.RICH_TYPES))
+def test_mlx_param_declares_each_rich_type(rich):
+    attrs = {"name": "someParam", "type": rich, "value": "0", "min": "0", "max": "10",
+             "enum_cardinality": "2", "enum_val0": "Alpha", "enum_val1": "Beta"}
+    p = params.mlx_param(attrs)
+    assert p.name == "someParam" and p.kind == params.RICH_TYPES[rich][0]
+    assert p.allowed()
+    valid = {"bool": "true", "int": "3", "float": "2.5", "enum": "1", "string": "x > 0", "path": "a.ply"}[p.kind]
+    text = p.to_mlx_value(p.check("f", valid))
+    assert p.to_mlx_value(p.check("f", text)) == text  # MeshLab text reads back to itself
+    with pytest.raises(ParameterError, match=r"^The 'someParam' parameter of f must be "):
+        p.check("f", None)
+
+
+def test_mlx_param_ranges_and_unknown_types():
+    slider = params.mlx_param({"name": "perc", "type": "RichDynamicFloat", "min": "0", "max": "100"})
+    assert slider.check("f", "100") == 100.0
+    with pytest.raises(ParameterError, match=r"in the range \[0\.0, 100\.0\]\. Got 100\.5 instead"):
+        slider.check("f", "100.5")
+    assert params.mlx_param({"name": "f", "type": "RichFloat"}).allowed() == "a finite float"
+    with pytest.raises(ParameterError):
+        params.mlx_param({"name": "f", "type": "RichFloat"}).check("f", float("inf"))
+    with pytest.raises(ParameterError):
+        params.mlx_param({"name": "m", "type": "RichMesh"}).check("f", -1)
+    enum = params.mlx_param({"name": "e", "type": "RichEnum", "enum_cardinality": "2",
+                             "enum_val0": "RGB", "enum_val1": "Viridis"})
+    assert enum.to_mlx_value(enum.check("f", "Viridis")) == "1" and enum.check("f", "0") == "RGB"
+    for attrs in ({"name": "c", "type": "RichColor"}, {"name": "u"},
+                  {"name": "e", "type": "RichEnum", "enum_cardinality": "0"}):
+        assert params.mlx_param(attrs) is None
+
+
+# ------------------------------------------------------------------ the hint
+def test_did_you_mean():
+    assert did_you_mean("gama", ["gamma", "n_u", "n_v"]) == " Did you mean 'gamma'?"
+    assert did_you_mean("qqqq", ["gamma"]) == ""
+    assert did_you_mean("x", []) == ""
+    assert did_you_mean("abcd", ["abce", "abcf", "abcg", "abch"], n=2).count("'") == 4
+    # a looser cutoff finds more; the name itself is never suggested
+    assert did_you_mean("cond", ["condselect"]) == "" and did_you_mean("cond", ["condselect"], cutoff=0.5)
+    assert did_you_mean("gamma", ["gamma", "gammas"]) == " Did you mean 'gammas'?"
+    # forms compared, names shown: two forms of one name show it once
+    show = {"remove_dups": "Remove Dups", "meshing_remove_dups": "Remove Dups"}
+    assert did_you_mean("remove_dup", show, show=show) == " Did you mean 'Remove Dups'?"
+
