@@ -5,13 +5,14 @@ pymeshlab whole (pymeshlab fails at the first filter it does not know, after
 running the ones before it).  :func:`run_script` therefore
 
 1. reads the script safely (:func:`meshfilters.mlx.read_script`);
-2. checks **everything before running anything**: every filter is a built-in
-   (exact MeshLab display name) or ours; our Params are parsed and validated;
-   built-in Param names are checked against pymeshlab's; overrides are resolved
-   and validated;
+2. checks **everything before running anything** (:func:`_plan`): every filter is
+   a built-in (exact MeshLab display name) or ours (:func:`meshfilters.mlx.resolve_filter`);
+   our Params are parsed and validated; built-in Param names are checked against the
+   catalogue of :mod:`meshfilters.builtins` and their values against their Rich type
+   (:func:`meshfilters.params.mlx_param`); overrides are resolved and validated;
 3. runs the steps in order: our filters in Python (``spec(ms, **values)``), each
-   built-in as a one-filter temporary .mlx (its original Param XML, override values
-   substituted in ``value``) through ``ms.load_filter_script`` +
+   built-in as a one-filter temporary .mlx (its original Param XML, checked values
+   written back in ``value``) through ``ms.load_filter_script`` +
    ``ms.apply_filter_script``.  One filter per temporary script (rather than one per
    run of consecutive built-ins) costs nothing measurable and lets every error and
    every progress report name the exact step.
@@ -23,7 +24,6 @@ never left loaded (a later ``ms.apply_filter_script()`` does not re-apply a step
 from __future__ import annotations
 
 import contextlib
-import difflib
 import math
 import numbers
 import os
@@ -37,8 +37,8 @@ from typing import Any, Callable, Iterable
 import numpy as np
 import pymeshlab
 
-from . import mlx, registry
-from .errors import InputError, MeshfiltersError, ParameterError, ScriptError, UnknownFilterError
+from . import builtins, mlx, params, registry
+from .errors import InputError, MeshfiltersError, ParameterError, ScriptError, did_you_mean
 
 __all__ = ["run_script", "run_chain", "save_chain_as_script", "bundled_scripts", "load_script"]
 
@@ -99,26 +99,28 @@ def load_script(path_or_bundled_name) -> mlx.Script:
     if arg.endswith(".mlx"):
         raise ScriptError(f"script '{arg}': no such file, and no bundled script of that name "
                           f"(bundled scripts: {listing})")
-    close = difflib.get_close_matches(name, list(bundled), n=3, cutoff=0.6)
-    hint = f" Did you mean {', '.join(repr(c) for c in close)}?" if close else ""
-    raise ScriptError(f"unknown bundled script '{arg}'.{hint} Bundled scripts: {listing} "
+    raise ScriptError(f"unknown bundled script '{arg}'.{did_you_mean(name, bundled)} Bundled scripts: {listing} "
                       f"(or give the path of a .mlx file)")
 
 
 # ---------------------------------------------------------------- planning
 @dataclass
 class _Step:
-    step: mlx.ScriptStep
-    where: str                       # "script 'x.mlx', filter 3 'Name'"
-    spec: registry.FilterSpec | None = None       # ours
-    values: dict[str, Any] = field(default_factory=dict)
-    python_name: str | None = None   # built-in
-    params: list[dict[str, str]] = field(default_factory=list)
-    deferred: dict[str, float] = field(default_factory=dict)  # Param name -> percentage
+    """One step to run, checked: ours with validated ``values``; a built-in of a script
+    with its Param attributes (``params``); a built-in of a chain with pymeshlab
+    keyword arguments (``values``, ``params`` None)."""
 
-    @property
-    def ours(self) -> bool:
-        return self.spec is not None
+    target: mlx.Target
+    where: str                       # "script 'x.mlx', filter 3 'Name'" / "chain step 2 'name'"
+    label: str                       # reported to progress: the script's display name, the chain's name
+    position: int
+    values: dict[str, Any] = field(default_factory=dict)
+    params: list[dict[str, str]] | None = None
+    deferred: dict[str, float] = field(default_factory=dict)  # Param name -> percentage of the diagonal
+
+    def fail(self, exc: Exception, kind: type[MeshfiltersError] = ParameterError) -> MeshfiltersError:
+        """``exc``'s message, prefixed with where this step was read."""
+        return kind(f"{self.where}: {_one_line(exc)}")
 
 
 def _one_line(text: Any) -> str:
@@ -126,51 +128,103 @@ def _one_line(text: Any) -> str:
 
 
 def _plan(script: mlx.Script, overrides: dict | None) -> list[_Step]:
-    label = script.source
-    unknown_builtin = [s.display_name for s in script.steps if not registry.has(s.display_name)]
-    resolved = mlx.resolve_builtin_names(unknown_builtin) if unknown_builtin else {}
-    plan: list[_Step] = []
-    for s in script.steps:
-        where = f"script '{label}', filter {s.position} '{s.display_name}'"
-        if registry.has(s.display_name):
-            plan.append(_plan_ours(s, where))
-            continue
-        py = resolved.get(s.display_name)
-        if py is None:
-            raise ScriptError(f"script '{label}', filter {s.position}: unknown filter "
-                              f"'{s.display_name}'.{mlx._hint(s.display_name)}")
-        known = mlx.builtin_parameter_names(py)
-        if known is not None:
-            for attrs in s.params:
-                if mlx.python_param_name(attrs["name"]) not in known:
-                    close = difflib.get_close_matches(attrs["name"].lower(), list(known), n=3, cutoff=0.5)
-                    hint = f" Did you mean {', '.join(repr(c) for c in close)}?" if close else ""
-                    raise ParameterError(f"{where}: {py} has no parameter '{attrs['name']}'.{hint} "
-                                         f"Its parameters are: {', '.join(known) or '(none)'}.")
-        for attrs in s.params:
-            _check_builtin_value(attrs, py, where)
-        plan.append(_Step(s, where, python_name=py, params=[dict(a) for a in s.params]))
+    """Every step of ``script`` with ``overrides`` applied, checked before anything runs."""
+    plan = [_plan_script_step(s, script.source) for s in script.steps]
     if overrides:
-        _apply_overrides(plan, overrides, label)
+        _apply_overrides(plan, overrides, script.source)
     for p in plan:
-        if p.ours:
+        if p.target.ours:
             try:
-                p.values = p.spec.resolve(p.values)
+                p.values = p.target.spec.resolve(p.values)
             except ParameterError as exc:
-                raise ParameterError(f"{p.where}: {exc}") from None
+                raise p.fail(exc) from None
     return plan
 
 
-def _plan_ours(s: mlx.ScriptStep, where: str) -> _Step:
-    spec = registry.get(s.display_name)
-    values: dict[str, Any] = {}
+def _plan_script_step(s: mlx.ScriptStep, label: str) -> _Step:
+    target = mlx.resolve_filter(s.display_name, f"script '{label}', filter {s.position}", by="display",
+                                error=ScriptError)
+    p = _Step(target, f"script '{label}', filter {s.position} '{s.display_name}'", s.display_name, s.position,
+              params=None if target.ours else [dict(a) for a in s.params])
     for attrs in s.params:
         try:
-            param = spec.param(attrs["name"])
-            values[param.name] = param.from_mlx_attrs(spec.name, attrs)
+            if target.ours:
+                param = target.spec.param(attrs["name"])
+                p.values[param.name] = param.from_mlx_attrs(target.python_name, attrs)
+            else:
+                _check_builtin_param(target.python_name, attrs["name"], builtins.python_param_name(attrs["name"]))
         except ParameterError as exc:
-            raise ParameterError(f"{where}: {exc}") from None
-    return _Step(s, where, spec=spec, values=values)
+            raise p.fail(exc) from None
+    for attrs in p.params or ():
+        if "value" in attrs and params.mlx_param(attrs) is not None:
+            _set_builtin_value(p, attrs, attrs["value"], p.where)
+    return p
+
+
+def _check_builtin_param(python_name: str, name: str, python: str) -> None:
+    """``name`` (in pymeshlab's spelling ``python``) must be a parameter of the built-in,
+    when its parameter names are known."""
+    known = builtins.parameter_names(python_name)
+    if known is not None and python not in known:
+        raise registry.unknown_parameter(python_name, name, known, compared=name.lower())
+
+
+def _set_builtin_value(p: _Step, attrs: dict[str, str], value: Any, where: str) -> None:
+    """Write ``value`` (read at ``where``) into the built-in Param ``attrs`` of step ``p``
+    as MeshLab text, checked against its Rich type (pymeshlab would silently read a bad
+    number as 0)."""
+    try:
+        text, percentage = _builtin_value_text(attrs, value, p.target.python_name)
+    except ParameterError as exc:
+        raise ParameterError(f"{where}: {exc}") from None
+    attrs["value"] = text
+    if percentage is None:
+        p.deferred.pop(attrs["name"], None)
+    else:
+        p.deferred[attrs["name"]] = percentage
+
+
+# a RichAbsPerc given as a percentage of the bounding-box diagonal
+_PERCENTAGE = params.Param("percentage", "float", 0.0, "", low=0.0, high=math.inf, high_open=True,
+                           allowed_words="a percentage >= 0")
+
+
+def _builtin_value_text(attrs: dict[str, str], value: Any, python_name: str) -> tuple[str, float | None]:
+    """MeshLab ``value`` text of ``value`` for the built-in Param ``attrs`` (declared by
+    :func:`meshfilters.params.mlx_param`); for a percentage of a RichAbsPerc, the
+    current value and the percentage (made a length of the mesh when the step runs)."""
+    param = params.mlx_param(attrs)
+    if attrs.get("type") == "RichAbsPerc":
+        if isinstance(value, pymeshlab.PureValue):
+            value = float(value.value())
+        percentage = _percentage(value)
+        if percentage is not None:
+            return attrs.get("value", "0"), _PERCENTAGE.validate(python_name, percentage)
+    if param.kind == "enum":
+        value = _enum_choice(param, value)
+    return param.to_mlx_value(param.check(python_name, value)), None
+
+
+def _percentage(value: Any) -> Any:
+    """The percentage of a ``pymeshlab.PercentageValue`` or ``'P%'`` (the text itself if
+    P is no number), else None."""
+    if isinstance(value, pymeshlab.PercentageValue):
+        return float(value.value())
+    if isinstance(value, str) and value.strip().endswith("%"):
+        try:
+            return float(value.strip()[:-1])
+        except ValueError:
+            return value
+    return None
+
+
+def _enum_choice(param: params.Param, value: Any) -> Any:
+    """MeshLab enums also take the index of a choice, and a choice in any case."""
+    if isinstance(value, numbers.Integral) and not isinstance(value, (bool, np.bool_)):
+        return param.choices[int(value)] if 0 <= int(value) < len(param.choices) else value
+    if isinstance(value, str) and value.strip() not in param.choices:
+        return next((c for c in param.choices if c.lower() == value.strip().lower()), value)
+    return value
 
 
 def _apply_overrides(plan: list[_Step], overrides: dict, label: str) -> None:
@@ -180,162 +234,56 @@ def _apply_overrides(plan: list[_Step], overrides: dict, label: str) -> None:
     for key, value in overrides.items():
         if not isinstance(key, str) or "." not in key.strip(".") or key.endswith("."):
             raise ScriptError(f"script '{label}': override {key!r} must be written 'filter.param'")
-        fname, pname = key.rsplit(".", 1)
-        fname, pname = fname.strip(), pname.strip()
+        fname, pname = (part.strip() for part in key.rsplit(".", 1))
         where = f"script '{label}': override '{key}'"
-        if registry.has(fname):
-            spec = registry.get(fname)
-            targets = [p for p in plan if p.ours and p.spec.name == spec.name]
-        elif mlx.is_builtin_python_name(fname):
-            targets = [p for p in plan if not p.ours and p.python_name == fname]
-        else:
-            targets = [p for p in plan if not p.ours and p.step.display_name == fname]
-            if not targets:
-                raise ScriptError(f"{where}: unknown filter '{fname}'.{mlx._hint(fname)}")
-        if not targets:
-            present = ", ".join(dict.fromkeys(p.spec.name if p.ours else p.python_name for p in plan))
+        target = mlx.resolve_filter(fname, where, by="any", error=ScriptError)
+        steps = [p for p in plan if p.target.python_name == target.python_name]
+        if not steps:
+            present = ", ".join(dict.fromkeys(p.target.python_name for p in plan))
             raise ScriptError(f"{where}: the script has no '{fname}' filter (its filters: {present or 'none'})")
-        for p in targets:
-            if p.ours:
-                try:
-                    param = p.spec.param(pname)
-                    p.values[param.name] = (param.parse_text(p.spec.name, value) if isinstance(value, str)
-                                            else param.validate(p.spec.name, value))
-                except ParameterError as exc:
-                    raise ParameterError(f"{where}: {exc}") from None
-            else:
-                _override_builtin(p, pname, value, where)
+        for p in steps:
+            _override(p, pname, value, where)
 
 
-def _override_builtin(p: _Step, pname: str, value: Any, where: str) -> None:
-    low = pname.lower()
-    attrs = next((a for a in p.params if a["name"].lower() == low or mlx.python_param_name(a["name"]) == low),
-                 None)
+def _override(p: _Step, pname: str, value: Any, where: str) -> None:
+    """Set ``pname`` of step ``p`` to ``value`` (an override named by ``where``)."""
+    python = builtins.python_param_name(pname)
+    try:
+        if p.target.ours:
+            param = p.target.spec.param(pname)
+            p.values[param.name] = param.check(p.target.python_name, value)
+            return
+        _check_builtin_param(p.target.python_name, pname, python)
+    except ParameterError as exc:
+        raise ParameterError(f"{where}: {exc}") from None
+    attrs = next((a for a in p.params if builtins.python_param_name(a["name"]) == python), None)
     if attrs is None:
-        known = mlx.builtin_parameter_names(p.python_name)
-        if known is not None and low not in known:
-            close = difflib.get_close_matches(low, list(known), n=3, cutoff=0.5)
-            hint = f" Did you mean {', '.join(repr(c) for c in close)}?" if close else ""
-            raise ParameterError(f"{where}: {p.python_name} has no parameter '{pname}'.{hint} "
-                                 f"Its parameters are: {', '.join(known) or '(none)'}.")
-        raise ScriptError(f"{where}: filter {p.step.position} '{p.step.display_name}' has no Param "
-                          f"'{pname}' in the script to override (add the Param to the script)")
-    text, perc = _builtin_value_text(attrs, value, p.python_name, where)
-    attrs["value"] = text
-    if perc is None:
-        p.deferred.pop(attrs["name"], None)
-    else:
-        p.deferred[attrs["name"]] = perc
+        raise ScriptError(f"{where}: filter {p.position} '{p.label}' has no Param '{pname}' in the script to "
+                          f"override (add the Param to the script)")
+    if params.mlx_param(attrs) is None:
+        raise ScriptError(f"{where}: overriding a {attrs.get('type') or 'untyped'} Param ('{attrs['name']}') "
+                          f"is not supported; edit the script instead")
+    _set_builtin_value(p, attrs, value, where)
 
 
-_TRUE = ("true", "1", "yes", "on")
-_FALSE = ("false", "0", "no", "off")
-
-
-def _builtin_value_text(attrs: dict[str, str], value: Any, python_name: str,
-                        where: str) -> tuple[str, float | None]:
-    """MeshLab ``value`` text for an override of a built-in Param; for a percentage of a
-    RichAbsPerc also the percentage (converted when the step runs)."""
-    kind = attrs.get("type", "")
-    name = attrs["name"]
-
-    def bad(allowed: str) -> ParameterError:
-        shown = value.tolist() if isinstance(value, np.ndarray) else value
-        return ParameterError(f"{where}: the '{name}' parameter of {python_name} must be {allowed}. "
-                              f"Got {shown!r} instead.")
-
-    def number(integer: bool = False) -> float:
-        if isinstance(value, (bool, np.bool_)):
-            raise bad("an int" if integer else "a float")
-        if isinstance(value, numbers.Real):
-            v = float(value)
-        elif isinstance(value, str):
-            try:
-                v = float(value.strip())
-            except ValueError:
-                raise bad("an int" if integer else "a float") from None
-        else:
-            raise bad("an int" if integer else "a float")
-        if not math.isfinite(v) or (integer and not v.is_integer()):
-            raise bad("an int" if integer else "a finite float")
-        return v
-
-    if kind == "RichBool":
-        if isinstance(value, (bool, np.bool_)):
-            return ("true" if value else "false"), None
-        if isinstance(value, str) and value.strip().lower() in _TRUE + _FALSE:
-            return ("true" if value.strip().lower() in _TRUE else "false"), None
-        raise bad("a bool")
-    if kind in ("RichInt", "RichMesh"):
-        return str(int(number(integer=True))), None
-    if kind in ("RichFloat", "RichDynamicFloat"):
-        v = number()
-        if kind == "RichDynamicFloat":
-            try:
-                lo, hi = float(attrs["min"]), float(attrs["max"])
-            except (KeyError, ValueError):
-                lo, hi = -math.inf, math.inf
-            if not lo <= v <= hi:
-                raise bad(f"a float in the range [{lo:g}, {hi:g}]")
-        return repr(v), None
-    if kind == "RichAbsPerc":
-        if isinstance(value, pymeshlab.PercentageValue):
-            perc = float(value.value())
-        elif isinstance(value, pymeshlab.PureValue):
-            return repr(float(value.value())), None
-        elif isinstance(value, str) and value.strip().endswith("%"):
-            try:
-                perc = float(value.strip()[:-1])
-            except ValueError:
-                raise bad("a length (a float, pymeshlab.PureValue, pymeshlab.PercentageValue or 'P%')") from None
-        else:
-            try:
-                return repr(number()), None
-            except ParameterError:
-                raise bad("a length (a float, pymeshlab.PureValue, pymeshlab.PercentageValue or 'P%')") from None
-        if not math.isfinite(perc) or perc < 0:
-            raise bad("a percentage >= 0")
-        return attrs.get("value", "0"), perc
-    if kind == "RichEnum":
+def _plan_chain(chain: Iterable) -> list[_Step]:
+    """Every step of a Python chain, checked before anything runs."""
+    plan = []
+    for pos, item in enumerate(chain, start=1):
+        name, values = mlx.chain_item(item, f"chain step {pos}")
+        target = mlx.resolve_filter(name, f"chain step {pos}")
+        p = _Step(target, f"chain step {pos} '{name}'", name, pos)
         try:
-            card = int(attrs.get("enum_cardinality", "0"))
-        except ValueError:
-            card = 0
-        choices = [attrs.get(f"enum_val{i}", "") for i in range(card)]
-        allowed = "a str among {" + ", ".join(repr(c) for c in choices) + "} or its index"
-        if isinstance(value, numbers.Integral) and not isinstance(value, (bool, np.bool_)):
-            if 0 <= int(value) < card:
-                return str(int(value)), None
-            raise bad(allowed)
-        if isinstance(value, str):
-            t = value.strip()
-            for i, c in enumerate(choices):
-                if t == c:
-                    return str(i), None
-            for i, c in enumerate(choices):
-                if t.lower() == c.lower():
-                    return str(i), None
-            if t.isdigit() and int(t) < card:
-                return t, None
-        raise bad(allowed)
-    if kind in ("RichString", "RichOpenFile", "RichSaveFile", "RichFileOpen", "RichFileSave"):
-        if isinstance(value, str):
-            return value, None
-        if isinstance(value, os.PathLike):
-            return os.fspath(value), None
-        raise bad("a str")
-    raise ScriptError(f"{where}: overriding a {kind or 'untyped'} Param ('{name}') is not supported; "
-                      f"edit the script instead")
-
-
-_CHECKED_KINDS = ("RichBool", "RichInt", "RichMesh", "RichFloat", "RichDynamicFloat", "RichAbsPerc", "RichEnum")
-
-
-def _check_builtin_value(attrs: dict[str, str], python_name: str, where: str) -> None:
-    """A built-in Param's ``value`` must parse as its MeshLab type (pymeshlab would
-    silently read a bad number as 0)."""
-    if attrs.get("type") in _CHECKED_KINDS and "value" in attrs:
-        _builtin_value_text(attrs, attrs["value"], python_name, where)
+            if target.ours:
+                p.values = target.spec.resolve(values)
+            else:
+                for key in values:
+                    _check_builtin_param(target.python_name, key, key)
+                p.values = values
+        except ParameterError as exc:
+            raise p.fail(exc) from None
+        plan.append(p)
+    return plan
 
 
 # ---------------------------------------------------------------- execution
@@ -382,41 +330,64 @@ def _restore_history(ms: pymeshlab.MeshSet, snapshot: str | None) -> None:
             ms.load_filter_script(snapshot)
 
 
-def _run_builtin(ms: pymeshlab.MeshSet, p: _Step, folder: str) -> dict:
-    if ms.mesh_number() == 0 and not p.python_name.startswith("create_"):
+def _run_step(ms: pymeshlab.MeshSet, p: _Step, folder: str) -> dict:
+    """Run one checked step; its result dict (``{}`` when a built-in returns none)."""
+    try:
+        if p.target.ours:
+            return p.target.spec(ms, **p.values)
+        if p.params is None:  # a chain's built-in
+            return dict(ms.apply_filter(p.target.python_name, **p.values) or {})
+        return _run_builtin_script(ms, p, folder)
+    except MeshfiltersError as exc:
+        raise type(exc)(f"{p.where}: {exc}") from exc
+    except pymeshlab.PyMeshLabException as exc:
+        raise p.fail(exc, ScriptError) from None
+
+
+def _run_builtin_script(ms: pymeshlab.MeshSet, p: _Step, folder: str) -> dict:
+    """A script's built-in, as a one-filter temporary script (its Params as checked)."""
+    if ms.mesh_number() == 0 and not p.target.python_name.startswith("create_"):
         # pymeshlab's script runner segfaults on an empty MeshSet for most filters
-        raise InputError(f"{p.where}: the MeshSet holds no mesh")
-    params = [dict(a) for a in p.params]
+        raise InputError("the MeshSet holds no mesh")
+    attrs_list = [dict(a) for a in p.params]
     if p.deferred:
         diag = ms.current_mesh().bounding_box().diagonal()
-        for attrs in params:
+        for attrs in attrs_list:
             if attrs["name"] in p.deferred:
                 attrs["value"] = repr(p.deferred[attrs["name"]] / 100.0 * diag)
-    fn = os.path.join(folder, f"step{p.step.position}.mlx")
-    mlx.write_script([mlx.ScriptStep(p.step.display_name, params)], fn)
+    fn = os.path.join(folder, f"step{p.position}.mlx")
+    mlx.write_script([mlx.ScriptStep(p.label, attrs_list)], fn)
     try:
         with _filtered_stderr():
             ms.load_filter_script(fn)
         ms.apply_filter_script()
-    except pymeshlab.PyMeshLabException as exc:
-        raise ScriptError(f"{p.where}: {_one_line(exc)}") from None
     finally:
         ms.clear_filter_script()
     return {}
 
 
-def _run_ours(ms: pymeshlab.MeshSet, spec: registry.FilterSpec, values: dict, where: str) -> dict:
-    try:
-        return spec(ms, **values)
-    except MeshfiltersError as exc:
-        raise type(exc)(f"{where}: {exc}") from exc
-    except pymeshlab.PyMeshLabException as exc:
-        raise ScriptError(f"{where}: {_one_line(exc)}") from exc
-
-
 def _check_meshset(ms) -> None:
     if not isinstance(ms, pymeshlab.MeshSet):
         raise InputError(f"expected a pymeshlab.MeshSet, got {type(ms).__name__}")
+
+
+def _execute(ms: pymeshlab.MeshSet, plan: list[_Step], progress: Progress | None,
+             keep_history: bool) -> list[dict]:
+    """Run a checked plan; with ``keep_history`` pymeshlab's filter-script history is
+    left as it was found."""
+    results: list[dict] = []
+    with tempfile.TemporaryDirectory(prefix="meshfilters-run-") as folder:
+        snapshot = _history_snapshot(ms, folder) if keep_history else None
+        try:
+            for p in plan:
+                t0 = time.perf_counter()
+                results.append(_run_step(ms, p, folder))
+                if progress is not None:
+                    progress(p.label, time.perf_counter() - t0)
+        finally:
+            if keep_history:
+                _restore_history(ms, snapshot)
+    return results
 
 
 def run_script(ms: pymeshlab.MeshSet, path_or_bundled_name, overrides: dict | None = None,
@@ -460,51 +431,11 @@ def run_script(ms: pymeshlab.MeshSet, path_or_bundled_name, overrides: dict | No
         ``ms`` is not a MeshSet, or holds no mesh when a built-in must run.
     """
     _check_meshset(ms)
-    script = load_script(path_or_bundled_name)
-    plan = _plan(script, overrides)
-    results: list[dict] = []
-    with tempfile.TemporaryDirectory(prefix="meshfilters-run-") as folder:
-        snapshot = _history_snapshot(ms, folder)
-        try:
-            for p in plan:
-                t0 = time.perf_counter()
-                if p.ours:
-                    res = _run_ours(ms, p.spec, p.values, p.where)
-                else:
-                    res = _run_builtin(ms, p, folder)
-                results.append(res)
-                if progress is not None:
-                    progress(p.step.display_name, time.perf_counter() - t0)
-        finally:
-            _restore_history(ms, snapshot)
-    return results
+    plan = _plan(load_script(path_or_bundled_name), overrides)
+    return _execute(ms, plan, progress, keep_history=True)
 
 
 # ---------------------------------------------------------------- chains
-def _chain_items(chain: Iterable) -> list[tuple[int, str, dict]]:
-    items = []
-    for pos, item in enumerate(chain, start=1):
-        if isinstance(item, str):
-            name, params = item, {}
-        elif isinstance(item, (tuple, list)) and 1 <= len(item) <= 2 and isinstance(item[0], str):
-            name = item[0]
-            params = item[1] if len(item) == 2 and item[1] is not None else {}
-            if not isinstance(params, dict):
-                raise ScriptError(f"chain step {pos} '{name}': params must be a dict, got {type(params).__name__}")
-        else:
-            raise ScriptError(f"chain step {pos}: expected (filter_name, params_dict), got {item!r}")
-        items.append((pos, name, dict(params)))
-    return items
-
-
-def _chain_hint(name: str) -> str:
-    pool = list(registry.all_filters()) + sorted(mlx._filter_set())
-    close = difflib.get_close_matches(name, pool, n=3, cutoff=0.6)
-    if not close:
-        close = mlx.suggest_filters(name)
-    return f" Did you mean {', '.join(repr(c) for c in close)}?" if close else ""
-
-
 def run_chain(ms: pymeshlab.MeshSet, chain: Iterable, progress: Progress | None = None) -> list[dict]:
     """Run a plain Python chain of filters.
 
@@ -535,43 +466,7 @@ def run_chain(ms: pymeshlab.MeshSet, chain: Iterable, progress: Progress | None 
         pymeshlab fails on a built-in step.
     """
     _check_meshset(ms)
-    plan = []
-    for pos, name, params in _chain_items(chain):
-        where = f"chain step {pos} '{name}'"
-        if registry.has(name):
-            spec = registry.get(name)
-            try:
-                values = spec.resolve(params)
-            except ParameterError as exc:
-                raise ParameterError(f"{where}: {exc}") from None
-            plan.append((where, name, spec, values))
-        elif mlx.is_builtin_python_name(name):
-            known = mlx.builtin_parameter_names(name)
-            if known is not None:
-                for key in params:
-                    if key not in known:
-                        close = difflib.get_close_matches(key, list(known), n=3, cutoff=0.5)
-                        hint = f" Did you mean {', '.join(repr(c) for c in close)}?" if close else ""
-                        raise ParameterError(f"{where}: {name} has no parameter '{key}'.{hint} "
-                                             f"Its parameters are: {', '.join(known) or '(none)'}.")
-            plan.append((where, name, None, params))
-        else:
-            raise UnknownFilterError(f"chain step {pos}: unknown filter '{name}'.{_chain_hint(name)}")
-    results = []
-    for where, name, spec, values in plan:
-        t0 = time.perf_counter()
-        if spec is not None:
-            res = _run_ours(ms, spec, values, where)
-        else:
-            try:
-                res = ms.apply_filter(name, **values)
-            except pymeshlab.PyMeshLabException as exc:
-                raise ScriptError(f"{where}: {_one_line(exc)}") from None
-            res = dict(res) if res else {}
-        results.append(res)
-        if progress is not None:
-            progress(name, time.perf_counter() - t0)
-    return results
+    return _execute(ms, _plan_chain(chain), progress, keep_history=False)
 
 
 def save_chain_as_script(chain: Iterable, path, probe_mesh=None) -> None:
@@ -592,19 +487,4 @@ def save_chain_as_script(chain: Iterable, path, probe_mesh=None) -> None:
     UnknownFilterError, ParameterError
         Unknown filter name or invalid parameters (nothing is written).
     """
-    steps = []
-    for pos, name, params in _chain_items(chain):
-        where = f"chain step {pos} '{name}'"
-        if registry.has(name):
-            try:
-                steps.append(mlx.our_step(name, params))
-            except ParameterError as exc:
-                raise ParameterError(f"{where}: {exc}") from None
-        elif mlx.is_builtin_python_name(name):
-            try:
-                steps.append(mlx.builtin_step(name, probe_mesh=probe_mesh, **params))
-            except ParameterError as exc:
-                raise ParameterError(f"{where}: {exc}") from None
-        else:
-            raise UnknownFilterError(f"chain step {pos}: unknown filter '{name}'.{_chain_hint(name)}")
-    mlx.write_script(steps, path)
+    mlx.write_script(mlx.chain_steps(chain, "chain step", probe_mesh), path)

@@ -1,13 +1,16 @@
-"""Tests of meshfilters.mlx: safe reading, writing, built-in display names."""
+"""Tests of meshfilters.mlx (safe reading, writing, which filter a name means) and of
+the catalogue of MeshLab built-ins it relies on (meshfilters.builtins)."""
 from __future__ import annotations
 
+import json
+import os
 import time
 
 import numpy as np
 import pymeshlab
 import pytest
 
-from meshfilters import mlx, registry
+from meshfilters import builtins, mlx, registry
 from meshfilters.errors import ParameterError, ScriptError, UnknownFilterError
 from meshfilters.params import Param
 
@@ -43,14 +46,6 @@ if not registry.has("testonly_mlx_count"):
     )
     def _testonly_mlx_count(ms, scale):
         return {"vertex_count": ms.current_mesh().vertex_number()}
-
-
-@pytest.fixture(scope="module", autouse=True)
-def _cache_dir(tmp_path_factory):
-    """Keep the probe cache of built-in names inside pytest's temporary folder."""
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setenv("MESHFILTERS_CACHE_DIR", str(tmp_path_factory.mktemp("mf-cache")))
-        yield
 
 
 # python name -> kwargs; applied in this order to a sphere, then saved by pymeshlab
@@ -102,40 +97,177 @@ def pymeshlab_written(tmp_path_factory):
 def test_builtin_python_name_on_names_pymeshlab_writes(pymeshlab_written):
     pairs, _ = pymeshlab_written
     assert len(pairs) >= 10
-    mlx.resolve_builtin_names([d for _, d in pairs])  # one probe run for all (a cold cache is slow)
     for python_name, display in pairs:
-        assert mlx.builtin_python_name(display) == python_name, display
+        assert builtins.python_name(display) == python_name, display
+        assert builtins.display_name(python_name) == display
+        target = mlx.resolve_filter(display, "here", by="display")
+        assert not target.ours and target.python_name == python_name
     shown = dict(pairs)
     assert shown["meshing_remove_null_faces"] == "Remove Zero Area Faces"
     assert shown["compute_selection_by_condition_per_vertex"] == "Conditional Vertex Selection"
     assert shown["meshing_remove_connected_component_by_diameter"] == "Remove Isolated pieces (wrt Diameter)"
 
 
-def test_builtin_python_name_batch_agrees(pymeshlab_written):
-    pairs, _ = pymeshlab_written
-    got = mlx.resolve_builtin_names([d for _, d in pairs])
-    assert got == {d: p for p, d in pairs}
-
-
 def test_builtin_python_name_is_exact():
-    assert mlx.builtin_python_name("Remove Duplicate Vertices") == "meshing_remove_duplicate_vertices"
+    assert builtins.python_name("Remove Duplicate Vertices") == "meshing_remove_duplicate_vertices"
     # the rule ignores case, pymeshlab's script runner does not
-    assert mlx.builtin_python_name("remove duplicate vertices") is None
-    assert mlx.builtin_python_name("Foo Bar") is None
-    assert mlx.builtin_python_name("Test Only MLX: Count") is None  # ours, not a built-in
-    assert mlx.builtin_display_name("meshing_remove_null_faces") == "Remove Zero Area Faces"
+    assert builtins.python_name("remove duplicate vertices") is None
+    assert builtins.python_name("Foo Bar") is None
+    assert builtins.python_name("Test Only MLX: Count") is None  # ours, not a built-in
+    assert builtins.display_name("meshing_remove_null_faces") == "Remove Zero Area Faces"
+    assert builtins.display_name("no_such_filter") is None
 
 
-def test_suggestions_use_display_names():
-    assert "Remove Duplicate Vertices" in mlx.suggest_filters("Remove Duplicate Vertice")
-    assert "Remove Duplicate Vertices" in mlx.suggest_filters("remove duplicate vertices")
-    assert "Test Only MLX: Count" in mlx.suggest_filters("Test Only MLX: Cout")
+def test_resolve_filter_by_kind_of_name():
+    ours = mlx.resolve_filter("Test Only MLX: Count", "here", by="display")
+    assert ours.ours and ours.python_name == "testonly_mlx_count"
+    assert mlx.resolve_filter("testonly_mlx_count", "here").spec is ours.spec
+    assert mlx.resolve_filter("Remove Duplicate Vertices", "here", by="any").python_name == \
+        "meshing_remove_duplicate_vertices"
+    # a script names a built-in by its display name, a chain by its python name
+    with pytest.raises(ScriptError, match=r"^script 's', filter 2: unknown filter 'meshing_remove_duplicate_vertices'"):
+        mlx.resolve_filter("meshing_remove_duplicate_vertices", "script 's', filter 2", by="display",
+                           error=ScriptError)
+    with pytest.raises(UnknownFilterError, match=r"^step 1: unknown filter 'Remove Duplicate Vertices'\. "
+                                                 r"Did you mean 'meshing_remove_duplicate_vertices'"):
+        mlx.resolve_filter("Remove Duplicate Vertices", "step 1")
+
+
+def test_hints_show_display_names_in_scripts_python_names_in_chains():
+    assert "'Remove Duplicate Vertices'" in mlx.filter_hint("Remove Duplicate Vertice", "display")
+    assert "'Remove Duplicate Vertices'" in mlx.filter_hint("remove duplicate vertices", "display")
+    assert "'Test Only MLX: Count'" in mlx.filter_hint("Test Only MLX: Cout", "display")
+    assert "'meshing_remove_duplicate_vertices'" in mlx.filter_hint("meshing_remove_duplicate_vertice")
+    assert "'testonly_mlx_count'" in mlx.filter_hint("testonly_mlx_cout")
+    assert mlx.filter_hint("qqqq zzzz") == ""
 
 
 def test_python_param_name():
-    assert mlx.python_param_name("condSelect") == "condselect"
-    assert mlx.python_param_name("lambda") == "lambda_"
-    assert "lambda_" in mlx.builtin_parameter_names("apply_coord_taubin_smoothing")
+    assert builtins.python_param_name("condSelect") == "condselect"
+    assert builtins.python_param_name("lambda") == "lambda_"
+    assert "lambda_" in builtins.parameter_names("apply_coord_taubin_smoothing")
+
+
+# ---------------------------------------------------------------- the catalogue
+# built-ins whose catalogue record is checked against the installed pymeshlab: plain,
+# with a Python keyword, an enum, an absolute/percentage length, a display name the
+# rule cannot reach, a string
+HANDFUL = ["meshing_remove_duplicate_vertices", "apply_coord_taubin_smoothing",
+           "compute_color_from_scalar_per_vertex", "meshing_remove_connected_component_by_diameter",
+           "meshing_re_orient_faces_coherently", "compute_selection_by_condition_per_vertex"]
+
+
+def _shipped() -> dict:
+    return json.loads(builtins.CATALOGUE_PATH.read_text(encoding="utf-8"))
+
+
+@pytest.mark.skipif(not hasattr(os, "fork"), reason="the catalogue is made with os.fork")
+def test_catalogue_matches_installed_pymeshlab_for_a_handful():
+    shipped = _shipped()["filters"]
+    for name in HANDFUL:
+        assert builtins.probe(name) == shipped[name], f"{name}: run '{builtins.GENERATED_BY}'"
+    taubin = {p[0]: p[1:] for p in shipped["apply_coord_taubin_smoothing"]["params"]}
+    assert taubin["lambda_"] == ["lambda", "RichFloat"] and taubin["stepsmoothnum"] == ["stepSmoothNum", "RichInt"]
+
+
+def test_catalogue_covers_the_installed_pymeshlab():
+    data = _shipped()
+    if data["pymeshlab"] != builtins.pymeshlab_version():
+        pytest.skip(f"catalogue made for pymeshlab {data['pymeshlab']}, {builtins.pymeshlab_version()} "
+                    f"installed (the fallback is tested below)")
+    assert set(data["filters"]) == set(pymeshlab.filter_list())
+    assert data["generated_by"] == builtins.GENERATED_BY
+    named = [r["display"] for r in data["filters"].values() if r["display"]]
+    assert len(named) >= 200 and len(named) == len(set(named))  # display names are unique
+    ms = builtins._probe_meshset("sphere")
+    for name in ("meshing_close_holes", "compute_scalar_by_function_per_vertex", "generate_alpha_wrap"):
+        assert builtins.parameter_names(name) == tuple(ms.filter_parameter_values(name)), name
+
+
+def test_rule_never_names_another_filter():
+    """The fallback for names the catalogue lacks is the rule: for every catalogued
+    display name it gives that filter, or no installed filter at all."""
+    reached = 0
+    for name, rec in _shipped()["filters"].items():
+        if rec["display"]:
+            form = builtins.rule_name(rec["display"])
+            got = builtins._keys().get(form, form)
+            assert got == name or got not in builtins.installed(), (rec["display"], got)
+            reached += got == name
+    assert reached >= 200
+
+
+def test_catalogue_text_round_trip(tmp_path):
+    data = {"generated_by": builtins.GENERATED_BY, "pymeshlab": "0.test",
+            "filters": {n: _shipped()["filters"][n] for n in HANDFUL}}
+    text = builtins.catalogue_text(data)
+    assert json.loads(text) == data
+    assert len(text.splitlines()) == len(HANDFUL) + 6  # one filter a line
+    path = tmp_path / "cat.json"
+    path.write_text(text)
+    cat = builtins._load(path)
+    assert cat.version == "0.test" and set(cat.filters) == set(HANDFUL)
+    assert cat.by_display["Taubin Smooth"] == "apply_coord_taubin_smoothing"
+    assert builtins._load(tmp_path / "missing.json").filters == {}
+
+
+def test_names_are_looked_up_without_probing(monkeypatch):
+    """Nothing is applied or forked at run time: the catalogue answers."""
+    def refuse(*args, **kwargs):
+        raise AssertionError("probed at run time")
+
+    monkeypatch.setattr(os, "fork", refuse)
+    monkeypatch.setattr(builtins, "probe", refuse)
+    monkeypatch.setattr(builtins, "_live_parameter_names", refuse)
+    assert builtins.python_name("Re-Orient all faces coherently") == "meshing_re_orient_faces_coherently"
+    assert builtins.parameter_names("meshing_remove_connected_component_by_diameter") == \
+        ("mincomponentdiag", "removeunref")
+    assert mlx.filter_hint("Remove Duplicate Vertice", "display")
+
+
+@pytest.fixture
+def catalogue_without(monkeypatch):
+    """``catalogue_without(names, version=None)``: the shipped catalogue less ``names``,
+    claiming to be made for ``version`` (default: the installed pymeshlab)."""
+    def make(names, version=None):
+        cat = builtins._load()
+        for n in names:
+            cat.filters.pop(n)
+        cat.by_display = {d: n for d, n in cat.by_display.items() if n not in names}
+        cat.version = version or builtins.pymeshlab_version()
+        monkeypatch.setattr(builtins, "_CATALOGUE", cat)
+        monkeypatch.setattr(builtins, "_LIVE_PARAMS", {})
+        monkeypatch.setattr(builtins, "_LEARNED", {})
+        return cat
+
+    return make
+
+
+def test_fallback_for_a_filter_missing_from_the_catalogue(catalogue_without):
+    shipped = builtins.parameter_names("meshing_remove_connected_component_by_diameter")
+    catalogue_without(["meshing_remove_connected_component_by_diameter", "meshing_re_orient_faces_coherently"])
+    # the rule reaches the first, with its parameter names from pymeshlab itself
+    assert builtins.python_name("Remove Isolated pieces (wrt Diameter)") == \
+        "meshing_remove_connected_component_by_diameter"
+    assert builtins.parameter_names("meshing_remove_connected_component_by_diameter") == shipped
+    assert builtins.display_name("meshing_remove_connected_component_by_diameter") is None
+    # ... not the second: its python name is no keys.txt target
+    assert builtins.python_name("Re-Orient all faces coherently") is None
+    # a name pymeshlab writes is learned for the session
+    step = mlx.builtin_step("meshing_re_orient_faces_coherently")
+    assert builtins.python_name(step.display_name) == "meshing_re_orient_faces_coherently"
+
+
+def test_fallback_for_another_pymeshlab_version(catalogue_without):
+    catalogue_without([], version="1999.1")
+    assert "made for pymeshlab 1999.1" in builtins.catalogue_note()
+    assert builtins.python_name("Remove Duplicate Vertices") == "meshing_remove_duplicate_vertices"
+    # display names may have changed since the catalogue was made: the rule decides
+    assert builtins.python_name("remove duplicate vertices") == "meshing_remove_duplicate_vertices"
+    with pytest.raises(ScriptError, match=r"unknown filter 'Foo Bar'\..*made for pymeshlab 1999\.1"):
+        mlx.resolve_filter("Foo Bar", "script 's', filter 1", by="display", error=ScriptError)
+    catalogue_without([])
+    assert builtins.catalogue_note() == ""
 
 
 # ---------------------------------------------------------------- reading
@@ -327,12 +459,3 @@ def test_write_script_refuses_unknown_and_keeps_old_file(tmp_path):
         mlx.write_script([("testonly_mlx_count", {"scale": 0.0})], fn)
     mlx.write_script([], fn)
     assert mlx.read_script(fn).steps == []
-
-
-def test_probe_result_is_cached_on_disk(tmp_path, monkeypatch):
-    monkeypatch.setenv("MESHFILTERS_CACHE_DIR", str(tmp_path))
-    mlx._PROBED.pop("meshing_remove_duplicate_faces", None)  # force a fresh probe
-    assert mlx.builtin_display_name("meshing_remove_duplicate_faces") == "Remove Duplicate Faces"
-    files = [p for p in tmp_path.iterdir() if p.name.startswith("builtin-filters-pymeshlab-")]
-    assert len(files) == 1
-    assert '"Remove Duplicate Faces"' in files[0].read_text()

@@ -6,7 +6,7 @@ import pymeshlab
 import pytest
 
 import meshfilters
-from meshfilters import mlx, registry, script
+from meshfilters import builtins, mlx, registry, script
 from meshfilters.errors import (FitError, InputError, ParameterError, ScriptError,
                                 UnknownFilterError)
 from meshfilters.params import Param
@@ -49,14 +49,6 @@ if not registry.has("testonly_script_count_selection"):
         if selected < min_count:
             raise FitError(f"only {selected} vertices are selected, fewer than min_count={min_count}")
         return {"vertex_count": m.vertex_number(), "selected_vertices": selected}
-
-
-@pytest.fixture(scope="module", autouse=True)
-def _cache_dir(tmp_path_factory):
-    """Keep the probe cache of built-in names inside pytest's temporary folder."""
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setenv("MESHFILTERS_CACHE_DIR", str(tmp_path_factory.mktemp("mf-cache")))
-        yield
 
 
 def sphere() -> pymeshlab.MeshSet:
@@ -208,9 +200,36 @@ def test_unknown_parameter_of_builtin(tmp_path):
 def test_bad_value_of_builtin(tmp_path):
     fn = write(tmp_path, "bv.mlx", DEDUP + '<filter name="Laplacian Smooth">'
                                    '<Param name="stepSmoothNum" value="abc" type="RichInt"/></filter>\n')
-    with pytest.raises(ParameterError, match=r"filter 2 'Laplacian Smooth': the 'stepSmoothNum' parameter of "
+    with pytest.raises(ParameterError, match=r"filter 2 'Laplacian Smooth': The 'stepSmoothNum' parameter of "
                                              r"apply_coord_laplacian_smoothing must be an int\. Got 'abc'"):
         meshfilters.run_script(sphere(), fn)
+
+
+@pytest.mark.parametrize("attrs, allowed", [
+    ('type="RichBool" value="maybe"', "a bool"),
+    ('type="RichFloat" value="inf"', "a finite float"),
+    ('type="RichDynamicFloat" value="120" min="0" max="100"', r"a float in the range \[0\.0, 100\.0\]"),
+    ('type="RichEnum" value="7" enum_cardinality="2" enum_val0="a" enum_val1="b"', r"a str among \{'a', 'b'\}"),
+    ('type="RichAbsPerc" value="x" min="0" max="1"', r"a length \(a float, pymeshlab\.PureValue"),
+], ids=["bool", "float", "dynamic-float", "enum", "abs-perc"])
+def test_builtin_values_checked_by_rich_type(tmp_path, attrs, allowed):
+    """Each MeshLab Rich type is checked by the declaration params.mlx_param makes for it."""
+    fn = write(tmp_path, "rt.mlx", f'<filter name="Taubin Smooth"><Param name="mu" {attrs}/></filter>\n')
+    with pytest.raises(ParameterError, match=rf"filter 1 'Taubin Smooth': The 'mu' parameter of "
+                                             rf"apply_coord_taubin_smoothing must be {allowed}.*\. Got "):
+        meshfilters.run_script(sphere(), fn)
+
+
+def test_unsupported_builtin_types_pass_unchecked_but_cannot_be_overridden(tmp_path):
+    fn = tmp_path / "wb.mlx"
+    mlx.write_script([mlx.builtin_step("apply_color_white_balance_per_vertex")], fn)
+    assert mlx.read_script(fn).steps[0].param_attrs("color")["type"] == "RichColor"
+    ms = sphere()
+    ms.compute_color_by_function_per_vertex()
+    meshfilters.run_script(ms, fn)
+    with pytest.raises(ScriptError, match=r"override 'apply_color_white_balance_per_vertex.color': overriding a "
+                                          r"RichColor Param \('color'\) is not supported"):
+        meshfilters.run_script(ms, fn, overrides={"apply_color_white_balance_per_vertex.color": "1 0 0"})
 
 
 # ---------------------------------------------------------------- overrides
@@ -427,4 +446,21 @@ def test_unknown_builtin_param_refused_after_builtin_step(tmp_path):
     fn = write(tmp_path, "r.mlx", '<filter name="Conditional Vertex Selection">'
                                   '<Param name="condSelectt" value="x &gt; 0" type="RichString"/></filter>\n')
     with pytest.raises(ParameterError, match="has no parameter 'condSelectt'"):
+        meshfilters.run_script(sphere(), fn)
+
+
+def test_builtin_missing_from_the_catalogue_still_checked(tmp_path, monkeypatch):
+    """A built-in the catalogue lacks (another pymeshlab) resolves by the rule and its
+    Param names are checked against pymeshlab's own list."""
+    cat = builtins._load()
+    del cat.filters["compute_selection_by_condition_per_vertex"]
+    del cat.by_display["Conditional Vertex Selection"]
+    monkeypatch.setattr(builtins, "_CATALOGUE", cat)
+    monkeypatch.setattr(builtins, "_LIVE_PARAMS", {})
+    monkeypatch.setattr(builtins, "_LEARNED", {})
+    fn = write(tmp_path, "ok.mlx", select("x > 0") + COUNT)
+    assert meshfilters.run_script(sphere(), fn)[1]["selected_vertices"] > 0
+    fn = write(tmp_path, "r.mlx", '<filter name="Conditional Vertex Selection">'
+                                  '<Param name="condSelectt" value="x &gt; 0" type="RichString"/></filter>\n')
+    with pytest.raises(ParameterError, match="has no parameter 'condSelectt'. Did you mean 'condselect'"):
         meshfilters.run_script(sphere(), fn)
