@@ -10,13 +10,15 @@ import pytest
 from scipy import ndimage
 
 from meshfilters import synthetic as syn
-from meshfilters.synthetic.shapes import relief_bbox
+from meshfilters.synthetic.shapes import relief_bbox, top_field
 from meshfilters.synthetic import (
     BACKGROUNDS,
+    FLANKS,
     RELIEFS,
     SyntheticScan,
     load_truth,
     make_background_test,
+    make_coin,
     make_scan,
     save_scan,
 )
@@ -99,6 +101,7 @@ def test_module_is_pure_numpy_scipy():
         "import sys, types, importlib; "
         f"pkg = types.ModuleType('mfstub'); pkg.__path__ = [{folder!r}]; sys.modules['mfstub'] = pkg; "
         "m = importlib.import_module('mfstub.synthetic'); m.make_scan('plane', n_vertices=2000); "
+        "m.make_coin(2000, units='pixel'); "
         "sys.exit(int('pymeshlab' in sys.modules))"
     )
     assert subprocess.run([sys.executable, "-c", code]).returncode == 0
@@ -437,3 +440,278 @@ def test_ply_readable_by_pymeshlab(tmp_path):
     assert mesh.vertex_number() == len(scan.vertices)
     assert mesh.face_number() == len(scan.faces)
     np.testing.assert_allclose(mesh.vertex_matrix(), scan.vertices, atol=1e-6)
+
+
+# --------------------------------------------------------------------------- default output is unchanged
+def _digest(scan):
+    """Faces and boolean truth exactly, float arrays rounded to 1e-6 (robust to last-bit libm differences)."""
+    import hashlib
+
+    h = hashlib.sha256()
+    h.update(np.ascontiguousarray(scan.faces, dtype="<i4").tobytes())
+    for k in ("label", "hidden", "outer", "ignore"):
+        h.update(np.ascontiguousarray(scan.truth[k], dtype="u1").tobytes())
+    for a in (scan.vertices, scan.truth["height"], scan.truth["background_point"], scan.truth["background_normal"],
+              scan.truth["st"]):
+        h.update(np.ascontiguousarray(np.round(a, 6) + 0.0, dtype="<f8").tobytes())
+    return h.hexdigest()[:16]
+
+
+@pytest.mark.parametrize("background, relief, engraved, digest", [
+    ("plane", "figure", False, "8a3c42183e1effcc"),  # computed with the generator before flanks existed
+    ("cylinder", "lettering", True, "d9c9d88ac93056cf"),
+])
+def test_default_output_unchanged(background, relief, engraved, digest):
+    scan = make_scan(background, relief, n_vertices=5000, seed=0, engraved=engraved)
+    assert _digest(scan) == digest
+    assert scan.meta["flank"] == "smoothstep" and scan.meta["step_width"] == 0.4
+
+
+# --------------------------------------------------------------------------- flanks
+def _analytic_flank(flank, d, H):
+    """Each flank's height at depth d inside the footprint, full height H, written out independently."""
+    if flank == "smoothstep":
+        q = np.minimum(d / 0.4, 1.0)
+        return H * (3 * q**2 - 2 * q**3)
+    if flank == "smoothstep_wide":
+        q = np.minimum(d / 1.2, 1.0)
+        return H * (3 * q**2 - 2 * q**3)
+    if flank == "bevel":
+        return H * np.minimum(d / 1.2, 1.0)
+    if flank == "quarter_round":
+        return np.where(d < H, np.sqrt(np.clip(H**2 - (H - d) ** 2, 0, None)), H)
+    if flank == "wall":
+        return H * np.minimum(d / 0.02, 1.0)
+    return H * (1.0 - np.exp(-d / 2.0))  # bas_relief
+
+
+@pytest.fixture(scope="module")
+def flank_scans():
+    return {f: make_scan("plane", "figure", n_vertices=N, noise=0.0, seed=1, flank=f) for f in FLANKS}
+
+
+@pytest.mark.parametrize("flank", FLANKS)
+def test_flank_truth_heights_follow_the_formula(flank_scans, flank):
+    scan = flank_scans[flank]
+    t = scan.truth
+    sdf = syn.relief_fields("figure", t["st"])["sdf"]
+    lab = t["label"] == 1
+    np.testing.assert_array_equal(lab, sdf < 0)  # the label is the footprint, whatever the flank
+    assert np.all(t["height"][lab] > 0) and np.all(t["height"][~lab] == 0)
+    H = top_field("figure", t["st"][lab])
+    np.testing.assert_allclose(t["height"][lab], _analytic_flank(flank, -sdf[lab], H), rtol=1e-12, atol=1e-12)
+    edge = lab & (sdf > -0.5)
+    assert edge.sum() > 50  # vertices measured at the footprint's edge
+    np.testing.assert_array_equal(scan.truth["st"], flank_scans["smoothstep"].truth["st"])  # same sampling
+    np.testing.assert_allclose(scan.vertices, t["background_point"] + t["height"][:, None] * t["background_normal"],
+                               atol=1e-9)
+    assert scan.meta["flank"] == flank
+
+
+def _ray_heights(flank, depths):
+    """Heights along a ray leaving the plaque at v = 0 (its edge u = 30, sdf = u - 30), and the full height."""
+    st = np.column_stack([30.0 - depths, np.zeros_like(depths)])
+    f = syn.relief_fields("plaque", st, flank=flank)
+    np.testing.assert_allclose(f["sdf"], -depths, atol=1e-12)
+    return f["height"], top_field("plaque", st)
+
+
+def test_flank_shapes_at_the_edge():
+    d = np.array([1e-4, 0.01, 0.02, 0.1, 0.3, 0.6, 1.0, 1.2, 3.0, 5.0])
+    h, H = {f: _ray_heights(f, d)[0] for f in FLANKS}, _ray_heights("bevel", d)[1]
+    slope0 = {f: h[f][0] / d[0] for f in FLANKS}  # slope at the foot, in units of H / mm
+    assert slope0["smoothstep"] / H[0] < 0.01 and slope0["smoothstep_wide"] / H[0] < 0.001  # tangent foot
+    assert slope0["bevel"] / H[0] == pytest.approx(1 / 1.2, rel=1e-9)  # a constant slope ...
+    np.testing.assert_allclose(h["bevel"][:7] / d[:7], H[:7] / 1.2, rtol=1e-9)
+    assert h["bevel"][7] == pytest.approx(H[7])  # ... to the top, reached at 1.2 mm
+    assert slope0["quarter_round"] > 50 * H[0]  # vertical at the foot
+    assert h["quarter_round"][6] == pytest.approx(H[6], rel=1e-9)  # d = 1.0 > H: on top
+    assert h["wall"][2] == pytest.approx(H[2]) and h["wall"][1] == pytest.approx(H[1] / 2)  # 0.02 mm rise
+    assert slope0["bas_relief"] / H[0] == pytest.approx(0.5, rel=1e-3)  # gentle: H / 2 per mm
+    assert 0.75 < h["bas_relief"][8] / H[8] < 0.8 and 0.9 < h["bas_relief"][9] / H[9] < 0.95  # no plateau
+    for f in ("smoothstep", "smoothstep_wide", "bevel", "quarter_round", "wall"):
+        assert h[f][-1] == pytest.approx(H[-1])
+    assert FLANKS == ("smoothstep", "smoothstep_wide", "bevel", "quarter_round", "wall", "bas_relief")
+
+
+def test_wall_is_narrower_than_a_vertex_spacing():
+    assert make_scan("plane", "figure", n_vertices=2000, flank="wall").meta["step_width"] == 0.02
+    for bg in BACKGROUNDS:  # even at the CLI's 5M vertices
+        s0, s1, t0, t1 = syn.background_domain(bg)
+        assert np.sqrt((s1 - s0) * (t1 - t0) / 5e6) > 0.02
+
+
+def test_flank_engraved_and_unknown():
+    a = make_scan("plane", "lettering", n_vertices=5000, noise=0.0, flank="quarter_round")
+    b = make_scan("plane", "lettering", n_vertices=5000, noise=0.0, flank="quarter_round", engraved=True)
+    np.testing.assert_array_equal(b.truth["height"], -a.truth["height"])
+    with pytest.raises(ValueError, match="flank"):
+        make_scan("plane", n_vertices=1000, flank="steep")
+
+
+# --------------------------------------------------------------------------- coverage
+def test_plaque_design():
+    u, v, f = _raster("plaque")
+    label, hidden = f["label"], f["hidden"]
+    assert ndimage.label(hidden)[1] == 2
+    iv, iu = np.nonzero(label)
+    assert np.ptp(u[iu]) == pytest.approx(60, abs=0.1) and np.ptp(v[iv]) == pytest.approx(48, abs=0.1)
+    assert label.sum() * 0.05**2 / (60 * 48) > 0.95
+
+
+@pytest.mark.parametrize("relief, coverage", [("plaque", 0.7), ("plaque", 0.88), ("figure", 0.3)])
+def test_coverage_crops_to_a_background_ring(relief, coverage):
+    scan = make_scan("cylinder", relief, n_vertices=N, noise=0.0, seed=2, coverage=coverage)
+    t, m = scan.truth, scan.meta
+    share = t["label"].mean()
+    assert share == pytest.approx(coverage, abs=0.03) and m["relief_vertex_share"] == share
+    st = t["st"]
+    box = relief_bbox(relief)
+    ring = m["background_ring_mm"]
+    assert m["coverage"] == coverage and ring >= 1.0
+    assert st[:, 0].min() == pytest.approx(box[0] - ring) and st[:, 1].max() == pytest.approx(box[3] + ring)
+    assert len(scan.vertices) == pytest.approx(N, rel=0.02)  # the requested density, on the crop
+    # the background outside the relief is a ring of about that width at the border
+    bg = (t["label"] == 0) & ~t["hidden"]
+    to_border = np.minimum.reduce([st[:, 0] - st[:, 0].min(), st[:, 0].max() - st[:, 0],
+                                   st[:, 1] - st[:, 1].min(), st[:, 1].max() - st[:, 1]])
+    corner = 6.0 * (1 - 1 / np.sqrt(2)) * np.sqrt(2) if relief == "plaque" else 40.0  # the figure has its gaps
+    assert to_border[bg].max() <= ring + corner + 1e-9
+    assert bg.sum() > 0.05 * len(bg)
+
+
+def test_coverage_out_of_range():
+    with pytest.raises(ValueError, match=r"coverage must be in \[.*0\.3.*figure"):
+        make_scan("plane", "figure", n_vertices=1000, coverage=0.7)
+    with pytest.raises(ValueError, match="coverage"):
+        make_scan("plane", "none", n_vertices=1000, coverage=0.5)
+    with pytest.raises(ValueError, match="coverage"):
+        make_scan("plane", "plaque", n_vertices=1000, coverage=0.0)
+
+
+# --------------------------------------------------------------------------- coins
+@pytest.fixture(scope="module")
+def coin():
+    return make_coin(40_000, noise=0.0, seed=2, tilt_deg=7.0)
+
+
+def test_coin_is_a_disc_with_a_rim(coin):
+    from meshfilters.synthetic.coin_design import COIN_RADIUS, RIM_HEIGHT, RIM_INNER
+
+    t, m = coin.truth, coin.meta
+    assert set(t) == set(TRUTH_KEYS) and m["units"] == "mm" and m["kind"] == "coin"
+    assert len(coin.vertices) == pytest.approx(40_000, rel=0.03) and np.unique(coin.faces).size == len(coin.vertices)
+    r = np.hypot(*t["st"].T)
+    assert r.max() <= COIN_RADIUS and r.max() > COIN_RADIUS - 0.2  # no data outside the coin, up to its edge
+    st, f = t["st"], coin.faces
+    e1, e2 = st[f[:, 1]] - st[f[:, 0]], st[f[:, 2]] - st[f[:, 0]]
+    area = 0.5 * (e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
+    assert area.min() > 0 and area.sum() == pytest.approx(np.pi * COIN_RADIUS**2, rel=0.02)  # a disc
+    lab = t["label"] == 1
+    rim = r > RIM_INNER + 0.3
+    assert lab[rim].all() and np.allclose(t["height"][rim], RIM_HEIGHT)
+    assert lab[r > RIM_INNER].all() and not lab[(r > RIM_INNER - 0.4) & (r < RIM_INNER)].any()
+    np.testing.assert_allclose(coin.vertices, t["background_point"] + t["height"][:, None] * t["background_normal"],
+                               atol=1e-12)
+    # the field is a plane tilted by 7 deg (bowl 0), the relief rises along its normal
+    np.testing.assert_allclose(np.degrees(np.arccos(t["background_normal"][:, 2])), 7.0, atol=1e-9)
+    assert 0 < m["tilt_azimuth_deg"] < 360
+    fn = _face_normals(coin.vertices, coin.faces)
+    assert np.all(np.sum(fn * t["background_normal"][coin.faces].mean(axis=1), axis=1) > 0)
+
+
+def test_coin_relief_shares_and_truth(coin):
+    t, m = coin.truth, coin.meta
+    lab = t["label"] == 1
+    assert 0.45 < lab.mean() < 0.6 and m["relief_vertex_share"] == lab.mean()
+    assert 0.3 <= m["portrait_vertex_share"] <= 0.5
+    assert 0.12 < m["rim_vertex_share"] < 0.16 and 0.02 < m["lettering_vertex_share"] < 0.05
+    assert m["relief_vertex_share"] == pytest.approx(
+        m["rim_vertex_share"] + m["portrait_vertex_share"] + m["lettering_vertex_share"])
+    assert np.all(t["height"][lab] > 0) and np.all(t["height"][~lab] == 0)
+    assert t["height"].max() == pytest.approx(0.25)  # the rim is the highest part
+    # the glyphs' counters are hidden background (19 of them); the field inside the rim is not
+    assert t["hidden"].sum() > 30 and not np.any(t["hidden"] & lab) and m["relief_n_holes"] == 19
+    np.testing.assert_array_equal(t["outer"], lab | t["hidden"])
+    assert ((~lab) & ~t["hidden"]).mean() > 0.4
+
+
+def test_coin_counters_on_raster():
+    from meshfilters.synthetic.reliefs import _relief_raster
+
+    _, _, _, label, holes = _relief_raster("coin")
+    assert ndimage.label(holes)[1] == 19
+
+
+def test_coin_bowl_and_engraved():
+    a = make_coin(5000, noise=0.0, seed=3, tilt_deg=0.0, bowl=0.3)
+    z, r = a.truth["background_point"][:, 2], np.hypot(*a.truth["st"].T)
+    np.testing.assert_allclose(z, 0.3 * (r / 12.5) ** 2, atol=1e-12)
+    b = make_coin(5000, noise=0.0, seed=3, tilt_deg=0.0, bowl=0.3, engraved=True)
+    np.testing.assert_array_equal(b.truth["height"], -a.truth["height"])
+    np.testing.assert_array_equal(b.truth["label"], a.truth["label"])
+
+
+def test_coin_pixel_units_are_anisotropic():
+    mm = make_coin(10_000, noise=0.0, seed=4, tilt_deg=0.0)
+    px = make_coin(10_000, noise=0.0, seed=4, tilt_deg=0.0, units="pixel")
+    assert px.meta["units"] == "pixel" and px.meta["pixels_per_mm"] == 30 and px.meta["counts_per_mm"] == 1000
+    for k in ("label", "hidden", "outer"):
+        np.testing.assert_array_equal(px.truth[k], mm.truth[k])
+    np.testing.assert_array_equal(px.faces, mm.faces)
+    v = px.vertices
+    assert v[:, :2].min() >= 0 and np.ptp(v[:, 0]) == pytest.approx(25 * 30, rel=0.03)  # pixel indices
+    np.testing.assert_allclose(np.diff(v, axis=0)[:, :2], 30 * np.diff(mm.vertices, axis=0)[:, :2], atol=1e-9)
+    np.testing.assert_allclose(v[:, 2], 1000 * mm.vertices[:, 2], atol=1e-9)  # z in depth counts (um)
+    # flat and untilted, the relief is along z: its height is in counts, the rim 250 counts over the field
+    np.testing.assert_allclose(px.truth["height"], 1000 * mm.truth["height"], rtol=1e-12, atol=1e-9)
+    assert px.truth["height"].max() == pytest.approx(250)
+    np.testing.assert_allclose(px.truth["st"], 30 * mm.truth["st"])
+
+
+def test_coin_pixel_truth_when_tilted():
+    px = make_coin(10_000, noise=0.0, seed=4, tilt_deg=10.0, units="pixel")
+    t = px.truth
+    h = np.einsum("ij,ij->i", px.vertices - t["background_point"], t["background_normal"])
+    np.testing.assert_allclose(h, t["height"], atol=1e-8)  # height: the offset along the scan-space normal
+    np.testing.assert_allclose(np.linalg.norm(t["background_normal"], axis=1), 1.0)
+    # the normal is the scaled field's: perpendicular to its tangents, in pixel / count units
+    f = px.faces[(t["label"][px.faces] == 0).all(axis=1)]
+    fn = _face_normals(t["background_point"], f)
+    np.testing.assert_allclose(np.abs(np.sum(fn * t["background_normal"][f[:, 0]], axis=1)), 1.0, atol=1e-9)
+    # a 10 deg tilt, steep in pixel / count units: 33 counts per pixel per mm/mm
+    assert np.degrees(np.arccos(t["background_normal"][0, 2])) > 75
+
+
+def test_coin_determinism_and_noise():
+    a = make_coin(5000, seed=5)
+    b = make_coin(5000, seed=5)
+    c = make_coin(5000, seed=6)
+    np.testing.assert_array_equal(a.vertices, b.vertices)
+    np.testing.assert_array_equal(a.faces, b.faces)
+    for k in TRUTH_KEYS:
+        np.testing.assert_array_equal(a.truth[k], b.truth[k])
+    assert a.meta == b.meta and a.meta["tilt_azimuth_deg"] != c.meta["tilt_azimuth_deg"]
+    assert not np.array_equal(a.truth["st"], c.truth["st"])
+    t = a.truth
+    resid = a.vertices - t["background_point"] - t["height"][:, None] * t["background_normal"]
+    along = np.einsum("ij,ij->i", resid, t["background_normal"])
+    assert along.std() == pytest.approx(0.01, rel=0.1)
+    assert np.abs(resid - along[:, None] * t["background_normal"]).max() < 1e-12
+    json.dumps(a.meta)
+
+
+@pytest.mark.parametrize("kwargs, match", [(dict(units="inch"), "units"), (dict(tilt_deg=12), "tilt"),
+                                           (dict(bowl=5.0), "bowl"), (dict(noise=-1), "noise")])
+def test_coin_invalid_arguments(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        make_coin(2000, **kwargs)
+
+
+def test_coin_save_roundtrip(tmp_path):
+    scan = make_coin(3000, seed=1, units="pixel")
+    _, truth_path = save_scan(scan, tmp_path / "coin.ply")
+    truth = load_truth(truth_path)
+    assert truth["meta"] == scan.meta
+    for k in TRUTH_KEYS:
+        np.testing.assert_array_equal(truth[k], scan.truth[k])

@@ -2,7 +2,7 @@
 
 A synthetic scan is a triangle mesh sampled from a smooth *background* surface
 (plane, cylinder, dome, turned-up lid) on which a *relief* (a figure, a word of
-block letters, or nothing) is superimposed as an offset height field along the
+block letters, a raised plaque, or nothing) is superimposed as an offset height field along the
 background's outward normal, then perturbed by Gaussian scanner noise: by
 default depth noise along the background normal (``noise_model="normal"``),
 optionally isotropic (``noise_model="isotropic"``).  Because everything is built analytically from surface coordinates
@@ -24,10 +24,12 @@ Construction
    evaluated with exact formulas.
 3. The relief footprint is a signed distance function (negative inside) of
    discs and capsules (union = min, subtraction = max(a, -b)).  The height is
-   ``h = relief_height * S(-sdf / step_width) * top(s, t)`` with ``S`` the
-   clamped smoothstep (a 0.4 mm steep step at the boundary) and ``top`` a
-   smooth sculpted field (constant plus a few Gaussians), ``top >= 0.35``.
-   ``engraved=True`` negates ``h``.
+   ``h = relief_height * S(-sdf) * top(s, t)`` with ``S`` the flank's rise
+   (default the clamped smoothstep over 0.4 mm; ``flank=`` picks one of
+   :data:`FLANKS`: a wider smoothstep, a bevel, a quarter round, a wall, a
+   bas-relief) and ``top`` a smooth sculpted field (constant plus a few
+   Gaussians), ``top >= 0.35``.  ``engraved=True`` negates ``h``.
+   ``coverage=`` crops the patch to a background ring around the relief.
 4. Vertices are ``B + h * N + noise``.  The default noise model
    (``noise_model="normal"``) is a scanner's depth noise: Gaussian along the background normal (the line of
    sight of a scanner facing the surface; a GelSight or structured-light
@@ -39,13 +41,20 @@ Construction
    classifying by the observed position gives IoU ~0.976 on the figure and
    ~0.937 on the lettering at sigma 0.08).  It is kept for robustness studies.
 
+:func:`make_coin` builds a disc-shaped scan of a coin's face (rim, bas-relief
+portrait, legend, date) on a tilted, optionally bowl-shaped field, in mm or in
+a height map's pixel and depth-count units.
+
 Modules
 -------
 ``backgrounds``  the background surfaces: domains, exact points and normals.
-``shapes``       2-D signed-distance primitives and the figure / lettering designs.
+``shapes``       2-D signed-distance primitives, glyphs and the figure / lettering / plaque designs.
+``flanks``       flank profiles: how a relief rises from its footprint's edge.
 ``reliefs``      relief fields: label, height profile, hidden and outer truth.
+``coin_design``  the coin's face: rim, portrait, legend and date.
 ``sampling``     jittered grid, locally Delaunay triangulation, scanner noise.
 ``scans``        :class:`SyntheticScan`, :func:`make_scan`, :func:`make_background_test`.
+``coins``        :func:`make_coin`.
 ``io``           :func:`save_scan` (binary PLY + ``.truth.npz``), :func:`load_truth`.
 
 The package is pure numpy/scipy (plyfile, imported by :func:`save_scan` only).
@@ -54,18 +63,24 @@ The package is pure numpy/scipy (plyfile, imported by :func:`save_scan` only).
 from __future__ import annotations
 
 from .backgrounds import BACKGROUNDS, background_domain, background_surface
+from .coins import UNITS as COIN_UNITS
+from .coins import make_coin
+from .flanks import FLANKS, STEP_WIDTH
 from .io import load_truth, save_scan
-from .reliefs import RELIEFS, STEP_WIDTH, relief_fields
+from .reliefs import RELIEFS, relief_fields
 from .sampling import NOISE_MODELS
 from .scans import SyntheticScan, make_background_test, make_scan
 
 __all__ = [
     "BACKGROUNDS",
     "RELIEFS",
+    "FLANKS",
     "NOISE_MODELS",
+    "COIN_UNITS",
     "STEP_WIDTH",
     "SyntheticScan",
     "make_scan",
+    "make_coin",
     "make_background_test",
     "save_scan",
     "load_truth",

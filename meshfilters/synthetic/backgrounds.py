@@ -115,7 +115,7 @@ def _turned_up_height(s, t):
     return _TURNED_RISE * (rx + ry), _TURNED_RISE * dx, _TURNED_RISE * dy
 
 
-def _height_field(s, t, height):
+def height_field(s, t, height):
     """Points and upward unit normals of the graph ``z = f(s, t)``; ``height`` returns ``(f, f_s, f_t)``."""
     z, fx, fy = height(s, t)
     m = len(s)
@@ -165,7 +165,7 @@ def background_surface(background, st):
         return _plane(s, t)
     if background == "cylinder":
         return _cylinder(s, t)
-    return _height_field(s, t, _dome_height if background == "dome" else _turned_up_height)
+    return height_field(s, t, _dome_height if background == "dome" else _turned_up_height)
 
 
 def background_meta(background):

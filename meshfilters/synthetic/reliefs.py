@@ -10,16 +10,16 @@ import numpy as np
 from ..errors import ParameterError
 from scipy import ndimage
 
-from .shapes import design_meta, figure_sdf, lettering_sdf, relief_bbox, top_field
+from . import coin_design
+from .flanks import STEP_WIDTH, check_flank, flank_height
+from .shapes import design_meta, design_sdf, relief_bbox, top_field
 
-RELIEFS = ("figure", "lettering", "none")
-
-#: Width (mm) over which the relief height rises from 0 to its plateau.
-STEP_WIDTH = 0.4
+RELIEFS = ("figure", "lettering", "plaque", "none")
 
 _RASTER_DX = 0.05  # raster resolution (mm) for the lettering counters
+_COIN_RASTER_DX = 0.02  # the coin's: its glyphs' counters are 0.3-0.5 mm across, its strokes 0.25 mm
 _RASTER_MARGIN = 1.0  # background ring (mm) around the footprint's box: the raster's outside is connected
-_HOLE_DILATION = 3  # raster cells (0.15 mm) a counter grows into its 2 mm strokes, so that a point whose
+_HOLE_DILATION = 3  # raster cells (0.15 / 0.06 mm) a counter grows into its 2 / 0.25 mm strokes, so that a point whose
 #                     nearest raster cell is a stroke cell still finds its counter
 _NEAR_PAD = 1.0  # margin (mm) around the footprint's box within which the sdf is evaluated (+inf beyond)
 
@@ -30,62 +30,60 @@ def check_relief(relief):
         raise ParameterError(f"unknown relief {relief!r}; expected one of {RELIEFS}")
 
 
+def _raster_spec(key):
+    """``(bbox, sdf function, dx)`` of a design (a relief name or ``coin``) for its raster."""
+    if key == "coin":
+        return coin_design.design_bbox(), coin_design.design_sdf, _COIN_RASTER_DX
+    return relief_bbox(key), (lambda p: design_sdf(key, p)[0]), _RASTER_DX
+
+
 @lru_cache(maxsize=None)
-def _relief_raster(relief):
-    """Fine raster of the footprint and its enclosed background (lettering/figure).
+def _relief_raster(key):
+    """Fine raster of a footprint and its enclosed background (a relief name or ``coin``).
 
     Returns ``(u0, v0, dx, label, holes)`` where ``label`` and ``holes`` are
     boolean images indexed ``[iv, iu]`` with cell centres ``(u0 + iu*dx, v0 + iv*dx)``.
     ``holes`` is ``binary_fill_holes(label) & ~label``.
     """
-    u_lo, u_hi, v_lo, v_hi = relief_bbox(relief)
-    dx = _RASTER_DX
+    (u_lo, u_hi, v_lo, v_hi), sdf_fn, dx = _raster_spec(key)
     u0, v0 = u_lo - _RASTER_MARGIN, v_lo - _RASTER_MARGIN
     nu = int(math.ceil((u_hi + _RASTER_MARGIN - u0) / dx)) + 1
     nv = int(math.ceil((v_hi + _RASTER_MARGIN - v0) / dx)) + 1
     uu, vv = np.meshgrid(u0 + dx * np.arange(nu), v0 + dx * np.arange(nv))
-    p = np.column_stack([uu.ravel(), vv.ravel()])
-    sdf = figure_sdf(p)[0] if relief == "figure" else lettering_sdf(p)
-    label = (sdf < 0).reshape(nv, nu)
+    label = (sdf_fn(np.column_stack([uu.ravel(), vv.ravel()])) < 0).reshape(nv, nu)
     holes = ndimage.binary_fill_holes(label) & ~label
     return u0, v0, dx, label, holes
 
 
 @lru_cache(maxsize=None)
-def _dilated_holes(relief):
-    holes = _relief_raster(relief)[4]
+def _dilated_holes(key):
+    holes = _relief_raster(key)[4]
     return ndimage.binary_dilation(holes, iterations=_HOLE_DILATION)
 
 
-def _lettering_outer(p, d):
-    """Inside the lettering's outer contour: the strokes (``d < 0``) and their counters (raster lookup)."""
-    u0, v0, dx = _relief_raster("lettering")[:3]
-    holes_r = _dilated_holes("lettering")
+def _raster_outer(key, p, d):
+    """Inside the design's outer contour: the footprint (``d < 0``) and its counters (raster lookup)."""
+    u0, v0, dx = _relief_raster(key)[:3]
+    holes_r = _dilated_holes(key)
     iu = np.clip(np.rint((p[:, 0] - u0) / dx).astype(np.int64), 0, holes_r.shape[1] - 1)
     iv = np.clip(np.rint((p[:, 1] - v0) / dx).astype(np.int64), 0, holes_r.shape[0] - 1)
     return (d < 0) | holes_r[iv, iu]
 
 
-def _near_fields(relief, p, relief_height, engraved, step_width):
+def _near_fields(relief, p, relief_height, engraved, flank, step_width):
     """``(sdf, label, height, outer)`` at points ``p`` (k, 2) near the relief."""
-    if relief == "figure":
-        d, solid = figure_sdf(p)
-        o = solid < 0
-    else:
-        d = lettering_sdf(p)
-        o = _lettering_outer(p, d)
+    d, solid = design_sdf(relief, p)
+    o = solid < 0 if solid is not None else _raster_outer(relief, p, d)
     lab = d < 0
-    q = np.clip(-d / step_width, 0.0, 1.0)
     h = np.zeros(len(p))
     inside = np.flatnonzero(lab)
-    qi = q[inside]
-    h[inside] = relief_height * (qi * qi * (3.0 - 2.0 * qi)) * top_field(relief, p[inside])
+    h[inside] = flank_height(flank, -d[inside], relief_height, top_field(relief, p[inside]), step_width)
     if engraved:
         h = -h
     return d, lab, h, o
 
 
-def relief_fields(relief, st, relief_height=1.0, engraved=False, step_width=STEP_WIDTH):
+def relief_fields(relief, st, relief_height=1.0, engraved=False, step_width=None, flank="smoothstep"):
     """Evaluate a relief footprint and height field at surface coordinates.
 
     The relief is centred on ``(s, t) = (0, 0)``.
@@ -100,8 +98,11 @@ def relief_fields(relief, st, relief_height=1.0, engraved=False, step_width=STEP
         Scale of the height field (mm).
     engraved : bool
         If True the height is negated (relief cut into the material).
-    step_width : float
-        Width (mm) of the steep boundary step.
+    step_width : float, optional
+        Width (mm) of the flank; default the flank's own (0.4 mm for
+        ``smoothstep``, see :mod:`flanks`).  Not used by ``quarter_round``.
+    flank : str
+        One of :data:`FLANKS`: how the height rises from the footprint's edge.
 
     Returns
     -------
@@ -124,14 +125,17 @@ def relief_fields(relief, st, relief_height=1.0, engraved=False, step_width=STEP
       outside of the footprint (the letters' counters; ``binary_fill_holes``
       on a 0.05 mm raster).  The raster only decides *which* background
       region a point is in; ``label`` is exact, so ``hidden`` is exact too.
+    * ``plaque``: ``outer`` is the uncut panel; ``hidden`` its two holes.
     * ``none``: all False.
 
-    Height: ``h = relief_height * S(-sdf / step_width) * top`` with ``S`` the
-    clamped smoothstep ``3q^2 - 2q^3`` and ``top = base + sum of Gaussians``
-    (``top >= 0.35`` everywhere), so ``h > 0`` exactly where ``label``, and
-    ``h >= 0.35 * relief_height`` where ``sdf <= -step_width``.
+    Height: ``h = relief_height * S(-sdf) * top`` with ``S`` the flank's rise
+    (default the clamped smoothstep ``3q^2 - 2q^3``, ``q = -sdf / 0.4``; see
+    :func:`flanks.rise`) and ``top = base + sum of Gaussians`` (``top >= 0.35``
+    everywhere), so ``h > 0`` exactly where ``label``, and, for the flanks of
+    finite width, ``h >= 0.35 * relief_height`` where ``sdf <= -width``.
     """
     check_relief(relief)
+    check_flank(flank)
     st = np.asarray(st, dtype=np.float64).reshape(-1, 2)
     m = st.shape[0]
     out = dict(sdf=np.full(m, np.inf), label=np.zeros(m, dtype=bool), height=np.zeros(m, dtype=np.float64),
@@ -141,7 +145,7 @@ def relief_fields(relief, st, relief_height=1.0, engraved=False, step_width=STEP
     u_lo, u_hi, v_lo, v_hi = relief_bbox(relief)
     near = np.flatnonzero((st[:, 0] > u_lo - _NEAR_PAD) & (st[:, 0] < u_hi + _NEAR_PAD)
                           & (st[:, 1] > v_lo - _NEAR_PAD) & (st[:, 1] < v_hi + _NEAR_PAD))
-    d, lab, h, o = _near_fields(relief, st[near], relief_height, engraved, step_width)
+    d, lab, h, o = _near_fields(relief, st[near], relief_height, engraved, flank, step_width)
     out["sdf"][near] = d
     out["label"][near] = lab
     out["height"][near] = h
@@ -169,10 +173,31 @@ def _relief_meta_cached(relief):
         "relief_area_mm2": float(label.sum() * dx * dx),
     }
     meta.update(design_meta(relief))
-    if relief == "figure":  # the pockets are open: fill_holes misses them, the exact truth does not
+    if relief in ("figure", "plaque"):  # the figure's pockets are open: fill_holes misses them, the solid does not
         uu, vv = np.meshgrid(u0 + dx * np.arange(label.shape[1]), v0 + dx * np.arange(label.shape[0]))
-        hidden = relief_fields("figure", np.column_stack([uu.ravel(), vv.ravel()]))["hidden"]
+        hidden = relief_fields(relief, np.column_stack([uu.ravel(), vv.ravel()]))["hidden"]
     else:
         hidden = holes
     meta["relief_hidden_area_mm2"] = float(hidden.sum() * dx * dx)
     return meta
+
+
+def coin_fields(p, engraved=False):
+    """Relief truth of the coin at points ``p`` (m, 2) of its plane (mm): the face's design and rim.
+
+    Returns a dict: ``label`` (m,) bool (rim, portrait, legend, date),
+    ``height`` (m,) float64 (negated when ``engraved``), ``part`` (m,) int8
+    (0 field, 1 rim, 2 portrait, 3 lettering), ``hidden`` (the glyphs'
+    counters: background an outer contour of a design element would miss)
+    and ``outer`` (``label | hidden``).  The field enclosed by the rim is not
+    hidden: the rim is a relief of its own, not a design's outer contour.
+    """
+    parts = coin_design.coin_parts(p)
+    sdf = np.stack([d for d, _ in parts.values()])
+    label = (sdf < 0).any(axis=0)
+    height = np.max([h for _, h in parts.values()], axis=0)
+    part = np.where(label, np.argmin(sdf, axis=0) + 1, 0).astype(np.int8)
+    design = np.minimum(parts["portrait"][0], parts["lettering"][0])
+    hidden = _raster_outer("coin", p, design) & ~label
+    return {"label": label, "height": -height if engraved else height, "part": part, "hidden": hidden,
+            "outer": label | hidden}

@@ -11,14 +11,17 @@ import numpy as np
 from ..errors import ParameterError
 
 from .backgrounds import background_domain, background_meta, background_surface, check_background
-from .reliefs import STEP_WIDTH, check_relief, relief_fields, relief_meta
+from .flanks import check_flank, flank_width
+from .reliefs import check_relief, relief_fields, relief_meta
 from .sampling import NOISE_MODELS, add_noise, sample_and_triangulate
+from .shapes import relief_bbox
 
 _IGNORE_RADIUS_FRACTION = 0.175  # ignore polygon radius / the patch's smaller side: ~35% across
 _STAR_CORNERS = (7, 10)  # the ignore polygon has 7-9 corners (integers' upper end excluded)
 _STAR_ANGLE_JITTER = 0.3  # corner angles jittered by +-0.3 of the even angular spacing
 _STAR_RADIUS_RANGE = (0.7, 1.3)  # corner radii, relative: irregular, yet still star-shaped
 _POLYGON_DECIMALS = 6  # the polygon in the meta JSON, rounded to 1e-6 mm
+_MIN_RING = 1.0  # thinnest background ring (mm) ``coverage`` leaves around the footprint's box: 8 spacings at 150k
 
 
 @dataclass(frozen=True)
@@ -68,13 +71,42 @@ class SyntheticScan:
     meta: dict
 
 
-def _check_arguments(background, relief, noise, noise_model):
+def _check_arguments(background, relief, noise, noise_model, flank="smoothstep"):
     check_background(background)
     check_relief(relief)
+    check_flank(flank)
     if noise < 0:
         raise ParameterError("noise must be >= 0")
     if noise_model not in NOISE_MODELS:
         raise ParameterError(f"noise_model must be one of {NOISE_MODELS}; got {noise_model!r}")
+
+
+def _ring_for(relief, coverage):
+    """``(box, ring)``: the footprint's box and the margin (mm) around it giving the area share ``coverage``."""
+    u0, u1, v0, v1 = relief_bbox(relief)
+    w, h = u1 - u0, v1 - v0
+    area = relief_meta(relief)["relief_area_mm2"]
+    # (w + 2 ring) (h + 2 ring) = area / coverage
+    return (u0, u1, v0, v1), (math.sqrt((w - h) ** 2 + 4.0 * area / coverage) - (w + h)) / 4.0
+
+
+def _scan_domain(background, relief, coverage):
+    """The sampled patch: the whole background, or the crop around the relief for ``coverage``."""
+    full = background_domain(background)
+    if coverage is None:
+        return full, None
+    if relief == "none":
+        raise ParameterError("coverage needs a relief; got relief 'none'")
+    if not 0.0 < coverage < 1.0:
+        raise ParameterError(f"coverage must be a share in (0, 1); got {coverage!r}")
+    (u0, u1, v0, v1), ring = _ring_for(relief, float(coverage))
+    widest = min(u0 - full[0], full[1] - u1, v0 - full[2], full[3] - v1)
+    if not _MIN_RING <= ring <= widest:
+        area = relief_meta(relief)["relief_area_mm2"]
+        lo, hi = (area / ((u1 - u0 + 2 * r) * (v1 - v0 + 2 * r)) for r in (widest, _MIN_RING))
+        raise ParameterError(f"coverage must be in [{lo:.3f}, {hi:.3f}] for relief {relief!r} on {background!r} "
+                             f"(a background ring of at least {_MIN_RING:g} mm); got {coverage!r}")
+    return (u0 - ring, u1 + ring, v0 - ring, v1 + ring), ring
 
 
 def _truth(rel, bp, bn, st):
@@ -91,49 +123,42 @@ def _truth(rel, bp, bn, st):
     }
 
 
-def _meta(kind, background, relief, engraved, noise, noise_model, seed, n_vertices, relief_height, st, faces,
-          grid):
-    """The JSON-able construction record of :class:`SyntheticScan`."""
+def _meta(kind, args, domain, ring, st, faces, grid, label):
+    """The JSON-able construction record of :class:`SyntheticScan` (``args``: make_scan's arguments)."""
     n = len(st)
-    s0, s1, t0, t1 = background_domain(background)
-    meta = {
-        "kind": kind,
-        "background": background,
-        "relief": relief,
-        "engraved": bool(engraved),
-        "noise": float(noise),
-        "noise_model": noise_model,
-        "seed": int(seed),
-        "n_vertices": int(n),
-        "n_vertices_requested": int(n_vertices),
-        "n_faces": int(len(faces)),
-        "relief_height": float(relief_height),
-        "step_width": float(STEP_WIDTH),
-        "grid_nx": int(grid[0]),
-        "grid_ny": int(grid[1]),
-        "mean_spacing_mm": float(math.sqrt((s1 - s0) * (t1 - t0) / n)),
-        "units": "mm",
-    }
-    meta.update(background_meta(background))
-    meta.update(relief_meta(relief))
+    s0, s1, t0, t1 = domain
+    meta = {key: args[key] for key in ("background", "relief", "noise_model", "flank")}
+    meta.update(kind=kind, engraved=bool(args["engraved"]), noise=float(args["noise"]), seed=int(args["seed"]),
+                n_vertices=int(n), n_vertices_requested=int(args["n_vertices"]), n_faces=int(len(faces)),
+                relief_height=float(args["relief_height"]),
+                step_width=float(flank_width(args["flank"]) or args["relief_height"]),
+                grid_nx=int(grid[0]), grid_ny=int(grid[1]), mean_spacing_mm=float(math.sqrt((s1 - s0) * (t1 - t0) / n)),
+                units="mm", relief_vertex_share=float(label.mean()))
+    meta.update(background_meta(args["background"]))
+    if ring is not None:
+        meta.update(s_min=s0, s_max=s1, t_min=t0, t_max=t1, patch_width_mm=s1 - s0, patch_height_mm=t1 - t0,
+                    coverage=float(args["coverage"]), background_ring_mm=float(ring))
+    meta.update(relief_meta(args["relief"]))
     return meta
 
 
-def _build(background, relief, n_vertices, noise, seed, engraved, relief_height, kind, noise_model="normal"):
+def _build(kind, background, relief, n_vertices, noise, seed, engraved=False, relief_height=1.0,
+           noise_model="normal", flank="smoothstep", coverage=None):
     """The scan, and the generator left for the ignore polygon of :func:`make_background_test`."""
-    _check_arguments(background, relief, noise, noise_model)
+    args = dict(locals())
+    _check_arguments(background, relief, noise, noise_model, flank)
+    domain, ring = _scan_domain(background, relief, coverage)
     rng_grid, rng_noise, rng_poly = (np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(3))
-    st, faces, nx, ny = sample_and_triangulate(background_domain(background), n_vertices, rng_grid)
+    st, faces, nx, ny = sample_and_triangulate(domain, n_vertices, rng_grid)
     bp, bn = background_surface(background, st)
-    rel = relief_fields(relief, st, relief_height=relief_height, engraved=engraved)
+    rel = relief_fields(relief, st, relief_height=relief_height, engraved=engraved, flank=flank)
     vertices = add_noise(bp + rel["height"][:, None] * bn, bn, noise, noise_model, rng_noise)
-    meta = _meta(kind, background, relief, engraved, noise, noise_model, seed, n_vertices, relief_height, st,
-                 faces, (nx, ny))
+    meta = _meta(kind, args, domain, ring, st, faces, (nx, ny), rel["label"])
     return SyntheticScan(vertices=vertices, faces=faces, truth=_truth(rel, bp, bn, st), meta=meta), rng_poly
 
 
 def make_scan(background="cylinder", relief="figure", n_vertices=150_000, noise=0.08, seed=0, engraved=False,
-              relief_height=1.0, noise_model="normal") -> SyntheticScan:
+              relief_height=1.0, noise_model="normal", flank="smoothstep", coverage=None) -> SyntheticScan:
     """Build a synthetic relief scan with exact truth.
 
     Parameters
@@ -148,7 +173,8 @@ def make_scan(background="cylinder", relief="figure", n_vertices=150_000, noise=
         One of :data:`RELIEFS`: ``figure`` (a waving person ~42 x 50 mm with
         3 holes of 2.5 / 3.5 / 3 mm and 2 pockets of 6 / 5.5 mm behind
         mouths 1.2 / 1.8 mm wide), ``lettering`` (the word "BOARD", 18 mm
-        letters, 2 mm strokes, 6 counters) or ``none``.
+        letters, 2 mm strokes, 6 counters), ``plaque`` (a raised 60 x 48 mm
+        panel with 6 mm corners and 2 round holes of 5 / 6 mm) or ``none``.
     n_vertices : int
         Approximate number of vertices (within ~1%).
     noise : float
@@ -163,6 +189,24 @@ def make_scan(background="cylinder", relief="figure", n_vertices=150_000, noise=
     noise_model : str
         ``normal`` (default): depth noise along the background normal;
         ``isotropic``: the same sigma on each axis (see the package notes).
+    flank : str
+        One of :data:`FLANKS`, how the relief rises from its footprint's edge
+        ``d = 0`` to its top ``H = relief_height * top`` (``d`` = depth inside):
+        ``smoothstep`` (default, ``3q^2 - 2q^3``, ``q = d / 0.4``),
+        ``smoothstep_wide`` (``q = d / 1.2``), ``bevel`` (a straight ramp,
+        ``d / 1.2``), ``quarter_round`` (``sqrt(H^2 - (H - d)^2)`` for
+        ``d <= H``: vertical at the foot, tangent to the top), ``wall``
+        (``d / 0.02``, narrower than a vertex spacing) or ``bas_relief``
+        (``H (1 - exp(-d / 2))``: slope ``H / 2`` at the foot, 78 % of the top
+        at 3 mm, 92 % at 5 mm, no plateau).  The label is the footprint for
+        every flank.
+    coverage : float, optional
+        Crop the background patch to a rectangle around the relief's box, with
+        an equal background ring on every side, so that the footprint covers
+        this share of the patch's area (and about as much of the vertices).
+        Bounded by the relief's design and a ring of at least 1 mm: up to
+        ~0.32 for ``figure`` and ``lettering``, ~0.90 for ``plaque`` (0.7: a
+        4.7 mm ring).  ``None`` (default): the whole patch.
 
     Returns
     -------
@@ -170,7 +214,8 @@ def make_scan(background="cylinder", relief="figure", n_vertices=150_000, noise=
         ``vertices`` (n, 3), ``faces`` (f, 3) int32, ``truth`` dict (see
         :class:`SyntheticScan`; ``ignore`` equals ``outer``) and ``meta``.
     """
-    scan, _ = _build(background, relief, n_vertices, noise, seed, engraved, relief_height, "scan", noise_model)
+    scan, _ = _build("scan", background, relief, n_vertices, noise, seed, engraved, relief_height, noise_model,
+                     flank, coverage)
     return scan
 
 
@@ -222,7 +267,7 @@ def make_background_test(background="cylinder", n_vertices=60_000, noise=0.0, se
         of the patch's smaller dimension across.  The polygon vertices are in
         ``meta["ignore_polygon_st"]`` (JSON string).
     """
-    scan, rng_poly = _build(background, "none", n_vertices, noise, seed, False, 1.0, "background_test", noise_model)
+    scan, rng_poly = _build("background_test", background, "none", n_vertices, noise, seed, noise_model=noise_model)
     s0, s1, t0, t1 = background_domain(background)
     radius = _IGNORE_RADIUS_FRACTION * min(s1 - s0, t1 - t0)
     poly = _star_polygon(rng_poly, radius)

@@ -47,6 +47,10 @@ def _sdf_prim(p, prim):
     if kind == "capsule":
         _, ax, ay, bx, by, r = prim
         return _dist_segment(p, (ax, ay), (bx, by)) - r
+    if kind == "rounded_rect":  # exact: half sizes (hx, hy), corner radius r
+        _, cx, cy, hx, hy, r = prim
+        qx, qy = np.abs(p[:, 0] - cx) - (hx - r), np.abs(p[:, 1] - cy) - (hy - r)
+        return np.hypot(np.maximum(qx, 0.0), np.maximum(qy, 0.0)) + np.minimum(np.maximum(qx, qy), 0.0) - r
     raise ValueError(f"unknown primitive {kind!r}")  # a programming error in a design table
 
 
@@ -71,6 +75,9 @@ def _prim_bbox(prim):
     if prim[0] == "disc":
         _, cx, cy, r = prim
         return cx - r, cx + r, cy - r, cy + r
+    if prim[0] == "rounded_rect":
+        _, cx, cy, hx, hy, _ = prim
+        return cx - hx, cx + hx, cy - hy, cy + hy
     _, ax, ay, bx, by, r = prim
     return min(ax, bx) - r, max(ax, bx) + r, min(ay, by) - r, max(ay, by) + r
 
@@ -173,6 +180,73 @@ _LET_BUMPS = (  # (u, v, amplitude, sigma)
 )
 
 
+# Plaque: a raised panel (rounded rectangle) filling most of its box, with two
+# round holes; with make_scan's ``coverage`` it covers up to ~90 % of a patch.
+_PLAQUE_SOLID = (("rounded_rect", 0.0, 0.0, 30.0, 24.0, 6.0),)  # 60 x 48 mm, 6 mm corners
+_PLAQUE_HOLES = (
+    ("disc", -14.0, 8.0, 2.5),  # 5 mm
+    ("disc", 15.0, -9.0, 3.0),  # 6 mm
+)
+_PLAQUE_BASE = 0.6  # as the figure's top: base + Gaussians >= 0.35
+_PLAQUE_BUMPS = (  # (u, v, amplitude, sigma)
+    (-12.0, -6.0, 0.35, 9.0),
+    (10.0, 8.0, 0.30, 8.0),
+    (2.0, -2.0, -0.20, 5.0),
+)
+
+# Digits in the letters' 16 mm centre-line font, for a coin's date: (width, strokes).
+_DIGITS = {
+    "1": (5.0, (("seg", (4.0, 0.0), (4.0, 16.0)), ("seg", (4.0, 16.0), (0.0, 12.5)))),
+    "9": (9.0, (("arc", (4.5, 11.5), 4.5, 0.0, 360.0), ("seg", (9.0, 11.5), (5.5, 0.0)))),
+    "8": (9.0, (("arc", (4.5, 12.25), 3.75, 0.0, 360.0), ("arc", (4.5, 4.25), 4.25, 0.0, 360.0))),
+    "7": (9.0, (("seg", (0.0, 16.0), (9.0, 16.0)), ("seg", (9.0, 16.0), (3.0, 0.0)))),
+}
+_DIGIT_COUNTERS = {"1": 0, "9": 1, "8": 2, "7": 0}
+GLYPH_HEIGHT = _LET_HEIGHT  # centre-line height of every glyph (mm, before scaling)
+
+
+def glyph(ch):
+    """``(width, strokes)`` of a letter of "BOARD" or a digit of "1987" (centre lines, baseline y = 0)."""
+    return _LETTERS[ch] if ch in _LETTERS else _DIGITS[ch]
+
+
+def glyph_counters(ch):
+    """Number of enclosed counters of a glyph (0 for a space)."""
+    return _LET_COUNTERS.get(ch, _DIGIT_COUNTERS.get(ch, 0))
+
+
+def place_path(path, scale, angle_deg, dx, dy):
+    """A stroke path scaled about the origin, rotated by ``angle_deg`` (CCW) and moved by ``(dx, dy)``."""
+    c, s_ = math.cos(math.radians(angle_deg)), math.sin(math.radians(angle_deg))
+
+    def move(x, y):
+        return (scale * (c * x - s_ * y) + dx, scale * (s_ * x + c * y) + dy)
+
+    if path[0] == "seg":
+        return ("seg", move(*path[1]), move(*path[2]))
+    (cx, cy), r, a0, a1 = path[1], path[2], path[3], path[4]
+    return ("arc", move(cx, cy), scale * r, a0 + angle_deg, a1 + angle_deg)
+
+
+def path_bbox(path, pad):
+    """``(u_min, u_max, v_min, v_max)`` of a stroke path padded by ``pad``."""
+    return _path_bbox(path, pad)
+
+
+def dist_paths(p, paths, pad):
+    """Distance from ``p`` to the nearest of ``paths``; ``+inf`` beyond ``pad`` of every path's box.
+
+    Each path is evaluated only at the points inside its padded box, so many
+    small glyphs cost little more than one.
+    """
+    out = np.full(len(p), np.inf)
+    for path in paths:  # a few dozen strokes
+        u0, u1, v0, v1 = _path_bbox(path, pad)
+        near = np.flatnonzero((p[:, 0] > u0) & (p[:, 0] < u1) & (p[:, 1] > v0) & (p[:, 1] < v1))
+        out[near] = np.minimum(out[near], _dist_path(p[near], path))
+    return out
+
+
 def _move_path(path, dx, dy):
     if path[0] == "seg":
         (ax, ay), (bx, by) = path[1], path[2]
@@ -206,22 +280,56 @@ def lettering_sdf(p):
     return _union(p, _word_paths(), _dist_path) - _LET_HALF_STROKE
 
 
+def plaque_sdf(p):
+    """``(sdf, solid_sdf)`` of the plaque: the panel with its holes cut, and the uncut panel."""
+    solid = _union(p, _PLAQUE_SOLID, _sdf_prim)
+    return np.maximum(solid, -_union(p, _PLAQUE_HOLES, _sdf_prim)), solid
+
+
+def design_sdf(relief, p):
+    """``(sdf, solid_sdf or None)`` of a design; None: its enclosed background is found on a raster."""
+    if relief == "figure":
+        return figure_sdf(p)
+    if relief == "plaque":
+        return plaque_sdf(p)
+    return lettering_sdf(p), None
+
+
 def relief_bbox(relief):
-    """``(u_min, u_max, v_min, v_max)`` enclosing the footprint of ``figure`` or ``lettering``."""
+    """``(u_min, u_max, v_min, v_max)`` enclosing the footprint of ``figure``, ``lettering`` or ``plaque``."""
     if relief == "figure":
         return _merge_bbox(_prim_bbox(q) for q in _FIG_SOLID)
+    if relief == "plaque":
+        return _merge_bbox(_prim_bbox(q) for q in _PLAQUE_SOLID)
     return _merge_bbox(_path_bbox(q, _LET_HALF_STROKE) for q in _word_paths())
 
 
 def top_field(relief, p):
-    """Sculpted top of ``figure`` or ``lettering`` at ``p``, in units of the relief height (>= 0.35)."""
+    """Sculpted top of a design at ``p``, in units of the relief height (>= 0.35)."""
     if relief == "figure":
         return _bumps(p, _FIG_BASE, _FIG_BUMPS)
+    if relief == "plaque":
+        return _bumps(p, _PLAQUE_BASE, _PLAQUE_BUMPS)
     return _bumps(p, _LET_BASE, _LET_BUMPS)
 
 
+def bumps(p, base, table):
+    """``base`` plus a sum of isotropic Gaussians ``(cx, cy, amplitude, sigma)`` at ``p`` (m, 2)."""
+    return _bumps(p, base, table)
+
+
+def union_sdf(p, prims):
+    """Signed distance of a union of ``disc`` / ``capsule`` / ``rounded_rect`` primitives."""
+    return _union(p, prims, _sdf_prim)
+
+
+def prims_bbox(prims):
+    """Bounding box of a union of primitives."""
+    return _merge_bbox(_prim_bbox(q) for q in prims)
+
+
 def design_meta(relief):
-    """JSON-able description of the design of ``figure`` or ``lettering`` (holes, pockets, strokes)."""
+    """JSON-able description of a design (holes, pockets, strokes)."""
     if relief == "figure":
         return {
             "relief_description": "person waving: torso stadium, head disc, capsule arms/legs",
@@ -230,6 +338,13 @@ def design_meta(relief):
             "relief_n_pockets": len(_FIG_POCKETS),
             "relief_pocket_cavity_diameters_mm": ",".join(f"{2 * c[3]:g}" for c, _ in _FIG_POCKETS),
             "relief_pocket_mouth_widths_mm": ",".join(f"{2 * ch[5]:g}" for _, ch in _FIG_POCKETS),
+        }
+    if relief == "plaque":
+        return {
+            "relief_description": "raised panel: 60 x 48 mm rounded rectangle, 6 mm corners, 2 round holes",
+            "relief_n_holes": len(_PLAQUE_HOLES),
+            "relief_hole_diameters_mm": ",".join(f"{2 * h[3]:g}" for h in _PLAQUE_HOLES),
+            "relief_n_pockets": 0,
         }
     return {
         "relief_description": f"block letters {_LET_WORD!r}",
