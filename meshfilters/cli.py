@@ -4,7 +4,8 @@
     meshfilters list
     meshfilters info FILTER
     meshfilters synth OUTPUT.ply [--background ...] [--relief ...] [--vertices N] [--noise S] [--seed K] [--engraved]
-                      [--noise-model normal|isotropic]
+                      [--noise-model normal|isotropic] [--flank F] [--coverage C]
+                      [--coin [--units mm|pixel] [--tilt DEG] [--bowl MM]]
     meshfilters demo [OUTDIR]
     meshfilters study [--background ...] [--noise S] [--out DIR]
 
@@ -48,14 +49,20 @@ def _parser() -> argparse.ArgumentParser:
     i.add_argument("filter")
     s = sub.add_parser("synth", help="write a ground-truth scan (PLY) and its truth (.truth.npz)")
     s.add_argument("output")
-    s.add_argument("--background", default="cylinder")
-    s.add_argument("--relief", default="figure")
+    s.add_argument("--background", help="plane, cylinder (default), dome, turned_up")
+    s.add_argument("--relief", help="figure (default), lettering, plaque, none")
     s.add_argument("--vertices", type=int, default=150_000)
-    s.add_argument("--noise", type=float, default=0.08)
+    s.add_argument("--noise", type=float, help="sigma in mm (default 0.08; 0.01 with --coin)")
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--engraved", action="store_true")
     s.add_argument("--noise-model", default="normal",
                    help="normal: depth noise along the surface normal (default); isotropic: on all three axes")
+    s.add_argument("--flank", help="smoothstep (default), smoothstep_wide, bevel, quarter_round, wall, bas_relief")
+    s.add_argument("--coverage", type=float, help="crop the patch so the relief covers this share of it")
+    s.add_argument("--coin", action="store_true", help="a coin's face (rim, portrait, legend, date) instead")
+    s.add_argument("--units", help="with --coin: mm (default) or pixel (x, y in pixels, z in depth counts)")
+    s.add_argument("--tilt", type=float, help="with --coin: tilt in degrees, 0-10 (default 5)")
+    s.add_argument("--bowl", type=float, help="with --coin: rise of the field's border in mm (default 0)")
     d = sub.add_parser("demo", help="generate a ground-truth scan, run 'relief' on it, print the accuracy")
     d.add_argument("outdir", nargs="?", default="meshfilters_demo")
     d.add_argument("--vertices", type=int, default=150_000)
@@ -142,21 +149,50 @@ def _check_choice(what, value, choices):
         raise ParameterError(f"--{what} must be one of {', '.join(choices)}; got '{value}'")
 
 
+def _refuse_given(a, names, why):
+    """ParameterError ``--NAME why`` for the first of ``names`` given on the command line."""
+    from .errors import ParameterError
+
+    for name in names:
+        if getattr(a, name) is not None:
+            raise ParameterError(f"--{name} {why}")
+
+
+def _given(value, default):
+    return default if value is None else value
+
+
+def _synth_scan(a):
+    from . import synthetic
+
+    if a.coin:
+        _refuse_given(a, ("background", "relief", "flank", "coverage"), "does not apply to --coin")
+        _check_choice("units", _given(a.units, "mm"), synthetic.COIN_UNITS)
+        return synthetic.make_coin(a.vertices, _given(a.noise, 0.01), a.seed, units=_given(a.units, "mm"),
+                                   tilt_deg=_given(a.tilt, 5.0), bowl=_given(a.bowl, 0.0), engraved=a.engraved,
+                                   noise_model=a.noise_model)
+    _refuse_given(a, ("units", "tilt", "bowl"), "needs --coin")
+    background, relief = _given(a.background, "cylinder"), _given(a.relief, "figure")
+    flank = _given(a.flank, "smoothstep")
+    _check_choice("background", background, synthetic.BACKGROUNDS)
+    _check_choice("relief", relief, synthetic.RELIEFS)
+    _check_choice("flank", flank, synthetic.FLANKS)
+    return synthetic.make_scan(background, relief, a.vertices, _given(a.noise, 0.08), a.seed, engraved=a.engraved,
+                               noise_model=a.noise_model, flank=flank, coverage=a.coverage)
+
+
 def cmd_synth(a) -> int:
     from . import synthetic
     from .errors import ParameterError
 
-    _check_choice("background", a.background, synthetic.BACKGROUNDS)
-    _check_choice("relief", a.relief, synthetic.RELIEFS)
     _check_choice("noise-model", a.noise_model, synthetic.NOISE_MODELS)
     if not 1_000 <= a.vertices <= 5_000_000:
         raise ParameterError(f"--vertices must be in [1000, 5000000]; got {a.vertices}")
-    if not 0 <= a.noise <= 10:
+    if a.noise is not None and not 0 <= a.noise <= 10:
         raise ParameterError(f"--noise must be in [0, 10] mm; got {a.noise}")
     if not a.output.lower().endswith(".ply"):
         raise ParameterError(f"output '{a.output}' must end in .ply")
-    scan = synthetic.make_scan(a.background, a.relief, a.vertices, a.noise, a.seed, engraved=a.engraved,
-                               noise_model=a.noise_model)
+    scan = _synth_scan(a)
     ply, truth = synthetic.save_scan(scan, a.output)
     print(f"wrote {ply} ({scan.vertices.shape[0]} vertices) and {truth}")
     return 0

@@ -343,3 +343,44 @@ def test_synth_noise_model_option(tmp_path):
     r = cli("synth", "bad.ply", "--vertices", 2000, "--noise-model", "uniform", cwd=tmp_path)
     assert_one_line_error(r, "--noise-model", "normal, isotropic", "uniform")
     assert not (tmp_path / "bad.ply").exists()
+
+
+def _synth_meta(path):
+    import json
+
+    with np.load(path) as z:
+        return json.loads(str(z["meta"][()])), z["label"].mean()
+
+
+def test_synth_flank_and_coverage(tmp_path):
+    r = cli("synth", "plaque.ply", "--vertices", 3000, "--relief", "plaque", "--coverage", 0.7, "--flank", "bevel",
+            "--noise", 0, cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    meta, share = _synth_meta(tmp_path / "plaque.truth.npz")
+    assert meta["flank"] == "bevel" and meta["coverage"] == 0.7 and meta["noise"] == 0.0
+    assert abs(share - 0.7) < 0.05
+
+
+def test_synth_coin_pixel_units(tmp_path):
+    r = cli("synth", "coin.ply", "--coin", "--units", "pixel", "--tilt", 8, "--bowl", 0.2, "--vertices", 3000,
+            cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    meta, share = _synth_meta(tmp_path / "coin.truth.npz")
+    assert meta["kind"] == "coin" and meta["units"] == "pixel" and meta["tilt_deg"] == 8 and meta["bowl_mm"] == 0.2
+    assert meta["noise"] == 0.01 and 0.4 < share < 0.65
+    props = read_ply_vertex_properties(tmp_path / "coin.ply")
+    assert props["x"].min() >= 0 and props["x"].max() > 500  # pixel indices
+
+
+@pytest.mark.parametrize("args, needles", [
+    (("--flank", "steep"), ("--flank", "bas_relief", "steep")),
+    (("--tilt", "3"), ("--tilt", "--coin")),
+    (("--coin", "--relief", "figure"), ("--relief", "--coin")),
+    (("--coin", "--tilt", "12"), ("tilt", "10")),
+    (("--coin", "--units", "inch"), ("--units", "pixel", "inch")),
+    (("--coverage", "0.95"), ("coverage", "figure")),
+])
+def test_synth_new_options_bad_values(tmp_path, args, needles):
+    r = cli("synth", "bad.ply", "--vertices", 2000, *args, cwd=tmp_path)
+    assert_one_line_error(r, *needles)
+    assert not (tmp_path / "bad.ply").exists()
