@@ -6,7 +6,9 @@ import pytest
 from scipy.spatial import cKDTree
 
 from meshfilters.core.boundary import (
+    STEP_PROFILES,
     contour_distance,
+    fit_best_step,
     fit_step_profile,
     local_linear,
     neighbourhood_scale,
@@ -84,6 +86,36 @@ def test_fit_step_profile_recovers_width_and_offset(width, blur):
     assert fit.width == pytest.approx(width, abs=0.03)
     assert fit.foot == pytest.approx(shift - width / 2, abs=0.02)
     assert fit.amplitude == pytest.approx(1.0, abs=0.03)
+
+
+@pytest.mark.parametrize("profile, width", [("smoothstep", 0.4), ("smoothstep", 1.2), ("ramp", 1.2),
+                                            ("ramp", 0.5), ("quarter_round", 0.6)])
+def test_the_best_step_family_is_the_one_the_data_came_from(profile, width):
+    """Flanks of other shapes are told apart by their fit, and each gets its own
+    foot: a bevel read as a smoothstep would put the foot ~0.2 x width too far out."""
+    rng = np.random.default_rng(5)
+    d = rng.uniform(-1.5, 1.5, 40_000)
+    foot = -0.3
+    y = STEP_PROFILES[profile]((d - foot) / width) + rng.normal(0, 0.1, d.size)
+    d_obs = d + rng.normal(0, 0.03, d.size)            # the contour's wobble
+    fit = fit_best_step(d_obs, y, reach=1.5, blur_min=0.03, blur_max=0.05)
+    assert fit.profile == profile
+    assert fit.foot == pytest.approx(foot, abs=0.03)
+    assert fit.width == pytest.approx(width, abs=0.06)
+    assert fit.spread == pytest.approx(0.1, rel=0.15)
+
+
+def test_a_narrow_blurred_step_keeps_the_preferred_family():
+    """Blur makes a narrow step look alike in every family; the data cannot
+    tell, so the first (the smoothstep) is kept rather than a chance winner."""
+    rng = np.random.default_rng(6)
+    d = rng.uniform(-1.0, 1.0, 20_000)
+    y = smoothstep((d + 0.1) / 0.2 + 0.5) + rng.normal(0, 0.1, d.size)
+    d_obs = d + rng.normal(0, 0.08, d.size)
+    fits = {p: fit_step_profile(d_obs, y, 1.0, 0.08, 0.1, profile=p) for p in STEP_PROFILES}
+    best = fit_best_step(d_obs, y, 1.0, 0.08, 0.1)
+    assert best.profile == "smoothstep"
+    assert best.rms <= min(f.rms for f in fits.values()) * 1.05
 
 
 def _disc_relief(noise=0.0, seed=0, n=181, size=12.0, radius=3.0, width=0.4, top=0.6):

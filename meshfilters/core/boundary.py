@@ -63,7 +63,9 @@ class StepFit:
     (positive into the relief): ``offset`` of its middle from the mid-height
     contour, ``width`` (foot to top), ``blur`` (standard deviation of the
     Gaussian the data were blurred by), ``amplitude`` (plateau of h / A, ~1),
-    ``rms`` residual of the binned fit and the number of ``samples``."""
+    ``rms`` residual of the binned fit and the number of ``samples``; the
+    ``profile`` family (:data:`STEP_PROFILES`) and ``spread``, the standard
+    deviation of the samples about their bin means (their own noise)."""
 
     offset: float
     width: float
@@ -71,6 +73,8 @@ class StepFit:
     amplitude: float
     rms: float
     samples: int
+    profile: str = "smoothstep"
+    spread: float = float("nan")
 
     @property
     def foot(self) -> float:
@@ -99,9 +103,38 @@ class BoundaryResult:
 
 
 def smoothstep(x: np.ndarray) -> np.ndarray:
-    """Clamped C1 smoothstep ``3x^2 - 2x^3`` on [0, 1] (0 below, 1 above)."""
+    """Clamped C1 smoothstep ``3x^2 - 2x^3`` on [0, 1] (0 below, 1 above):
+    a fillet at the foot and at the top."""
     x = np.clip(x, 0.0, 1.0)
     return x * x * (3.0 - 2.0 * x)
+
+
+def ramp(x: np.ndarray) -> np.ndarray:
+    """Clamped straight ramp on [0, 1]: a bevel, sharp at the foot and the top."""
+    return np.clip(x, 0.0, 1.0)
+
+
+def quarter_round(x: np.ndarray) -> np.ndarray:
+    """Clamped quarter circle ``sqrt(1 - (1 - x)^2)`` on [0, 1]: vertical at the
+    foot, tangent to the top (a rounded-over edge)."""
+    x = np.clip(x, 0.0, 1.0)
+    return np.sqrt(1.0 - (1.0 - x) ** 2)
+
+
+#: The step profiles the boundary chooses between by their fit, each rising
+#: from its foot at x = 0 to its top at x = 1: real reliefs are moulded with
+#: fillets, cut with a bevel, or rounded over, and a profile of the wrong family
+#: misplaces the foot by a fraction of the step's width.
+STEP_PROFILES = {"smoothstep": smoothstep, "ramp": ramp, "quarter_round": quarter_round}
+
+#: Standard deviations by which a step family must fit worse than the best to
+#: be ruled out (see :func:`fit_best_step`): two, so a chance winner among
+#: look-alike fits (a narrow step under blur) does not move the foot, while a
+#: real bevel or rounded edge (measured: 2.4 to 10 standard deviations better
+#: than the smoothstep on the generator's flanks) is still told apart.  Read
+#: as a smoothstep, a bevel puts the foot ~0.2 x its width too far out
+#: (hidden-background recall fell to 0.80).
+PROFILE_Z = 2.0
 
 
 def local_linear(values: np.ndarray, points: np.ndarray, coords: np.ndarray, index: np.ndarray, radius: float,
@@ -196,20 +229,25 @@ def contour_distance(F: np.ndarray, faces: np.ndarray, points: np.ndarray, index
 
 
 def _binned(d, y, reach, bin_width):
+    """Bin centres, means and counts of ``y`` over ``d`` in [-reach, reach];
+    and the samples' standard deviation about their bin means."""
     edges = np.arange(-reach, reach + 0.5 * bin_width, bin_width)
     b = np.digitize(d, edges) - 1
     ok = (b >= 0) & (b < edges.size - 1)
     cnt = np.bincount(b[ok], minlength=edges.size - 1).astype(float)
     tot = np.bincount(b[ok], weights=y[ok], minlength=edges.size - 1)
+    sq = np.bincount(b[ok], weights=y[ok] ** 2, minlength=edges.size - 1)
     c = edges[:-1] + 0.5 * bin_width
     m = cnt > 0
-    return c[m], tot[m] / cnt[m], cnt[m]
+    mean = tot[m] / cnt[m]
+    spread = float(np.sqrt(max(sq[m].sum() - (cnt[m] * mean ** 2).sum(), 0.0) / max(cnt[m].sum(), 1.0)))
+    return c[m], mean, cnt[m], spread
 
 
-def _profile_losses(c, ym, cw, offsets, width, blur, grid, amp_range):
+def _profile_losses(c, ym, cw, offsets, width, blur, grid, amp_range, shape=smoothstep):
     """Weighted SSE of the blurred step against the binned profile, for every offset."""
     step = grid[1] - grid[0]
-    prof = smoothstep(grid / width + 0.5)
+    prof = shape(grid / width + 0.5)
     if blur > 0:
         prof = gaussian_filter1d(prof, blur / step, mode="nearest")
     M = np.interp(c[None, :] - offsets[:, None], grid, prof)
@@ -219,8 +257,9 @@ def _profile_losses(c, ym, cw, offsets, width, blur, grid, amp_range):
 
 
 def fit_step_profile(d: np.ndarray, y: np.ndarray, reach: float, blur_min: float = 0.0, blur_max: float | None = None,
-                     bin_width: float | None = None, amp_range=(0.7, 1.3)) -> StepFit:
-    """Fit ``y ~ a * (smoothstep((d - offset) / width + 1/2) * N(0, blur^2))(d)``.
+                     bin_width: float | None = None, amp_range=(0.7, 1.3), profile: str = "smoothstep") -> StepFit:
+    """Fit ``y ~ a * (P((d - offset) / width + 1/2) * N(0, blur^2))(d)`` with P
+    the ``profile`` (a name of :data:`STEP_PROFILES`; the smoothstep by default).
 
     d : (m,) signed distances to the mid-height contour (positive into the
     relief); y : (m,) heights over the local step amplitude.  The data are
@@ -232,16 +271,17 @@ def fit_step_profile(d: np.ndarray, y: np.ndarray, reach: float, blur_min: float
     reach = float(reach)
     bin_width = bin_width or reach / 100.0
     blur_max = blur_min + 0.15 * reach if blur_max is None else max(blur_max, blur_min)
-    c, ym, cw = _binned(d, y, reach, bin_width)
+    c, ym, cw, spread = _binned(d, y, reach, bin_width)
     if c.size < 10:
-        return StepFit(0.0, 0.0, blur_min, 1.0, np.inf, int(cw.sum()))
+        return StepFit(0.0, 0.0, blur_min, 1.0, np.inf, int(cw.sum()), profile, spread)
     grid = np.arange(-2.5 * reach, 2.5 * reach, bin_width / 4.0)
+    shape = STEP_PROFILES[profile]
 
     def search(offsets, widths, blurs):
         best = (np.inf, 0.0, 0.0, 0.0, 1.0)
         for s in blurs:
             for w in widths:
-                loss, a = _profile_losses(c, ym, cw, offsets, w, s, grid, amp_range)
+                loss, a = _profile_losses(c, ym, cw, offsets, w, s, grid, amp_range, shape)
                 i = int(np.argmin(loss))
                 if loss[i] < best[0]:
                     best = (float(loss[i]), float(offsets[i]), float(w), float(s), float(a[i]))
@@ -259,7 +299,27 @@ def fit_step_profile(d: np.ndarray, y: np.ndarray, reach: float, blur_min: float
              if blur_max > blur_min else np.array([blur_min]))
     loss, o, w, s, a = search(offs, widths, blurs)
     rms = float(np.sqrt(loss / cw.sum()))
-    return StepFit(o, w, s, a, rms, int(cw.sum()))
+    return StepFit(o, w, s, a, rms, int(cw.sum()), profile, spread)
+
+
+def fit_best_step(d: np.ndarray, y: np.ndarray, reach: float, blur_min: float = 0.0, blur_max: float | None = None,
+                  profiles: tuple[str, ...] = tuple(STEP_PROFILES)) -> StepFit:
+    """:func:`fit_step_profile` with each of ``profiles``: the first of them (in
+    that order of preference) whose fit the data cannot tell from the best.
+
+    Every family has the same four parameters, so the fits compare by their
+    weighted squared error L.  Between two fitted curves the data's own noise
+    (per sample ``spread``) moves the difference of L by about 2 x spread x
+    sqrt(difference); a family is worse only when its L exceeds the best by
+    more than ``(2 z spread)^2`` with z = :data:`PROFILE_Z`.  A narrow step
+    blurred by the noise looks alike in every family: the preferred one decides."""
+    fits = [fit_step_profile(d, y, reach, blur_min, blur_max, profile=p) for p in profiles]
+    loss = np.array([f.rms ** 2 * f.samples for f in fits])
+    if not np.isfinite(loss).any():
+        return fits[0]
+    spread = fits[0].spread
+    tied = loss <= loss.min() + (2.0 * PROFILE_Z * spread) ** 2
+    return fits[int(np.argmax(tied))]
 
 
 #: Neighbours of the local-linear smoothing: about 16 per disc of the
@@ -327,9 +387,10 @@ class _Band:
     tree: cKDTree
     k: int
     hh: np.ndarray
+    profiles: tuple = tuple(STEP_PROFILES)
 
 
-def _band(points, faces, coords, height, label, patch, radius, reach, seed):
+def _band(points, faces, coords, height, label, patch, radius, reach, seed, profiles):
     """The :class:`_Band` of the boundary of ``label`` within ``patch``, or a
     reason string when there is nothing to refine."""
     inside, outside = label & patch, ~label & patch
@@ -350,7 +411,7 @@ def _band(points, faces, coords, height, label, patch, radius, reach, seed):
     hh = np.full(points.shape[0], np.nan)
     hh[i1] = local_linear(height, points, coords, i1, radius, tree, k, usable=patch)
     return _Band(points, faces, coords, height, patch, inside, outside, near_relief, ib, i1, radius, reach,
-                 scale, tree, k, hh)
+                 scale, tree, k, hh, tuple(profiles))
 
 
 class _AmplitudeField:
@@ -408,7 +469,7 @@ def _profile(b: _Band, A: np.ndarray, blur_min: float, blur_max: float | None = 
     sd[b.i1], nseg = contour_distance(F, b.faces, b.points, b.i1)
     y = _relative_height(b, A)
     use = b.ib[np.isfinite(sd[b.ib]) & np.isfinite(y[b.ib])]
-    return sd, nseg, fit_step_profile(sd[use], y[use], b.reach, blur_min, blur_max)
+    return sd, nseg, fit_best_step(sd[use], y[use], b.reach, blur_min, blur_max, b.profiles)
 
 
 def _relative_height(b: _Band, A: np.ndarray) -> np.ndarray:
@@ -508,7 +569,7 @@ def _region_feet(b: _Band, fit: StepFit, decide: np.ndarray, sd, y, blur, check,
     counts = np.bincount(owner, minlength=n_comp)
     for r in np.flatnonzero(counts >= REGION_SAMPLES_FACTOR * min_samples):
         where = decide[owner == r]
-        fr = fit_step_profile(sd[where], y[where], b.reach, *blur)
+        fr = fit_best_step(sd[where], y[where], b.reach, *blur, profiles=b.profiles)
         if np.isfinite(fr.rms) and not check(fr, where):
             foot[where] = fr.foot
             regions[int(r)] = fr
@@ -518,7 +579,8 @@ def _region_feet(b: _Band, fit: StepFit, decide: np.ndarray, sd, y, blur, check,
 def refine_boundary(points: np.ndarray, faces: np.ndarray, coords: np.ndarray, height: np.ndarray,
                     label: np.ndarray, patch: np.ndarray, radius: float, reach: float, seed: int = 0,
                     min_segments: int = 20, min_width_spacings: float = 1.0,
-                    min_step_samples: int = 200, per_region: bool = True) -> BoundaryResult:
+                    min_step_samples: int = 200, per_region: bool = True,
+                    profiles: tuple[str, ...] = tuple(STEP_PROFILES)) -> BoundaryResult:
     """Re-decide the vertices near the relief boundary: relief where they lie
     inside the foot of the fitted step (module notes).
 
@@ -536,6 +598,7 @@ def refine_boundary(points: np.ndarray, faces: np.ndarray, coords: np.ndarray, h
     least ``min_step_samples`` vertices on its rise.  A coarser scan blurs the
     step into the sampling, and a foot placed from it eats small holes.
 
+    profiles : the step families tried (:data:`STEP_PROFILES`); the best fit is used.
     per_region : a relief region with at least 4 x ``min_step_samples``
     vertices near its boundary gets its own step fit (e.g. a steep-walled
     groove beside a rounded one); the others use the fit of all of them.
@@ -548,7 +611,7 @@ def refine_boundary(points: np.ndarray, faces: np.ndarray, coords: np.ndarray, h
         return BoundaryResult(label.copy(), 0, band, None, radius, reach, wobble, reason,
                               seconds=time.perf_counter() - t0, width_at_limit=at_limit)
 
-    b = _band(points, faces, coords, height, label, patch, radius, reach, seed)
+    b = _band(points, faces, coords, height, label, patch, radius, reach, seed, profiles)
     if isinstance(b, str):
         return skipped(b, 0)
     amp = _amplitudes(b, _AmplitudeField(b, label, seed), relief_height_estimate(height, b.inside), min_segments)
@@ -596,11 +659,13 @@ class BoundaryOptions:
     units; 0 = 1.1 x the median distance to the 16th nearest vertex.  reach :
     how far from the SVM's boundary vertices are re-decided and the step's
     plateau is looked for, mesh units; 0 = max(2 x radius, relief height),
-    doubled up to twice while no step is found within it.  seed : random seed."""
+    doubled up to twice while no step is found within it.  seed : random seed.
+    profiles : the step families the boundary chooses between by their fit."""
 
     radius: float = 0.0
     reach: float = 0.0
     seed: int = 0
+    profiles: tuple[str, ...] = tuple(STEP_PROFILES)
 
 
 def place_boundary(points: np.ndarray, faces: np.ndarray, surface, foot_uv: np.ndarray, height_signed: np.ndarray,
@@ -620,11 +685,13 @@ def place_boundary(points: np.ndarray, faces: np.ndarray, surface, foot_uv: np.n
     radius = options.radius if options.radius > 0 else RADIUS_PER_SCALE * neighbourhood_scale(q[idx], seed=options.seed)
     auto_reach = options.reach <= 0
     reach = max(2.0 * radius, relief_height) if auto_reach else options.reach
-    res = refine_boundary(q, faces, foot_uv, height_signed, label, patch, radius, reach, options.seed)
+    res = refine_boundary(q, faces, foot_uv, height_signed, label, patch, radius, reach, options.seed,
+                              profiles=options.profiles)
     for _ in range(REACH_DOUBLINGS):
         if not (auto_reach and res.width_at_limit):
             break
         reach *= 2.0
-        res = refine_boundary(q, faces, foot_uv, height_signed, label, patch, radius, reach, options.seed)
+        res = refine_boundary(q, faces, foot_uv, height_signed, label, patch, radius, reach, options.seed,
+                              profiles=options.profiles)
     res.seconds = time.perf_counter() - t0
     return res
