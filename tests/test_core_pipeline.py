@@ -192,3 +192,47 @@ def test_options_refuse_what_cannot_run():
     with pytest.raises(FitError):
         RefineOptions(max_rounds=0)
     assert BoundaryOptions().radius == 0.0
+
+
+# ------------------------------------------------------ robustness (issue 9)
+def test_a_ring_of_relief_round_the_scan_does_not_swallow_its_field():
+    """A coin's rim encloses the field with no data outside it: the field is
+    not a hole to fill, while the relief's own small holes still are."""
+    from meshfilters.core.coarse import fill_holes_keeping_exterior
+
+    yy, xx = np.mgrid[:101, :101]
+    r = np.hypot(xx - 50, yy - 50)
+    occupied = r <= 48
+    rim = occupied & (r > 44)
+    letter = (np.abs(xx - 50) < 8) & (np.abs(yy - 50) < 8) & ~((np.abs(xx - 50) < 2) & (np.abs(yy - 50) < 2))
+    filled = fill_holes_keeping_exterior(rim | letter, occupied)
+    field = occupied & (r < 40) & ~((np.abs(xx - 50) < 9) & (np.abs(yy - 50) < 9))
+    assert not filled[field].any()                        # the field stays background
+    assert filled[48:53, 48:53].all()                     # the letter's counter is filled
+    # a relief that does not enclose the scan: its holes fill as binary_fill_holes does
+    from scipy import ndimage
+    np.testing.assert_array_equal(fill_holes_keeping_exterior(letter, occupied), ndimage.binary_fill_holes(letter))
+
+
+def test_no_background_found_is_a_clear_error_not_a_hand_on(scan):
+    """A coarse region that leaves (nearly) nothing to fit stops with what was
+    found and what the user can do, instead of handing everything on."""
+    from meshfilters.core import CoarseOptions
+
+    with pytest.raises(FitError, match=r"relief over 9\d\.\d% of the scan .* give the coarse region yourself"):
+        extract_relief(scan.vertices, scan.faces, options=ReliefOptions(coarse=CoarseOptions(threshold=1e-4)))
+
+
+def test_no_background_found_is_one_line_from_the_command(tmp_path, capsys):
+    from meshfilters.cli import main
+
+    src = tmp_path / "scan.ply"
+    assert main(["synth", str(src), "--vertices", "20000", "--background", "plane"]) == 0
+    out = tmp_path / "out.ply"
+    code = main(["run", "relief", str(src), str(out), "--quiet",
+                 "--set", "compute_selection_by_relief_coarse_per_vertex.threshold=0.0001"])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and not out.exists()
+    assert len(err.splitlines()) == 1
+    assert err.startswith("meshfilters: error: script 'relief.mlx', filter 6 'Relief: Coarse Segmentation': ")
+    assert "compute_selection_by_relief_coarse_per_vertex: the automatic coarse segmentation found relief" in err

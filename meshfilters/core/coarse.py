@@ -267,6 +267,26 @@ def _drop_specks(ras: Raster, img: np.ndarray, min_vertices: int) -> np.ndarray:
     return ok[lab]
 
 
+def fill_holes_keeping_exterior(img: np.ndarray, occupied: np.ndarray) -> np.ndarray:
+    """``img`` with its holes filled, as an outer contour is -- except holes that
+    hold at least as much scan data as ``img`` itself.
+
+    A component of the complement (4-connected) is a hole when it does not
+    touch the raster's border.  A relief's own holes and counters are smaller
+    than the relief; a "hole" holding more data than the relief is the field a
+    relief ring encloses (a coin's rim round the scan's own edge, with no data
+    outside it, or a wreath's centre): it is background, not an inside to fill.
+    occupied : the raster's pixels that hold vertices (the data)."""
+    bg, n = ndimage.label(~img)
+    if n == 0:
+        return img.copy()
+    data = np.bincount(bg.ravel(), weights=occupied.ravel().astype(float), minlength=n + 1)
+    keep = data >= np.count_nonzero(img & occupied)
+    keep[np.unique(np.concatenate([bg[0], bg[-1], bg[:, 0], bg[:, -1]]))] = True
+    keep[0] = False
+    return ~keep[bg]
+
+
 def _regions_from_heights(xy: np.ndarray, hs: np.ndarray, t: float, closing: float, margin: float,
                           min_region: float, px: float, within: np.ndarray | None = None):
     """Hysteresis threshold of the sign-corrected heights ``hs`` on a raster
@@ -276,7 +296,7 @@ def _regions_from_heights(xy: np.ndarray, hs: np.ndarray, t: float, closing: flo
     largest), holes filled, grown by ``margin``.  Returns (mask, number of
     hysteresis regions kept)."""
     ras = Raster(xy, px)
-    high, _ = ras.rasterise(hs > t)
+    high, occupied = ras.rasterise(hs > t)
     low, _ = ras.rasterise(hs > 0.5 * t if within is None else (hs > 0.5 * t) & within)
     # Specks are told by their size in vertices, not by their width: the pixel
     # is about the vertex spacing, so an opening (the former speck removal, a disc
@@ -309,7 +329,7 @@ def _regions_from_heights(xy: np.ndarray, hs: np.ndarray, t: float, closing: flo
     keep = keep[keep > 0]
     kept = np.isin(lab2, keep)
     regions = np.unique(lab[kept & img]).size  # hysteresis regions kept
-    img = ndimage.binary_fill_holes(kept)
+    img = fill_holes_keeping_exterior(kept, occupied)
     img = ras.grow(img, margin)
     return ras.lookup(img), int(regions)
 

@@ -46,11 +46,27 @@ class CoarseOptions:
             raise FitError(f"sign must be one of {SIGNS}, got {self.sign!r}")
 
 
+#: The automatic coarse region must leave at least this share of the scan as
+#: background: a 16 x 16 background fit on less is a guess, and a region that
+#: swallowed (nearly) the whole scan means the field was not found.
+MIN_BACKGROUND_SHARE = 0.02
+
+
 def segment_coarse(points: np.ndarray, normal_hint: np.ndarray,
                    options: CoarseOptions = CoarseOptions()) -> CoarseResult:
-    """The automatic coarse region (outer contour + safety margin) and the relief's sign."""
-    return coarse_segmentation(points, normal_hint, options.sign, options.threshold, options.closing,
-                               options.margin)
+    """The automatic coarse region (outer contour + safety margin) and the relief's sign.
+
+    Raises FitError, saying what was found and what to do, when the region
+    leaves less than :data:`MIN_BACKGROUND_SHARE` of the scan as background."""
+    res = coarse_segmentation(points, normal_hint, options.sign, options.threshold, options.closing,
+                              options.margin)
+    left = int(np.count_nonzero(~res.mask))
+    if left < MIN_BACKGROUND_SHARE * res.mask.size:
+        raise FitError(f"the automatic coarse segmentation found relief over {res.mask.mean():.1%} of the scan and "
+                       f"left {left} background vertices, too few to fit the background; give the coarse region "
+                       "yourself: select the relief (source='selection'), mark it with vertex quality > 0.5 "
+                       "(the relief_from_quality script) or pick its contour (source='polygon')")
+    return res
 
 
 @dataclass(frozen=True)
