@@ -236,3 +236,21 @@ def test_no_background_found_is_one_line_from_the_command(tmp_path, capsys):
     assert len(err.splitlines()) == 1
     assert err.startswith("meshfilters: error: script 'relief.mlx', filter 6 'Relief: Coarse Segmentation': ")
     assert "compute_selection_by_relief_coarse_per_vertex: the automatic coarse segmentation found relief" in err
+
+
+@pytest.mark.parametrize("flank, family", [("bevel", "ramp"), ("quarter_round", "quarter_round"),
+                                           ("smoothstep_wide", "smoothstep")])
+def test_the_boundary_follows_flanks_other_than_the_generators_default(flank, family):
+    """Figure on a plane, 100k vertices, with a 1.2 mm bevel, a quarter-round
+    edge and a 1.2 mm smoothstep: the step stage picks the flank's family and
+    is at least as good as the SVM's own boundary.  Measured (seed 0): bevel
+    0.979 / 0.977 (SVM 0.950 / 0.982), quarter round 0.989 / 0.990 (0.971 /
+    0.942), wide smoothstep 0.982 / 0.974 (0.926 / 0.991)."""
+    scan = synthetic.make_scan("plane", "figure", 100_000, 0.08, 0, flank=flank)
+    res = extract_relief(scan.vertices, scan.faces)
+    t = scan.truth
+    step = segmentation_scores(res.label, t["label"] == 1, t["hidden"])
+    svm = segmentation_scores(res.refinement.label, t["label"] == 1, t["hidden"])
+    assert res.boundary.fit is not None and res.boundary.fit.profile == family
+    assert step["iou"] >= svm["iou"] - 0.005 and step["iou"] >= 0.97
+    assert step["hidden_recall"] >= 0.95

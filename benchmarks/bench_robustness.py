@@ -1,0 +1,120 @@
+"""Robustness benchmark (issue 9): flank x background x shape, coins and high coverage.
+
+    python benchmarks/bench_robustness.py [--vertices 100000] [--backgrounds plane,dome,turned_up]
+                                          [--shapes figure,lettering] [--no-coins]
+
+Every scan is a ground-truth scan of ``meshfilters.synthetic`` (the generator's
+default noise).  Each cell reports IoU of the relief / recall of hidden
+background for:
+
+- ``oracle``: the best single threshold on the heights over the *exact*
+  background (from the truth), a per-vertex classifier that knows the background;
+- ``svm``: the pipeline with the SVM's own boundary (no step stage);
+- ``step:smooth``: the step stage with the smoothstep profile only (the stage
+  before the profile families);
+- ``default``: the pipeline as shipped (the step family chosen by its fit).
+
+A stage that stops says why in the cell.  The table is Markdown, for the README.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+import numpy as np
+
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
+
+from meshfilters import synthetic  # noqa: E402
+from meshfilters.core import BoundaryOptions, ReliefOptions, extract_relief, place_boundary  # noqa: E402
+from meshfilters.errors import MeshfiltersError  # noqa: E402
+from meshfilters.evaluate import segmentation_scores  # noqa: E402
+
+#: Thresholds tried by the oracle: quantiles of the true-background heights.
+ORACLE_QUANTILES = np.linspace(0.2, 0.995, 400)
+COIN_CASES = (("mm", 0.0, 0.0), ("mm", 8.0, 0.0), ("mm", 5.0, 1.0), ("pixel", 0.0, 0.0), ("pixel", 5.0, 1.0))
+COVERAGE_CASES = (0.5, 0.7)
+
+
+def oracle(scan) -> dict:
+    """The best threshold on the heights over the exact background."""
+    t = scan.truth
+    truth = t["label"] == 1
+    h = np.einsum("ij,ij->i", scan.vertices - t["background_point"], t["background_normal"])
+    hs = h if np.median(h[truth]) >= 0 else -h
+    best = {"iou": -1.0, "hidden_recall": 0.0}
+    for thr in np.quantile(hs, ORACLE_QUANTILES):
+        s = segmentation_scores(hs > thr, truth, t["hidden"])
+        if s["iou"] > best["iou"]:
+            best = s
+    return best
+
+
+def run_scan(scan) -> dict:
+    """Scores of the oracle and of each setting of the boundary stage."""
+    t = scan.truth
+    truth = t["label"] == 1
+    out = {"oracle": oracle(scan)}
+    t0 = time.perf_counter()
+    try:
+        res = extract_relief(scan.vertices, scan.faces, options=ReliefOptions(boundary=None))
+    except MeshfiltersError as e:
+        return dict(out, error=str(e))
+    out["svm"] = segmentation_scores(res.label, truth, t["hidden"])
+    ref = res.refinement
+    for name, profiles in (("step:smooth", ("smoothstep",)), ("default", None)):
+        opts = BoundaryOptions() if profiles is None else BoundaryOptions(profiles=profiles)
+        b = place_boundary(scan.vertices, scan.faces, ref.surface, ref.foot_uv, res.sign * ref.height, ref.label,
+                           res.patch, ref.relief_height, opts)
+        out[name] = segmentation_scores(b.label, truth, t["hidden"])
+        out[name]["note"] = b.fit.profile if b.fit is not None else "kept: " + b.reason.split(" (")[0]
+    out["seconds"] = time.perf_counter() - t0
+    return out
+
+
+def cell(s: dict) -> str:
+    return f"{s['iou']:.3f} / {s['hidden_recall']:.3f}"
+
+
+def row(name: str, r: dict) -> str:
+    if "error" in r:
+        return f"| {name} | {cell(r['oracle'])} | stops: {r['error'][:110]} | | |"
+    note = r["default"]["note"]
+    return (f"| {name} | {cell(r['oracle'])} | {cell(r['svm'])} | {cell(r['step:smooth'])} | "
+            f"**{cell(r['default'])}** ({note}) |")
+
+
+def scans(a):
+    for bg in a.backgrounds.split(","):
+        for shape in a.shapes.split(","):
+            for flank in synthetic.FLANKS:
+                yield f"{shape} / {bg} / {flank}", synthetic.make_scan(bg, shape, a.vertices, 0.08, a.seed, flank=flank)
+    for cov in COVERAGE_CASES:
+        yield f"plaque / plane / coverage {cov}", synthetic.make_scan("plane", "plaque", a.vertices, 0.08, a.seed,
+                                                                      coverage=cov)
+    if a.coins:
+        for units, tilt, bowl in COIN_CASES:
+            yield (f"coin / {units} / tilt {tilt:g} bowl {bowl:g}",
+                   synthetic.make_coin(a.vertices, seed=a.seed, units=units, tilt_deg=tilt, bowl=bowl))
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--vertices", type=int, default=100_000)
+    ap.add_argument("--backgrounds", default="plane,dome,turned_up")
+    ap.add_argument("--shapes", default="figure,lettering")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--no-coins", dest="coins", action="store_false")
+    a = ap.parse_args(argv)
+    print(f"# {' '.join(sys.argv)}  (nproc {os.cpu_count()}, {a.vertices} vertices, seed {a.seed})\n")
+    print("| scan | oracle | svm | step: smoothstep only | default |")
+    print("|---|---|---|---|---|")
+    for name, scan in scans(a):
+        print(row(name, run_scan(scan)), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
