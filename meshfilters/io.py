@@ -24,6 +24,8 @@ def load_mesh(ms: pymeshlab.MeshSet, path: str) -> None:
         raise InputError(f"input file '{path}' is not readable")
     if os.path.getsize(path) == 0:
         raise InputError(f"input file '{path}' is empty")
+    if path.lower().endswith(".ply"):
+        check_ply_header(path)
     try:
         ms.load_new_mesh(path)
     except pymeshlab.PyMeshLabException as e:
@@ -38,22 +40,84 @@ def load_mesh(ms: pymeshlab.MeshSet, path: str) -> None:
         _restore_ply_properties(ms, path)
 
 
+#: Bytes of each PLY scalar type (the PLY spec's names and their aliases).
+PLY_TYPE_BYTES = {"char": 1, "uchar": 1, "int8": 1, "uint8": 1, "short": 2, "ushort": 2, "int16": 2,
+                  "uint16": 2, "int": 4, "uint": 4, "int32": 4, "uint32": 4, "float": 4, "float32": 4,
+                  "double": 8, "float64": 8}
+#: A header longer than this many lines is not a mesh's (MeshLab writes about 20).
+MAX_HEADER_LINES = 10_000
+#: Fewest bytes one value takes in an ASCII PLY body: a digit and a separator.
+ASCII_VALUE_BYTES = 2
+
+
+def _ply_header(path: str):
+    """(format, header length in bytes, [(element, count, [(property, bytes or
+    None for a list with its count's bytes as a negative)])]) of a PLY file,
+    or None when the file does not start with 'ply'.  Raises InputError for a
+    header that is not a PLY header."""
+    elements, fmt, size = [], None, 0
+    with open(path, "rb") as fh:
+        first = fh.readline()
+        if first.strip() != b"ply":
+            return None
+        size += len(first)
+        for _ in range(MAX_HEADER_LINES):
+            line = fh.readline()
+            size += len(line)
+            words = line.decode("ascii", "replace").split()
+            if not line or words[:1] == ["end_header"]:
+                return (fmt, size, elements) if line else _bad_header(path, "it has no end_header line")
+            if words[:1] == ["format"] and len(words) >= 2:
+                fmt = words[1]
+            elif words[:1] == ["element"]:
+                elements.append((words[1] if len(words) > 1 else "", _count(path, words), []))
+            elif words[:1] == ["property"] and elements:
+                elements[-1][2].append(_property(path, words))
+    return _bad_header(path, f"its header is longer than {MAX_HEADER_LINES} lines")
+
+
+def _bad_header(path, why):
+    raise InputError(f"input file '{path}' is not a valid PLY file: {why}")
+
+
+def _count(path, words):
+    if len(words) != 3 or not words[2].isdigit():
+        _bad_header(path, f"the header line '{' '.join(words)}' needs an element name and a whole count")
+    return int(words[2])
+
+
+def _property(path, words):
+    """(name, bytes of a value; for a list, minus the bytes of its count)."""
+    if words[1:2] == ["list"] and len(words) == 5 and words[2] in PLY_TYPE_BYTES and words[3] in PLY_TYPE_BYTES:
+        return words[4], -PLY_TYPE_BYTES[words[2]]
+    if len(words) == 3 and words[1] in PLY_TYPE_BYTES:
+        return words[2], PLY_TYPE_BYTES[words[1]]
+    return _bad_header(path, f"the header line '{' '.join(words)}' is not a property of a known type")
+
+
+def check_ply_header(path: str) -> None:
+    """Refuse a PLY file whose header declares more data than the file holds,
+    before anything is allocated for it (a count of 4 billion vertices in a
+    small file must be a one-line error, not an out-of-memory crash)."""
+    head = _ply_header(path)
+    if head is None:
+        return
+    fmt, header_bytes, elements = head
+    body = os.path.getsize(path) - header_bytes
+    for name, count, props in elements:
+        per_item = sum(abs(b) for _, b in props) if fmt != "ascii" else ASCII_VALUE_BYTES * max(len(props), 1)
+        need = count * per_item
+        if need > body:
+            raise InputError(f"input file '{path}': its PLY header declares {count} '{name}' elements, at least "
+                             f"{need} bytes, but only {max(body, 0)} bytes follow the header; the file is truncated "
+                             "or its header is corrupt")
+        body -= need
+
+
 def _ply_vertex_property_names(path: str) -> set[str]:
     """Vertex property names from a PLY header (the header only: cheap)."""
-    names, in_vertex = set(), False
-    with open(path, "rb") as fh:
-        if fh.readline().strip() != b"ply":
-            return names
-        for _ in range(10_000):
-            line = fh.readline()
-            if not line or line.strip() == b"end_header":
-                break
-            words = line.split()
-            if words[:1] == [b"element"]:
-                in_vertex = words[1:2] == [b"vertex"]
-            elif in_vertex and words[:1] == [b"property"] and len(words) >= 3:
-                names.add(words[-1].decode("ascii", "replace"))
-    return names
+    head = _ply_header(path)
+    return {p for name, _, props in (head[2] if head else ()) if name == "vertex" for p, _ in props}
 
 
 def _restore_ply_properties(ms, path: str) -> None:
@@ -62,7 +126,7 @@ def _restore_ply_properties(ms, path: str) -> None:
     try:
         if not set(mds.ATTRIBUTES) & _ply_vertex_property_names(path):
             return  # none of ours: skip parsing the body (plyfile reads faces slowly)
-    except OSError:
+    except (OSError, InputError):
         return
     try:
         with open(path, "rb") as fh:
