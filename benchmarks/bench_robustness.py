@@ -32,7 +32,7 @@ from meshfilters.core import BoundaryOptions, ReliefOptions, extract_relief, pla
 from meshfilters.errors import MeshfiltersError  # noqa: E402
 from meshfilters.evaluate import segmentation_scores  # noqa: E402
 
-#: Thresholds tried by the oracle: quantiles of the true-background heights.
+#: Thresholds tried by the oracle: quantiles of the heights of every vertex over the exact background.
 ORACLE_QUANTILES = np.linspace(0.2, 0.995, 400)
 COIN_CASES = (("mm", 0.0, 0.0), ("mm", 8.0, 0.0), ("mm", 5.0, 1.0), ("pixel", 0.0, 0.0), ("pixel", 5.0, 1.0))
 COVERAGE_CASES = (0.5, 0.7)

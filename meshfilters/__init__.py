@@ -33,14 +33,18 @@ def _pymeshlab_installed() -> bool:
 
 
 HAS_PYMESHLAB = _pymeshlab_installed()
+_PYMESHLAB_ERROR = ""
 if HAS_PYMESHLAB:
-    from . import filters as _filters  # noqa: F401  (registers and binds every filter)
+    try:
+        from . import filters as _filters  # noqa: F401  (registers and binds every filter)
+    except ImportError as _e:  # pymeshlab is there but does not load (e.g. a missing system library)
+        HAS_PYMESHLAB, _PYMESHLAB_ERROR = False, f" (importing it failed: {_e})"
 
 
 def _filter_layer():
     """The registry of filters, or a clear error where pymeshlab is missing."""
     if not HAS_PYMESHLAB:
-        raise ImportError("meshfilters' filters need pymeshlab (pip install pymeshlab); "
+        raise ImportError(f"meshfilters' filters need pymeshlab (pip install pymeshlab){_PYMESHLAB_ERROR}; "
                           "meshfilters.core runs the method on arrays without it")
     from . import registry
     return registry

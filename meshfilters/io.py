@@ -103,7 +103,8 @@ def check_ply_header(path: str) -> None:
     if head is None:
         return
     fmt, header_bytes, elements = head
-    body = os.path.getsize(path) - header_bytes
+    # an ASCII body's last value need not be followed by a separator
+    body = os.path.getsize(path) - header_bytes + (1 if fmt == "ascii" else 0)
     for name, count, props in elements:
         per_item = sum(abs(b) for _, b in props) if fmt != "ascii" else ASCII_VALUE_BYTES * max(len(props), 1)
         need = count * per_item

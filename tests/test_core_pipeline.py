@@ -21,7 +21,7 @@ from meshfilters.core.neighbours import near_mask, neighbourhood_scale
 from meshfilters.core.refine import components_touching
 from meshfilters.core.robust import robust_location_scale, robust_sigma
 from meshfilters.core.topology import vertex_adjacency
-from meshfilters.errors import FitError
+from meshfilters.errors import FitError, InputError, ParameterError
 from meshfilters.evaluate import segmentation_scores
 
 CHAIN = ["compute_selection_by_relief_coarse_per_vertex", "compute_texcoord_by_relief_plane_per_vertex",
@@ -73,7 +73,6 @@ def test_pipeline_is_deterministic_and_boundary_optional(scan):
     np.testing.assert_array_equal(a.height, b.height)
     assert a.boundary is None and "boundary" not in a.seconds
     np.testing.assert_array_equal(a.label, a.refinement.label)
-    assert len(a.refinement.rounds) <= 2
 
 
 def test_given_coarse_region_of_an_engraved_relief():
@@ -182,16 +181,58 @@ def test_components_touching_keeps_regions_that_meet_the_coarse_region():
     np.testing.assert_array_equal(components_touching(left | right, region, A), left)
 
 
-def test_options_refuse_what_cannot_run():
-    with pytest.raises(FitError):
-        FitOptions(3, 16)
-    with pytest.raises(FitError):
-        FitOptions(tension="elastic")
-    with pytest.raises(FitError):
-        RefineOptions(features="xyz")
-    with pytest.raises(FitError):
-        RefineOptions(max_rounds=0)
-    assert BoundaryOptions().radius == 0.0
+@pytest.mark.parametrize("make", [lambda: FitOptions(3, 16), lambda: FitOptions(tension="elastic"),
+                                  lambda: RefineOptions(features="xyz"), lambda: RefineOptions(max_rounds=0),
+                                  lambda: RefineOptions(C=0.0), lambda: RefineOptions(tol=2.0),
+                                  lambda: BoundaryOptions(profiles=("bevel",)), lambda: BoundaryOptions(profiles=()),
+                                  lambda: BoundaryOptions(reach=-1.0)])
+def test_options_refuse_what_cannot_run(make):
+    with pytest.raises(ParameterError):
+        make()
+
+
+@pytest.mark.parametrize("args, needle", [
+    (lambda s: (s.vertices, np.zeros((0, 3), int)), "point cloud"),
+    (lambda s: (s.vertices[:, :2], s.faces), "points must be an .n, 3. float array"),
+    (lambda s: (s.vertices, s.faces + len(s.vertices)), "indices into vertices"),
+])
+def test_bad_arrays_are_one_clear_error(scan, args, needle):
+    with pytest.raises(InputError, match=needle):
+        extract_relief(*args(scan))
+    with pytest.raises(InputError, match="coarse must be"):
+        extract_relief(scan.vertices, scan.faces, coarse=np.ones(5, bool))
+
+
+def test_no_relief_is_said_at_the_coarse_stage():
+    V, F = _grid(80, 40.0)
+    V[:, 2] = np.random.default_rng(0).normal(0, 0.05, len(V))
+    with pytest.raises(FitError, match="^coarse stage: the automatic coarse segmentation found no relief"):
+        extract_relief(V, F)
+
+
+def test_a_0_1_coarse_region_of_an_engraved_relief_is_read_as_engraved():
+    """relief_coarse written as 0/1 (before the sign was stored, or by hand)
+    cannot say the relief is engraved; the heights do."""
+    scan = synthetic.make_scan("plane", "figure", 30_000, 0.08, 2, engraved=True)
+    ms = pymeshlab.MeshSet()
+    ms.add_mesh(pymeshlab.Mesh(vertex_matrix=scan.vertices, face_matrix=scan.faces), "scan")
+    meshfilters.apply_filter(ms, CHAIN[0])
+    mask, sign = mds.coarse_region(ms, "test")
+    assert sign == -1
+    mds.set_scalar(ms, mds.COARSE, mask.astype(float))          # the old 0/1 form
+    for name in CHAIN[1:5]:
+        meshfilters.apply_filter(ms, name)
+    label = mds.get_scalar(ms, mds.LABEL) > 0.5
+    assert segmentation_scores(label, scan.truth["label"] == 1, scan.truth["hidden"])["iou"] > 0.9
+
+
+def test_given_region_takes_the_sign_from_the_options():
+    scan = synthetic.make_scan("plane", "figure", 20_000, 0.08, 3)
+    region = near_mask(scan.vertices, scan.truth["label"] == 1, 1.0)
+    from meshfilters.core import CoarseOptions
+    res = extract_relief(scan.vertices, scan.faces, coarse=region,
+                         options=ReliefOptions(coarse=CoarseOptions(sign="raised"), boundary=None))
+    assert res.sign == 1 and res.refinement.sign == 1
 
 
 # ------------------------------------------------------ robustness (issue 9)

@@ -54,6 +54,19 @@ def test_relief_script_segments_figure_on_cylinder(figure_run):
     np.testing.assert_array_equal(mds.get_selection(ms), label)
 
 
+def test_array_pipeline_equals_the_relief_script(figure_run):
+    """meshfilters.core.extract_relief with its own normals gives the labels of
+    the bundled script, the step stage included (it runs at this density)."""
+    from meshfilters.core import extract_relief
+
+    scan, ms, results = figure_run
+    assert ms.current_mesh().vertex_number() == scan.vertices.shape[0]   # cleaning removed nothing
+    res = extract_relief(scan.vertices, scan.faces)
+    assert res.boundary.fit is not None
+    np.testing.assert_array_equal(res.label, mds.get_scalar(ms, mds.LABEL) > 0.5)
+    np.testing.assert_allclose(res.height, mds.get_quality(ms), rtol=0, atol=1e-9)
+
+
 def test_svm_beats_plain_threshold_on_same_background(figure_run):
     scan, ms, _ = figure_run
     t = scan.truth

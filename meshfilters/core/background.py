@@ -14,7 +14,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from ..errors import FitError
+from ..errors import ParameterError
 from .bspline import TENSIONS, BSplineFitter, BSplineSurface, foot_points
 
 #: eps_B is measured on at most this many fitted points (a fixed random
@@ -35,11 +35,11 @@ class FitOptions:
 
     def __post_init__(self):
         if self.n_u < 4 or self.n_v < 4:
-            raise FitError(f"a bicubic control net needs at least 4 x 4 points, got {self.n_u} x {self.n_v}")
+            raise ParameterError(f"a bicubic control net needs at least 4 x 4 points, got {self.n_u} x {self.n_v}")
         if not self.gamma >= 0:
-            raise FitError(f"gamma must be >= 0, got {self.gamma}")
+            raise ParameterError(f"gamma must be >= 0, got {self.gamma}")
         if self.tension not in TENSIONS:
-            raise FitError(f"tension must be one of {TENSIONS}, got {self.tension!r}")
+            raise ParameterError(f"tension must be one of {TENSIONS}, got {self.tension!r}")
 
 
 @dataclass(frozen=True)

@@ -19,15 +19,16 @@ actually leaves the background, from the data:
    contour is located to a few hundredths of a millimetre;
 3. the signed distance ``d`` of every vertex near the boundary to that
    contour, and the **step profile**: the raw heights ``h / A`` against ``d``
-   are fitted (binned least squares) by a smoothstep of width ``w`` centred
-   at ``offset``, blurred by the contour's own wobble ``s`` (measured by
+   are fitted (binned least squares) by a step of width ``w`` centred at
+   ``offset``, blurred by the contour's own wobble ``s`` (measured by
    splitting the vertices into two random halves and comparing the two
-   contours) plus any extra blur the fit needs (tangential scanner noise);
+   contours) plus any extra blur the fit needs (tangential scanner noise), in
+   each family of :data:`STEP_PROFILES` (:func:`fit_best_step` chooses);
 4. the foot: every vertex near the boundary with ``d > offset - w / 2`` is
    relief, the others background.
 
-The step model (a C1 smoothstep ``3q^2 - 2q^3``: a fillet at the foot and at
-the top) is the swappable piece: :func:`smoothstep` and :func:`fit_step_profile`.
+The step families (a smoothstep ``3q^2 - 2q^3``: fillets at the foot and the
+top; a ramp; a quarter round) are the swappable piece: :data:`STEP_PROFILES`.
 Pure numpy/scipy; no pymeshlab.
 """
 from __future__ import annotations
@@ -39,7 +40,8 @@ import numpy as np
 from scipy.ndimage import gaussian_filter1d
 from scipy.spatial import cKDTree
 
-from .neighbours import near_mask, neighbourhood_scale
+from ..errors import ParameterError
+from .neighbours import SCALE_NEIGHBOURS, near_mask, neighbourhood_scale
 from .robust import robust_location_scale, robust_sigma
 from .svm import relief_height_estimate
 from .topology import connected_components, vertex_adjacency
@@ -48,6 +50,10 @@ __all__ = [
     "StepFit",
     "BoundaryResult",
     "smoothstep",
+    "ramp",
+    "quarter_round",
+    "STEP_PROFILES",
+    "fit_best_step",
     "local_linear",
     "contour_distance",
     "fit_step_profile",
@@ -126,6 +132,16 @@ def quarter_round(x: np.ndarray) -> np.ndarray:
 #: fillets, cut with a bevel, or rounded over, and a profile of the wrong family
 #: misplaces the foot by a fraction of the step's width.
 STEP_PROFILES = {"smoothstep": smoothstep, "ramp": ramp, "quarter_round": quarter_round}
+
+#: The offsets searched, as fractions of the reach, for the profile's middle
+#: from the mid-height contour: a symmetric step's middle is on the contour (a
+#: blurred contour moves it a little); a quarter round's middle lies 0.366 of
+#: its width inside (its mid-height point is near its vertical foot), up to
+#: 0.55 reach for the widest step searched.
+OFFSET_RANGE = {"smoothstep": (-0.25, 0.25), "ramp": (-0.25, 0.25), "quarter_round": (-0.25, 0.6)}
+#: The plateau fitted (of the local amplitude) must lie in this range, or the
+#: profile is not a step.
+AMPLITUDE_RANGE = (0.7, 1.3)
 
 #: Standard deviations by which a step family must fit worse than the best to
 #: be ruled out (see :func:`fit_best_step`): two, so a chance winner among
@@ -257,14 +273,14 @@ def _profile_losses(c, ym, cw, offsets, width, blur, grid, amp_range, shape=smoo
 
 
 def fit_step_profile(d: np.ndarray, y: np.ndarray, reach: float, blur_min: float = 0.0, blur_max: float | None = None,
-                     bin_width: float | None = None, amp_range=(0.7, 1.3), profile: str = "smoothstep") -> StepFit:
+                     bin_width: float | None = None, amp_range=AMPLITUDE_RANGE, profile: str = "smoothstep") -> StepFit:
     """Fit ``y ~ a * (P((d - offset) / width + 1/2) * N(0, blur^2))(d)`` with P
     the ``profile`` (a name of :data:`STEP_PROFILES`; the smoothstep by default).
 
     d : (m,) signed distances to the mid-height contour (positive into the
     relief); y : (m,) heights over the local step amplitude.  The data are
     binned over [-reach, reach]; the grid search runs coarse then fine over
-    offset in [-reach/4, reach/4], width in (0, 1.5 reach] and blur in
+    offset in :data:`OFFSET_RANGE` x reach, width in (0, 1.5 reach] and blur in
     [blur_min, blur_max] (default blur_min + 0.15 reach); the amplitude ``a``
     is solved in closed form and clipped to ``amp_range``.
     """
@@ -288,8 +304,9 @@ def fit_step_profile(d: np.ndarray, y: np.ndarray, reach: float, blur_min: float
         return best
 
     coarse = 4.0 * bin_width
-    offs = np.arange(-0.25 * reach, 0.25 * reach + 1e-12, coarse)
-    widths = np.arange(2.0 * bin_width, 1.5 * reach + 1e-12, coarse)
+    lo, hi = OFFSET_RANGE[profile]
+    offs = np.arange(lo * reach, hi * reach + 1e-12, coarse)
+    widths = np.arange(2.0 * bin_width, WIDTH_LIMIT_REACH * reach + 1e-12, coarse)
     blurs = np.arange(blur_min, blur_max + 1e-12, coarse) if blur_max > blur_min else np.array([blur_min])
     _, o0, w0, s0, _ = search(offs, widths, blurs)
     fine = bin_width / 2.0
@@ -422,7 +439,7 @@ class _AmplitudeField:
     def __init__(self, b: _Band, label: np.ndarray, seed: int):
         pts, i1, n = b.points, b.i1, b.points.shape[0]
         rng = np.random.default_rng(seed + 1)
-        disc = 16.0 * (b.reach / b.scale) ** 2                 # vertices within reach of one
+        disc = SCALE_NEIGHBOURS * (b.reach / b.scale) ** 2     # vertices within reach of one
         anchors = i1[rng.random(i1.size) < min(1.0, ANCHORS_PER_DISC / disc)]
         if anchors.size < min(i1.size, MIN_ANCHORS):
             anchors = i1[rng.choice(i1.size, min(i1.size, MIN_ANCHORS), replace=False)]
@@ -538,8 +555,8 @@ def _why_not_a_step(b: _Band, fit: StepFit, where: np.ndarray, sd: np.ndarray, y
     """Why ``fit`` (of the vertices ``where``) is not a usable step, or ''."""
     if fit.width >= WIDTH_LIMIT_REACH * b.reach - 1e-9 or fit.width <= 0:
         return (f"no step found in the profile (fitted width {fit.width:.3g} at the search limit "
-                f"1.5 x reach {b.reach:.3g})")
-    if not 0.7 + 1e-9 < fit.amplitude < 1.3 - 1e-9:
+                f"{WIDTH_LIMIT_REACH:g} x reach {b.reach:.3g})")
+    if not AMPLITUDE_RANGE[0] + 1e-9 < fit.amplitude < AMPLITUDE_RANGE[1] - 1e-9:
         return f"the profile is not a step (fitted plateau {fit.amplitude:.3g} of the local amplitude)"
     rise = int(np.count_nonzero((np.abs(sd[where] - fit.offset) < 0.5 * fit.width)
                                 & (y[where] > RISE_RANGE[0]) & (y[where] < RISE_RANGE[1])))
@@ -609,7 +626,8 @@ def refine_boundary(points: np.ndarray, faces: np.ndarray, coords: np.ndarray, h
 
     def skipped(reason, band=0, wobble=0.0, at_limit=False):
         return BoundaryResult(label.copy(), 0, band, None, radius, reach, wobble, reason,
-                              seconds=time.perf_counter() - t0, width_at_limit=at_limit)
+                              seconds=time.perf_counter() - t0, width_at_limit=at_limit,
+                              extra={"segments": 0, "pass1": None, "noise": float("nan"), "regions": {}})
 
     b = _band(points, faces, coords, height, label, patch, radius, reach, seed, profiles)
     if isinstance(b, str):
@@ -666,6 +684,13 @@ class BoundaryOptions:
     reach: float = 0.0
     seed: int = 0
     profiles: tuple[str, ...] = tuple(STEP_PROFILES)
+
+    def __post_init__(self):
+        unknown = [p for p in self.profiles if p not in STEP_PROFILES]
+        if not self.profiles or unknown:
+            raise ParameterError(f"profiles must be a non-empty tuple of {tuple(STEP_PROFILES)}, got {self.profiles!r}")
+        if not (self.radius >= 0 and self.reach >= 0):
+            raise ParameterError("BoundaryOptions needs radius >= 0 and reach >= 0")
 
 
 def place_boundary(points: np.ndarray, faces: np.ndarray, surface, foot_uv: np.ndarray, height_signed: np.ndarray,

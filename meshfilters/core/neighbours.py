@@ -29,13 +29,11 @@ def neighbourhood_scale(points: np.ndarray, k: int = SCALE_NEIGHBOURS, sample: i
     return float(np.median(d))
 
 
-def near_mask(points: np.ndarray, mask: np.ndarray, radius: float, query: np.ndarray | None = None) -> np.ndarray:
-    """Which of ``query`` (m, 3; default ``points``) lie within ``radius`` of a
-    ``mask`` point of ``points`` (n, 3).  With the default query and ``radius``
-    <= 0 this is the mask itself: ``mask`` grown by ``radius``."""
+def near_mask(points: np.ndarray, mask: np.ndarray, radius: float) -> np.ndarray:
+    """``mask`` (n,) grown by ``radius``: the points (n, 3) within ``radius`` of
+    a masked point (the mask itself when ``radius`` <= 0)."""
     mask = np.asarray(mask, dtype=bool)
-    q = points if query is None else query
     if radius <= 0 or not mask.any():
-        return mask.copy() if query is None else np.zeros(q.shape[0], dtype=bool)
-    d, _ = cKDTree(points[mask]).query(q, k=1, distance_upper_bound=radius)
+        return mask.copy()
+    d, _ = cKDTree(points[mask]).query(points, k=1, distance_upper_bound=radius)
     return np.isfinite(d)

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import FitError
+from ..errors import FitError, ParameterError
 from .bspline import BSplineFitter, foot_points
 
 
@@ -219,7 +219,9 @@ class PatchOptions:
 
     def __post_init__(self):
         if self.mode not in PATCH_MODES:
-            raise FitError(f"mode must be one of {PATCH_MODES}, got {self.mode!r}")
+            raise ParameterError(f"mode must be one of {PATCH_MODES}, got {self.mode!r}")
+        if not (self.margin >= 0 and self.base_ctrl >= 4 and self.max_rounds >= 1):
+            raise ParameterError("PatchOptions needs margin >= 0, base_ctrl >= 4 and max_rounds >= 1")
 
 
 def patch_frame(points: np.ndarray, normal_hint: np.ndarray, ignore: np.ndarray, options: PatchOptions,

@@ -1,10 +1,12 @@
 """The whole method on arrays: :func:`extract_relief`.
 
 Coarse segmentation -> patch parametrisation -> background fit -> heights ->
-SVM refinement with refits -> the boundary at the step's foot.  Each stage is
-a pure function of its own module; this one only chains them and passes on
-what each stage found (the sign, the relief height).  The filters on a
-MeshSet run the same functions, one stage per filter, and give the same
+SVM refinement with refits -> the boundary at the step's foot.  Each stage's
+algorithm is a pure function of its own module; this one chains them, passes
+on what each stage found (the sign, the relief height), checks the input, and
+holds the automatic coarse stage's contract (:func:`segment_coarse`: options,
+and a clear error when it finds no relief or no background).  The filters on
+a MeshSet run the same functions, one stage per filter, and give the same
 labels and heights (a test checks it).
 
 Example::
@@ -20,14 +22,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import FitError
+from ..errors import FitError, InputError, ParameterError
 from .background import FitOptions, FitSummary, fit_background, patch_heights
 from .boundary import BoundaryOptions, BoundaryResult, place_boundary
 from .bspline import BSplineSurface
 from .coarse import SIGNS, CoarseResult, coarse_segmentation, region_sign
 from .parametrisation import Parametrisation, PatchOptions, parametrise_patch
 from .refine import RefineOptions, Refinement, refine_segmentation
-from .topology import vertex_normals
+from .topology import _check_faces, _check_float3, vertex_normals
 
 
 @dataclass(frozen=True)
@@ -43,7 +45,9 @@ class CoarseOptions:
 
     def __post_init__(self):
         if self.sign not in SIGNS:
-            raise FitError(f"sign must be one of {SIGNS}, got {self.sign!r}")
+            raise ParameterError(f"sign must be one of {SIGNS}, got {self.sign!r}")
+        if not (self.threshold >= 0 and self.closing >= 0):
+            raise ParameterError("CoarseOptions needs threshold >= 0 and closing >= 0")
 
 
 #: The automatic coarse region must leave at least this share of the scan as
@@ -56,10 +60,15 @@ def segment_coarse(points: np.ndarray, normal_hint: np.ndarray,
                    options: CoarseOptions = CoarseOptions()) -> CoarseResult:
     """The automatic coarse region (outer contour + safety margin) and the relief's sign.
 
-    Raises FitError, saying what was found and what to do, when the region
-    leaves less than :data:`MIN_BACKGROUND_SHARE` of the scan as background."""
+    Raises FitError, saying what was found and what to do, when it finds no
+    relief, or when the region leaves less than :data:`MIN_BACKGROUND_SHARE`
+    of the scan as background."""
     res = coarse_segmentation(points, normal_hint, options.sign, options.threshold, options.closing,
                               options.margin)
+    if not res.mask.any():
+        raise FitError(f"the automatic coarse segmentation found no relief above the height threshold "
+                       f"{res.threshold:.3g} (robust noise {res.noise:.3g}); if the scan has a relief, give the "
+                       "coarse region yourself or a lower threshold")
     left = int(np.count_nonzero(~res.mask))
     if left < MIN_BACKGROUND_SHARE * res.mask.size:
         raise FitError(f"the automatic coarse segmentation found relief over {res.mask.mean():.1%} of the scan and "
@@ -89,7 +98,8 @@ class ReliefResult:
     first ignore area);  sign : +1 raised / -1 engraved;  patch : bool inside
     the parametrisation rectangle;  uv (n, 2) : its parameters;  foot_uv
     (n, 2) : the foot points' parameters on ``surface``, the final background.
-    The stages' own reports follow; ``seconds`` is the time of each stage.
+    The stages' own reports follow; ``seconds`` is the time of each stage
+    that ran (no 'boundary' entry when the boundary stage is off).
     """
 
     label: np.ndarray
@@ -115,20 +125,24 @@ def extract_relief(points: np.ndarray, faces: np.ndarray, normals: np.ndarray | 
     points : (n, 3) float;  faces : (f, 3) int;  normals : (n, 3) unit vertex
     normals (default: area-weighted from the faces), which orient the
     background outward;  coarse : (n,) bool, a coarse region given by the
-    user (its sign is then judged by :func:`~meshfilters.core.coarse.region_sign`)
-    instead of the automatic one.  Raises FitError when a stage cannot run.
+    user instead of the automatic one, used exactly as given (grow it by a
+    safety margin and fill its holes first if it is a tight outline, as
+    :func:`~meshfilters.core.coarse.mask_with_margin` does); its sign is
+    ``options.coarse.sign``, or judged by
+    :func:`~meshfilters.core.coarse.region_sign` when that is 'auto'.
+    Raises InputError for arrays of the wrong shape, FitError (naming the
+    stage) when a stage cannot run.
     """
-    P = np.asarray(points, dtype=np.float64)
-    F = np.asarray(faces, dtype=np.int64)
-    N = vertex_normals(P, F) if normals is None else np.asarray(normals, dtype=np.float64)
+    P, F, N, mask = _checked(points, faces, normals, coarse)
     hint = N.mean(axis=0)
     clock = _Clock()
-    if coarse is None:
+    if mask is None:
         crs = clock("coarse", segment_coarse, P, hint, options.coarse)
         mask, sign = crs.mask, int(crs.sign)
     else:
-        crs, mask = None, np.asarray(coarse, dtype=bool)
-        sign = clock("coarse", region_sign, P, hint, mask)
+        crs = None
+        given = {"raised": 1, "engraved": -1}.get(options.coarse.sign)
+        sign = given or clock("coarse", region_sign, P, hint, mask)
     _, par = clock("parametrisation", parametrise_patch, P, hint, mask, options.patch)
     surf, fit = clock("fit", fit_background, P, par.uv, par.patch & ~mask, options.fit)
     h, foot_uv, _ = clock("heights", patch_heights, surf, P, par.uv, par.patch, N)
@@ -136,11 +150,27 @@ def extract_relief(points: np.ndarray, faces: np.ndarray, normals: np.ndarray | 
                 options.fit, options.refine)
     label, bnd = ref.label, None
     if options.boundary is not None:
-        bnd = clock("boundary", place_boundary, P, F, ref.surface, ref.foot_uv, sign * ref.height, ref.label,
+        bnd = clock("boundary", place_boundary, P, F, ref.surface, ref.foot_uv, ref.sign * ref.height, ref.label,
                     par.patch, ref.relief_height, options.boundary)
         label = bnd.label
-    return ReliefResult(label, ref.height, mask, sign, par.patch, par.uv, ref.foot_uv, ref.surface, crs, par, fit,
-                        ref, bnd, clock.seconds)
+    return ReliefResult(label, ref.height, mask, int(ref.sign), par.patch, par.uv, ref.foot_uv, ref.surface, crs,
+                        par, fit, ref, bnd, clock.seconds)
+
+
+def _checked(points, faces, normals, coarse):
+    """The inputs as arrays of the right shapes and types, or an InputError."""
+    if np.size(faces) == 0:
+        raise InputError("extract_relief: no faces (a point cloud); the method needs a triangle mesh")
+    try:
+        P = _check_float3(points, "points")
+        F = _check_faces(faces, P.shape[0]).astype(np.int64)
+        N = vertex_normals(P, F) if normals is None else _check_float3(normals, "normals", P.shape[0])
+    except (InputError, ParameterError) as e:
+        raise InputError(f"extract_relief: {e}") from None
+    mask = None if coarse is None else np.asarray(coarse, dtype=bool)
+    if mask is not None and mask.shape != (P.shape[0],):
+        raise InputError(f"extract_relief: coarse must be ({P.shape[0]},) bool, got shape {mask.shape}")
+    return P, F, N, mask
 
 
 class _Clock:
@@ -151,6 +181,9 @@ class _Clock:
 
     def __call__(self, name, fn, *args):
         t0 = time.perf_counter()
-        out = fn(*args)
+        try:
+            out = fn(*args)
+        except FitError as e:
+            raise FitError(f"{name} stage: {e}") from None
         self.seconds[name] = time.perf_counter() - t0
         return out

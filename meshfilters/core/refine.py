@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial import cKDTree
 
-from ..errors import FitError
+from ..errors import FitError, ParameterError
 from . import svm
 from .background import FitOptions, fit_background, patch_heights
 from .bspline import BSplineSurface
@@ -69,11 +69,16 @@ class RefineOptions:
 
     def __post_init__(self):
         if self.features not in svm.FEATURE_SETS:
-            raise FitError(f"features must be one of {svm.FEATURE_SETS}, got {self.features!r}")
+            raise ParameterError(f"features must be one of {svm.FEATURE_SETS}, got {self.features!r}")
         if self.outside_coarse not in ("drop", "keep"):
-            raise FitError(f"outside_coarse must be 'drop' or 'keep', got {self.outside_coarse!r}")
-        if self.max_rounds < 1 or self.min_gap <= 0:
-            raise FitError("max_rounds must be >= 1 and min_gap > 0")
+            raise ParameterError(f"outside_coarse must be 'drop' or 'keep', got {self.outside_coarse!r}")
+        checks = {"max_rounds >= 1": self.max_rounds >= 1, "min_gap > 0": self.min_gap > 0,
+                  "C > 0": self.C > 0, "0 <= tol <= 1": 0 <= self.tol <= 1, "strip_factor > 0": self.strip_factor > 0,
+                  "max_train >= 20": self.max_train >= 20, "smooth_radius >= 0": self.smooth_radius >= 0,
+                  "refit_margin >= 0": self.refit_margin >= 0, "kernel_gamma >= 0": self.kernel_gamma >= 0}
+        bad = [k for k, ok in checks.items() if not ok]
+        if bad:
+            raise ParameterError(f"RefineOptions needs {', '.join(bad)}")
 
 
 @dataclass(frozen=True)
@@ -98,7 +103,8 @@ class Refinement:
     ``height`` (n,) and ``foot_uv`` (n, 2) over ``surface`` (the last refit, or
     the input surface when no refit ran: ``refitted``); the ``rounds``; the
     last ``relief_height`` (mesh units), ``strip_width``, ``n_support``; the
-    smoothing radius used; total seconds."""
+    smoothing radius used; the ``sign`` used (see :func:`resolve_sign`);
+    total seconds."""
 
     label: np.ndarray
     height: np.ndarray
@@ -110,6 +116,7 @@ class Refinement:
     strip_width: float
     n_support: int
     smooth_radius: float
+    sign: float
     seconds: float
 
 
@@ -131,6 +138,16 @@ class _Scan:
     names: tuple[str, ...] = field(default=())
 
 
+def resolve_sign(sign: float, height: np.ndarray, region: np.ndarray) -> float:
+    """The relief's sign for the SVM: ``sign`` as the coarse stage stored it,
+    except that a +1 region whose heights are mostly below the background is
+    engraved: a 0/1 coarse region (written before the sign was stored in it,
+    or by hand) cannot say so itself."""
+    if sign > 0 and region.any() and np.median(height[region]) < 0:
+        return -1.0
+    return float(np.sign(sign) or 1.0)
+
+
 def smoothing_radius(points: np.ndarray, tree: cKDTree, options: RefineOptions) -> float:
     """The ``hs`` smoothing radius (see :class:`RefineOptions`)."""
     if options.smooth_radius > 0:
@@ -149,7 +166,7 @@ def components_touching(label: np.ndarray, region: np.ndarray, adjacency) -> np.
     return label & (comp >= 0) & hit[np.maximum(comp, 0)]
 
 
-def _prepare(points, faces, normals, uv0, patch, coarse, sign, options) -> _Scan:
+def _prepare(points, faces, normals, uv0, patch, coarse, sign, height, options) -> _Scan:
     names = tuple(options.features.split(","))
     tree = cKDTree(points)
     A = vertex_adjacency(faces, points.shape[0])
@@ -157,7 +174,7 @@ def _prepare(points, faces, normals, uv0, patch, coarse, sign, options) -> _Scan
     if "l" in names:
         pl = (planarity_radius(points, normals, options.planarity_radius) if options.planarity_radius > 0
               else planarity(points, faces, normals, 2))
-    return _Scan(points, normals, uv0, patch, coarse, float(sign), A, tree,
+    return _Scan(points, normals, uv0, patch, coarse, resolve_sign(sign, height, coarse & patch), A, tree,
                  svm.distance_to_boundary(points, coarse, A), pl, smoothing_radius(points, tree, options), names)
 
 
@@ -206,7 +223,7 @@ def refine_segmentation(points: np.ndarray, faces: np.ndarray, normals: np.ndarr
     t_all = time.perf_counter()
     if not (coarse & patch).any():
         raise FitError("the coarse region has no vertex inside the patch")
-    scan = _prepare(points, faces, normals, uv0, patch, coarse, sign, options)
+    scan = _prepare(points, faces, normals, uv0, patch, coarse, sign, height, options)
     foot_uv = np.array(foot_uv, dtype=np.float64, copy=True)
     rounds, label_prev, refitted = [], None, False
     for rnd in range(options.max_rounds):
@@ -226,4 +243,4 @@ def refine_segmentation(points: np.ndarray, faces: np.ndarray, normals: np.ndarr
         refitted = True
         rounds.append(RoundReport(**report, refit_eps_B=eps_b, refit_seconds=time.perf_counter() - t1))
     return Refinement(label_prev & patch, height, foot_uv, surface, refitted, tuple(rounds), H,
-                      res.strip_width, res.n_support, scan.radius, time.perf_counter() - t_all)
+                      res.strip_width, res.n_support, scan.radius, scan.sign, time.perf_counter() - t_all)

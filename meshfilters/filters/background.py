@@ -109,7 +109,7 @@ def patch_parameters(ms, filter_name):
               choices=IGNORE_CHOICES),
         Param("resolution", "int", 96, "Samples per direction of the relief_background display layer.", low=8, high=2048),
     ),
-    returns=("eps_B", "rms", "n_points", "zero_weakness", "rcond", "fit_seconds"),
+    returns=("eps_B", "rms", "n_points", "zero_weakness", "rcond", "fit_seconds", "measure_seconds"),
 )
 def _fit_filter(ms, n_u, n_v, gamma, tension, ignore, resolution):
     mds.scan_mesh(ms, FIT_NAME)

@@ -10,9 +10,9 @@ import numpy as np
 
 from .. import meshset as mds
 from ..core.boundary import BoundaryOptions, place_boundary
-from ..core.refine import RefineOptions, refine_segmentation
+from ..core.refine import RefineOptions, refine_segmentation, resolve_sign
 from ..core.svm import relief_height_estimate
-from ..errors import FitError, InputError
+from ..errors import FitError
 from ..params import Param
 from ..registry import register
 from .background import patch_parameters
@@ -99,8 +99,8 @@ def _step_filter(ms, radius, reach):
     surf, _ = mds.read_background(ms, STEP_NAME)
     h, foot_uv = mds.heights_and_feet(ms, STEP_NAME)
     if not (coarse & patch).any():
-        raise InputError(f"{STEP_NAME}: the coarse region has no vertex inside the patch")
-    hs = sign * h
+        raise FitError(f"{STEP_NAME}: the coarse region has no vertex inside the patch")
+    hs = resolve_sign(sign, h, coarse & patch) * h
     res = place_boundary(V, F, surf, foot_uv, hs, label & patch, patch, relief_height_estimate(hs, coarse & patch),
                          BoundaryOptions(radius, reach))
     mds.set_scalar(ms, mds.LABEL, res.label.astype(np.float64))
