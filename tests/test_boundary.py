@@ -10,6 +10,7 @@ from meshfilters.core.boundary import (
     contour_distance,
     fit_best_step,
     fit_step_profile,
+    holes_taken,
     local_linear,
     neighbourhood_scale,
     refine_boundary,
@@ -216,3 +217,17 @@ def test_each_relief_region_gets_its_own_step():
     assert iou > 0.985
     one = refine_boundary(P, faces, P[:, :2], h, label, patch, 1.1 * neighbourhood_scale(P), 1.5, per_region=False)
     assert (one.label & truth).sum() / (one.label | truth).sum() < iou
+
+
+def test_holes_taken_counts_only_the_background_the_relief_encloses():
+    P, faces, _ = _grid(61, 12.0, seed=1)
+    r = np.hypot(P[:, 0], P[:, 1])
+    ring = (r > 1.5) & (r < 3.5)
+    patch = np.ones(P.shape[0], bool)
+    hole = r <= 1.5
+    assert holes_taken(faces, ring, ring, patch) == 0.0
+    assert holes_taken(faces, ring, ring | hole, patch) == 1.0
+    half = ring | (hole & (P[:, 0] > 0))
+    assert holes_taken(faces, ring, half, patch) == pytest.approx(0.5, abs=0.08)
+    # growing into the outside background does not count
+    assert holes_taken(faces, ring, ring | (r < 4.5) & ~hole, patch) == 0.0

@@ -295,3 +295,14 @@ def test_the_boundary_follows_flanks_other_than_the_generators_default(flank, fa
     assert res.boundary.fit is not None and res.boundary.fit.profile == family
     assert step["iou"] >= svm["iou"] - 0.005 and step["iou"] >= 0.97
     assert step["hidden_recall"] >= 0.95
+
+
+def test_a_gentle_bas_relief_keeps_the_svms_boundary_rather_than_eat_its_holes():
+    """A bas-relief with no plateau on a dome (100k) fits a wide step whose foot
+    would swallow two thirds of the holes and pockets (IoU 0.900, hidden recall
+    0.678 before the guard); the SVM's labels are kept (0.854 / 0.999)."""
+    scan = synthetic.make_scan("dome", "figure", 100_000, 0.08, 0, flank="bas_relief")
+    res = extract_relief(scan.vertices, scan.faces)
+    assert res.boundary.fit is None and "holes and pockets" in res.boundary.reason
+    np.testing.assert_array_equal(res.label, res.refinement.label)
+    assert segmentation_scores(res.label, scan.truth["label"] == 1, scan.truth["hidden"])["hidden_recall"] >= 0.95

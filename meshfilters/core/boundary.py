@@ -33,6 +33,7 @@ Pure numpy/scipy; no pymeshlab.
 """
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass, field
 
@@ -663,6 +664,16 @@ def refine_boundary(points: np.ndarray, faces: np.ndarray, coords: np.ndarray, h
                           extra={"segments": nseg, "pass1": fit1, "noise": noise, "regions": regions})
 
 
+#: The step stage may turn at most this share of the background the SVM found
+#: enclosed by the relief (its holes, pockets) into relief: a flank's foot
+#: widens a relief by a band, which takes a fifth of a hole at most on the
+#: generator's wide flanks (measured 0.01-0.19); a foot that swallows two
+#: thirds of them (a gentle bas-relief read as a wide step: 0.67) is not
+#: where the relief starts.
+MAX_HOLE_SHARE = 0.4
+#: Fewest enclosed background vertices for that share to be judged.
+MIN_HOLE_VERTICES = 20
+
 #: The automatic smoothing width of h_hat, in neighbourhood scales (the
 #: distance to the 16th nearest vertex): ~20 vertices under the Gaussian.
 RADIUS_PER_SCALE = 1.1
@@ -718,5 +729,24 @@ def place_boundary(points: np.ndarray, faces: np.ndarray, surface, foot_uv: np.n
         reach *= 2.0
         res = refine_boundary(q, faces, foot_uv, height_signed, label, patch, radius, reach, options.seed,
                               profiles=options.profiles)
+    share = holes_taken(faces, label, res.label, patch)
+    if share > MAX_HOLE_SHARE:
+        res = dataclasses.replace(res, label=np.asarray(label, dtype=bool).copy(), changed=0, fit=None,
+                                  reason=f"the fitted foot would take {share:.0%} of the relief's holes and pockets")
     res.seconds = time.perf_counter() - t0
     return res
+
+
+def holes_taken(faces: np.ndarray, before: np.ndarray, after: np.ndarray, patch: np.ndarray) -> float:
+    """The share of the background enclosed by the relief ``before`` (every
+    mesh-connected background component of the patch but the largest: holes,
+    pockets) that is relief ``after``; 0 with fewer than
+    :data:`MIN_HOLE_VERTICES` of them."""
+    n = patch.shape[0]
+    n_comp, comp = connected_components(~np.asarray(before, bool) & patch, vertex_adjacency(faces, n))
+    if n_comp < 2:
+        return 0.0
+    enclosed = (comp >= 0) & (comp != np.argmax(np.bincount(comp[comp >= 0])))
+    if enclosed.sum() < MIN_HOLE_VERTICES:
+        return 0.0
+    return float(np.count_nonzero(enclosed & after) / np.count_nonzero(enclosed))
