@@ -10,8 +10,8 @@ background for:
 - ``oracle``: the best single threshold on the heights over the *exact*
   background (from the truth), a per-vertex classifier that knows the background;
 - ``svm``: the pipeline with the SVM's own boundary (no step stage);
-- ``step:smooth``: the step stage with the smoothstep profile only (the stage
-  before the profile families);
+- ``step:smooth``: the step stage restricted to the smoothstep family (as it
+  was before the families; its other guards stay);
 - ``default``: the pipeline as shipped (the step family chosen by its fit).
 
 A stage that stops says why in the cell.  The table is Markdown, for the README.
