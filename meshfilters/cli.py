@@ -103,6 +103,7 @@ def cmd_run(a) -> int:
     from .script import run_script
     from .errors import InputError
     from .io import save_output
+    from .resources import check_memory
 
     if os.path.exists(a.output) and os.path.exists(a.input) and os.path.samefile(a.input, a.output) and not a.overwrite:
         raise InputError(f"output '{a.output}' is the input file; pass --overwrite to replace it")
@@ -116,15 +117,27 @@ def cmd_run(a) -> int:
     from .script import _plan, load_script
 
     _plan(load_script(a.script), overrides)
+    _check_memory_from_header(a.input)
     ms = pymeshlab.MeshSet()
     t0 = time.perf_counter()
     _load(ms, a.input)
     _progress(f"load {os.path.basename(a.input)} ({ms.current_mesh().vertex_number()} vertices)", time.perf_counter() - t0)
+    check_memory(ms.current_mesh().vertex_number(), f"input file '{a.input}'")
     run_script(ms, a.script, overrides=overrides, progress=_progress)
     t0 = time.perf_counter()
     save_output(ms, a.output, overwrite=True)
     _progress(f"save {os.path.basename(a.output)}", time.perf_counter() - t0)
     return 0
+
+
+def _check_memory_from_header(path: str) -> None:
+    """A PLY file's vertex count is in its header: check the memory before loading it."""
+    from .io import ply_vertex_count
+    from .resources import check_memory
+
+    n = ply_vertex_count(path) if path.lower().endswith(".ply") and os.path.isfile(path) else None
+    if n is not None:
+        check_memory(n, f"input file '{path}'")
 
 
 def cmd_list(a) -> int:

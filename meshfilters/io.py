@@ -115,6 +115,14 @@ def check_ply_header(path: str) -> None:
         body -= need
 
 
+def ply_vertex_count(path: str) -> int | None:
+    """The vertex count a PLY header declares (checked against the file), or
+    None for a file that is not PLY."""
+    check_ply_header(path)
+    head = _ply_header(path)
+    return next((count for name, count, _ in head[2] if name == "vertex"), None) if head else None
+
+
 def _ply_vertex_property_names(path: str) -> set[str]:
     """Vertex property names from a PLY header (the header only: cheap)."""
     head = _ply_header(path)

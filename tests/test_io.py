@@ -76,3 +76,26 @@ def test_the_command_prints_one_line_for_a_huge_header(plys, tmp_path):
     assert r.returncode == 2 and not (tmp_path / "o.ply").exists()
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("meshfilters: error: input file") and "Traceback" not in r.stderr
+
+
+def test_a_scan_too_big_for_the_memory_is_refused_in_one_line(plys, tmp_path):
+    from meshfilters.resources import check_memory, peak_bytes
+
+    assert 0.3e9 < peak_bytes(100_000) < 0.5e9 and 3e9 < peak_bytes(2_000_000) < 4e9   # measured 0.37 and 3.4 GB
+    check_memory(100_000, "scan", available=8e9)
+    with pytest.raises(InputError, match=r"scan has 20000000 vertices; .* needs about 38\.8 GB .* 8\.0 GB are available"):
+        check_memory(20_000_000, "scan", available=8e9)
+
+
+def test_the_command_checks_memory_before_loading(plys, tmp_path):
+    # a header count the file can hold (ASCII: two bytes a value) but the machine cannot
+    n = 10**9                              # needs about 1.9 TB
+    p = tmp_path / "big.ply"
+    p.write_bytes(b"ply\nformat ascii 1.0\nelement vertex %d\nproperty float x\nend_header\n" % n)
+    with open(p, "r+b") as fh:             # a sparse file: no disk is used
+        fh.truncate(2 * n + 100)
+    r = subprocess.run([sys.executable, "-m", "meshfilters.cli", "run", "relief", str(p), str(tmp_path / "o.ply")],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and not (tmp_path / "o.ply").exists()
+    err = r.stderr.strip().splitlines()
+    assert len(err) == 1 and "needs about" in err[0] and "are available" in err[0]

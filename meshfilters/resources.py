@@ -1,0 +1,45 @@
+"""What a run will need of the machine, checked before the expensive stages."""
+from __future__ import annotations
+
+import os
+
+from .errors import InputError
+
+#: Peak memory of `meshfilters run relief`, measured with /usr/bin/time on the
+#: generator's scans (100k vertices: 374 MB; 400k: 835 MB; 2M: 3.4 GB): a fixed
+#: part (the interpreter, pymeshlab, scipy, scikit-learn) and a part per vertex.
+BASE_BYTES = 220e6
+BYTES_PER_VERTEX = 1.54e3
+#: The estimate is checked with this margin, for scans less regular than the generator's.
+SAFETY = 1.25
+
+
+def peak_bytes(n_vertices: int) -> float:
+    """The estimated peak memory of the relief pipeline on ``n_vertices``."""
+    return BASE_BYTES + BYTES_PER_VERTEX * n_vertices
+
+
+def available_bytes() -> float | None:
+    """Memory available to a new process (Linux: MemAvailable), or None where unknown."""
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return float(line.split()[1]) * 1024.0
+    except OSError:
+        pass
+    try:
+        return float(os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def check_memory(n_vertices: int, what: str, available: float | None = None) -> None:
+    """Refuse, in one line, a run whose estimated peak memory exceeds what the
+    machine has free (instead of the kernel's out-of-memory killer half-way)."""
+    free = available_bytes() if available is None else available
+    need = SAFETY * peak_bytes(n_vertices)
+    if free is not None and need > free:
+        raise InputError(f"{what} has {n_vertices} vertices; the relief pipeline needs about {need / 1e9:.1f} GB "
+                         f"at that size and {free / 1e9:.1f} GB are available; simplify the scan (MeshLab: "
+                         "Simplification: Quadric Edge Collapse Decimation) or run it on a machine with more memory")
