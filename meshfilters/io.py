@@ -95,13 +95,14 @@ def _property(path, words):
     return _bad_header(path, f"the header line '{' '.join(words)}' is not a property of a known type")
 
 
-def check_ply_header(path: str) -> None:
+def check_ply_header(path: str):
     """Refuse a PLY file whose header declares more data than the file holds,
     before anything is allocated for it (a count of 4 billion vertices in a
-    small file must be a one-line error, not an out-of-memory crash)."""
+    small file must be a one-line error, not an out-of-memory crash).
+    Returns the parsed header (see :func:`_ply_header`), None for a non-PLY file."""
     head = _ply_header(path)
     if head is None:
-        return
+        return None
     fmt, header_bytes, elements = head
     # an ASCII body's last value need not be followed by a separator
     body = os.path.getsize(path) - header_bytes + (1 if fmt == "ascii" else 0)
@@ -113,13 +114,13 @@ def check_ply_header(path: str) -> None:
                              f"{need} bytes, but only {max(body, 0)} bytes follow the header; the file is truncated "
                              "or its header is corrupt")
         body -= need
+    return head
 
 
 def ply_vertex_count(path: str) -> int | None:
     """The vertex count a PLY header declares (checked against the file), or
     None for a file that is not PLY."""
-    check_ply_header(path)
-    head = _ply_header(path)
+    head = check_ply_header(path)
     return next((count for name, count, _ in head[2] if name == "vertex"), None) if head else None
 
 

@@ -17,7 +17,7 @@ import numpy as np
 from ..errors import ParameterError
 from . import coin_design
 from .backgrounds import height_field
-from .coin_design import COIN_RADIUS, RIM_INNER
+from .coin_design import COIN_RADIUS
 from .reliefs import coin_fields
 from .sampling import NOISE_MODELS, add_noise, sample_and_triangulate
 from .scans import SyntheticScan

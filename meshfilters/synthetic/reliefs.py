@@ -11,7 +11,7 @@ from ..errors import ParameterError
 from scipy import ndimage
 
 from . import coin_design
-from .flanks import STEP_WIDTH, check_flank, flank_height
+from .flanks import check_flank, flank_height
 from .shapes import design_meta, design_sdf, relief_bbox, top_field
 
 RELIEFS = ("figure", "lettering", "plaque", "none")
