@@ -33,7 +33,7 @@ from scipy import ndimage
 
 from ..errors import FitError
 from .bspline import BSplineFitter
-from .parametrisation import PlaneFrame, frame_all
+from .parametrisation import PlaneFrame, frame_all, graph_frame
 from .robust import robust_location_scale
 
 #: Added to every robust sigma here, so a noise-free (synthetic or exactly
@@ -46,6 +46,29 @@ AVERAGING = ("auto", "vertex", "local")
 #: Gaussian sigma (raster pixels, ~ vertex spacings) of the local means: ~50
 #: vertices under the kernel, the noise of a mean ~1/7 of a vertex's.
 LOCAL_SIGMA_PX = 2.0
+
+#: A hole of the relief region holding this share of the scan's data is
+#: field, not an inside to fill (:func:`fill_holes_keeping_exterior`): a
+#: figure's holes and a plaque's hold 1-5 %, a coin's field 30-50 %.
+FIELD_SHARE = 0.1
+
+#: The automatic closing radius over the square root of the data's area: mouths
+#: up to 2 x 1.7 % of the scan's size are closed (3 mm on a 100 x 80 mm scan).
+#: A share of the scan, so that it does not depend on the units.
+CLOSING_SHARE = 0.017
+
+#: The automatic safety margin (the relief height estimate) is at most this
+#: share of the scan's size (:func:`data_size`): a height is a length only
+#: where z and (x, y) are in the same units, which a height map's depth counts
+#: and pixels are not.  Well above the reliefs' own proportions (0.76 mm
+#: reliefs on 100 x 80 mm scans, 0.25 mm on a 25 mm coin: about 1 %; a 1.5 mm
+#: box on a 40 mm plate: 4 %).
+MARGIN_SHARE = 0.05
+
+#: The safety margin of a coarse region given by the user (selection,
+#: quality, polygon) when none is set, as a share of the scan's size: about
+#: one step width plus the noise (1 mm on the generator's 100 x 80 mm scans).
+GIVEN_MARGIN_SHARE = 0.011
 
 #: A hysteresis seed (a connected region above the threshold) holds at least
 #: this many vertices: above 4 noise sigmas a noise speck is a single vertex
@@ -161,6 +184,12 @@ def _robust_sigma(x: np.ndarray):
     return med, sigma + NOISE_FLOOR
 
 
+def data_size(xy: np.ndarray, px: float) -> float:
+    """The square root of the area the points ``xy`` cover (pixels of ``px``
+    holding at least one): the scan's size, whatever its outline."""
+    return float(np.sqrt(np.count_nonzero(Raster(xy, px).rasterise(np.zeros(len(xy), bool))[1])) * px)
+
+
 def default_pixel(points_xy: np.ndarray, n: int) -> float:
     """About the mean vertex spacing, bounded to keep the raster under ~16M pixels."""
     span = np.ptp(points_xy, axis=0)
@@ -169,26 +198,270 @@ def default_pixel(points_xy: np.ndarray, n: int) -> float:
     return float(max(spacing, np.sqrt(area / 16e6)))
 
 
+#: A level of the residuals (a peak of their histogram) is a candidate for
+#: the field if it holds at least this share of the largest level's points:
+#: the ring round a plaque covering 70 % of a scan, not the floor of a few
+#: engraved letters or a relief's plateau on a scan that is mostly field.
+LEVEL_SHARE = 0.25
+
+#: Bins of the residual histogram at most (its bins are half a noise sigma).
+MAX_LEVEL_BINS = 20_000
+
+#: With both signs' backgrounds found on different levels, the relief is read
+#: as raised unless the engraved reading's background is this many times larger:
+#: a raised relief may cover up to ~3/4 of a scan (a plaque on a thin ring, a
+#: coin's face), an engraved one is a minority (grooves, lettering, a seal).
+ENGRAVED_RATIO = 3.0
+
+#: The coarsest net: one cubic span.
+MIN_NET = 4
+
+#: Rounds on the coarsest net at most (they settle in 2-6).
+STIFF_ROUNDS = 12
+
+#: The stiff models are fitted to a fixed random subset of this many points:
+#: 16 control points and a histogram of levels need no more.
+STIFF_POINTS = 20_000
+
+#: A stiff field whose inliers spread over this many noise sigmas is a mix of
+#: levels, not a field: one level's band of +-3 sigma gives about 1.
+MAX_SPREAD = 1.3
+
+#: The stiff fields of both signs are one field if their inliers differ on at
+#: most this share of the points.
+SAME_FIELD = 0.02
+
+#: The inlier band is k times the inliers' robust sigma, but at most this many
+#: times the scan's local noise (:func:`local_noise`): the band does not widen
+#: round by round as the foot of a relief creeps in.
+NOISE_SLACK = 1.5
+
+
+def local_noise(xy: np.ndarray, z: np.ndarray, px: float) -> float:
+    """Robust sigma of a scan's noise, independent of any background model: the
+    residuals of the heights ``z`` from their local means (a Gaussian of 1 pixel
+    of size ``px``, about the vertex spacing, which a smooth surface -- field,
+    bas-relief or plateau -- follows and the noise does not).  The point's own
+    weight in its mean (~1/(4 pi) of it) is corrected for."""
+    lm = LocalMean(Raster(xy, px), 1.0)
+    own = 1.0 / (4.0 * np.pi)
+    return float(_robust_sigma(z - lm.mean(z))[1] / (1.0 - own))
+
+
+def widest_gap(ras: "Raster", inlier: np.ndarray) -> float:
+    """The radius (mesh units) of the widest area of the data with no inlier:
+    the largest distance from a pixel holding data to the nearest inlier pixel."""
+    img, occ = ras.rasterise(inlier)
+    holds = np.zeros(ras.shape[0] * ras.shape[1], dtype=bool)
+    holds[ras.flat[inlier]] = True
+    dist = ndimage.distance_transform_edt(~holds.reshape(ras.shape)) * ras.pixel
+    return float(dist[occ].max()) if occ.any() else 0.0
+
+
+def net_for_gap(n_ctrl: int, size: float, gap: float) -> int:
+    """The finest net (at most ``n_ctrl``) whose knot spacing is at least the
+    gap's width (twice its radius ``gap``): a cubic span spread over the relief
+    it must bridge cannot bend into it."""
+    spans = int(np.floor(size / max(2.0 * gap, 1e-300)))
+    return int(np.clip(spans + 3, MIN_NET, n_ctrl))
+
+
+def level_scale(x: np.ndarray, noise: float) -> float:
+    """The width a level of residuals ``x`` is judged at: the noise sigma, or
+    the histogram's own bandwidth (Silverman's rule, 0.9 min(sd, IQR/1.34)
+    m^-1/5) where the stiff model leaves the field's shape in the residuals
+    (a warped plate far beyond the noise), so that the histogram's peaks are
+    levels and not the ripples of its sampling."""
+    q1, q3 = np.percentile(x, [25, 75])
+    spread = min(float(np.std(x)), (q3 - q1) / 1.34)
+    return float(max(noise, 0.9 * spread * x.size ** -0.2))
+
+
+def field_level(x: np.ndarray, s: int, scale: float) -> float:
+    """Where the field lies among residuals ``x`` from a stiff background: of
+    the levels (peaks of their histogram, smoothed at ``scale``, see
+    :func:`level_scale`) holding at least :data:`LEVEL_SHARE` of the largest
+    one's points (within 2 ``scale``), the lowest for a raised relief (``s`` =
+    +1), the highest for an engraved one.  Unlike a median, this does not
+    move onto a relief that covers more of the scan than its field does."""
+    lo, hi = np.percentile(x, [0.1, 99.9])
+    width = max(scale / 2.0, (hi - lo) / MAX_LEVEL_BINS, 1e-300)
+    nb = int((hi - lo) / width) + 1
+    hist = np.bincount(np.clip(((x - lo) / width).astype(np.int64), 0, nb - 1), minlength=nb).astype(np.float64)
+    smooth = ndimage.gaussian_filter1d(hist, scale / width, mode="constant")
+    pad = np.pad(smooth, 1, constant_values=-1.0)
+    peaks = np.flatnonzero((smooth >= pad[:-2]) & (smooth > pad[2:]))
+    half = int(np.ceil(2.0 * scale / width))
+    csum = np.concatenate([[0.0], np.cumsum(hist)])
+    mass = csum[np.minimum(peaks + half + 1, nb)] - csum[np.maximum(peaks - half, 0)]
+    levels = peaks[mass >= LEVEL_SHARE * mass.max()]
+    return float(lo + (levels.min() if s > 0 else levels.max()) * width + width / 2.0)
+
+
+def _plane_fit(uv: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """Least-squares plane ``z = a + b u + c v`` through all points, at the points."""
+    A = np.column_stack([np.ones(z.size), uv])
+    return A @ np.linalg.lstsq(A, z, rcond=None)[0]
+
+
+@dataclass(frozen=True)
+class _Field:
+    """A field found by stiff models (:func:`stiff_field`).  inlier : (m,) bool;
+    spread : robust sigma of the inliers' residuals over ``scale`` (about 1
+    on one level, more on a mix of two);  residual : (m,) residuals from it
+    in ``scale``;  surface, level, scale : the last fit, the field's level
+    over it and the width it was judged at (:func:`level_scale`)."""
+
+    inlier: np.ndarray
+    spread: float
+    residual: np.ndarray
+    surface: object = None
+    level: float = 0.0
+    scale: float = 0.0
+
+
+def _stiff_rounds(fit, uv, z, s, k, noise, start) -> _Field:
+    """The rounds of :func:`stiff_field` from one start ('plane' or 'cubic')."""
+    inlier = np.ones(z.size, dtype=bool)
+    for it in range(STIFF_ROUNDS):
+        if inlier.sum() < MIN_NET * MIN_NET:
+            raise FitError("too few background points left for the robust first background")
+        surf = None if it == 0 and start == "plane" else fit(MIN_NET, inlier)
+        x = z - (_plane_fit(uv, z) if surf is None else surf.evaluate(uv)[:, 2])
+        scale = level_scale(x, noise)
+        level = field_level(x, s, scale)
+        new = np.abs(x - level) <= k * scale
+        settled = abs(level) < 0.5 * scale and np.count_nonzero(new != inlier) < 1e-3 * z.size
+        inlier = new
+        if settled:
+            break
+    spread = _robust_sigma(x[inlier] - level)[1] / scale if inlier.any() else np.inf
+    return _Field(inlier, float(spread), (x - level) / scale, surf, level, scale)
+
+
+def stiff_field(fit, uv, z, s, k, noise) -> _Field:
+    """The field under a relief of sign ``s`` (+1 raised: the field below it;
+    -1 engraved: above it) from stiff models, which cannot follow a relief.
+
+    A first fit through every point -- a plane, or one cubic span (which a
+    bowl- or dome-shaped field needs) -- then one cubic span through the
+    inliers; each round keeps the points within ``k`` noise sigmas of the
+    field's level (:func:`field_level`): a band that moves off the relief
+    whatever share of the scan the relief covers.  Of the two starts, the one
+    whose inliers are closer to a single level (smaller ``spread``)."""
+    return min((_stiff_rounds(fit, uv, z, s, k, noise, start) for start in ("plane", "cubic")),
+               key=lambda f: f.spread)
+
+
+def _choose_sign(fields: dict, k: float) -> int:
+    """+1 or -1 from the stiff fields of both signs, in this order:
+
+    1. engraved if the engraved reading's field is :data:`ENGRAVED_RATIO`
+       times larger (grooves in a plate: read as raised, the plate would be
+       a relief over nearly all of it);
+    2. the field on one level, if the other's inliers are a mix of levels
+       (spread over :data:`MAX_SPREAD`): a coin's field, not its rim and
+       portrait;
+    3. one field for both (the same inliers but for :data:`SAME_FIELD` of the
+       points): 0, undecided -- the field is the majority of the scan and
+       :func:`majority_field` finds it and the sign (a stiff model of a curved
+       background, such as a cylinder, leaves too much in its residuals to
+       tell the relief's tail from them);
+    4. raised (a plaque on a thin ring of field)."""
+    up, dn = fields[1], fields[-1]
+    if dn.inlier.mean() >= ENGRAVED_RATIO * up.inlier.mean():
+        return -1
+    if (up.spread > MAX_SPREAD) != (dn.spread > MAX_SPREAD):
+        return 1 if dn.spread > MAX_SPREAD else -1
+    if np.mean(up.inlier != dn.inlier) <= SAME_FIELD:
+        return 0
+    return 1
+
+
+def heavier_tail(r: np.ndarray, lim: float) -> int:
+    """+1 if the residuals ``r`` reach further above ``lim`` than below ``-lim``
+    (summed excess), else -1: the side the relief is on."""
+    return 1 if np.clip(r - lim, 0, None).sum() >= np.clip(-r - lim, 0, None).sum() else -1
+
+
+def majority_field(fit, uv, z, sign, schedule, k, lmean=None):
+    """The field of a relief that is a minority of the scan, coarse to fine
+    along ``schedule``: the first round rejects both tails beyond ``k`` robust
+    sigmas, the second takes the sign from the heavier one (``sign='auto'``),
+    the rest reject the relief's side; with local means (``lmean``) a point
+    is also rejected by the local mean around it.  Returns (surface, offset,
+    sigma, sign)."""
+    inlier = np.ones(z.size, dtype=bool)
+    s = -1 if sign == "engraved" else 1
+    for it, n_ctrl in enumerate(schedule):
+        if inlier.sum() < n_ctrl * n_ctrl:
+            raise FitError("too few background points left for the robust first background")
+        surf = fit(n_ctrl, inlier)
+        r = z - surf.evaluate(uv)[:, 2]
+        med, sigma = _robust_sigma(r[inlier])
+        r = r - med
+        if lmean is not None:
+            rm = lmean.mean(r)
+            rm_med, rm_sigma = _robust_sigma(rm[inlier])
+            rm = rm - rm_med
+        if sign == "auto" and it == 1:
+            s = heavier_tail(r, k * sigma) if lmean is None else heavier_tail(rm, k * rm_sigma)
+        lim = k * sigma
+        new = np.abs(r) <= lim if it == 0 else (s * r <= lim) & (s * r >= -2 * lim)
+        if lmean is not None:
+            new &= (np.abs(rm) <= k * rm_sigma) if it == 0 else (s * rm <= k * rm_sigma)
+        settled = np.count_nonzero(new != inlier) < 1e-4 * z.size
+        inlier = new
+        if it >= 3 and settled:
+            break
+    return surf, med, sigma, s
+
+
+def refine_field(fit, uv, z, s, inlier, schedule, k, noise, ras, size):
+    """The field refined coarse to fine along ``schedule`` from the stiff
+    field's ``inlier``, each net no finer than the widest area then left
+    without inliers allows (:func:`net_for_gap`), so that it follows the
+    background's own shape (a rim that turns up) and not the relief.  A round
+    keeps the points within ``k`` sigma (the relief side) and ``2 k`` sigma
+    (the other side), sigma the inliers' robust spread but at most
+    :data:`NOISE_SLACK` x the noise.  Returns (surface, offset, sigma)."""
+    for it, n_ctrl in enumerate(schedule):
+        n_ctrl = min(n_ctrl, net_for_gap(n_ctrl, size, widest_gap(ras, inlier)))
+        if inlier.sum() < n_ctrl * n_ctrl:
+            raise FitError("too few background points left for the robust first background")
+        surf = fit(n_ctrl, inlier)
+        r = z - surf.evaluate(uv)[:, 2]
+        med, sigma = _robust_sigma(r[inlier])
+        x, xs = r - med, min(sigma, NOISE_SLACK * noise)
+        new = (s * x <= k * xs) & (s * x >= -2 * k * xs)
+        settled = np.count_nonzero(new != inlier) < 1e-4 * z.size
+        inlier = new
+        if it >= 3 and settled:
+            break
+    return surf, med, sigma
+
+
 def robust_background_height(points: np.ndarray, frame: PlaneFrame, sign: str = "auto",
                              schedule: tuple = (6, 8) + (12,) * 12, gamma: float = 1e-5, k: float = 3.0,
                              max_points: int = 200_000, seed: int = 0, local: float = 0.0):
     """Signed heights over a robust background (Monge patch on ``frame``).
 
-    Each round fits a B-spline with ``schedule[i]`` control points per direction
-    to the current inliers, then rejects the points beyond ``k`` robust sigmas
-    (both tails in the first round, then the relief side); coarse to fine, so the
-    first rounds cannot follow the relief and the last ones follow the
-    background's own shape (e.g. a rim that turns up).  The fine rounds stop
-    when fewer than 0.01 % of the inliers change.  Rounds run on at most
-    ``max_points`` points (a fixed random subset); the heights of all points are
-    evaluated once on the final surface.
+    The field is found by stiff models (:func:`stiff_field`; for
+    ``sign='auto'`` under a raised and under an engraved relief, one picked by
+    :func:`_choose_sign`), then refined coarse to fine along ``schedule``
+    (:func:`refine_field`).  Where both readings find one field, the relief is
+    a minority of the scan, and :func:`majority_field` finds the field and the
+    sign.  Rounds run on at most ``max_points`` points (a fixed random subset;
+    the stiff models on :data:`STIFF_POINTS` of them); the heights of all
+    points are evaluated once on the final surface.
 
     ``local`` > 0 (a Gaussian sigma in raster pixels of about the vertex
-    spacing): a point is also rejected when the local mean of the residuals
-    around it is beyond ``k`` robust sigmas of those local means, and the sign
-    (``sign='auto'``) is taken from the local means.  This keeps a relief out of
-    the background fit even where it is lower than ``k`` sigmas of the noise
-    of a single vertex.
+    spacing; :func:`majority_field` only, which a given sign also uses then:
+    the stiff fields judge single vertices): a point is also rejected when the
+    local mean of the residuals around it is beyond ``k`` robust sigmas of
+    those local means, and the sign is taken from the local means.  This keeps
+    a relief out of the background fit even where it is lower than ``k``
+    sigmas of the noise of a single vertex.
 
     Returns (height (n,), inlier (n,) bool, noise sigma, sign +-1).
     """
@@ -198,45 +471,32 @@ def robust_background_height(points: np.ndarray, frame: PlaneFrame, sign: str = 
     z_all = c[:, 2]
     n = P.shape[0]
     sub = np.arange(n) if n <= max_points else np.sort(np.random.default_rng(seed).choice(n, max_points, replace=False))
-    uv, z = uv_all[sub], z_all[sub]
-    fitters = {m: BSplineFitter(m, m) for m in set(schedule)}
-    inlier = np.ones(sub.size, dtype=bool)
-    s = 1 if sign in ("auto", "raised") else -1
-    sigma = np.inf
-    # a scalar Monge fit: reuse the 3-D fitter on (0, 0, z)
-    Z = np.column_stack([np.zeros((sub.size, 2)), z])
-    surf, med = None, 0.0
-    if local > 0:
-        xy = c[sub, :2]
-        lmean = LocalMean(Raster(xy, default_pixel(xy, sub.size)), local)
-    for it, n_ctrl in enumerate(schedule):
-        if inlier.sum() < n_ctrl * n_ctrl:
-            raise FitError("too few background points left for the robust first background")
-        surf, _ = fitters[n_ctrl].fit(uv[inlier], Z[inlier], gamma)
-        r = z - surf.evaluate(uv)[:, 2]
-        med, sigma = _robust_sigma(r[inlier])
-        r = r - med
-        if local > 0:
-            rm = lmean.mean(r)
-            rm_med, rm_sigma = _robust_sigma(rm[inlier])
-            rm = rm - rm_med
-        if sign == "auto" and it == 1:
-            # the relief is the heavier tail beyond the noise
-            x, xs = (rm, rm_sigma) if local > 0 else (r, sigma)
-            up = np.clip(x - k * xs, 0, None).sum()
-            dn = np.clip(-x - k * xs, 0, None).sum()
-            s = 1 if up >= dn else -1
-        lim = k * sigma
-        if it == 0:
-            new = np.abs(r) <= lim  # first round: reject both tails
-        else:
-            new = (s * r <= lim) & (s * r >= -2 * lim)
-        if local > 0:
-            new &= (np.abs(rm) <= k * rm_sigma) if it == 0 else (s * rm <= k * rm_sigma)
-        settled = np.count_nonzero(new != inlier) < 1e-4 * sub.size
-        inlier = new
-        if it >= 3 and settled:
-            break
+    uv, z, xy = uv_all[sub], z_all[sub], c[sub, :2]
+    ras = Raster(xy, default_pixel(xy, sub.size))
+    fitters = {m: BSplineFitter(m, m) for m in range(MIN_NET, max(schedule) + 1)}
+    Z = np.column_stack([np.zeros((sub.size, 2)), z])  # a scalar Monge fit: the 3-D fitter on (0, 0, z)
+
+    def fitter(at):
+        return lambda n_ctrl, inlier: fitters[n_ctrl].fit(uv[at][inlier], Z[at][inlier], gamma)[0]
+
+    lmean = LocalMean(ras, local) if local > 0 else None
+    noise = local_noise(xy, z, ras.pixel)
+    signs = (1, -1) if sign == "auto" else ((1,) if sign == "raised" else (-1,))
+    # the stiff models need few points
+    few = np.arange(sub.size)
+    if sub.size > STIFF_POINTS:
+        few = np.sort(np.random.default_rng(seed).choice(sub.size, STIFF_POINTS, replace=False))
+    fields = {t: stiff_field(fitter(few), uv[few], z[few], t, k, noise) for t in signs}
+    s = _choose_sign(fields, k) if sign == "auto" else signs[0]
+    if s == 0 or (lmean is not None and sign != "auto"):
+        surf, med, sigma, s = majority_field(fitter(np.arange(sub.size)), uv, z, sign, schedule, k, lmean)
+    else:
+        f = fields[s]
+        inlier = f.inlier
+        if few.size < sub.size:
+            inlier = np.abs(z - f.surface.evaluate(uv)[:, 2] - f.level) <= k * f.scale
+        surf, med, sigma = refine_field(fitter(np.arange(sub.size)), uv, z, s, inlier, schedule, k, noise, ras,
+                                        float(max(frame.size)))
     r_all = z_all - surf.evaluate(uv_all)[:, 2] - med
     lim = k * sigma
     inlier_all = (s * r_all <= lim) & (s * r_all >= -2 * lim)
@@ -269,19 +529,20 @@ def _drop_specks(ras: Raster, img: np.ndarray, min_vertices: int) -> np.ndarray:
 
 def fill_holes_keeping_exterior(img: np.ndarray, occupied: np.ndarray) -> np.ndarray:
     """``img`` with its holes filled, as an outer contour is -- except holes that
-    hold at least as much scan data as ``img`` itself.
+    hold at least as much scan data as ``img`` itself, or :data:`FIELD_SHARE`
+    of all of it.
 
     A component of the complement (4-connected) is a hole when it does not
-    touch the raster's border.  A relief's own holes and counters are smaller
-    than the relief; a "hole" holding more data than the relief is the field a
-    relief ring encloses (a coin's rim round the scan's own edge, with no data
-    outside it, or a wreath's centre): it is background, not an inside to fill.
+    touch the raster's border.  A relief's own holes and counters are small; a
+    "hole" holding that much data is the field a relief ring encloses (a
+    coin's rim round the scan's own edge, with no data outside it, or a
+    wreath's centre): it is background, not an inside to fill.
     occupied : the raster's pixels that hold vertices (the data)."""
     bg, n = ndimage.label(~img)
     if n == 0:
         return img.copy()
     data = np.bincount(bg.ravel(), weights=occupied.ravel().astype(float), minlength=n + 1)
-    keep = data >= np.count_nonzero(img & occupied)
+    keep = data >= min(np.count_nonzero(img & occupied), FIELD_SHARE * np.count_nonzero(occupied))
     keep[np.unique(np.concatenate([bg[0], bg[-1], bg[:, 0], bg[:, -1]]))] = True
     keep[0] = False
     return ~keep[bg]
@@ -366,8 +627,9 @@ def relief_left_outside(xy: np.ndarray, hs: np.ndarray, mask: np.ndarray, px: fl
 
 
 def coarse_segmentation(points: np.ndarray, normal_hint: np.ndarray, sign: str = "auto", threshold: float = 0.0,
-                        closing: float = 1.5, margin: float = -1.0, min_region: float = 0.02,
-                        pixel: float = 0.0, refine: bool = True, averaging: str = "auto") -> CoarseResult:
+                        closing: float = -1.0, margin: float = -1.0, min_region: float = 0.02,
+                        pixel: float = 0.0, refine: bool = True, averaging: str = "auto",
+                        normals: np.ndarray | None = None) -> CoarseResult:
     """Automatic coarse segmentation (outer contour + safety margin).
 
     Pass 1 thresholds heights over a robust low-order Monge patch; pass 2
@@ -383,7 +645,8 @@ def coarse_segmentation(points: np.ndarray, normal_hint: np.ndarray, sign: str =
     threshold : height threshold in mesh units; 0 = 4 x the robust noise sigma
         (regions above half of it that reach above it are kept).
     closing : radius of the disc that closes narrow concavities (mouths up to
-        2 x closing wide are closed), mesh units.
+        2 x closing wide are closed), mesh units; negative = :data:`CLOSING_SHARE`
+        x the square root of the data's area.
     margin : safety margin the contour is grown by, mesh units; negative = the relief
         height estimate (the 99.5th percentile of the sign-corrected heights), so
         the margin keeps its proportion to the training strips (~3 x the height).
@@ -395,14 +658,18 @@ def coarse_segmentation(points: np.ndarray, normal_hint: np.ndarray, sign: str =
         both (for a relief as low as a few noise sigmas; the threshold then applies
         to the local means); 'auto' -- per vertex, redone with local means when
         the heights outside the region still hold a relief (:func:`relief_left_outside`).
+    normals : (n, 3) vertex normals, optional: with them the Monge patch is
+        over the plane the scan is a height field over (:func:`graph_frame`).
     """
     if averaging not in AVERAGING:
         raise FitError(f"averaging must be one of {AVERAGING}; got {averaging!r}")
     P = np.asarray(points, dtype=np.float64)
-    frame = frame_all(P, normal_hint)
+    frame = graph_frame(P, normal_hint, normals)
     xy = frame.plane_coords(P)[:, :2]
     px = pixel if pixel > 0 else default_pixel(xy, P.shape[0])
-    args = (P, normal_hint, frame, xy, px, sign, threshold, closing, margin, min_region, refine)
+    size = data_size(xy, px)
+    closing = closing if closing >= 0 else CLOSING_SHARE * size
+    args = (P, normal_hint, frame, xy, px, sign, threshold, closing, margin, min_region, refine, size)
     res, fitted = _segment(*args, local=averaging == "local")
     if averaging == "auto" and relief_left_outside(xy, res.sign * res.height, res.mask, px, fitted):
         res, _ = _segment(*args, local=True)
@@ -421,7 +688,7 @@ def _local_heights(ras: Raster, sigma_px: float, hs: np.ndarray, weight: np.ndar
     return ras.lookup(img), ras.lookup(img >= 0.5 * ref)
 
 
-def _segment(P, normal_hint, frame, xy, px, sign, threshold, closing, margin, min_region, refine, local):
+def _segment(P, normal_hint, frame, xy, px, sign, threshold, closing, margin, min_region, refine, size, local):
     """The two passes of :func:`coarse_segmentation` with per-vertex (``local``
     False) or local-mean heights.  Returns (CoarseResult, fitted (n,) bool: the
     points the last background was fitted to, whose heights are residuals --
@@ -441,7 +708,7 @@ def _segment(P, normal_hint, frame, xy, px, sign, threshold, closing, margin, mi
         hd, t_sigma, within = s * h, sigma, None
     t = threshold if threshold > 0 else auto_threshold(hd, t_sigma)
     if margin < 0:
-        margin = max(float(np.percentile(s * h, 99.5)), 2 * px)
+        margin = min(max(float(np.percentile(s * h, 99.5)), 2 * px), MARGIN_SHARE * size)
     mask, regions = _regions_from_heights(xy, hd, t, closing, margin, min_region, px, within)
     for _ in range(1 if refine else 0):  # pass 2
         if not mask.any():
@@ -476,16 +743,25 @@ def _segment(P, normal_hint, frame, xy, px, sign, threshold, closing, margin, mi
     return CoarseResult(mask, s, h, sigma, t, regions, margin, "local" if local else "vertex"), fitted
 
 
+def given_region_margin(xy: np.ndarray, px: float) -> float:
+    """The automatic safety margin of a given region: :data:`GIVEN_MARGIN_SHARE`
+    of the scan's size (plane coordinates ``xy``, raster pixel ``px``)."""
+    return GIVEN_MARGIN_SHARE * data_size(xy, px)
+
+
 def mask_with_margin(points: np.ndarray, normal_hint: np.ndarray, mask: np.ndarray, margin: float,
                      fill_holes: bool = False, pixel: float = 0.0) -> np.ndarray:
-    """Grow a given vertex mask by ``margin`` (and optionally fill its holes) on a raster."""
+    """Grow a given vertex mask by ``margin`` (negative: :data:`GIVEN_MARGIN_SHARE`
+    of the scan's size) and optionally fill its holes, on a raster."""
     P = np.asarray(points, dtype=np.float64)
     mask = np.asarray(mask, dtype=bool)
-    if margin <= 0 and not fill_holes:
+    if margin == 0 and not fill_holes:
         return mask.copy()
     frame = frame_all(P, normal_hint)
     xy = frame.plane_coords(P)[:, :2]
     ras = Raster(xy, pixel if pixel > 0 else default_pixel(xy, P.shape[0]))
+    if margin < 0:
+        margin = given_region_margin(xy, ras.pixel)
     img, _ = ras.rasterise(mask)
     if fill_holes:
         img = ndimage.binary_fill_holes(img)

@@ -29,6 +29,16 @@ def neighbourhood_scale(points: np.ndarray, k: int = SCALE_NEIGHBOURS, sample: i
     return float(np.median(d))
 
 
+def scan_size(points: np.ndarray, tree: cKDTree | None = None, seed: int = 0) -> float:
+    """The square root of the area the scan covers, from its sampling alone: the
+    ball of radius r (:func:`neighbourhood_scale`) holds k neighbours, so the
+    n vertices cover about n pi r^2 / k.  A length in the scan's own units, for
+    what the scan's shape sets (a gap the smoothing must not bridge)."""
+    n = points.shape[0]
+    r = neighbourhood_scale(points, seed=seed, tree=tree)
+    return float(r * np.sqrt(np.pi * n / SCALE_NEIGHBOURS))
+
+
 def near_mask(points: np.ndarray, mask: np.ndarray, radius: float) -> np.ndarray:
     """``mask`` (n,) grown by ``radius``: the points (n, 3) within ``radius`` of
     a masked point (the mask itself when ``radius`` <= 0)."""

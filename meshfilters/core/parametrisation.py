@@ -133,6 +133,45 @@ def frame_all(points: np.ndarray, normal_hint: np.ndarray | None = None) -> Plan
     return PlaneFrame(c + lo[0] * ax[0] + lo[1] * ax[1], ax[0], ax[1], ax[2], hi - lo)
 
 
+#: An axis frame replaces the least-squares plane's only if this much larger a
+#: share of the vertex normals faces it (:func:`graph_frame`).
+GRAPH_GAIN = 0.01
+
+
+def _frame_along(P: np.ndarray, normal: np.ndarray) -> PlaneFrame:
+    """Rectangle around all the data in the plane through its centroid with ``normal``."""
+    c = P.mean(axis=0)
+    e1 = np.cross(normal, [1.0, 0.0, 0.0] if abs(normal[0]) < 0.9 else [0.0, 1.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(normal, e1)
+    q = (P - c) @ np.column_stack([e1, e2])
+    lo, hi = q.min(axis=0), q.max(axis=0)
+    pad = 0.02 * (hi - lo) + 1e-9
+    lo, hi = lo - pad, hi + pad
+    return PlaneFrame(c + lo[0] * e1 + lo[1] * e2, e1, e2, normal, hi - lo)
+
+
+def graph_frame(points: np.ndarray, normal_hint: np.ndarray | None = None,
+                normals: np.ndarray | None = None) -> PlaneFrame:
+    """The frame over which the scan is a height field: the least-squares plane
+    (:func:`frame_all`), unless a coordinate axis has :data:`GRAPH_GAIN` more
+    of the vertex normals facing it.  A depth map in pixels and depth counts
+    (z in other units than x and y) is a graph over its own (x, y) plane, but a
+    tilt or a bowl that the units exaggerate can fold it over the least-squares
+    plane, where no Monge patch can follow it.  normals : (n, 3), optional."""
+    frame = frame_all(points, normal_hint)
+    if normals is None:
+        return frame
+    N = np.asarray(normals, dtype=np.float64)
+    best, share = frame, float(np.mean(N @ frame.normal > 0))
+    for axis in np.eye(3):
+        axis = axis * (1.0 if axis @ frame.normal >= 0 else -1.0)
+        facing = float(np.mean(N @ axis > 0))
+        if facing > share + GRAPH_GAIN:
+            best, share = _frame_along(np.asarray(points, dtype=np.float64), axis), facing
+    return best
+
+
 @dataclass
 class Parametrisation:
     """uv : (n, 2) parameters ([0, 1]^2; meaningful where ``patch``);

@@ -40,14 +40,14 @@ class CoarseOptions:
 
     sign: str = "auto"
     threshold: float = 0.0
-    closing: float = 1.5
+    closing: float = -1.0
     margin: float = -1.0
 
     def __post_init__(self):
         if self.sign not in SIGNS:
             raise ParameterError(f"sign must be one of {SIGNS}, got {self.sign!r}")
-        if not (self.threshold >= 0 and self.closing >= 0):
-            raise ParameterError("CoarseOptions needs threshold >= 0 and closing >= 0")
+        if not (self.threshold >= 0 and (self.closing >= 0 or self.closing == -1.0)):
+            raise ParameterError("CoarseOptions needs threshold >= 0 and closing >= 0 (or -1, automatic)")
 
 
 #: The automatic coarse region must leave at least this share of the scan as
@@ -57,14 +57,14 @@ MIN_BACKGROUND_SHARE = 0.02
 
 
 def segment_coarse(points: np.ndarray, normal_hint: np.ndarray,
-                   options: CoarseOptions = CoarseOptions()) -> CoarseResult:
+                   options: CoarseOptions = CoarseOptions(), normals: np.ndarray | None = None) -> CoarseResult:
     """The automatic coarse region (outer contour + safety margin) and the relief's sign.
 
     Raises FitError, saying what was found and what to do, when it finds no
     relief, or when the region leaves less than :data:`MIN_BACKGROUND_SHARE`
     of the scan as background."""
     res = coarse_segmentation(points, normal_hint, options.sign, options.threshold, options.closing,
-                              options.margin)
+                              options.margin, normals=normals)
     if not res.mask.any():
         raise FitError(f"the automatic coarse segmentation found no relief above the height threshold "
                        f"{res.threshold:.3g} (robust noise {res.noise:.3g}); if the scan has a relief, give the "
@@ -137,7 +137,7 @@ def extract_relief(points: np.ndarray, faces: np.ndarray, normals: np.ndarray | 
     hint = N.mean(axis=0)
     clock = _Clock()
     if mask is None:
-        crs = clock("coarse", segment_coarse, P, hint, options.coarse)
+        crs = clock("coarse", segment_coarse, P, hint, options.coarse, N)
         mask, sign = crs.mask, int(crs.sign)
     else:
         crs = None

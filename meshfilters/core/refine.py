@@ -24,7 +24,7 @@ from ..errors import FitError, ParameterError
 from . import svm
 from .background import FitOptions, fit_background, patch_heights
 from .bspline import BSplineSurface
-from .neighbours import near_mask, neighbourhood_scale
+from .neighbours import near_mask, neighbourhood_scale, scan_size
 from .planarity import planarity, planarity_radius
 from .topology import connected_components, vertex_adjacency
 
@@ -35,28 +35,37 @@ log = logging.getLogger("meshfilters")
 #: averages the walls on both sides into it and bridges the gap.
 GAP_FRACTION = 0.6
 
+#: The automatic ``min_gap`` and ``refit_margin`` are these shares of the scan's
+#: size (:func:`~meshfilters.core.neighbours.scan_size`): 1.0 and 0.5 mm on the
+#: generator's 100 x 80 mm scans (size 90 mm), 0.24 and 0.12 mm on a 25 mm coin.
+#: Shares, not millimetres, so that the labels do not depend on the units.
+MIN_GAP_SHARE = 0.011
+REFIT_MARGIN_SHARE = 0.0055
+
 
 @dataclass(frozen=True)
 class RefineOptions:
     """Options of :func:`refine_segmentation`.
 
     min_gap : narrowest background gap (a pocket's mouth, a hole) the height
-        smoothing must not bridge, mesh units.
+        smoothing must not bridge, mesh units; 0 = :data:`MIN_GAP_SHARE` of the
+        scan's size (:func:`~meshfilters.core.neighbours.scan_size`).
     smooth_radius : radius of the ``hs`` smoothing; 0 = the median distance to
         the 16th nearest vertex, at most ``GAP_FRACTION`` x ``min_gap``.
     max_rounds, tol : at most this many classification rounds; stop when fewer
         than ``tol`` of the patch labels change.
     refit_margin : the relief grown by this, within the coarse region, is the
-        ignore area of each refit (mesh units).
+        ignore area of each refit (mesh units); negative = :data:`REFIT_MARGIN_SHARE`
+        of the scan's size.
     seed : random seed of the training subset, LIBSVM and the scale sample.
     The remaining fields are the ablation's settled choices (module notes).
     """
 
-    min_gap: float = 1.0
+    min_gap: float = 0.0
     smooth_radius: float = 0.0
     max_rounds: int = 3
     tol: float = 1e-3
-    refit_margin: float = 0.5
+    refit_margin: float = -1.0
     seed: int = 0
     features: str = "hs"
     C: float = 1.0
@@ -72,10 +81,10 @@ class RefineOptions:
             raise ParameterError(f"features must be one of {svm.FEATURE_SETS}, got {self.features!r}")
         if self.outside_coarse not in ("drop", "keep"):
             raise ParameterError(f"outside_coarse must be 'drop' or 'keep', got {self.outside_coarse!r}")
-        checks = {"max_rounds >= 1": self.max_rounds >= 1, "min_gap > 0": self.min_gap > 0,
+        checks = {"max_rounds >= 1": self.max_rounds >= 1, "min_gap >= 0": self.min_gap >= 0,
                   "C > 0": self.C > 0, "0 <= tol <= 1": 0 <= self.tol <= 1, "strip_factor > 0": self.strip_factor > 0,
                   "max_train >= 20": self.max_train >= 20, "smooth_radius >= 0": self.smooth_radius >= 0,
-                  "refit_margin >= 0": self.refit_margin >= 0, "kernel_gamma >= 0": self.kernel_gamma >= 0}
+                  "refit_margin >= 0 or -1": self.refit_margin >= 0 or self.refit_margin == -1.0, "kernel_gamma >= 0": self.kernel_gamma >= 0}
         bad = [k for k, ok in checks.items() if not ok]
         if bad:
             raise ParameterError(f"RefineOptions needs {', '.join(bad)}")
@@ -135,6 +144,7 @@ class _Scan:
     dist: np.ndarray
     planarity: np.ndarray | None
     radius: float
+    refit_margin: float
     names: tuple[str, ...] = field(default=())
 
 
@@ -148,12 +158,20 @@ def resolve_sign(sign: float, height: np.ndarray, region: np.ndarray) -> float:
     return float(np.sign(sign) or 1.0)
 
 
-def smoothing_radius(points: np.ndarray, tree: cKDTree, options: RefineOptions) -> float:
+def scan_lengths(points: np.ndarray, tree: cKDTree, options: RefineOptions) -> tuple[float, float]:
+    """``min_gap`` and ``refit_margin`` (see :class:`RefineOptions`), the
+    automatic ones from the scan's size."""
+    size = scan_size(points, tree, options.seed) if options.min_gap == 0 or options.refit_margin < 0 else 0.0
+    return (options.min_gap if options.min_gap > 0 else MIN_GAP_SHARE * size,
+            options.refit_margin if options.refit_margin >= 0 else REFIT_MARGIN_SHARE * size)
+
+
+def smoothing_radius(points: np.ndarray, tree: cKDTree, options: RefineOptions, min_gap: float) -> float:
     """The ``hs`` smoothing radius (see :class:`RefineOptions`)."""
     if options.smooth_radius > 0:
         return options.smooth_radius
     scale = neighbourhood_scale(points, seed=options.seed, tree=tree)
-    return min(scale, GAP_FRACTION * options.min_gap)
+    return min(scale, GAP_FRACTION * min_gap)
 
 
 def components_touching(label: np.ndarray, region: np.ndarray, adjacency) -> np.ndarray:
@@ -174,8 +192,10 @@ def _prepare(points, faces, normals, uv0, patch, coarse, sign, height, options) 
     if "l" in names:
         pl = (planarity_radius(points, normals, options.planarity_radius) if options.planarity_radius > 0
               else planarity(points, faces, normals, 2))
+    min_gap, refit_margin = scan_lengths(points, tree, options)
     return _Scan(points, normals, uv0, patch, coarse, resolve_sign(sign, height, coarse & patch), A, tree,
-                 svm.distance_to_boundary(points, coarse, A), pl, smoothing_radius(points, tree, options), names)
+                 svm.distance_to_boundary(points, coarse, A), pl, smoothing_radius(points, tree, options, min_gap),
+                 refit_margin, names)
 
 
 def _classify(scan: _Scan, height: np.ndarray, foot_uv: np.ndarray, options: RefineOptions):
@@ -194,12 +214,12 @@ def _classify(scan: _Scan, height: np.ndarray, foot_uv: np.ndarray, options: Ref
 
 
 def _refit(scan: _Scan, label: np.ndarray, foot_uv: np.ndarray, fit: FitOptions, options: RefineOptions):
-    """Refit the background with the relief grown by ``refit_margin`` ignored,
+    """Refit the background with the relief grown by the refit margin ignored,
     but only inside the coarse region: a refit gains the holes and pockets as
     data and never drops data outside the old ignore area (at a weakly
     supported border, such as a rim, that fed false relief back into the fit).
     Returns (surface, eps_B, height (n,), foot_uv (n, 2))."""
-    keep = scan.patch & ~(scan.coarse & near_mask(scan.points, label, options.refit_margin))
+    keep = scan.patch & ~(scan.coarse & near_mask(scan.points, label, scan.refit_margin))
     try:
         surf, summary = fit_background(scan.points, scan.uv0, keep, fit)
     except FitError as e:

@@ -11,12 +11,6 @@ from ..registry import register
 
 NAME = "compute_selection_by_relief_coarse_per_vertex"
 
-#: The safety margin of a coarse region given by the user (selection,
-#: quality, polygon), mesh units, when none is set: about one step width
-#: plus the scan's noise on the generator's and the paper's scans.
-GIVEN_REGION_MARGIN = 1.0
-
-
 def _given_region(ms, m, source, quality_threshold, pp_file, V, hint):
     """The vertex mask of a user-given coarse region (before its margin)."""
     if source == "selection":
@@ -53,11 +47,11 @@ def _given_region(ms, m, source, quality_threshold, pp_file, V, hint):
     params=(
         Param("source", "enum", "automatic", "Where the coarse region comes from.",
               choices=("automatic", "selection", "quality", "polygon")),
-        Param("margin", "float", -1.0, "Safety margin the region is grown by, mesh units; negative = automatic (automatic source: the relief height estimate; other sources: 1.0).", low=-1.0),
+        Param("margin", "float", -1.0, "Safety margin the region is grown by, mesh units; negative = automatic (automatic source: the relief height estimate; other sources: 1.1 % of the scan's size, 1 mm on a 100 x 80 mm scan).", low=-1.0),
         Param("relief_sign", "enum", "auto", "Raised or engraved relief; auto = judged from the heights "
               "(automatic source: the heavier tail; other sources: the region against a smooth background).", choices=SIGNS),
         Param("threshold", "float", 0.0, "Height threshold (automatic source), mesh units; 0 = 4 x the robust noise level, at least 15 % of the relief height.", low=0.0),
-        Param("closing", "float", 1.5, "Radius closing narrow concavities (automatic source), mesh units; mouths up to twice this are closed.", low=0.0),
+        Param("closing", "float", -1.0, "Radius closing narrow concavities (automatic source), mesh units; mouths up to twice this are closed; -1 = 1.7 % of the scan's size.", low=-1.0),
         Param("fill_holes", "bool", True, "Fill holes of the region, as an outer contour does (selection and quality sources).") ,
         Param("quality_threshold", "float", 0.5, "Vertices with quality above this are relief (quality source)."),
         Param("pp_file", "path", "", "MeshLab PickPoints .pp file with the contour points, in order (polygon source)."),
@@ -71,11 +65,10 @@ def _coarse_filter(ms, source, margin, relief_sign, threshold, closing, fill_hol
     noise, thr = float("nan"), float("nan")
     try:
         if source == "automatic":
-            res = segment_coarse(V, hint, CoarseOptions(relief_sign, threshold, closing, margin))
+            res = segment_coarse(V, hint, CoarseOptions(relief_sign, threshold, closing, margin), N)
             mask, sign, noise, thr, margin = res.mask, res.sign, res.noise, res.threshold, res.margin
         else:
             base = _given_region(ms, m, source, quality_threshold, pp_file, V, hint)
-            margin = margin if margin >= 0 else GIVEN_REGION_MARGIN
             mask = mask_with_margin(V, hint, base, margin, fill_holes=fill_holes)
             sign = {"raised": 1, "engraved": -1}.get(relief_sign) or region_sign(V, hint, mask)
     except FitError as e:
