@@ -1,0 +1,129 @@
+"""The robust first background on scans whose field is not the majority
+(issue 9): levels found by stiff models, the sign chosen between the raised
+and the engraved reading, coins and a plaque end to end, units that do not
+change the labels."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from meshfilters import synthetic
+from meshfilters.core import extract_relief
+from meshfilters.core.coarse import coarse_segmentation, field_level, level_scale, robust_background_height
+from meshfilters.core.parametrisation import frame_all, graph_frame
+from meshfilters.core.topology import vertex_normals
+from meshfilters.evaluate import segmentation_scores
+
+UP = np.array([0.0, 0.0, 1.0])
+SIGMA = 0.05
+
+
+def _levels(shares, heights, n=20_000, seed=0):
+    """Residuals drawn from levels (share, height) with noise SIGMA."""
+    rng = np.random.default_rng(seed)
+    counts = (np.asarray(shares) * n).astype(int)
+    return np.concatenate([h + SIGMA * rng.standard_normal(c) for c, h in zip(counts, heights)])
+
+
+@pytest.mark.parametrize("shares", [(0.3, 0.7), (0.5, 0.5), (0.7, 0.3)])
+def test_field_level_is_the_lowest_or_highest_level_whatever_their_shares(shares):
+    """Two levels 1.0 apart: the raised reading's field is the lower one and the
+    engraved reading's the upper one, even where that level is the minority."""
+    x = _levels(shares, (0.0, 1.0))
+    scale = level_scale(x, SIGMA)
+    assert SIGMA <= scale < 1.5 * SIGMA  # about the noise, not the spread of the two levels
+    assert field_level(x, +1, scale) == pytest.approx(0.0, abs=0.5 * SIGMA)
+    assert field_level(x, -1, scale) == pytest.approx(1.0, abs=0.5 * SIGMA)
+
+
+def test_field_level_ignores_a_level_far_smaller_than_the_field():
+    """A relief's plateau holding 5 % of the points is not a field."""
+    x = _levels((0.95, 0.05), (0.0, 1.0))
+    scale = level_scale(x, SIGMA)
+    assert field_level(x, +1, scale) == pytest.approx(0.0, abs=0.5 * SIGMA)
+    assert field_level(x, -1, scale) == pytest.approx(0.0, abs=0.5 * SIGMA)
+
+
+def _plate(raised_share, depth=1.0, n=120, seed=1):
+    """A tilted 60 x 60 plate whose centred square of ``raised_share`` of its
+    area is raised by ``depth`` (negative: sunk), noise SIGMA."""
+    rng = np.random.default_rng(seed)
+    g = np.linspace(0.0, 60.0, n)
+    x, y = (a.ravel() for a in np.meshgrid(g, g, indexing="ij"))
+    half = 30.0 * np.sqrt(raised_share)
+    inside = (np.abs(x - 30.0) < half) & (np.abs(y - 30.0) < half)
+    z = 0.05 * x + 0.02 * y + depth * inside + SIGMA * rng.standard_normal(x.size)
+    return np.column_stack([x, y, z]), inside
+
+
+@pytest.mark.parametrize("share", [0.5, 0.7])
+def test_a_raised_panel_over_most_of_the_plate_leaves_the_ring_as_field(share):
+    P, inside = _plate(share)
+    h, inlier, noise, s = robust_background_height(P, frame_all(P, UP))
+    assert s == 1
+    assert inlier[~inside].mean() > 0.98 and inlier[inside].mean() < 0.02
+    assert np.median(h[inside]) == pytest.approx(1.0, abs=3 * SIGMA)
+
+
+def test_a_sunk_square_of_a_fifth_of_the_plate_is_engraved():
+    """The engraved reading's field (the plate) is over 3 x the raised one's
+    (the floor of the square): engraved."""
+    P, inside = _plate(0.2, depth=-1.0)
+    h, inlier, noise, s = robust_background_height(P, frame_all(P, UP))
+    assert s == -1 and inlier[~inside].mean() > 0.98 and not inlier[inside].any()
+
+
+@pytest.fixture(scope="module")
+def coins():
+    return {units: synthetic.make_coin(40_000, seed=1, units=units, tilt_deg=6.0, bowl=0.5)
+            for units in ("mm", "pixel")}
+
+
+@pytest.mark.parametrize("units, floor", [("mm", 0.93), ("pixel", 0.80)])
+def test_a_coin_is_segmented_with_no_parameters(coins, units, floor):
+    """A 25 mm coin, tilted 6 degrees and bowl-shaped (40k vertices): the field
+    is found under a relief covering 52 % of the face, rim included.  Measured
+    (seed 1): mm 0.945, pixels 0.846 (x, y in pixels and z in depth counts:
+    the flank stages measure lengths that mix the two); the old first
+    background gave 0.07-0.32 at 100k."""
+    scan = coins[units]
+    res = extract_relief(scan.vertices, scan.faces)
+    t = scan.truth
+    assert res.sign == 1
+    assert res.coarse[t["label"] == 1].mean() > 0.95  # the coarse region holds the relief (0.966 / 0.987)
+    assert segmentation_scores(res.label, t["label"] == 1, t["hidden"])["iou"] >= floor
+
+
+def test_a_depth_map_tilted_in_its_own_units_is_a_graph_over_its_own_plane(coins):
+    """In pixels and depth counts the tilt and bowl fold the coin over its
+    least-squares plane; every vertex normal faces the z axis."""
+    scan = coins["pixel"]
+    N = vertex_normals(scan.vertices, scan.faces)
+    ls = frame_all(scan.vertices, N.mean(axis=0))
+    assert np.mean(N @ ls.normal > 0) < 0.99
+    assert np.allclose(np.abs(graph_frame(scan.vertices, N.mean(axis=0), N).normal), UP)
+    res = coarse_segmentation(scan.vertices, N.mean(axis=0), normals=N)
+    assert res.mask[scan.truth["label"] == 1].mean() > 0.97
+
+
+def test_a_plaque_over_70_percent_of_the_scan_end_to_end():
+    """Measured 0.998 / 0.985 at 100k; 40k here."""
+    scan = synthetic.make_scan("plane", "plaque", 40_000, 0.08, 0, coverage=0.7)
+    res = extract_relief(scan.vertices, scan.faces)
+    s = segmentation_scores(res.label, scan.truth["label"] == 1, scan.truth["hidden"])
+    assert res.sign == 1 and s["iou"] >= 0.98 and s["hidden_recall"] >= 0.95
+
+
+@pytest.fixture(scope="module")
+def figure():
+    scan = synthetic.make_scan("plane", "figure", 40_000, 0.08, 5)
+    return scan, extract_relief(scan.vertices, scan.faces)
+
+
+@pytest.mark.parametrize("factor", [0.01, 100.0])
+def test_units_do_not_change_the_labels(figure, factor):
+    """The same scan in other units: the same labels, the heights scaled."""
+    scan, base = figure
+    res = extract_relief(scan.vertices * factor, scan.faces)
+    np.testing.assert_array_equal(res.label, base.label)
+    np.testing.assert_allclose(res.height, base.height * factor, rtol=1e-6, atol=1e-9 * factor)
