@@ -42,7 +42,7 @@ from scipy.ndimage import gaussian_filter1d
 from scipy.spatial import cKDTree
 
 from ..errors import ParameterError
-from .neighbours import SCALE_NEIGHBOURS, near_mask, neighbourhood_scale
+from .neighbours import SCALE_NEIGHBOURS, capped_length, near_mask, neighbourhood_scale, scan_size
 from .robust import robust_location_scale, robust_sigma
 from .svm import relief_height_estimate
 from .topology import connected_components, vertex_adjacency
@@ -687,8 +687,10 @@ class BoundaryOptions:
     """radius : smoothing width of the height for the mid-height contour, mesh
     units; 0 = 1.1 x the median distance to the 16th nearest vertex.  reach :
     how far from the SVM's boundary vertices are re-decided and the step's
-    plateau is looked for, mesh units; 0 = max(2 x radius, relief height),
-    doubled up to twice while no step is found within it.  seed : random seed.
+    plateau is looked for, mesh units; 0 = max(2 x radius, relief height --
+    at most 5 % of the scan's size, see
+    :func:`~meshfilters.core.neighbours.capped_length`), doubled up to twice
+    while no step is found within it.  seed : random seed.
     profiles : the step families the boundary chooses between by their fit."""
 
     radius: float = 0.0
@@ -718,9 +720,12 @@ def place_boundary(points: np.ndarray, faces: np.ndarray, surface, foot_uv: np.n
     q = np.array(points, dtype=np.float64, copy=True)
     idx = np.flatnonzero(patch)
     q[idx] = surface.evaluate(foot_uv[idx])
-    radius = options.radius if options.radius > 0 else RADIUS_PER_SCALE * neighbourhood_scale(q[idx], seed=options.seed)
+    tree = cKDTree(q[idx])
+    radius = options.radius if options.radius > 0 else RADIUS_PER_SCALE * neighbourhood_scale(q[idx], seed=options.seed,
+                                                                                             tree=tree)
     auto_reach = options.reach <= 0
-    reach = max(2.0 * radius, relief_height) if auto_reach else options.reach
+    size = scan_size(q[idx], tree, options.seed)
+    reach = max(2.0 * radius, capped_length(relief_height, size)) if auto_reach else options.reach
     res = refine_boundary(q, faces, foot_uv, height_signed, label, patch, radius, reach, options.seed,
                               profiles=options.profiles)
     for _ in range(REACH_DOUBLINGS):

@@ -33,6 +33,7 @@ from scipy import ndimage
 
 from ..errors import FitError
 from .bspline import BSplineFitter
+from .neighbours import capped_length
 from .parametrisation import PlaneFrame, frame_all, graph_frame
 from .robust import robust_location_scale
 
@@ -57,18 +58,15 @@ FIELD_SHARE = 0.1
 #: A share of the scan, so that it does not depend on the units.
 CLOSING_SHARE = 0.017
 
-#: The automatic safety margin (the relief height estimate) is at most this
-#: share of the scan's size (:func:`data_size`): a height is a length only
-#: where z and (x, y) are in the same units, which a height map's depth counts
-#: and pixels are not.  Well above the reliefs' own proportions (0.76 mm
-#: reliefs on 100 x 80 mm scans, 0.25 mm on a 25 mm coin: about 1 %; a 1.5 mm
-#: box on a 40 mm plate: 4 %).
-MARGIN_SHARE = 0.05
-
 #: The safety margin of a coarse region given by the user (selection,
 #: quality, polygon) when none is set, as a share of the scan's size: about
 #: one step width plus the noise (1 mm on the generator's 100 x 80 mm scans).
 GIVEN_MARGIN_SHARE = 0.011
+
+#: What the robust first background says when it finds no field.
+NO_FIELD = ("the robust first background found no field (too few points left on one smooth level); give the "
+            "coarse region yourself: select the relief (source='selection'), mark it with vertex quality > 0.5 "
+            "(the relief_from_quality script) or pick its contour (source='polygon')")
 
 #: A hysteresis seed (a connected region above the threshold) holds at least
 #: this many vertices: above 4 noise sigmas a noise speck is a single vertex
@@ -324,8 +322,8 @@ def _stiff_rounds(fit, uv, z, s, k, noise, start) -> _Field:
     """The rounds of :func:`stiff_field` from one start ('plane' or 'cubic')."""
     inlier = np.ones(z.size, dtype=bool)
     for it in range(STIFF_ROUNDS):
-        if inlier.sum() < MIN_NET * MIN_NET:
-            raise FitError("too few background points left for the robust first background")
+        if inlier.sum() < MIN_NET * MIN_NET:  # no field at all: the other start or sign may find one
+            return _Field(np.zeros(z.size, dtype=bool), np.inf, np.zeros(z.size))
         surf = None if it == 0 and start == "plane" else fit(MIN_NET, inlier)
         x = z - (_plane_fit(uv, z) if surf is None else surf.evaluate(uv)[:, 2])
         scale = level_scale(x, noise)
@@ -354,7 +352,8 @@ def stiff_field(fit, uv, z, s, k, noise) -> _Field:
 
 
 def _choose_sign(fields: dict, k: float) -> int:
-    """+1 or -1 from the stiff fields of both signs, in this order:
+    """+1 or -1 from the stiff fields of both signs (the one that found a
+    field, if the other did not), in this order:
 
     1. engraved if the engraved reading's field is :data:`ENGRAVED_RATIO`
        times larger (grooves in a plate: read as raised, the plate would be
@@ -369,6 +368,8 @@ def _choose_sign(fields: dict, k: float) -> int:
        tell the relief's tail from them);
     4. raised (a plaque on a thin ring of field)."""
     up, dn = fields[1], fields[-1]
+    if not (np.isfinite(up.spread) and np.isfinite(dn.spread)):  # a reading without a field
+        return 0 if up.spread == dn.spread else (1 if np.isfinite(up.spread) else -1)
     if dn.inlier.mean() >= ENGRAVED_RATIO * up.inlier.mean():
         return -1
     if (up.spread > MAX_SPREAD) != (dn.spread > MAX_SPREAD):
@@ -395,7 +396,7 @@ def majority_field(fit, uv, z, sign, schedule, k, lmean=None):
     s = -1 if sign == "engraved" else 1
     for it, n_ctrl in enumerate(schedule):
         if inlier.sum() < n_ctrl * n_ctrl:
-            raise FitError("too few background points left for the robust first background")
+            raise FitError(NO_FIELD)
         surf = fit(n_ctrl, inlier)
         r = z - surf.evaluate(uv)[:, 2]
         med, sigma = _robust_sigma(r[inlier])
@@ -428,7 +429,7 @@ def refine_field(fit, uv, z, s, inlier, schedule, k, noise, ras, size):
     for it, n_ctrl in enumerate(schedule):
         n_ctrl = min(n_ctrl, net_for_gap(n_ctrl, size, widest_gap(ras, inlier)))
         if inlier.sum() < n_ctrl * n_ctrl:
-            raise FitError("too few background points left for the robust first background")
+            raise FitError(NO_FIELD)
         surf = fit(n_ctrl, inlier)
         r = z - surf.evaluate(uv)[:, 2]
         med, sigma = _robust_sigma(r[inlier])
@@ -708,7 +709,7 @@ def _segment(P, normal_hint, frame, xy, px, sign, threshold, closing, margin, mi
         hd, t_sigma, within = s * h, sigma, None
     t = threshold if threshold > 0 else auto_threshold(hd, t_sigma)
     if margin < 0:
-        margin = min(max(float(np.percentile(s * h, 99.5)), 2 * px), MARGIN_SHARE * size)
+        margin = capped_length(max(float(np.percentile(s * h, 99.5)), 2 * px), size)
     mask, regions = _regions_from_heights(xy, hd, t, closing, margin, min_region, px, within)
     for _ in range(1 if refine else 0):  # pass 2
         if not mask.any():

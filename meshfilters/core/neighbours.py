@@ -39,6 +39,20 @@ def scan_size(points: np.ndarray, tree: cKDTree | None = None, seed: int = 0) ->
     return float(r * np.sqrt(np.pi * n / SCALE_NEIGHBOURS))
 
 
+#: A relief height used as a length (a safety margin, a training strip, a
+#: reach) is at most this share of the scan's size: a height is a length only
+#: where z and (x, y) are in the same units, which a height map's depth counts
+#: and pixels are not.  Well above the reliefs' own proportions (0.76 mm
+#: reliefs on 100 x 80 mm scans, 0.25 mm on a 25 mm coin: about 1 %; 3.3 x
+#: that for the strips; a 1.5 mm box on a 40 mm plate: 4 %).
+LENGTH_SHARE = 0.05
+
+
+def capped_length(length: float, size: float) -> float:
+    """``length`` (from a relief height), at most :data:`LENGTH_SHARE` x ``size``."""
+    return float(min(length, LENGTH_SHARE * size))
+
+
 def near_mask(points: np.ndarray, mask: np.ndarray, radius: float) -> np.ndarray:
     """``mask`` (n,) grown by ``radius``: the points (n, 3) within ``radius`` of
     a masked point (the mask itself when ``radius`` <= 0)."""

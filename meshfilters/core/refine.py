@@ -36,11 +36,13 @@ log = logging.getLogger("meshfilters")
 GAP_FRACTION = 0.6
 
 #: The automatic ``min_gap`` and ``refit_margin`` are these shares of the scan's
-#: size (:func:`~meshfilters.core.neighbours.scan_size`): 1.0 and 0.5 mm on the
-#: generator's 100 x 80 mm scans (size 90 mm), 0.24 and 0.12 mm on a 25 mm coin.
-#: Shares, not millimetres, so that the labels do not depend on the units.
-MIN_GAP_SHARE = 0.011
-REFIT_MARGIN_SHARE = 0.0055
+#: size (:func:`~meshfilters.core.neighbours.scan_size`): at most 1.0 and 0.5
+#: mm on the generator's scans (size 90 mm on the plane, 97-103 mm on the
+#: curved backgrounds, whose 1.2 mm pocket mouths a larger smoothing bridges),
+#: 0.22 and 0.11 mm on a 25 mm coin.  Shares, not millimetres, so that the
+#: labels do not depend on the units.
+MIN_GAP_SHARE = 0.0097
+REFIT_MARGIN_SHARE = 0.0049
 
 
 @dataclass(frozen=True)

@@ -35,11 +35,11 @@ log = logging.getLogger("meshfilters")
         "background layers. The README's ablation explains the fixed choices."
     ),
     params=(
-        Param("min_gap", "float", 0.0, "Narrowest background gap (a pocket's mouth, a hole) the height smoothing must not bridge, mesh units; 0 = 1.1 % of the scan's size (1 mm on a 100 x 80 mm scan).", low=0.0),
+        Param("min_gap", "float", 0.0, "Narrowest background gap (a pocket's mouth, a hole) the height smoothing must not bridge, mesh units; 0 = 0.97 % of the scan's size (0.9 mm on a 100 x 80 mm scan).", low=0.0),
         Param("smooth_radius", "float", 0.0, "Radius of the height smoothing, mesh units; 0 = the median distance to the 16th nearest vertex (about 15 neighbours in the ball), at most 0.6 x min_gap.", low=0.0),
         Param("max_rounds", "int", 3, "Most classification rounds (each after the first refits the background).", low=1, high=50),
         Param("tol", "float", 0.001, "Stop when fewer than this fraction of patch labels change.", low=0.0, high=1.0),
-        Param("refit_margin", "float", -1.0, "Relief grown by this (mesh units), within the coarse region, makes the ignore area of each refit; -1 = 0.55 % of the scan's size (0.5 mm on a 100 x 80 mm scan).", low=-1.0),
+        Param("refit_margin", "float", -1.0, "Relief grown by this (mesh units), within the coarse region, makes the ignore area of each refit; -1 = 0.49 % of the scan's size (0.45 mm on a 100 x 80 mm scan).", low=-1.0),
         Param("seed", "int", 0, "Random seed of the training subset and LIBSVM.", low=0),
     ),
     returns=("relief_vertices", "rounds", "changed", "relief_height", "strip_width", "n_support", "smooth_radius",
