@@ -84,8 +84,8 @@ def _svm_filter(ms, min_gap, smooth_radius, max_rounds, tol, refit_margin, seed)
         Param("radius", "float", 0.0, "Smoothing width of the height for the mid-height contour, mesh units; "
               "0 = 1.1 x the median distance to the 16th nearest vertex.", low=0.0),
         Param("reach", "float", 0.0, "How far from the current boundary vertices are re-decided, and the radius the "
-              "step's plateau is looked for in, mesh units; 0 = max(2 x radius, relief height), doubled up to "
-              "twice when the step is wider.", low=0.0),
+              "step's plateau is looked for in, mesh units; 0 = max(2 x radius, relief height at most 5 % of the "
+              "scan's size), doubled up to twice when the step is wider.", low=0.0),
     ),
     returns=("relief_vertices", "changed", "band", "radius", "reach", "wobble", "step_width", "step_offset",
              "blur", "foot", "skipped", "seconds"),
