@@ -669,8 +669,9 @@ def refine_boundary(points: np.ndarray, faces: np.ndarray, coords: np.ndarray, h
 #: widens a relief by a band, which takes a fifth of a hole at most on the
 #: generator's wide flanks (measured 0.01-0.19); a foot that swallows two
 #: thirds of them (a gentle bas-relief read as a wide step: 0.67) is not
-#: where the relief starts.
-MAX_HOLE_SHARE = 0.4
+#: where the relief starts, nor one that takes a third of holes barely wider
+#: than the step (a coin's 0.3-0.5 mm glyph counters under a 0.17 mm step: 0.35).
+MAX_HOLE_SHARE = 0.3
 #: Fewest enclosed background vertices for that share to be judged.
 MIN_HOLE_VERTICES = 20
 
