@@ -127,3 +127,12 @@ def test_units_do_not_change_the_labels(figure, factor):
     res = extract_relief(scan.vertices * factor, scan.faces)
     np.testing.assert_array_equal(res.label, base.label)
     np.testing.assert_allclose(res.height, base.height * factor, rtol=1e-6, atol=1e-9 * factor)
+
+
+def test_an_exact_plane_has_no_relief_and_no_crash():
+    """No noise at all: the stiff field settles at once on the plane; the
+    coarse segmentation finds nothing rather than failing."""
+    g = np.linspace(0.0, 50.0, 120)
+    x, y = (a.ravel() for a in np.meshgrid(g, g, indexing="ij"))
+    P = np.column_stack([x, y, 0.01 * x])
+    assert not coarse_segmentation(P, UP).mask.any()

@@ -306,13 +306,12 @@ def _plane_fit(uv: np.ndarray, z: np.ndarray) -> np.ndarray:
 class _Field:
     """A field found by stiff models (:func:`stiff_field`).  inlier : (m,) bool;
     spread : robust sigma of the inliers' residuals over ``scale`` (about 1
-    on one level, more on a mix of two);  residual : (m,) residuals from it
-    in ``scale``;  surface, level, scale : the last fit, the field's level
-    over it and the width it was judged at (:func:`level_scale`)."""
+    on one level, more on a mix of two);  surface, level, scale : the last
+    fit (a cubic span), the field's level over it and the width it was
+    judged at (:func:`level_scale`)."""
 
     inlier: np.ndarray
     spread: float
-    residual: np.ndarray
     surface: object = None
     level: float = 0.0
     scale: float = 0.0
@@ -323,7 +322,7 @@ def _stiff_rounds(fit, uv, z, s, k, noise, start) -> _Field:
     inlier = np.ones(z.size, dtype=bool)
     for it in range(STIFF_ROUNDS):
         if inlier.sum() < MIN_NET * MIN_NET:  # no field at all: the other start or sign may find one
-            return _Field(np.zeros(z.size, dtype=bool), np.inf, np.zeros(z.size))
+            return _Field(np.zeros(z.size, dtype=bool), np.inf)
         surf = None if it == 0 and start == "plane" else fit(MIN_NET, inlier)
         x = z - (_plane_fit(uv, z) if surf is None else surf.evaluate(uv)[:, 2])
         scale = level_scale(x, noise)
@@ -331,10 +330,10 @@ def _stiff_rounds(fit, uv, z, s, k, noise, start) -> _Field:
         new = np.abs(x - level) <= k * scale
         settled = abs(level) < 0.5 * scale and np.count_nonzero(new != inlier) < 1e-3 * z.size
         inlier = new
-        if settled:
+        if settled and surf is not None:  # the last fit is a cubic span, even on an exact plane
             break
     spread = _robust_sigma(x[inlier] - level)[1] / scale if inlier.any() else np.inf
-    return _Field(inlier, float(spread), (x - level) / scale, surf, level, scale)
+    return _Field(inlier, float(spread), surf, level, scale)
 
 
 def stiff_field(fit, uv, z, s, k, noise) -> _Field:
