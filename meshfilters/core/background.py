@@ -72,10 +72,15 @@ class Heights:
     orientation: float
 
 
-@lru_cache(maxsize=8)
+#: Fitters kept by :func:`shared_fitter`: every square net from 4 x 4 to 16 x 16
+#: (the coarse stage's stiff and capped nets, the background's) and a few more.
+SHARED_FITTERS = 16
+
+
+@lru_cache(maxsize=SHARED_FITTERS)
 def shared_fitter(n_u: int, n_v: int, tension: str = "thin_plate") -> BSplineFitter:
     """A :class:`BSplineFitter` for the control net, built once and reused by
-    every refit (its knots and tension matrix do not depend on the data)."""
+    every fit on it (its knots and tension matrix do not depend on the data)."""
     return BSplineFitter(n_u, n_v, 3, tension)
 
 

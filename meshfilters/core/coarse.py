@@ -32,7 +32,7 @@ import numpy as np
 from scipy import ndimage
 
 from ..errors import FitError
-from .bspline import BSplineFitter
+from .background import shared_fitter
 from .neighbours import capped_length
 from .parametrisation import PlaneFrame, frame_all, graph_frame
 from .robust import robust_location_scale
@@ -107,6 +107,10 @@ class Raster:
         ij = np.floor((self.xy - self.lo) / pixel).astype(np.int64)
         self.ij = np.clip(ij, 0, np.array(self.shape) - 1)
         self.flat = self.ij[:, 0] * self.shape[1] + self.ij[:, 1]
+
+    def occupied(self) -> np.ndarray:
+        """(H, W) bool: the pixels holding at least one vertex (the data)."""
+        return (np.bincount(self.flat, minlength=self.shape[0] * self.shape[1]) > 0).reshape(self.shape)
 
     def rasterise(self, mask: np.ndarray):
         """Per pixel: majority vote of the vertices in it; pixels without vertices
@@ -185,7 +189,7 @@ def _robust_sigma(x: np.ndarray):
 def data_size(xy: np.ndarray, px: float) -> float:
     """The square root of the area the points ``xy`` cover (pixels of ``px``
     holding at least one): the scan's size, whatever its outline."""
-    return float(np.sqrt(np.count_nonzero(Raster(xy, px).rasterise(np.zeros(len(xy), bool))[1])) * px)
+    return float(np.sqrt(np.count_nonzero(Raster(xy, px).occupied())) * px)
 
 
 def default_pixel(points_xy: np.ndarray, n: int) -> float:
@@ -249,7 +253,7 @@ def local_noise(xy: np.ndarray, z: np.ndarray, px: float) -> float:
 def widest_gap(ras: "Raster", inlier: np.ndarray) -> float:
     """The radius (mesh units) of the widest area of the data with no inlier:
     the largest distance from a pixel holding data to the nearest inlier pixel."""
-    img, occ = ras.rasterise(inlier)
+    occ = ras.occupied()
     holds = np.zeros(ras.shape[0] * ras.shape[1], dtype=bool)
     holds[ras.flat[inlier]] = True
     dist = ndimage.distance_transform_edt(~holds.reshape(ras.shape)) * ras.pixel
@@ -473,11 +477,10 @@ def robust_background_height(points: np.ndarray, frame: PlaneFrame, sign: str = 
     sub = np.arange(n) if n <= max_points else np.sort(np.random.default_rng(seed).choice(n, max_points, replace=False))
     uv, z, xy = uv_all[sub], z_all[sub], c[sub, :2]
     ras = Raster(xy, default_pixel(xy, sub.size))
-    fitters = {m: BSplineFitter(m, m) for m in range(MIN_NET, max(schedule) + 1)}
     Z = np.column_stack([np.zeros((sub.size, 2)), z])  # a scalar Monge fit: the 3-D fitter on (0, 0, z)
 
-    def fitter(at):
-        return lambda n_ctrl, inlier: fitters[n_ctrl].fit(uv[at][inlier], Z[at][inlier], gamma)[0]
+    def fitter(uv_, Z_):
+        return lambda n_ctrl, inlier: shared_fitter(n_ctrl, n_ctrl).fit(uv_[inlier], Z_[inlier], gamma)[0]
 
     lmean = LocalMean(ras, local) if local > 0 else None
     noise = local_noise(xy, z, ras.pixel)
@@ -486,16 +489,16 @@ def robust_background_height(points: np.ndarray, frame: PlaneFrame, sign: str = 
     few = np.arange(sub.size)
     if sub.size > STIFF_POINTS:
         few = np.sort(np.random.default_rng(seed).choice(sub.size, STIFF_POINTS, replace=False))
-    fields = {t: stiff_field(fitter(few), uv[few], z[few], t, k, noise) for t in signs}
+    fields = {t: stiff_field(fitter(uv[few], Z[few]), uv[few], z[few], t, k, noise) for t in signs}
     s = _choose_sign(fields, k) if sign == "auto" else signs[0]
     if s == 0 or (lmean is not None and sign != "auto"):
-        surf, med, sigma, s = majority_field(fitter(np.arange(sub.size)), uv, z, sign, schedule, k, lmean)
+        surf, med, sigma, s = majority_field(fitter(uv, Z), uv, z, sign, schedule, k, lmean)
     else:
         f = fields[s]
         inlier = f.inlier
         if few.size < sub.size:
             inlier = np.abs(z - f.surface.evaluate(uv)[:, 2] - f.level) <= k * f.scale
-        surf, med, sigma = refine_field(fitter(np.arange(sub.size)), uv, z, s, inlier, schedule, k, noise, ras,
+        surf, med, sigma = refine_field(fitter(uv, Z), uv, z, s, inlier, schedule, k, noise, ras,
                                         float(max(frame.size)))
     r_all = z_all - surf.evaluate(uv_all)[:, 2] - med
     lim = k * sigma
@@ -721,7 +724,7 @@ def _segment(P, normal_hint, frame, xy, px, sign, threshold, closing, margin, mi
         rng = np.random.default_rng(0)
         sub = np.sort(rng.choice(fit, min(fit.size, 60_000), replace=False))
         try:
-            surf, _ = BSplineFitter(16, 16).fit(par.uv[sub], P[sub], 1e-3)
+            surf, _ = shared_fitter(16, 16).fit(par.uv[sub], P[sub], 1e-3)
         except FitError:
             surf = None
         if surf is not None:
@@ -805,6 +808,6 @@ def region_sign(points: np.ndarray, normal_hint: np.ndarray, mask: np.ndarray) -
     c = frame.plane_coords(P)
     uv = np.clip(c[:, :2] / frame.size, 0.0, 1.0)
     Z = np.column_stack([np.zeros((P.shape[0], 2)), c[:, 2]])
-    surf, _ = BSplineFitter(SIGN_CTRL, SIGN_CTRL).fit(uv[~mask], Z[~mask], 1e-3)
+    surf, _ = shared_fitter(SIGN_CTRL, SIGN_CTRL).fit(uv[~mask], Z[~mask], 1e-3)
     r = c[:, 2] - surf.evaluate(uv)[:, 2]
     return 1 if np.median(r[mask]) >= np.median(r[~mask]) else -1

@@ -121,16 +121,21 @@ def frame_around(plane_points: np.ndarray, relief_points: np.ndarray, margin: fl
     return PlaneFrame(origin, a1, a2, n, hi - lo)
 
 
+def _rectangle(P: np.ndarray, c: np.ndarray, e1: np.ndarray, e2: np.ndarray, normal: np.ndarray) -> PlaneFrame:
+    """Rectangle around all of ``P`` in the plane through ``c`` spanned by ``e1``, ``e2``."""
+    d = P - c
+    q = np.column_stack([d @ e1, d @ e2])
+    lo, hi = q.min(axis=0), q.max(axis=0)
+    pad = 0.02 * (hi - lo) + 1e-9  # so edge points project inside, not clamped onto the border
+    lo, hi = lo - pad, hi + pad
+    return PlaneFrame(c + lo[0] * e1 + lo[1] * e2, e1, e2, normal, hi - lo)
+
+
 def frame_all(points: np.ndarray, normal_hint: np.ndarray | None = None) -> PlaneFrame:
     """Rectangle around all the data, in its least-squares plane."""
     P = np.asarray(points, dtype=np.float64)
     c, ax = fit_plane(P, normal_hint)
-    d = P - c
-    q = np.column_stack([d @ ax[0], d @ ax[1]])
-    lo, hi = q.min(axis=0), q.max(axis=0)
-    pad = 0.02 * (hi - lo) + 1e-9  # so edge points project inside, not clamped onto the border
-    lo, hi = lo - pad, hi + pad
-    return PlaneFrame(c + lo[0] * ax[0] + lo[1] * ax[1], ax[0], ax[1], ax[2], hi - lo)
+    return _rectangle(P, c, ax[0], ax[1], ax[2])
 
 
 #: An axis frame replaces the least-squares plane's only if this much larger a
@@ -140,15 +145,9 @@ GRAPH_GAIN = 0.01
 
 def _frame_along(P: np.ndarray, normal: np.ndarray) -> PlaneFrame:
     """Rectangle around all the data in the plane through its centroid with ``normal``."""
-    c = P.mean(axis=0)
     e1 = np.cross(normal, [1.0, 0.0, 0.0] if abs(normal[0]) < 0.9 else [0.0, 1.0, 0.0])
     e1 /= np.linalg.norm(e1)
-    e2 = np.cross(normal, e1)
-    q = (P - c) @ np.column_stack([e1, e2])
-    lo, hi = q.min(axis=0), q.max(axis=0)
-    pad = 0.02 * (hi - lo) + 1e-9
-    lo, hi = lo - pad, hi + pad
-    return PlaneFrame(c + lo[0] * e1 + lo[1] * e2, e1, e2, normal, hi - lo)
+    return _rectangle(P, P.mean(axis=0), e1, np.cross(normal, e1), normal)
 
 
 def graph_frame(points: np.ndarray, normal_hint: np.ndarray | None = None,
