@@ -1,7 +1,7 @@
 """Robustness benchmark (issue 9): flank x background x shape, coins and high coverage.
 
     python benchmarks/bench_robustness.py [--vertices 100000] [--backgrounds plane,dome,turned_up]
-                                          [--shapes figure,lettering] [--no-coins]
+                                          [--shapes figure,lettering] [--no-coins] [--only TEXT]
 
 Every scan is a ground-truth scan of ``meshfilters.synthetic`` (the generator's
 default noise).  Each cell reports IoU of the relief / recall of hidden
@@ -34,7 +34,8 @@ from meshfilters.evaluate import segmentation_scores  # noqa: E402
 
 #: Thresholds tried by the oracle: quantiles of the heights of every vertex over the exact background.
 ORACLE_QUANTILES = np.linspace(0.2, 0.995, 400)
-COIN_CASES = (("mm", 0.0, 0.0), ("mm", 8.0, 0.0), ("mm", 5.0, 1.0), ("pixel", 0.0, 0.0), ("pixel", 5.0, 1.0))
+COIN_CASES = (("mm", 0.0, 0.0), ("mm", 8.0, 0.0), ("mm", 5.0, 1.0), ("pixel", 0.0, 0.0), ("pixel", 8.0, 0.0),
+              ("pixel", 5.0, 1.0))
 COVERAGE_CASES = (0.5, 0.7)
 
 
@@ -64,9 +65,10 @@ def run_scan(scan) -> dict:
         return dict(out, error=str(e))
     out["svm"] = segmentation_scores(res.label, truth, t["hidden"])
     ref = res.refinement
+    working = res.depth.to_working(scan.vertices)  # the stages' own copy (a depth map's z in x's units)
     for name, profiles in (("step:smooth", ("smoothstep",)), ("default", None)):
         opts = BoundaryOptions() if profiles is None else BoundaryOptions(profiles=profiles)
-        b = place_boundary(scan.vertices, scan.faces, ref.surface, ref.foot_uv, res.sign * ref.height, ref.label,
+        b = place_boundary(working, scan.faces, ref.surface, ref.foot_uv, res.sign * ref.height, ref.label,
                            res.patch, ref.relief_height, opts)
         out[name] = segmentation_scores(b.label, truth, t["hidden"])
         out[name]["note"] = b.fit.profile if b.fit is not None else "kept: " + b.reason.split(" (")[0]
@@ -87,17 +89,21 @@ def row(name: str, r: dict) -> str:
 
 
 def scans(a):
+    """(name, a function that builds the scan) for every case of the benchmark."""
     for bg in a.backgrounds.split(","):
         for shape in a.shapes.split(","):
             for flank in synthetic.FLANKS:
-                yield f"{shape} / {bg} / {flank}", synthetic.make_scan(bg, shape, a.vertices, 0.08, a.seed, flank=flank)
+                yield (f"{shape} / {bg} / {flank}",
+                       lambda bg=bg, shape=shape, flank=flank: synthetic.make_scan(bg, shape, a.vertices, 0.08, a.seed,
+                                                                                   flank=flank))
     for cov in COVERAGE_CASES:
-        yield f"plaque / plane / coverage {cov}", synthetic.make_scan("plane", "plaque", a.vertices, 0.08, a.seed,
-                                                                      coverage=cov)
+        yield (f"plaque / plane / coverage {cov}",
+               lambda cov=cov: synthetic.make_scan("plane", "plaque", a.vertices, 0.08, a.seed, coverage=cov))
     if a.coins:
         for units, tilt, bowl in COIN_CASES:
             yield (f"coin / {units} / tilt {tilt:g} bowl {bowl:g}",
-                   synthetic.make_coin(a.vertices, seed=a.seed, units=units, tilt_deg=tilt, bowl=bowl))
+                   lambda units=units, tilt=tilt, bowl=bowl: synthetic.make_coin(a.vertices, seed=a.seed, units=units,
+                                                                                 tilt_deg=tilt, bowl=bowl))
 
 
 def main(argv=None) -> int:
@@ -107,12 +113,14 @@ def main(argv=None) -> int:
     ap.add_argument("--shapes", default="figure,lettering")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--no-coins", dest="coins", action="store_false")
+    ap.add_argument("--only", default="", help="run only the scans whose name contains this (e.g. 'coin')")
     a = ap.parse_args(argv)
     print(f"# {' '.join(sys.argv)}  (nproc {os.cpu_count()}, {a.vertices} vertices, seed {a.seed})\n")
     print("| scan | oracle | svm | step: smoothstep only | default |")
     print("|---|---|---|---|---|")
-    for name, scan in scans(a):
-        print(row(name, run_scan(scan)), flush=True)
+    for name, build in scans(a):
+        if a.only in name:
+            print(row(name, run_scan(build())), flush=True)
     return 0
 
 

@@ -37,6 +37,7 @@ import numpy as np
 import pymeshlab
 
 from .core.background import FitOptions
+from .core.depth import DepthScale, depth_scale
 from .core.bspline import BSplineSurface, grid_faces
 from .errors import FitError, InputError
 
@@ -123,12 +124,30 @@ def set_scalar(ms, name: str, values) -> None:
     ms.compute_new_custom_scalar_attribute_per_vertex(name=name, expr=tmp)
 
 
+def _region(c: np.ndarray) -> tuple[np.ndarray, int]:
+    mask = np.abs(c) > 0.5
+    return mask, (-1 if mask.any() and np.median(c[mask]) < 0 else 1)
+
+
 def coarse_region(ms, filter_name: str) -> tuple[np.ndarray, int]:
     """The coarse region (n,) bool and the relief's sign (+1 raised, -1
     engraved), from ``relief_coarse`` (see the module notes)."""
-    c = require_scalar(ms, COARSE, filter_name, "compute_selection_by_relief_coarse_per_vertex")
-    mask = np.abs(c) > 0.5
-    return mask, (-1 if mask.any() and np.median(c[mask]) < 0 else 1)
+    return _region(require_scalar(ms, COARSE, filter_name, "compute_selection_by_relief_coarse_per_vertex"))
+
+
+def working_scan(ms) -> tuple[np.ndarray, np.ndarray, DepthScale]:
+    """(vertices (n, 3), normals (n, 3), DepthScale) of the working copy the
+    stages measure on (:mod:`meshfilters.core.depth`): the scan itself unless
+    its z is in other units than x and y, as its coarse region tells (no
+    ``relief_coarse`` yet: the scan itself).  Every filter derives the same
+    copy from the same mesh, as :func:`~meshfilters.core.extract_relief` does."""
+    V, N = vertices(ms), normals(ms)
+    c = get_scalar(ms, COARSE)
+    if c is None:
+        return V, N, DepthScale()
+    mask, sign = _region(c)
+    depth = depth_scale(V, N.mean(axis=0), mask, sign, N)
+    return depth.to_working(V), depth.normals_to_working(N), depth
 
 
 def set_coarse_region(ms, mask: np.ndarray, sign: int) -> None:

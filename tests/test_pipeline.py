@@ -67,6 +67,22 @@ def test_array_pipeline_equals_the_relief_script(figure_run):
     np.testing.assert_allclose(res.height, mds.get_quality(ms), rtol=0, atol=1e-9)
 
 
+def test_the_relief_script_works_on_the_array_pipelines_copy_of_a_depth_map():
+    """A coin in pixels and depth counts: every filter derives the same
+    working copy in one unit (meshfilters.core.depth) from the mesh and its
+    coarse region, so the script gives the array pipeline's labels, and both
+    give heights in counts."""
+    from meshfilters.core import extract_relief
+
+    scan = synthetic.make_coin(20_000, seed=2, units="pixel", tilt_deg=6.0, bowl=0.5)
+    ms = _meshset(scan)
+    run_script(ms, "relief")
+    res = extract_relief(scan.vertices, scan.faces)
+    assert res.depth.factor > 10
+    np.testing.assert_array_equal(res.label, mds.get_scalar(ms, mds.LABEL) > 0.5)
+    np.testing.assert_allclose(res.height, mds.get_quality(ms), rtol=0, atol=1e-6)
+
+
 def test_svm_beats_plain_threshold_on_same_background(figure_run):
     scan, ms, _ = figure_run
     t = scan.truth

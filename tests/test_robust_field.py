@@ -79,19 +79,48 @@ def coins():
             for units in ("mm", "pixel")}
 
 
-@pytest.mark.parametrize("units, floor", [("mm", 0.93), ("pixel", 0.80)])
-def test_a_coin_is_segmented_with_no_parameters(coins, units, floor):
+@pytest.fixture(scope="module")
+def coin_results(coins):
+    return {units: extract_relief(scan.vertices, scan.faces) for units, scan in coins.items()}
+
+
+@pytest.mark.parametrize("units", ["mm", "pixel"])
+def test_a_coin_is_segmented_with_no_parameters(coins, coin_results, units):
     """A 25 mm coin, tilted 6 degrees and bowl-shaped (40k vertices): the field
     is found under a relief covering 52 % of the face, rim included.  Measured
-    (seed 1): mm 0.945, pixels 0.846 (x, y in pixels and z in depth counts:
-    the flank stages measure lengths that mix the two); the old first
-    background gave 0.07-0.32 at 100k."""
-    scan = coins[units]
-    res = extract_relief(scan.vertices, scan.faces)
+    (seed 1): mm 0.946, pixels 0.945 (x, y in pixels and z in depth counts,
+    measured on a working copy in one unit; it was 0.846 without); the old
+    first background gave 0.07-0.32 at 100k."""
+    scan, res = coins[units], coin_results[units]
     t = scan.truth
     assert res.sign == 1
-    assert res.coarse[t["label"] == 1].mean() > 0.95  # the coarse region holds the relief (0.966 / 0.987)
-    assert segmentation_scores(res.label, t["label"] == 1, t["hidden"])["iou"] >= floor
+    assert res.coarse[t["label"] == 1].mean() > 0.95  # the coarse region holds the relief (0.966 / 0.974)
+    assert segmentation_scores(res.label, t["label"] == 1, t["hidden"])["iou"] >= 0.93
+    assert res.depth.identity == (units == "mm")
+
+
+def test_a_depth_map_works_on_a_copy_in_one_unit(coins, coin_results):
+    """In pixels (30 a mm) and depth counts (1000 a mm) the relief is 33 x too
+    high for a length; the working copy brings it to a coin's proportion (the
+    factor is read off the relief, not the truth), and heights come back in
+    counts: the millimetre coin's heights (same seed, same vertices) x 1000,
+    to the few per cent the estimated factor leaves of the tilt."""
+    scan, res = coins["pixel"], coin_results["pixel"]
+    assert 15 < res.depth.factor < 60
+    np.testing.assert_allclose(res.depth.axis, UP, atol=1e-9)
+    h_mm = coins["mm"].truth["height"]
+    raised = res.label & (h_mm > 0.1)
+    assert np.median(res.height[raised] / (1000.0 * h_mm[raised])) == pytest.approx(1.0, abs=0.05)
+
+
+@pytest.mark.parametrize("factor", [0.5, 3.0])
+def test_depth_units_do_not_change_the_labels(coins, coin_results, factor):
+    """Depth counts of another size (z alone scaled): the same labels, the
+    heights scaled."""
+    scan, base = coins["pixel"], coin_results["pixel"]
+    res = extract_relief(scan.vertices * np.array([1.0, 1.0, factor]), scan.faces)
+    np.testing.assert_array_equal(res.label, base.label)
+    np.testing.assert_allclose(res.height, base.height * factor, rtol=1e-6, atol=1e-6)
 
 
 def test_a_depth_map_tilted_in_its_own_units_is_a_graph_over_its_own_plane(coins):
@@ -127,6 +156,7 @@ def test_units_do_not_change_the_labels(figure, factor):
     res = extract_relief(scan.vertices * factor, scan.faces)
     np.testing.assert_array_equal(res.label, base.label)
     np.testing.assert_allclose(res.height, base.height * factor, rtol=1e-6, atol=1e-9 * factor)
+    assert res.depth.identity and base.depth.identity
 
 
 def test_an_exact_plane_has_no_relief_and_no_crash():

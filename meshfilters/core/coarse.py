@@ -33,7 +33,7 @@ from scipy import ndimage
 
 from ..errors import FitError
 from .background import shared_fitter
-from .neighbours import capped_length
+from .neighbours import relief_length
 from .parametrisation import PlaneFrame, frame_all, graph_frame
 from .robust import robust_location_scale
 
@@ -711,7 +711,7 @@ def _segment(P, normal_hint, frame, xy, px, sign, threshold, closing, margin, mi
         hd, t_sigma, within = s * h, sigma, None
     t = threshold if threshold > 0 else auto_threshold(hd, t_sigma)
     if margin < 0:
-        margin = capped_length(max(float(np.percentile(s * h, 99.5)), 2 * px), size)
+        margin = max(relief_length(float(np.percentile(s * h, 99.5)), size), 2 * px)
     mask, regions = _regions_from_heights(xy, hd, t, closing, margin, min_region, px, within)
     for _ in range(1 if refine else 0):  # pass 2
         if not mask.any():

@@ -44,13 +44,35 @@ def scan_size(points: np.ndarray, tree: cKDTree | None = None, seed: int = 0) ->
 #: where z and (x, y) are in the same units, which a height map's depth counts
 #: and pixels are not.  Well above the reliefs' own proportions (0.76 mm
 #: reliefs on 100 x 80 mm scans, 0.25 mm on a 25 mm coin: about 1 %; 3.3 x
-#: that for the strips; a 1.5 mm box on a 40 mm plate: 4 %).
+#: that for the strips; a 1.5 mm box on a 40 mm plate: 4 %).  A relief higher
+#: than this share says that z is in other units (:func:`depth_factor`).
 LENGTH_SHARE = 0.05
+
+#: The share of the scan's size a relief's height is taken to be when its z
+#: is in other units (:func:`depth_factor`): a coin's (0.1-0.3 mm on 20-40
+#: mm), the kind of object a depth map in pixels and counts holds.
+DEPTH_TARGET_SHARE = 0.015
 
 
 def capped_length(length: float, size: float) -> float:
     """``length`` (from a relief height), at most :data:`LENGTH_SHARE` x ``size``."""
     return float(min(length, LENGTH_SHARE * size))
+
+
+def depth_factor(height: float, size: float) -> float:
+    """How many times a relief of ``height`` on a scan of ``size`` is
+    exaggerated along z: 1 unless the height exceeds :data:`LENGTH_SHARE` of
+    the size (no relief is that high: z is in other units than x and y);
+    then the factor that brings it to :data:`DEPTH_TARGET_SHARE`."""
+    if size > 0 and height > LENGTH_SHARE * size:
+        return float(height / (DEPTH_TARGET_SHARE * size))
+    return 1.0
+
+
+def relief_length(height: float, size: float) -> float:
+    """A relief ``height`` used as a length, in the units of x and y
+    (:func:`depth_factor`), at most :data:`LENGTH_SHARE` x ``size``."""
+    return capped_length(height / depth_factor(height, size), size)
 
 
 def near_mask(points: np.ndarray, mask: np.ndarray, radius: float) -> np.ndarray:

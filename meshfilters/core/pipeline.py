@@ -27,6 +27,7 @@ from .background import FitOptions, FitSummary, fit_background, patch_heights
 from .boundary import BoundaryOptions, BoundaryResult, place_boundary
 from .bspline import BSplineSurface
 from .coarse import SIGNS, CoarseResult, coarse_segmentation, region_sign
+from .depth import DepthScale, depth_scale
 from .parametrisation import Parametrisation, PatchOptions, parametrise_patch
 from .refine import RefineOptions, Refinement, refine_segmentation
 from .topology import _check_faces, _check_float3, vertex_normals
@@ -98,8 +99,11 @@ class ReliefResult:
     first ignore area);  sign : +1 raised / -1 engraved;  patch : bool inside
     the parametrisation rectangle;  uv (n, 2) : its parameters;  foot_uv
     (n, 2) : the foot points' parameters on ``surface``, the final background.
-    The stages' own reports follow; ``seconds`` is the time of each stage
-    that ran (no 'boundary' entry when the boundary stage is off).
+    The stages' own reports follow, measured on the working copy ``depth``
+    (:mod:`~meshfilters.core.depth`: the scan itself unless its z is in other
+    units than x and y; ``height`` and ``surface`` are in the scan's units);
+    ``seconds`` is the time of each stage that ran (no 'boundary' entry when
+    the boundary stage is off).
     """
 
     label: np.ndarray
@@ -115,6 +119,7 @@ class ReliefResult:
     fit: FitSummary
     refinement: Refinement
     boundary: BoundaryResult | None
+    depth: DepthScale = field(default_factory=DepthScale)
     seconds: dict = field(default_factory=dict)
 
 
@@ -143,18 +148,21 @@ def extract_relief(points: np.ndarray, faces: np.ndarray, normals: np.ndarray | 
         crs = None
         given = {"raised": 1, "engraved": -1}.get(options.coarse.sign)
         sign = given or clock("coarse", region_sign, P, hint, mask)
-    _, par = clock("parametrisation", parametrise_patch, P, hint, mask, options.patch)
-    surf, fit = clock("fit", fit_background, P, par.uv, par.patch & ~mask, options.fit)
-    h, foot_uv, _ = clock("heights", patch_heights, surf, P, par.uv, par.patch, N)
-    ref = clock("refine", refine_segmentation, P, F, N, par.uv, par.patch, mask, sign, surf, h, foot_uv,
+    depth = depth_scale(P, hint, mask, sign, N)
+    W, NW = depth.to_working(P), depth.normals_to_working(N)
+    hint = NW.mean(axis=0)
+    _, par = clock("parametrisation", parametrise_patch, W, hint, mask, options.patch)
+    surf, fit = clock("fit", fit_background, W, par.uv, par.patch & ~mask, options.fit)
+    h, foot_uv, _ = clock("heights", patch_heights, surf, W, par.uv, par.patch, NW)
+    ref = clock("refine", refine_segmentation, W, F, NW, par.uv, par.patch, mask, sign, surf, h, foot_uv,
                 options.fit, options.refine)
     label, bnd = ref.label, None
     if options.boundary is not None:
-        bnd = clock("boundary", place_boundary, P, F, ref.surface, ref.foot_uv, ref.sign * ref.height, ref.label,
+        bnd = clock("boundary", place_boundary, W, F, ref.surface, ref.foot_uv, ref.sign * ref.height, ref.label,
                     par.patch, ref.relief_height, options.boundary)
         label = bnd.label
-    return ReliefResult(label, ref.height, mask, int(ref.sign), par.patch, par.uv, ref.foot_uv, ref.surface, crs,
-                        par, fit, ref, bnd, clock.seconds)
+    return ReliefResult(label, depth.heights(ref.height), mask, int(ref.sign), par.patch, par.uv, ref.foot_uv,
+                        depth.surface_from_working(ref.surface), crs, par, fit, ref, bnd, depth, clock.seconds)
 
 
 def _checked(points, faces, normals, coarse):

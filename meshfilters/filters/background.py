@@ -4,6 +4,7 @@ The algorithms are :mod:`meshfilters.core.parametrisation` and
 :mod:`meshfilters.core.background`."""
 from __future__ import annotations
 
+import logging
 import time
 
 import numpy as np
@@ -16,6 +17,8 @@ from ..errors import FitError, InputError
 from ..io import read_pp
 from ..params import Param
 from ..registry import register
+
+log = logging.getLogger("meshfilters")
 
 PARAM_NAME = "compute_texcoord_by_relief_plane_per_vertex"
 FIT_NAME = "generate_relief_background_bspline"
@@ -50,7 +53,10 @@ def _picked_points(points, pp_file):
         "rectangle, either from three picked points (the first two give one side, the third the height) "
         "or automatic (the plane of the coarse background, the rectangle = the coarse relief's extent plus "
         "a margin of 'margin' x its diameter, or all the data); then a base_ctrl x base_ctrl B-spline fit "
-        "and closest-point reparametrisation, repeated while it improves. Writes relief_u, relief_v, relief_patch."
+        "and closest-point reparametrisation, repeated while it improves. Writes relief_u, relief_v, relief_patch. "
+        "A depth map whose z is in other units than x and y (a relief higher than 5 % of the scan's size, as "
+        "pixels and depth counts make it) is measured, by this and every later stage, on a copy with z divided "
+        "by the factor that brings the relief to 1.5 % of the size (depth_factor); heights stay in z's units."
     ),
     params=(
         Param("mode", "enum", "automatic", "How the plane and rectangle are found.", choices=PATCH_MODES),
@@ -61,15 +67,17 @@ def _picked_points(points, pp_file):
         Param("base_ctrl", "int", 4, "Control points per direction of the base surface (paper: 4).", low=4, high=12),
         Param("max_rounds", "int", 5, "Most rounds of base fit + closest-point reparametrisation.", low=1, high=50),
     ),
-    returns=("patch_vertices", "rounds", "rms_plane", "rms_base", "size_u", "size_v"),
+    returns=("patch_vertices", "rounds", "rms_plane", "rms_base", "size_u", "size_v", "depth_factor"),
 )
 def _parametrise_filter(ms, mode, points, pp_file, margin, ignore, base_ctrl, max_rounds):
     mds.scan_mesh(ms, PARAM_NAME)
-    V, N = mds.vertices(ms), mds.normals(ms)
+    V, N, depth = mds.working_scan(ms)
+    if not depth.identity:
+        log.info("  a depth map in other z units than x, y: measured on a copy with z / %.3g", depth.factor)
     ign = ignore_mask(ms, PARAM_NAME, ignore)
     if (~ign).sum() < 3:
         raise InputError(f"{PARAM_NAME}: fewer than 3 vertices are outside the ignore area ('{ignore}')")
-    picked = _picked_points(points, pp_file) if mode == "three_points" else None
+    picked = depth.to_working(_picked_points(points, pp_file)) if mode == "three_points" else None
     try:
         frame, par = parametrise_patch(V, N.mean(axis=0), ign, PatchOptions(mode, margin, base_ctrl, max_rounds), picked)
     except FitError as e:
@@ -78,7 +86,8 @@ def _parametrise_filter(ms, mode, points, pp_file, margin, ignore, base_ctrl, ma
     mds.set_scalar(ms, mds.V, par.uv[:, 1])
     mds.set_scalar(ms, mds.PATCH, par.patch.astype(np.float64))
     return {"patch_vertices": int(par.patch.sum()), "rounds": par.rounds, "rms_plane": par.rms[0],
-            "rms_base": par.rms[-1], "size_u": float(frame.size[0]), "size_v": float(frame.size[1])}
+            "rms_base": par.rms[-1], "size_u": float(frame.size[0]), "size_v": float(frame.size[1]),
+            "depth_factor": depth.factor}
 
 
 def patch_parameters(ms, filter_name):
@@ -113,14 +122,14 @@ def patch_parameters(ms, filter_name):
 )
 def _fit_filter(ms, n_u, n_v, gamma, tension, ignore, resolution):
     mds.scan_mesh(ms, FIT_NAME)
-    V = mds.vertices(ms)
+    V, _, depth = mds.working_scan(ms)
     uv, patch = patch_parameters(ms, FIT_NAME)
     fit = patch & ~ignore_mask(ms, FIT_NAME, ignore)
     try:
         surf, summary = fit_background(V, uv, fit, FitOptions(n_u, n_v, gamma, tension))
     except FitError as e:
         raise FitError(f"{FIT_NAME}: {e}") from None
-    mds.write_background(ms, surf, {"gamma": gamma, "tension": tension}, resolution)
+    mds.write_background(ms, depth.surface_from_working(surf), {"gamma": gamma, "tension": tension}, resolution)
     return vars(summary).copy()
 
 
@@ -140,8 +149,11 @@ def _height_filter(ms):
     t0 = time.perf_counter()
     surf, _ = mds.read_background(ms, HEIGHT_NAME)
     uv, patch = patch_parameters(ms, HEIGHT_NAME)
-    h, foot_uv, hp = patch_heights(surf, mds.vertices(ms), uv, patch, mds.normals(ms))
+    V, N, depth = mds.working_scan(ms)
+    h, foot_uv, hp = patch_heights(depth.surface_to_working(surf), V, uv, patch, N)
+    h = depth.heights(h)
     mds.set_heights(ms, h, foot_uv)
     return {"patch_vertices": int(patch.sum()), "converged": float(hp.converged.mean()) if patch.any() else 1.0,
-            "iterations": hp.iterations, "h_min": float(hp.height.min()), "h_max": float(hp.height.max()),
+            "iterations": hp.iterations, "h_min": float(h[patch].min()) if patch.any() else 0.0,
+            "h_max": float(h[patch].max()) if patch.any() else 0.0,
             "seconds": time.perf_counter() - t0}

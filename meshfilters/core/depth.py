@@ -1,0 +1,149 @@
+"""Depth maps whose z is in other units than x and y: the working copy in one unit.
+
+A height-field capture (a profilometer's or a GelSight's depth map, a coin
+scanned by a structured-light head) often comes in pixel indices (x, y) and
+depth counts (z).  The method measures lengths in space -- closest foot
+points, balls of neighbours, training strips and safety margins a few relief
+heights wide -- so it needs the three axes in one unit: in counts a coin's
+5 degree tilt is 70 degrees, the foot point of a relief vertex lands a relief
+height away along the field, and a margin one relief height wide covers the
+coin.
+
+The scale is read off the relief itself.  A relief is thin: its height is a
+small share of the scan's size (over an 8 x 8 stiff background: 0.6-1.5 % on
+every generator scan and coin in millimetres, 2.5 % on the real GelSight
+plate; 44 % on the coin in pixels and counts).  A relief
+height above :data:`~meshfilters.core.neighbours.LENGTH_SHARE` of the size
+is not a length: z is then in other units, and the stages work on a copy
+whose heights (along the axis the scan is a height field over) are divided
+by :func:`~meshfilters.core.neighbours.depth_factor`, which brings the relief
+to :data:`~meshfilters.core.neighbours.DEPTH_TARGET_SHARE` of the size.
+Heights are given back in the scan's own z units; labels do not depend on
+the units at all.  Every other scan is its own working copy (factor 1).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .neighbours import depth_factor
+
+#: Control net of the stiff background the relief height is read over: it
+#: follows a tilt, a bowl and a tray's turned-up edge, not a relief.  One
+#: cubic span each way (4 x 4) cannot follow the tray: it read 4.7 % of the
+#: size on the bas-relief tray, where 8 x 8 reads 1.0 % (0.6-1.5 % on every
+#: generator scan and coin in millimetres, 44 % on the coin in pixels).
+FIELD_NET = 8
+
+#: Most background points the low-order fit uses (a fixed-seed subset).
+FIELD_POINTS = 20_000
+
+#: The relief height is this percentile of the sign-corrected heights inside
+#: the coarse region (as the coarse stage's automatic margin reads it).
+HEIGHT_PERCENTILE = 99.5
+
+
+@dataclass(frozen=True)
+class DepthScale:
+    """The working copy's z: ``factor`` (>= 1) times smaller along ``axis``
+    (unit (3,)) about ``origin`` (3,).  Factor 1 is the identity."""
+
+    factor: float = 1.0
+    axis: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, 1.0]))
+    origin: np.ndarray = field(default_factory=lambda: np.zeros(3))
+
+    @property
+    def identity(self) -> bool:
+        return self.factor == 1.0
+
+    def _scaled(self, points: np.ndarray, f: float) -> np.ndarray:
+        P = np.asarray(points, dtype=np.float64)
+        if self.identity:
+            return P
+        along = (P - self.origin) @ self.axis
+        return P + ((f - 1.0) * along)[:, None] * self.axis
+
+    def to_working(self, points: np.ndarray) -> np.ndarray:
+        """(m, 3) scan coordinates -> working coordinates."""
+        return self._scaled(points, 1.0 / self.factor)
+
+    def from_working(self, points: np.ndarray) -> np.ndarray:
+        """(m, 3) working coordinates -> scan coordinates (a fitted surface's
+        control points too: a B-spline maps with its control points)."""
+        return self._scaled(points, self.factor)
+
+    def surface_from_working(self, surface):
+        """A B-spline surface fitted to the working copy, in scan coordinates."""
+        if self.identity:
+            return surface
+        from dataclasses import replace
+        ctrl = surface.control
+        return replace(surface, control=self.from_working(ctrl.reshape(-1, 3)).reshape(ctrl.shape))
+
+    def surface_to_working(self, surface):
+        """A B-spline surface in scan coordinates, on the working copy."""
+        if self.identity:
+            return surface
+        from dataclasses import replace
+        ctrl = surface.control
+        return replace(surface, control=self.to_working(ctrl.reshape(-1, 3)).reshape(ctrl.shape))
+
+    def normals_to_working(self, normals: np.ndarray) -> np.ndarray:
+        """Unit normals (m, 3) of the scan, on the working copy (a normal's
+        component along the axis grows by the factor the copy shrinks it by)."""
+        N = np.asarray(normals, dtype=np.float64)
+        if self.identity:
+            return N
+        out = N + ((self.factor - 1.0) * (N @ self.axis))[:, None] * self.axis
+        return out / np.maximum(np.linalg.norm(out, axis=1, keepdims=True), 1e-300)
+
+    def heights_to_working(self, heights: np.ndarray) -> np.ndarray:
+        """Heights in the scan's z units, on the working copy."""
+        h = np.asarray(heights, dtype=np.float64)
+        return h if self.identity else h / self.factor
+
+    def heights(self, working_heights: np.ndarray) -> np.ndarray:
+        """Heights measured on the working copy, in the scan's z units."""
+        h = np.asarray(working_heights, dtype=np.float64)
+        return h if self.identity else h * self.factor
+
+
+def relief_height_over_field(points: np.ndarray, frame, mask: np.ndarray, sign: int) -> float:
+    """The relief's height (:data:`HEIGHT_PERCENTILE` of the sign-corrected
+    heights inside ``mask``) over a :data:`FIELD_NET` x :data:`FIELD_NET`
+    cubic fitted to the points outside it, along ``frame``'s normal.  Both
+    the fit and the heights are along one axis, so the height is in z's own
+    units whatever those are.  0 when either side is empty."""
+    from .background import shared_fitter
+
+    mask = np.asarray(mask, dtype=bool)
+    if mask.all() or not mask.any():
+        return 0.0
+    c = frame.plane_coords(points)
+    lo, span = c[:, :2].min(axis=0), np.ptp(c[:, :2], axis=0)
+    uv = (c[:, :2] - lo) / np.where(span > 0, span, 1.0)
+    out = np.flatnonzero(~mask)
+    if out.size > FIELD_POINTS:
+        out = np.sort(np.random.default_rng(0).choice(out, FIELD_POINTS, replace=False))
+    surf, _ = shared_fitter(FIELD_NET, FIELD_NET).fit(uv[out], c[out], 1e-3)
+    r = c[mask, 2] - surf.evaluate(uv[mask])[:, 2]
+    return float(max(np.percentile((1.0 if sign >= 0 else -1.0) * r, HEIGHT_PERCENTILE), 0.0))
+
+
+def depth_scale(points: np.ndarray, normal_hint: np.ndarray, mask: np.ndarray, sign: int,
+                normals: np.ndarray | None = None) -> DepthScale:
+    """The working copy of a scan with coarse region ``mask`` (n,) bool and
+    relief sign ``sign`` (module notes): over the plane it is a height field
+    over (:func:`~meshfilters.core.parametrisation.graph_frame`)."""
+    from .coarse import data_size, default_pixel
+    from .parametrisation import graph_frame
+
+    P = np.asarray(points, dtype=np.float64)
+    frame = graph_frame(P, normal_hint, normals)
+    xy = frame.plane_coords(P)[:, :2]
+    size = data_size(xy, default_pixel(xy, P.shape[0]))
+    f = depth_factor(relief_height_over_field(P, frame, mask, sign), size)
+    if f == 1.0:
+        return DepthScale()
+    return DepthScale(float(f), np.asarray(frame.normal, dtype=np.float64), np.asarray(frame.origin, dtype=np.float64))
