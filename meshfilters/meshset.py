@@ -239,6 +239,13 @@ def replace_layer(ms, prefix: str, label: str, V: np.ndarray, F: np.ndarray) -> 
     return new
 
 
+def fit_meta(options: FitOptions) -> dict:
+    """What the control-net layer's label records of the fit's options
+    (:func:`read_background` reads them back for a refit)."""
+    return {"gamma": options.gamma, "tension": options.tension, "net": f"{options.n_u}x{options.n_v}",
+            "adapt_net": int(options.adapt_net)}
+
+
 def write_background(ms, surface: BSplineSurface, meta: dict, resolution: int = 96) -> tuple[int, int]:
     """Write the fitted background and its control net as layers."""
     Vs, Fs, _ = surface.grid(resolution)
@@ -265,7 +272,10 @@ def read_background(ms, filter_name: str) -> tuple[BSplineSurface, FitOptions]:
     if C.shape[0] != nu * nv:
         raise InputError(f"{filter_name}: layer '{lab}' has {C.shape[0]} vertices, expected {nu}x{nv}")
     try:
-        fit = FitOptions(nu, nv, float(meta.get("gamma", 1e-3)), meta.get("tension", "thin_plate"))
+        # the net the fit was asked for (an adapted net was refined from it) and whether it adapts
+        req_u, req_v = (int(x) for x in meta.get("net", f"{nu}x{nv}").split("x"))
+        fit = FitOptions(req_u, req_v, float(meta.get("gamma", 1e-3)), meta.get("tension", "thin_plate"),
+                         meta.get("adapt_net", "0") == "1")
     except (ValueError, FitError) as e:
         raise InputError(f"{filter_name}: layer '{lab}' does not describe a background fit: {e}") from None
     return BSplineSurface(C.reshape(nu, nv, 3), deg), fit

@@ -14,7 +14,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from ..errors import ParameterError
+from ..errors import FitError, ParameterError
 from .bspline import TENSIONS, BSplineFitter, BSplineSurface, foot_points
 
 #: eps_B is measured on at most this many fitted points (a fixed random
@@ -22,16 +22,33 @@ from .bspline import TENSIONS, BSplineFitter, BSplineSurface, foot_points
 #: and the foot points of a 2M-vertex fit would cost seconds.
 MEASURE_POINTS = 200_000
 
+#: A fit misses its own data where its residuals survive averaging over a
+#: neighbourhood: over the ~16 neighbours of :func:`~meshfilters.core.neighbours.neighbourhood_scale`
+#: (the centre counted twice) pure noise keeps about a quarter of its typical
+#: size; a background too stiff to follow its field keeps most of it (0.8 on
+#: a tray's turned-up edges under a 16 x 16 net, where eps_B was 2.7 x the
+#: noise).  Above this share of the raw residuals the net is refined.
+MISFIT_SHARE = 0.5
+
+#: Refined nets tried, as multiples of the requested one (16 -> 24, 32): the
+#: first that fits its data is kept, else the one that misses it least.
+NET_STEPS = (1.5, 2.0)
+
+#: Points the misfit is judged on (a fixed random subset of the fitted ones).
+MISFIT_POINTS = 30_000
+
 
 @dataclass(frozen=True)
 class FitOptions:
     """The background's control net, tension weight and functional (the paper's
-    defaults: 16 x 16, gamma 1e-3, thin plate)."""
+    defaults: 16 x 16, gamma 1e-3, thin plate); ``adapt_net``: refine the net
+    where the fit misses its own data (:func:`misfit`, :data:`NET_STEPS`)."""
 
     n_u: int = 16
     n_v: int = 16
     gamma: float = 1e-3
     tension: str = "thin_plate"
+    adapt_net: bool = True
 
     def __post_init__(self):
         if self.n_u < 4 or self.n_v < 4:
@@ -84,16 +101,57 @@ def shared_fitter(n_u: int, n_v: int, tension: str = "thin_plate") -> BSplineFit
     return BSplineFitter(n_u, n_v, 3, tension)
 
 
+def misfit(surface: BSplineSurface, points: np.ndarray, uv: np.ndarray) -> float:
+    """How much of a fit's residuals survive averaging over a neighbourhood
+    (:data:`MISFIT_SHARE`): median |smoothed residual| / median |residual| of
+    the points (m, 3) at parameters ``uv`` (m, 2); about 0.25 for noise alone."""
+    from .neighbours import neighbourhood_scale
+    from .svm import smoothed
+
+    if points.shape[0] > MISFIT_POINTS:
+        keep = np.sort(np.random.default_rng(0).choice(points.shape[0], MISFIT_POINTS, replace=False))
+        points, uv = points[keep], uv[keep]
+    S = surface.evaluate(uv)
+    r = np.einsum("ij,ij->i", points - S, surface.normals(uv))
+    raw = float(np.median(np.abs(r)))
+    if not raw > 0:
+        return 0.0
+    return float(np.median(np.abs(smoothed(r, points, neighbourhood_scale(points))))) / raw
+
+
+def _fit_net(points, uv, options: FitOptions):
+    """The fit on ``options``' net, refined (:data:`NET_STEPS`) while it misses
+    its data (:func:`misfit`).  Returns (surface, fit report)."""
+    fit = shared_fitter(options.n_u, options.n_v, options.tension).fit(uv, points, options.gamma)
+    if not options.adapt_net:
+        return fit
+    best, worst = fit, misfit(fit[0], points, uv)
+    for step in NET_STEPS if worst > MISFIT_SHARE else ():
+        nu, nv = int(round(options.n_u * step)), int(round(options.n_v * step))
+        try:
+            cand = shared_fitter(nu, nv, options.tension).fit(uv, points, options.gamma)
+        except FitError:
+            break  # too few points for a finer net: keep the best so far
+        m = misfit(cand[0], points, uv)
+        if m < worst:
+            best, worst = cand, m
+        if m <= MISFIT_SHARE:
+            break
+    return best
+
+
 def fit_background(points: np.ndarray, uv: np.ndarray, fit_mask: np.ndarray,
                    options: FitOptions = FitOptions()) -> tuple[BSplineSurface, FitSummary]:
     """Fit the background to the ``fit_mask`` points and measure it.
 
-    points : (n, 3);  uv : (n, 2) parameters;  fit_mask : (n,) bool.
+    points : (n, 3);  uv : (n, 2) parameters;  fit_mask : (n,) bool.  The
+    surface's own shape says the net it was fitted on (``options``' net, or
+    a refined one: ``adapt_net``).
     Raises FitError when the fit is ill-posed (too few points, singular system).
     """
     fit_mask = np.asarray(fit_mask, dtype=bool)
-    fitter = shared_fitter(options.n_u, options.n_v, options.tension)
-    surf, rep = fitter.fit(uv[fit_mask], points[fit_mask], options.gamma)
+    t_fit = time.perf_counter()
+    surf, rep = _fit_net(points[fit_mask], uv[fit_mask], options)
     t0 = time.perf_counter()
     idx = np.flatnonzero(fit_mask)
     if idx.size > MEASURE_POINTS:
@@ -101,7 +159,7 @@ def fit_background(points: np.ndarray, uv: np.ndarray, fit_mask: np.ndarray,
     fp = foot_points(surf, points[idx], uv[idx])
     summary = FitSummary(eps_B=float(fp.distance.mean()), rms=float(np.sqrt(np.mean(fp.distance ** 2))),
                          n_points=rep.n_points, zero_weakness=rep.zero_weakness, rcond=rep.rcond,
-                         fit_seconds=rep.seconds, measure_seconds=time.perf_counter() - t0)
+                         fit_seconds=t0 - t_fit, measure_seconds=time.perf_counter() - t0)
     return surf, summary
 
 

@@ -13,7 +13,7 @@ from .. import meshset as mds
 from ..core.background import FitOptions, fit_background, patch_heights
 from ..core.bspline import TENSIONS
 from ..core.parametrisation import PATCH_MODES, PatchOptions, parametrise_patch
-from ..errors import FitError, InputError
+from ..errors import FitError, InputError, ParameterError
 from ..io import read_pp
 from ..params import Param
 from ..registry import register
@@ -117,20 +117,24 @@ def patch_parameters(ms, filter_name):
         Param("ignore", "enum", "coarse", "Vertices left out of the fit: the coarse segmentation, the current relief label, the selection, or none.",
               choices=IGNORE_CHOICES),
         Param("resolution", "int", 96, "Samples per direction of the relief_background display layer.", low=8, high=2048),
+        Param("adapt_net", "bool", True, "Refine the control net (1.5 x, then 2 x) where the fit misses its own points "
+              "(residuals that survive averaging over ~16 neighbours: a tray's turned-up edge under 16 x 16)."),
     ),
-    returns=("eps_B", "rms", "n_points", "zero_weakness", "rcond", "fit_seconds", "measure_seconds"),
+    returns=("eps_B", "rms", "n_points", "zero_weakness", "rcond", "fit_seconds", "measure_seconds", "n_u_used",
+             "n_v_used"),
 )
-def _fit_filter(ms, n_u, n_v, gamma, tension, ignore, resolution):
+def _fit_filter(ms, n_u, n_v, gamma, tension, ignore, resolution, adapt_net):
     mds.scan_mesh(ms, FIT_NAME)
     V, _, depth = mds.working_scan(ms)
     uv, patch = patch_parameters(ms, FIT_NAME)
     fit = patch & ~ignore_mask(ms, FIT_NAME, ignore)
     try:
-        surf, summary = fit_background(V, uv, fit, FitOptions(n_u, n_v, gamma, tension))
-    except FitError as e:
+        options = FitOptions(n_u, n_v, gamma, tension, adapt_net)
+        surf, summary = fit_background(V, uv, fit, options)
+    except (FitError, ParameterError) as e:
         raise FitError(f"{FIT_NAME}: {e}") from None
-    mds.write_background(ms, depth.surface_from_working(surf), {"gamma": gamma, "tension": tension}, resolution)
-    return vars(summary).copy()
+    mds.write_background(ms, depth.surface_from_working(surf), mds.fit_meta(options), resolution)
+    return dict(vars(summary), n_u_used=surf.shape[0], n_v_used=surf.shape[1])
 
 
 @register(

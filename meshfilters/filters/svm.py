@@ -64,7 +64,7 @@ def _svm_filter(ms, min_gap, smooth_radius, max_rounds, tol, refit_margin, seed)
     mds.set_selection(ms, ref.label)
     if ref.refitted:
         mds.set_heights(ms, depth.heights(ref.height), ref.foot_uv)
-        mds.write_background(ms, depth.surface_from_working(ref.surface), {"gamma": fit.gamma, "tension": fit.tension})
+        mds.write_background(ms, depth.surface_from_working(ref.surface), mds.fit_meta(fit))
     last = ref.rounds[-1]
     return {"relief_vertices": int(ref.label.sum()), "rounds": len(ref.rounds), "changed": last.changed,
             "relief_height": ref.relief_height, "strip_width": ref.strip_width, "n_support": ref.n_support,
