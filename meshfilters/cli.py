@@ -1,6 +1,7 @@
 """The ``meshfilters`` command.
 
     meshfilters run SCRIPT INPUT OUTPUT [--set FILTER.PARAM=VALUE ...] [--quiet] [--overwrite]
+    meshfilters batch SCRIPT INPUT... --out-dir DIR [--jobs N] [--scheduler ADDRESS] [--set ...] [--quiet]
     meshfilters list
     meshfilters info FILTER
     meshfilters synth OUTPUT.ply [--background ...] [--relief ...] [--vertices N] [--noise S] [--seed K] [--engraved]
@@ -9,7 +10,8 @@
     meshfilters demo [OUTDIR]
     meshfilters study [--background ...] [--noise S] [--out DIR]
 
-Errors are one line on stderr (``meshfilters: error: ...``) and exit status 2.
+Errors are one line on stderr (``meshfilters: error: ...``) and exit status 2;
+a batch whose scans ran but some failed exits with 1 (the summary says which).
 """
 from __future__ import annotations
 
@@ -44,6 +46,14 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--set", action="append", default=[], metavar="FILTER.PARAM=VALUE", help="override a parameter (repeatable)")
     r.add_argument("--quiet", action="store_true", help="no stage reports on stderr")
     r.add_argument("--overwrite", action="store_true", help="allow OUTPUT to be the INPUT file")
+    b = sub.add_parser("batch", help="run a script over many scans (files, folders, globs) on N worker processes")
+    b.add_argument("script")
+    b.add_argument("inputs", nargs="+", help="scan files, folders of scans, or glob patterns")
+    b.add_argument("--out-dir", required=True, help="existing folder; each scan is written as <name>.ply")
+    b.add_argument("--jobs", type=int, help="worker processes (default: all cores)")
+    b.add_argument("--scheduler", help="address of a dask.distributed scheduler to run on instead (needs meshfilters[dask])")
+    b.add_argument("--set", action="append", default=[], metavar="FILTER.PARAM=VALUE", help="override a parameter (repeatable)")
+    b.add_argument("--quiet", action="store_true", help="no progress bar")
     sub.add_parser("list", help="list our filters")
     i = sub.add_parser("info", help="describe a filter and its parameters")
     i.add_argument("filter")
@@ -88,56 +98,50 @@ def _progress(name: str, seconds: float) -> None:
     log.info("%-52s %7.2f s", name, seconds)
 
 
-def _load(ms, path: str) -> None:
-    from . import meshset as mds
-    from .io import load_mesh
-
-    load_mesh(ms, path)
-    if mds.get_scalar(ms, mds.INPUT_INDEX) is None:
-        mds.set_scalar(ms, mds.INPUT_INDEX, np.arange(ms.current_mesh().vertex_number(), dtype=np.float64))
-
-
-def cmd_run(a) -> int:
-    import pymeshlab
-
-    from .script import run_script
+def _check_output(a) -> None:
+    """Refuse an output that is the input, in a missing folder or not a PLY, before loading anything."""
     from .errors import InputError
-    from .io import save_output
-    from .resources import check_memory
 
     if os.path.exists(a.output) and os.path.exists(a.input) and os.path.samefile(a.input, a.output) and not a.overwrite:
         raise InputError(f"output '{a.output}' is the input file; pass --overwrite to replace it")
-    overrides = _parse_overrides(a.set)
     out_dir = os.path.dirname(os.path.abspath(a.output))
     if not os.path.isdir(out_dir):
         raise InputError(f"output directory '{out_dir}' does not exist")
     if not a.output.lower().endswith(".ply"):
         raise InputError(f"output file '{a.output}' must be a .ply file")
-    # the script and the overrides are checked before the mesh is even loaded
+
+
+def _checked_script(script: str, items: list[str]) -> dict:
+    """The overrides, with the script and them checked before any mesh is loaded."""
     from .script import _plan, load_script
 
-    _plan(load_script(a.script), overrides)
-    _check_memory_from_header(a.input)
-    ms = pymeshlab.MeshSet()
-    t0 = time.perf_counter()
-    _load(ms, a.input)
-    _progress(f"load {os.path.basename(a.input)} ({ms.current_mesh().vertex_number()} vertices)", time.perf_counter() - t0)
-    check_memory(ms.current_mesh().vertex_number(), f"input file '{a.input}'")
-    run_script(ms, a.script, overrides=overrides, progress=_progress)
-    t0 = time.perf_counter()
-    save_output(ms, a.output, overwrite=True)
-    _progress(f"save {os.path.basename(a.output)}", time.perf_counter() - t0)
+    overrides = _parse_overrides(items)
+    _plan(load_script(script), overrides)
+    return overrides
+
+
+def cmd_run(a) -> int:
+    from .batch import run_file
+
+    _check_output(a)
+    run_file(a.script, a.input, a.output, _checked_script(a.script, a.set), progress=_progress)
     return 0
 
 
-def _check_memory_from_header(path: str) -> None:
-    """A PLY file's vertex count is in its header: check the memory before loading it."""
-    from .io import ply_vertex_count
-    from .resources import check_memory
+def cmd_batch(a) -> int:
+    from .batch import expand_inputs, run_batch, summary_table
+    from .errors import ParameterError
 
-    n = ply_vertex_count(path) if path.lower().endswith(".ply") and os.path.isfile(path) else None
-    if n is not None:
-        check_memory(n, f"input file '{path}'")
+    if a.jobs is not None and a.jobs < 1:
+        raise ParameterError(f"--jobs must be >= 1, got {a.jobs}")
+    overrides = _checked_script(a.script, a.set)
+    results = run_batch(a.script, expand_inputs(a.inputs), a.out_dir, overrides, a.jobs, a.scheduler,
+                        show_progress=not a.quiet)
+    print(summary_table(results))
+    failed = sum(r.status != "ok" for r in results)
+    if failed:
+        print(f"meshfilters: {failed} of {len(results)} scans failed (see the table)", file=sys.stderr)
+    return 1 if failed else 0
 
 
 def cmd_list(a) -> int:
@@ -236,6 +240,7 @@ def cmd_demo(a) -> int:
     import pymeshlab
 
     from . import synthetic
+    from .batch import load_scan
     from .script import run_script
     from .io import save_output
 
@@ -248,7 +253,7 @@ def cmd_demo(a) -> int:
     _progress(f"ground-truth scan: {a.relief} on {a.background}, {scan.vertices.shape[0]} vertices, "
               "sigma 0.08 mm depth noise", time.perf_counter() - t0)
     ms = pymeshlab.MeshSet()
-    _load(ms, ply)
+    load_scan(ms, ply)
     t1 = time.perf_counter()
     run_script(ms, "relief", progress=_progress)
     total = time.perf_counter() - t1
@@ -290,7 +295,7 @@ def main(argv=None) -> int:
     log.setLevel(logging.WARNING if quiet else logging.INFO)
     log.propagate = False
     try:
-        return {"run": cmd_run, "list": cmd_list, "info": cmd_info, "synth": cmd_synth, "demo": cmd_demo,
+        return {"run": cmd_run, "batch": cmd_batch, "list": cmd_list, "info": cmd_info, "synth": cmd_synth, "demo": cmd_demo,
                 "study": cmd_study}[a.cmd](a)
     except _Usage as e:
         print(f"meshfilters: error: {e}", file=sys.stderr)

@@ -43,3 +43,12 @@ def check_memory(n_vertices: int, what: str, available: float | None = None) -> 
         raise InputError(f"{what} has {n_vertices} vertices; the relief pipeline needs about {need / 1e9:.1f} GB "
                          f"at that size and {free / 1e9:.1f} GB are available; simplify the scan (MeshLab: "
                          "Simplification: Quadric Edge Collapse Decimation) or run it on a machine with more memory")
+
+
+def check_memory_from_header(path: str) -> None:
+    """A PLY file's vertex count is in its header: check the memory before loading it."""
+    from .io import ply_vertex_count
+
+    n = ply_vertex_count(path) if path.lower().endswith(".ply") and os.path.isfile(path) else None
+    if n is not None:
+        check_memory(n, f"input file '{path}'")

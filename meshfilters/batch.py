@@ -1,0 +1,211 @@
+"""``meshfilters batch``: one script over many scans, on every core or a dask cluster.
+
+Each scan runs in its own worker process exactly as ``meshfilters run`` runs
+it (:func:`run_file`), so ``DIR/<name>.ply`` holds the same bytes a single run
+writes.  Every output is written atomically (temporary file + rename): a
+killed batch, or two batches writing into one folder, leave whole files or
+none.  A scan that fails is reported in the summary and the others go on.
+
+Workers are started with ``spawn`` (no fork of a process whose BLAS threads
+are running); each imports the package once and then takes scan after scan.
+"""
+from __future__ import annotations
+
+import glob
+import json
+import logging
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import asdict, dataclass
+
+from .atomic import atomic_path
+from .errors import InputError
+
+log = logging.getLogger("meshfilters")
+
+#: File extensions a folder given as input is searched for (meshes pymeshlab reads).
+MESH_EXTENSIONS = (".ply", ".obj", ".stl", ".off", ".wrl", ".3ds", ".ptx", ".vmi", ".x3d", ".dae", ".gltf", ".glb")
+
+#: Name of the summary written next to the outputs.
+SUMMARY_NAME = "batch_summary.json"
+
+#: The filters whose results the summary reads (relief share, eps_B).
+_FIT = "generate_relief_background_bspline"
+
+
+@dataclass
+class ScanResult:
+    """One scan of a batch: ``status`` 'ok' or 'failed' (``error`` says why, in one line)."""
+
+    input: str
+    output: str
+    status: str
+    vertices: int = 0
+    relief_share: float = float("nan")
+    eps_B: float = float("nan")
+    seconds: float = 0.0
+    error: str = ""
+
+
+def expand_inputs(items: list[str]) -> list[str]:
+    """Files, folders (their mesh files, sorted) and glob patterns, in order, without repeats."""
+    out: list[str] = []
+    for it in items:
+        if os.path.isdir(it):
+            found = sorted(os.path.join(it, f) for f in os.listdir(it) if f.lower().endswith(MESH_EXTENSIONS))
+        elif os.path.exists(it):
+            found = [it]
+        else:
+            found = sorted(glob.glob(it))
+            if not found:
+                raise InputError(f"batch input '{it}' is not a file, a folder or a pattern that matches files")
+        out.extend(f for f in found if f not in out)
+    if not out:
+        raise InputError("batch: no input scans (the folders given hold no mesh files)")
+    return out
+
+
+def output_paths(inputs: list[str], out_dir: str) -> list[str]:
+    """``out_dir/<name>.ply`` for each input; two inputs of one name are refused."""
+    if not os.path.isdir(out_dir):
+        raise InputError(f"batch: output folder '{out_dir}' does not exist; create it first")
+    outs, seen = [], {}
+    for path in inputs:
+        out = os.path.join(out_dir, os.path.splitext(os.path.basename(path))[0] + ".ply")
+        if out in seen:
+            raise InputError(f"batch: '{seen[out]}' and '{path}' would both write '{out}'; rename one")
+        if os.path.exists(out) and os.path.samefile(out, path):
+            raise InputError(f"batch: output '{out}' is the input file; choose another --out-dir")
+        seen[out] = path
+        outs.append(out)
+    return outs
+
+
+def load_scan(ms, path: str) -> None:
+    """Load ``path`` into ``ms`` with each vertex's index in the file (``input_vertex``)."""
+    import numpy as np
+
+    from . import meshset as mds
+    from .io import load_mesh
+
+    load_mesh(ms, path)
+    if mds.get_scalar(ms, mds.INPUT_INDEX) is None:
+        mds.set_scalar(ms, mds.INPUT_INDEX, np.arange(ms.current_mesh().vertex_number(), dtype=np.float64))
+
+
+def run_file(script: str, input_path: str, output_path: str, overrides: dict, progress=None) -> list[dict]:
+    """What ``meshfilters run`` does to one file: load (memory checked first),
+    run the script, save atomically.  Returns the script's per-step results
+    and, last, ``{"vertices", "relief_share"}``."""
+    import pymeshlab
+
+    from . import meshset as mds
+    from .io import save_output
+    from .resources import check_memory, check_memory_from_header
+    from .script import run_script
+
+    check_memory_from_header(input_path)
+    ms = pymeshlab.MeshSet()
+    t0 = time.perf_counter()
+    load_scan(ms, input_path)
+    if progress:
+        progress(f"load {os.path.basename(input_path)} ({ms.current_mesh().vertex_number()} vertices)",
+                 time.perf_counter() - t0)
+    check_memory(ms.current_mesh().vertex_number(), f"input file '{input_path}'")
+    results = run_script(ms, script, overrides=overrides, progress=progress)
+    t0 = time.perf_counter()
+    save_output(ms, output_path, overwrite=True)
+    if progress:
+        progress(f"save {os.path.basename(output_path)}", time.perf_counter() - t0)
+    label = mds.get_scalar(ms, mds.LABEL)
+    results.append({"vertices": ms.current_mesh().vertex_number(),
+                    "relief_share": float((label > 0.5).mean()) if label is not None else float("nan")})
+    return results
+
+
+def _one(script: str, input_path: str, output_path: str, overrides: dict) -> ScanResult:
+    """A worker's job: one scan, its failure caught and said in one line."""
+    import pymeshlab
+
+    from .errors import MeshfiltersError
+
+    logging.getLogger("meshfilters").setLevel(logging.WARNING)
+    t0 = time.perf_counter()
+    res = ScanResult(input_path, output_path, "ok")
+    try:
+        steps = run_file(script, input_path, output_path, overrides)
+    except (MeshfiltersError, pymeshlab.PyMeshLabException, OSError, MemoryError) as e:
+        res.status, res.error = "failed", (str(e).strip().splitlines() or [type(e).__name__])[0]
+    else:
+        fits = [r for r in steps if "eps_B" in r]
+        res.vertices, res.relief_share = steps[-1]["vertices"], steps[-1]["relief_share"]
+        res.eps_B = float(fits[-1]["eps_B"]) if fits else float("nan")
+    res.seconds = time.perf_counter() - t0
+    return res
+
+
+def _local(jobs: int, tasks):
+    import multiprocessing
+
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
+        futures = [pool.submit(_one, *t) for t in tasks]
+        for f in as_completed(futures):
+            yield f.result()
+
+
+#: Seconds to wait for a dask scheduler to answer.
+SCHEDULER_TIMEOUT = 10
+
+
+def _dask(address: str, tasks):
+    """Connect to the scheduler now (a wrong address fails before anything is
+    drawn); the results as the cluster finishes them."""
+    try:
+        from distributed import Client, as_completed as dask_completed
+    except ImportError:
+        raise InputError("batch --scheduler needs dask.distributed: pip install 'meshfilters[dask]'") from None
+    try:
+        client = Client(address, timeout=SCHEDULER_TIMEOUT)
+    except (OSError, TimeoutError, ValueError) as e:
+        raise InputError(f"batch --scheduler: no dask scheduler at '{address}' ({e})") from None
+
+    def stream():
+        with client:
+            futures = [client.submit(_one, *t, pure=False) for t in tasks]
+            for f in dask_completed(futures):
+                yield f.result()
+    return stream()
+
+
+def run_batch(script: str, inputs: list[str], out_dir: str, overrides: dict, jobs: int | None = None,
+              scheduler: str | None = None, show_progress: bool = True) -> list[ScanResult]:
+    """Run ``script`` over ``inputs`` into ``out_dir`` (module notes).  Returns
+    one :class:`ScanResult` per input, in input order, and writes them to
+    ``out_dir/batch_summary.json``."""
+    from tqdm import tqdm
+
+    outs = output_paths(inputs, out_dir)
+    tasks = [(script, i, o, overrides) for i, o in zip(inputs, outs)]
+    jobs = max(1, min(jobs or os.cpu_count() or 1, len(tasks)))
+    stream = _dask(scheduler, tasks) if scheduler else _local(jobs, tasks)
+    done = {}
+    with tqdm(total=len(tasks), unit="scan", disable=not show_progress, leave=False) as bar:
+        for r in stream:
+            done[r.input] = r
+            bar.set_postfix_str(os.path.basename(r.input), refresh=False)
+            bar.update(1)
+    results = [done[i] for i in inputs]
+    with atomic_path(os.path.join(out_dir, SUMMARY_NAME)) as tmp, open(tmp, "w", encoding="utf-8") as fh:
+        json.dump([asdict(r) for r in results], fh, indent=1)
+    return results
+
+
+def summary_table(results: list[ScanResult]) -> str:
+    """The batch's summary as a Markdown table, failures with their reason."""
+    rows = ["| scan | status | vertices | relief share | eps_B | seconds |", "|---|---|---|---|---|---|"]
+    for r in results:
+        status = r.status if r.status == "ok" else f"failed: {r.error}"
+        rows.append(f"| {os.path.basename(r.input)} | {status} | {r.vertices} | {r.relief_share:.3f} | "
+                    f"{r.eps_B:.4g} | {r.seconds:.1f} |")
+    return "\n".join(rows)
