@@ -16,7 +16,8 @@ import json
 import logging
 import os
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
+import itertools
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import asdict, dataclass
 
 from .atomic import atomic_path
@@ -146,12 +147,26 @@ def _one(script: str, input_path: str, output_path: str, overrides: dict) -> Sca
 
 
 def _local(jobs: int, tasks):
+    """The results as the worker processes finish them.  Stopped early (Ctrl-C),
+    the scans not started are dropped and the running ones finish their
+    files: whole outputs or none, and no temporary file left."""
     import multiprocessing
 
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
-        futures = [pool.submit(_one, *t) for t in tasks]
-        for f in as_completed(futures):
-            yield f.result()
+    pool = ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn"))
+    pending = iter(tasks)
+    try:
+        # one scan per worker in flight: the pool queues whatever it is given
+        # beyond its workers where no cancel reaches it
+        running = {pool.submit(_one, *t) for t in itertools.islice(pending, jobs)}
+        while running:
+            done, running = wait(running, return_when=FIRST_COMPLETED)
+            for f in done:
+                nxt = next(pending, None)
+                if nxt is not None:
+                    running.add(pool.submit(_one, *nxt))
+                yield f.result()
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
 
 
 #: Seconds to wait for a dask scheduler to answer.

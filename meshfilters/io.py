@@ -5,6 +5,7 @@ properties (it writes them); we read ours (``relief_label``, ...) with plyfile.
 """
 from __future__ import annotations
 
+import logging
 import os
 
 import numpy as np
@@ -13,6 +14,9 @@ import pymeshlab
 from . import meshset as mds
 from .atomic import atomic_path
 from .errors import InputError
+
+
+log = logging.getLogger("meshfilters")
 
 
 def load_mesh(ms: pymeshlab.MeshSet, path: str) -> None:
@@ -24,8 +28,7 @@ def load_mesh(ms: pymeshlab.MeshSet, path: str) -> None:
         raise InputError(f"input file '{path}' is not readable")
     if os.path.getsize(path) == 0:
         raise InputError(f"input file '{path}' is empty")
-    if path.lower().endswith(".ply"):
-        check_ply_header(path)
+    head = check_ply_header(path) if path.lower().endswith(".ply") else None
     try:
         ms.load_new_mesh(path)
     except pymeshlab.PyMeshLabException as e:
@@ -36,6 +39,11 @@ def load_mesh(ms: pymeshlab.MeshSet, path: str) -> None:
     V = m.vertex_matrix()
     if not np.all(np.isfinite(V)):
         raise InputError(f"input file '{path}' has non-finite vertex coordinates (NaN or inf)")
+    declared = next((count for name, count, _ in head[2] if name == "vertex"), None) if head else None
+    if declared is not None and declared > m.vertex_number():
+        # MeshLab's PLY reader drops vertices with NaN coordinates (a depth map's missing pixels)
+        log.warning("input file '%s': %d of its %d vertices were dropped on reading (NaN coordinates); "
+                    "input_vertex numbers the vertices that remain", path, declared - m.vertex_number(), declared)
     if path.lower().endswith(".ply"):
         _restore_ply_properties(ms, path)
 
@@ -104,6 +112,12 @@ def check_ply_header(path: str):
     if head is None:
         return None
     fmt, header_bytes, elements = head
+    for name, _, props in elements:
+        lists = [prop for prop, b in props if b < 0]
+        if name == "vertex" and lists:
+            # MeshLab's reader overflows its buffer on a list in the vertex element (found by fuzzing)
+            raise InputError(f"input file '{path}': its PLY vertex element has a list property '{lists[0]}'; "
+                             "vertices take scalar properties only (a face list belongs to 'element face')")
     # an ASCII body's last value need not be followed by a separator
     body = os.path.getsize(path) - header_bytes + (1 if fmt == "ascii" else 0)
     for name, count, props in elements:

@@ -117,3 +117,27 @@ def test_no_scheduler_at_the_address_is_a_one_line_error(scans, tmp_path):
     r = cli("batch", "relief", d / "s0.ply", "--out-dir", tmp_path, "--scheduler", "tcp://127.0.0.1:9", cwd=d,
             timeout=120)
     assert_one_line_error(r, "tcp://127.0.0.1:9")
+
+
+def test_a_batch_stopped_half_way_leaves_whole_outputs(scans, tmp_path):
+    """Ctrl-C (SIGINT to the batch) once the first scan is written: the scans
+    not started are dropped, every output there is whole (the bytes of
+    `run`), and no temporary file is left."""
+    import signal
+    import time
+
+    d, ref = scans
+    cmd = [sys.executable, "-m", "meshfilters.cli", "batch", "relief", *(str(d / f"s{i}.ply") for i in range(3)),
+           "--out-dir", str(tmp_path), "--jobs", "1", "--quiet"]
+    p = subprocess.Popen(cmd, cwd=d, env={"PYTHONPATH": str(REPO), "PATH": "/usr/bin:/bin"},
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 180
+    while time.monotonic() < deadline and p.poll() is None and not (tmp_path / "s0.ply").exists():
+        time.sleep(0.05)
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=180)
+    assert p.returncode == 130 and "Traceback" not in err, err
+    names = _outputs(tmp_path)
+    assert "s0.ply" in names and len(names) < 3 and not [n for n in names if n.startswith(".")]
+    for name in names:
+        assert sha(tmp_path / name) == sha(ref / name)
