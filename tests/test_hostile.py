@@ -89,6 +89,24 @@ def test_nan_vertices_are_dropped_and_said(tmp_path):
     assert f"2 of its {len(V)} vertices were dropped on reading (NaN coordinates)" in r.stderr
 
 
+BOMB = ("<?xml version=\"1.0\"?>\n<!DOCTYPE lolz [<!ENTITY lol \"lol\">"
+        "<!ENTITY lol2 \"&lol;&lol;&lol;&lol;&lol;&lol;&lol;&lol;&lol;&lol;\">]>\n"
+        "<FilterScript><filter name=\"&lol2;\"/></FilterScript>\n")
+
+
+@pytest.mark.parametrize("text, needles", [
+    ("<FilterScript><filter name='Relief: Coarse Segmentation'>\n", ("broken.mlx",)),
+    (BOMB, ("broken.mlx", "entit")),
+])
+def test_a_malformed_or_hostile_script_is_one_line(tmp_path, text, needles):
+    V, F = _grid()
+    _ascii_ply(tmp_path / "plate.ply", V, F)
+    (tmp_path / "broken.mlx").write_text(text)
+    r = cli("run", "broken.mlx", "plate.ply", "out.ply", cwd=tmp_path)
+    assert_one_line_error(r, *needles)
+    assert not (tmp_path / "out.ply").exists()
+
+
 def test_an_out_of_range_parameter_is_one_line(tmp_path):
     V, F = _grid()
     _ascii_ply(tmp_path / "plate.ply", V, F)
