@@ -170,7 +170,7 @@ def _local(jobs: int, tasks):
 
 
 #: Seconds to wait for a dask scheduler to answer.
-SCHEDULER_TIMEOUT = 10
+SCHEDULER_TIMEOUT = 5
 
 
 def _dask(address: str, tasks):

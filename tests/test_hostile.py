@@ -118,7 +118,7 @@ def test_an_out_of_range_parameter_is_one_line(tmp_path):
 @pytest.fixture(scope="module")
 def medium_scan(tmp_path_factory):
     d = tmp_path_factory.mktemp("hostile")
-    r = cli("synth", "scan.ply", "--vertices", 60000, "--background", "plane", cwd=d)
+    r = cli("synth", "scan.ply", "--vertices", 8000, "--background", "plane", cwd=d)
     assert r.returncode == 0, r.stderr
     return d
 

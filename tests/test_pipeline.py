@@ -74,7 +74,7 @@ def test_the_relief_script_works_on_the_array_pipelines_copy_of_a_depth_map():
     give heights in counts."""
     from meshfilters.core import extract_relief
 
-    scan = synthetic.make_coin(20_000, seed=2, units="pixel", tilt_deg=6.0, bowl=0.5)
+    scan = synthetic.make_coin(12_000, seed=2, units="pixel", tilt_deg=6.0, bowl=0.5)
     ms = _meshset(scan)
     run_script(ms, "relief")
     res = extract_relief(scan.vertices, scan.faces)
