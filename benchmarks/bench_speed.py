@@ -39,7 +39,7 @@ def _run(args: list[str]) -> tuple[float, float, dict]:
     stages = {}
     for line in err.splitlines():
         m = STAGE.match(line.strip())
-        if m:
+        if m and not line.startswith(" "):  # indented lines are a stage's own notes (svm rounds)
             name = re.sub(r"\(\d+ vertices\)|scan\d*\.ply|out\.ply", "", m.group(1)).strip()
             stages[name] = stages.get(name, 0.0) + float(m.group(2))
     return wall, usage.ru_maxrss / 1024 ** 2, stages
