@@ -166,3 +166,19 @@ def test_an_exact_plane_has_no_relief_and_no_crash():
     x, y = (a.ravel() for a in np.meshgrid(g, g, indexing="ij"))
     P = np.column_stack([x, y, 0.01 * x])
     assert not coarse_segmentation(P, UP).mask.any()
+
+
+def test_the_working_copy_maps_points_normals_and_heights_back():
+    """z / 25 along the axis: points and a surface's control points round-trip,
+    a plane's normal maps to the working plane's normal, heights scale."""
+    from meshfilters.core.depth import DepthScale
+
+    d = DepthScale(25.0, UP, np.array([0.0, 0.0, 5.0]))
+    P = np.random.default_rng(0).normal(size=(50, 3))
+    np.testing.assert_allclose(d.from_working(d.to_working(P)), P, atol=1e-12)
+    np.testing.assert_allclose(d.to_working(P)[:, :2], P[:, :2])
+    n = np.array([[-0.3, 0.0, 1.0]]) / np.hypot(0.3, 1.0)          # the plane z = 0.3 x
+    working = np.array([[-0.3 / 25.0, 0.0, 1.0]]) / np.hypot(0.3 / 25.0, 1.0)  # z = 0.012 x
+    np.testing.assert_allclose(d.normals_to_working(n), working, atol=1e-12)
+    np.testing.assert_allclose(d.heights(d.heights_to_working(P[:, 0])), P[:, 0])
+    assert DepthScale().identity and DepthScale().to_working(P) is not None

@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..errors import FitError
 from .neighbours import depth_factor
 
 #: Control net of the stiff background the relief height is read over: it
@@ -114,7 +115,7 @@ def relief_height_over_field(points: np.ndarray, frame, mask: np.ndarray, sign: 
     heights inside ``mask``) over a :data:`FIELD_NET` x :data:`FIELD_NET`
     cubic fitted to the points outside it, along ``frame``'s normal.  Both
     the fit and the heights are along one axis, so the height is in z's own
-    units whatever those are.  0 when either side is empty."""
+    units whatever those are.  0 when either side is empty or too small to fit."""
     from .background import shared_fitter
 
     mask = np.asarray(mask, dtype=bool)
@@ -126,7 +127,10 @@ def relief_height_over_field(points: np.ndarray, frame, mask: np.ndarray, sign: 
     out = np.flatnonzero(~mask)
     if out.size > FIELD_POINTS:
         out = np.sort(np.random.default_rng(0).choice(out, FIELD_POINTS, replace=False))
-    surf, _ = shared_fitter(FIELD_NET, FIELD_NET).fit(uv[out], c[out], 1e-3)
+    try:
+        surf, _ = shared_fitter(FIELD_NET, FIELD_NET).fit(uv[out], c[out], 1e-3)
+    except FitError:
+        return 0.0  # too little outside the region to read a height: the scan is taken as it is
     r = c[mask, 2] - surf.evaluate(uv[mask])[:, 2]
     return float(max(np.percentile((1.0 if sign >= 0 else -1.0) * r, HEIGHT_PERCENTILE), 0.0))
 
