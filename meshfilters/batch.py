@@ -12,28 +12,22 @@ are running); each imports the package once and then takes scan after scan.
 from __future__ import annotations
 
 import glob
+import itertools
 import json
 import logging
 import os
 import time
-import itertools
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import asdict, dataclass
 
 from .atomic import atomic_path
 from .errors import InputError
 
-log = logging.getLogger("meshfilters")
-
 #: File extensions a folder given as input is searched for (meshes pymeshlab reads).
 MESH_EXTENSIONS = (".ply", ".obj", ".stl", ".off", ".wrl", ".3ds", ".ptx", ".vmi", ".x3d", ".dae", ".gltf", ".glb")
 
 #: Name of the summary written next to the outputs.
 SUMMARY_NAME = "batch_summary.json"
-
-#: The filters whose results the summary reads (relief share, eps_B).
-_FIT = "generate_relief_background_bspline"
-
 
 @dataclass
 class ScanResult:

@@ -170,21 +170,22 @@ def set_quality(ms, values) -> None:
     ms.compute_scalar_by_function_per_vertex(q=tmp)
 
 
-def set_heights(ms, height: np.ndarray, foot_uv: np.ndarray) -> None:
-    """Heights into vertex quality, foot-point parameters into relief_foot_u / _v."""
-    set_quality(ms, height)
+def set_heights(ms, height: np.ndarray, foot_uv: np.ndarray, depth: DepthScale = DepthScale()) -> None:
+    """Heights into vertex quality (measured on ``depth``'s working copy,
+    stored in the scan's units), foot-point parameters into relief_foot_u / _v."""
+    set_quality(ms, depth.heights(height))
     set_scalar(ms, FOOT_U, foot_uv[:, 0])
     set_scalar(ms, FOOT_V, foot_uv[:, 1])
 
 
-def heights_and_feet(ms, filter_name: str) -> tuple[np.ndarray, np.ndarray]:
-    """(height (n,), foot_uv (n, 2)) of the height filter."""
+def heights_and_feet(ms, filter_name: str, depth: DepthScale = DepthScale()) -> tuple[np.ndarray, np.ndarray]:
+    """(height (n,) on ``depth``'s working copy, foot_uv (n, 2)) of the height filter."""
     h = get_quality(ms)
     fu, fv = get_scalar(ms, FOOT_U), get_scalar(ms, FOOT_V)
     if h is None or fu is None or fv is None:
         raise InputError(f"{filter_name}: no heights and foot points on the current mesh; "
                          "run compute_scalar_by_relief_height_per_vertex first")
-    return h, np.column_stack([fu, fv])
+    return depth.heights_to_working(h), np.column_stack([fu, fv])
 
 
 def get_selection(ms) -> np.ndarray:
@@ -246,8 +247,11 @@ def fit_meta(options: FitOptions) -> dict:
             "adapt_net": int(options.adapt_net)}
 
 
-def write_background(ms, surface: BSplineSurface, meta: dict, resolution: int = 96) -> tuple[int, int]:
-    """Write the fitted background and its control net as layers."""
+def write_background(ms, surface: BSplineSurface, meta: dict, resolution: int = 96,
+                     depth: DepthScale = DepthScale()) -> tuple[int, int]:
+    """Write the fitted background (fitted on ``depth``'s working copy) and its
+    control net as layers, in the scan's coordinates."""
+    surface = depth.surface_from_working(surface)
     Vs, Fs, _ = surface.grid(resolution)
     bg = replace_layer(ms, BACKGROUND_LAYER, BACKGROUND_LAYER, Vs, Fs)
     nu, nv = surface.shape
@@ -256,9 +260,9 @@ def write_background(ms, surface: BSplineSurface, meta: dict, resolution: int = 
     return bg, net
 
 
-def read_background(ms, filter_name: str) -> tuple[BSplineSurface, FitOptions]:
-    """Rebuild the fitted background from its control-net layer; with the
-    options it was fitted with (what a refit needs)."""
+def read_background(ms, filter_name: str, depth: DepthScale = DepthScale()) -> tuple[BSplineSurface, FitOptions]:
+    """Rebuild the fitted background from its control-net layer, on ``depth``'s
+    working copy; with the options it was fitted with (what a refit needs)."""
     mid = find_layer(ms, NET_LAYER)
     if mid is None:
         raise InputError(f"{filter_name}: no '{NET_LAYER}' layer in the MeshSet; run generate_relief_background_bspline first")
@@ -278,4 +282,4 @@ def read_background(ms, filter_name: str) -> tuple[BSplineSurface, FitOptions]:
                          meta.get("adapt_net", "0") == "1")
     except (ValueError, FitError) as e:
         raise InputError(f"{filter_name}: layer '{lab}' does not describe a background fit: {e}") from None
-    return BSplineSurface(C.reshape(nu, nv, 3), deg), fit
+    return depth.surface_to_working(BSplineSurface(C.reshape(nu, nv, 3), deg)), fit

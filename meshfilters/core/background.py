@@ -125,16 +125,16 @@ def _fit_net(points, uv, options: FitOptions):
     fit = shared_fitter(options.n_u, options.n_v, options.tension).fit(uv, points, options.gamma)
     if not options.adapt_net:
         return fit
-    best, worst = fit, misfit(fit[0], points, uv)
-    for step in NET_STEPS if worst > MISFIT_SHARE else ():
+    best, least = fit, misfit(fit[0], points, uv)
+    for step in NET_STEPS if least > MISFIT_SHARE else ():
         nu, nv = int(round(options.n_u * step)), int(round(options.n_v * step))
         try:
             cand = shared_fitter(nu, nv, options.tension).fit(uv, points, options.gamma)
         except FitError:
             break  # too few points for a finer net: keep the best so far
         m = misfit(cand[0], points, uv)
-        if m < worst:
-            best, worst = cand, m
+        if m < least:
+            best, least = cand, m
         if m <= MISFIT_SHARE:
             break
     return best

@@ -70,25 +70,25 @@ class DepthScale:
         return self._scaled(points, 1.0 / self.factor)
 
     def from_working(self, points: np.ndarray) -> np.ndarray:
-        """(m, 3) working coordinates -> scan coordinates (a fitted surface's
-        control points too: a B-spline maps with its control points)."""
+        """(m, 3) working coordinates -> scan coordinates."""
         return self._scaled(points, self.factor)
 
-    def surface_from_working(self, surface):
-        """A B-spline surface fitted to the working copy, in scan coordinates."""
+    def _surface(self, surface, f: float):
         if self.identity:
             return surface
         from dataclasses import replace
+
         ctrl = surface.control
-        return replace(surface, control=self.from_working(ctrl.reshape(-1, 3)).reshape(ctrl.shape))
+        return replace(surface, control=self._scaled(ctrl.reshape(-1, 3), f).reshape(ctrl.shape))
+
+    def surface_from_working(self, surface):
+        """A B-spline surface fitted to the working copy, in scan coordinates
+        (a B-spline maps with its control points)."""
+        return self._surface(surface, self.factor)
 
     def surface_to_working(self, surface):
         """A B-spline surface in scan coordinates, on the working copy."""
-        if self.identity:
-            return surface
-        from dataclasses import replace
-        ctrl = surface.control
-        return replace(surface, control=self.to_working(ctrl.reshape(-1, 3)).reshape(ctrl.shape))
+        return self._surface(surface, 1.0 / self.factor)
 
     def normals_to_working(self, normals: np.ndarray) -> np.ndarray:
         """Unit normals (m, 3) of the scan, on the working copy (a normal's

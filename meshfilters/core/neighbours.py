@@ -48,9 +48,12 @@ def scan_size(points: np.ndarray, tree: cKDTree | None = None, seed: int = 0) ->
 #: than this share says that z is in other units (:func:`depth_factor`).
 LENGTH_SHARE = 0.05
 
-#: The share of the scan's size a relief's height is taken to be when its z
-#: is in other units (:func:`depth_factor`): a coin's (0.1-0.3 mm on 20-40
-#: mm), the kind of object a depth map in pixels and counts holds.
+#: The share of the scan's size a relief's height (the 99.5th percentile over
+#: a stiff field, rim included) is taken to be when its z is in other units
+#: (:func:`depth_factor`): a prior on what a depth map holds (coins and
+#: medals; 1.3 % on the generator's coin in mm).  On the pixel coin 0.75 / 1
+#: / 1.25 / 1.5 % gave IoU 0.932 / 0.944 / 0.951 / 0.952: a relief read too
+#: thin costs more than one read too thick.
 DEPTH_TARGET_SHARE = 0.015
 
 

@@ -133,7 +133,7 @@ def _fit_filter(ms, n_u, n_v, gamma, tension, ignore, resolution, adapt_net):
         surf, summary = fit_background(V, uv, fit, options)
     except (FitError, ParameterError) as e:
         raise FitError(f"{FIT_NAME}: {e}") from None
-    mds.write_background(ms, depth.surface_from_working(surf), mds.fit_meta(options), resolution)
+    mds.write_background(ms, surf, mds.fit_meta(options), resolution, depth)
     return dict(vars(summary), n_u_used=surf.shape[0], n_v_used=surf.shape[1])
 
 
@@ -151,13 +151,13 @@ def _fit_filter(ms, n_u, n_v, gamma, tension, ignore, resolution, adapt_net):
 def _height_filter(ms):
     mds.scan_mesh(ms, HEIGHT_NAME)
     t0 = time.perf_counter()
-    surf, _ = mds.read_background(ms, HEIGHT_NAME)
-    uv, patch = patch_parameters(ms, HEIGHT_NAME)
     V, N, depth = mds.working_scan(ms)
-    h, foot_uv, hp = patch_heights(depth.surface_to_working(surf), V, uv, patch, N)
-    h = depth.heights(h)
-    mds.set_heights(ms, h, foot_uv)
+    surf, _ = mds.read_background(ms, HEIGHT_NAME, depth)
+    uv, patch = patch_parameters(ms, HEIGHT_NAME)
+    h, foot_uv, hp = patch_heights(surf, V, uv, patch, N)
+    mds.set_heights(ms, h, foot_uv, depth)
+    h = depth.heights(h[patch])
     return {"patch_vertices": int(patch.sum()), "converged": float(hp.converged.mean()) if patch.any() else 1.0,
-            "iterations": hp.iterations, "h_min": float(h[patch].min()) if patch.any() else 0.0,
-            "h_max": float(h[patch].max()) if patch.any() else 0.0,
+            "iterations": hp.iterations, "h_min": float(h.min()) if h.size else 0.0,
+            "h_max": float(h.max()) if h.size else 0.0,
             "seconds": time.perf_counter() - t0}

@@ -51,9 +51,8 @@ def _svm_filter(ms, min_gap, smooth_radius, max_rounds, tol, refit_margin, seed)
     uv0, patch = patch_parameters(ms, NAME)
     coarse, sign = mds.coarse_region(ms, NAME)
     V, N, depth = mds.working_scan(ms)
-    surf, fit = mds.read_background(ms, NAME)
-    h, foot_uv = mds.heights_and_feet(ms, NAME)
-    surf, h = depth.surface_to_working(surf), depth.heights_to_working(h)
+    surf, fit = mds.read_background(ms, NAME, depth)
+    h, foot_uv = mds.heights_and_feet(ms, NAME, depth)
     opts = RefineOptions(min_gap=min_gap, smooth_radius=smooth_radius, max_rounds=max_rounds, tol=tol,
                          refit_margin=refit_margin, seed=seed)
     try:
@@ -63,8 +62,8 @@ def _svm_filter(ms, min_gap, smooth_radius, max_rounds, tol, refit_margin, seed)
     mds.set_scalar(ms, mds.LABEL, ref.label.astype(np.float64))
     mds.set_selection(ms, ref.label)
     if ref.refitted:
-        mds.set_heights(ms, depth.heights(ref.height), ref.foot_uv)
-        mds.write_background(ms, depth.surface_from_working(ref.surface), mds.fit_meta(fit))
+        mds.set_heights(ms, ref.height, ref.foot_uv, depth)
+        mds.write_background(ms, ref.surface, mds.fit_meta(fit), depth=depth)
     last = ref.rounds[-1]
     return {"relief_vertices": int(ref.label.sum()), "rounds": len(ref.rounds), "changed": last.changed,
             "relief_height": ref.relief_height, "strip_width": ref.strip_width, "n_support": ref.n_support,
@@ -99,9 +98,8 @@ def _step_filter(ms, radius, reach):
     coarse, sign = mds.coarse_region(ms, STEP_NAME)
     V, _, depth = mds.working_scan(ms)
     label = mds.require_scalar(ms, mds.LABEL, STEP_NAME, NAME) > 0.5
-    surf, _ = mds.read_background(ms, STEP_NAME)
-    h, foot_uv = mds.heights_and_feet(ms, STEP_NAME)
-    surf, h = depth.surface_to_working(surf), depth.heights_to_working(h)
+    surf, _ = mds.read_background(ms, STEP_NAME, depth)
+    h, foot_uv = mds.heights_and_feet(ms, STEP_NAME, depth)
     if not (coarse & patch).any():
         raise FitError(f"{STEP_NAME}: the coarse region has no vertex inside the patch")
     hs = resolve_sign(sign, h, coarse & patch) * h
