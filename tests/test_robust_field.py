@@ -123,6 +123,23 @@ def test_depth_units_do_not_change_the_labels(coins, coin_results, factor):
     np.testing.assert_allclose(res.height, base.height * factor, rtol=1e-6, atol=1e-6)
 
 
+def test_a_depth_map_whose_relief_reads_four_percent_of_its_size(coins, coin_results):
+    """z in counts 11 x coarser: the relief reads 4 % of the coin's size, just
+    under the share a detection threshold once had (IoU 0.50 at 100k and
+    0.81 here, against 0.95 in finer counts).  Every relief taller than 1.5 %
+    now gives about the same working copy, and heights come back in the
+    coarser counts.  Measured here 0.928 against 0.946: the few per cent by
+    which the factor's estimate moves move ~2 % of the labels."""
+    scan, base = coins["pixel"], coin_results["pixel"]
+    t = scan.truth
+    res = extract_relief(scan.vertices * np.array([1.0, 1.0, 1.0 / 11.0]), scan.faces)
+    assert res.depth.factor == pytest.approx(base.depth.factor / 11.0, rel=0.1)
+    iou = [segmentation_scores(r.label, t["label"] == 1, t["hidden"])["iou"] for r in (base, res)]
+    assert iou[1] >= iou[0] - 0.025
+    both = res.label & base.label
+    assert np.median(res.height[both] / base.height[both]) == pytest.approx(1.0 / 11.0, rel=0.05)
+
+
 def test_a_depth_map_tilted_in_its_own_units_is_a_graph_over_its_own_plane(coins):
     """In pixels and depth counts the tilt and bowl fold the coin over its
     least-squares plane; every vertex normal faces the z axis."""

@@ -12,14 +12,15 @@ coin.
 The scale is read off the relief itself.  A relief is thin: its height is a
 small share of the scan's size (over an 8 x 8 stiff background: 0.6-1.5 % on
 every generator scan and coin in millimetres, 2.5 % on the real GelSight
-plate; 44 % on the coin in pixels and counts).  A relief
-height above :data:`~meshfilters.core.neighbours.LENGTH_SHARE` of the size
-is not a length: z is then in other units, and the stages work on a copy
+plate; 44 % on the coin in pixels and counts).  A relief taller than
+:data:`~meshfilters.core.neighbours.DEPTH_TARGET_SHARE` of the size is read
+as a depth map whose z is in other units, and the stages work on a copy
 whose heights (along the axis the scan is a height field over) are divided
 by :func:`~meshfilters.core.neighbours.depth_factor`, which brings the relief
-to :data:`~meshfilters.core.neighbours.DEPTH_TARGET_SHARE` of the size.
-Heights are given back in the scan's own z units; labels do not depend on
-the units at all.  Every other scan is its own working copy (factor 1).
+to that share.  The rule has no step: a relief read at 4 % of the size once
+fell under a 5 % detection threshold and ran 3 x exaggerated (coin IoU 0.50
+against 0.95).  Heights are given back in the scan's own z units.  Every
+other scan is its own working copy (factor 1).
 """
 from __future__ import annotations
 

@@ -44,16 +44,19 @@ def scan_size(points: np.ndarray, tree: cKDTree | None = None, seed: int = 0) ->
 #: where z and (x, y) are in the same units, which a height map's depth counts
 #: and pixels are not.  Well above the reliefs' own proportions (0.76 mm
 #: reliefs on 100 x 80 mm scans, 0.25 mm on a 25 mm coin: about 1 %; 3.3 x
-#: that for the strips; a 1.5 mm box on a 40 mm plate: 4 %).  A relief higher
-#: than this share says that z is in other units (:func:`depth_factor`).
+#: that for the strips; a 1.5 mm box on a 40 mm plate: 4 %).  A taller relief
+#: is read as a depth map in other units first (:data:`DEPTH_TARGET_SHARE`).
 LENGTH_SHARE = 0.05
 
-#: The share of the scan's size a relief's height (the 99.5th percentile over
-#: a stiff field, rim included) is taken to be when its z is in other units
-#: (:func:`depth_factor`): a prior on what a depth map holds (coins and
-#: medals; 1.3 % on the generator's coin in mm).  On the pixel coin 0.75 / 1
-#: / 1.25 / 1.5 % gave IoU 0.932 / 0.944 / 0.951 / 0.952: a relief read too
-#: thin costs more than one read too thick.
+#: The largest share of the scan's size a relief's height (the 99.5th
+#: percentile over a stiff field, rim included) is taken to be: a taller
+#: relief is read as a depth map whose z is in other units than x and y, and
+#: its working copy is flattened along z to this share (:func:`depth_factor`).
+#: One value for the detection and the target, so the working copy does not
+#: jump as a scan's z units cross a threshold: every depth map of a relief
+#: taller than this gives the same working copy.  Reliefs in one unit sit
+#: below it (0.76 mm on 100 x 80 mm scans, 0.25 mm on a 25 mm coin: about
+#: 1 %) or are flattened a little (a 1.5 mm box on a 40 mm plate: 4 %).
 DEPTH_TARGET_SHARE = 0.015
 
 
@@ -63,18 +66,17 @@ def capped_length(length: float, size: float) -> float:
 
 
 def depth_factor(height: float, size: float) -> float:
-    """How many times a relief of ``height`` on a scan of ``size`` is
-    exaggerated along z: 1 unless the height exceeds :data:`LENGTH_SHARE` of
-    the size (no relief is that high: z is in other units than x and y);
-    then the factor that brings it to :data:`DEPTH_TARGET_SHARE`."""
-    if size > 0 and height > LENGTH_SHARE * size:
+    """How many times a relief of ``height`` on a scan of ``size`` is taken to
+    be exaggerated along z: 1 up to :data:`DEPTH_TARGET_SHARE` of the size;
+    above it the factor that brings it there (continuous in the height)."""
+    if size > 0 and height > DEPTH_TARGET_SHARE * size:
         return float(height / (DEPTH_TARGET_SHARE * size))
     return 1.0
 
 
 def relief_length(height: float, size: float) -> float:
     """A relief ``height`` used as a length, in the units of x and y
-    (:func:`depth_factor`), at most :data:`LENGTH_SHARE` x ``size``."""
+    (:func:`depth_factor`): at most :data:`DEPTH_TARGET_SHARE` x ``size``."""
     return capped_length(height / depth_factor(height, size), size)
 
 

@@ -18,7 +18,7 @@ Example::
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -64,8 +64,7 @@ def segment_coarse(points: np.ndarray, normal_hint: np.ndarray,
     Raises FitError, saying what was found and what to do, when it finds no
     relief, or when the region leaves less than :data:`MIN_BACKGROUND_SHARE`
     of the scan as background."""
-    res = coarse_segmentation(points, normal_hint, options.sign, options.threshold, options.closing,
-                              options.margin, normals=normals)
+    res = _coarse_on_working_copy(points, normal_hint, options, normals)
     if not res.mask.any():
         raise FitError(f"the automatic coarse segmentation found no relief above the height threshold "
                        f"{res.threshold:.3g} (robust noise {res.noise:.3g}); if the scan has a relief, give the "
@@ -77,6 +76,30 @@ def segment_coarse(points: np.ndarray, normal_hint: np.ndarray,
                        "yourself: select the relief (source='selection'), mark it with vertex quality > 0.5 "
                        "(the relief_from_quality script) or pick its contour (source='polygon')")
     return res
+
+
+def _coarse_on_working_copy(points, normal_hint, options: CoarseOptions, normals) -> CoarseResult:
+    """The coarse segmentation of the scan's working copy (:mod:`~meshfilters.core.depth`).
+
+    The working copy's scale is read off a coarse region, so a depth map is
+    segmented twice: once as given (enough to read its relief's height) and
+    again on the copy it gives, where safety margins, strips and the pass-2
+    refit's closest points measure in one unit.  Heights, noise and threshold
+    are given back in the scan's z units; the mask is per vertex either way."""
+    args = (options.sign, options.threshold, options.closing, options.margin)
+    res = coarse_segmentation(points, normal_hint, *args, normals=normals)
+    if not res.mask.any() or res.mask.all():
+        return res
+    depth = depth_scale(points, normal_hint, res.mask, res.sign, normals)
+    if depth.identity:
+        return res
+    NW = None if normals is None else depth.normals_to_working(normals)
+    hint = normal_hint if NW is None else NW.mean(axis=0)
+    threshold = float(depth.heights_to_working(np.array(options.threshold)))
+    work = coarse_segmentation(depth.to_working(points), hint, options.sign, threshold, options.closing,
+                               options.margin, normals=NW)
+    back = lambda v: float(depth.heights(np.array(v)))  # noqa: E731  (a scalar height in z's units)
+    return replace(work, height=depth.heights(work.height), noise=back(work.noise), threshold=back(work.threshold))
 
 
 @dataclass(frozen=True)

@@ -54,7 +54,7 @@ def _picked_points(points, pp_file):
         "or automatic (the plane of the coarse background, the rectangle = the coarse relief's extent plus "
         "a margin of 'margin' x its diameter, or all the data); then a base_ctrl x base_ctrl B-spline fit "
         "and closest-point reparametrisation, repeated while it improves. Writes relief_u, relief_v, relief_patch. "
-        "A depth map whose z is in other units than x and y (a relief higher than 5 % of the scan's size, as "
+        "A depth map whose z is in other units than x and y (a relief higher than 1.5 % of the scan's size, as "
         "pixels and depth counts make it) is measured, by this and every later stage, on a copy with z divided "
         "by the factor that brings the relief to 1.5 % of the size (depth_factor); heights stay in z's units."
     ),

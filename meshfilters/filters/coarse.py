@@ -47,7 +47,7 @@ def _given_region(ms, m, source, quality_threshold, pp_file, V, hint):
     params=(
         Param("source", "enum", "automatic", "Where the coarse region comes from.",
               choices=("automatic", "selection", "quality", "polygon")),
-        Param("margin", "float", -1.0, "Safety margin the region is grown by, mesh units; negative = automatic (automatic source: the relief height estimate, at most 5 % of the scan's size; other sources: 1.1 % of the scan's size, 1 mm on a 100 x 80 mm scan).", low=-1.0),
+        Param("margin", "float", -1.0, "Safety margin the region is grown by, mesh units; negative = automatic (automatic source: the relief height estimate, at most 1.5 % of the scan's size (a taller relief is read as a depth map in other units); other sources: 1.1 % of the scan's size, 1 mm on a 100 x 80 mm scan).", low=-1.0),
         Param("relief_sign", "enum", "auto", "Raised or engraved relief; auto = judged from the heights "
               "(automatic source: the heavier tail; other sources: the region against a smooth background).", choices=SIGNS),
         Param("threshold", "float", 0.0, "Height threshold (automatic source), mesh units; 0 = 4 x the robust noise level, at least 15 % of the relief height.", low=0.0),
