@@ -585,9 +585,11 @@ def _region_feet(b: _Band, fit: StepFit, decide: np.ndarray, sd, y, blur, check,
     _, j = cKDTree(b.points[rel_idx]).query(b.points[decide], k=1)
     owner = comp[rel_idx[j]]
     counts = np.bincount(owner, minlength=n_comp)
+    # the whole boundary's family first: a region keeps it unless another fits it clearly better
+    order = (fit.profile,) + tuple(p for p in b.profiles if p != fit.profile)
     for r in np.flatnonzero(counts >= REGION_SAMPLES_FACTOR * min_samples):
         where = decide[owner == r]
-        fr = fit_best_step(sd[where], y[where], b.reach, *blur, profiles=b.profiles)
+        fr = fit_best_step(sd[where], y[where], b.reach, *blur, profiles=order)
         if np.isfinite(fr.rms) and not check(fr, where):
             foot[where] = fr.foot
             regions[int(r)] = fr
