@@ -599,7 +599,7 @@ def _regions_from_heights(xy: np.ndarray, hs: np.ndarray, t: float, closing: flo
 
 
 def relief_left_outside(xy: np.ndarray, hs: np.ndarray, mask: np.ndarray, px: float,
-                        valid: np.ndarray | None = None, sigma_px: float = LOCAL_SIGMA_PX, k: float = 5.0) -> bool:
+                        valid: np.ndarray | None = None, sigma_px: float = LOCAL_SIGMA_PX, k: float = 4.0) -> bool:
     """Whether the heights outside ``mask`` still hold a relief.
 
     The heights of the ``valid`` points outside the mask are averaged locally
@@ -610,6 +610,10 @@ def relief_left_outside(xy: np.ndarray, hs: np.ndarray, mask: np.ndarray, px: fl
     kernel's footprint (4 pi sigma_px^2 pixels, ~50 vertices): more than a noise
     blob.  Only pixels well covered by outside points count (at least half the
     typical kernel weight), so the edges of the data and of the mask add no noise.
+    ``k`` = 4: a low relief the pass-2 refit has half absorbed (bas-relief
+    lettering on a tray, 4 noise sigmas high) left blobs of 85 pixels beyond
+    4 sigmas and of 32 beyond 5; noise alone leaves a 50-pixel blob beyond 4
+    sigmas of its local means about never.
 
     xy : (n, 2) plane coordinates;  hs : (n,) sign-corrected heights;  mask : (n,) bool.
     """
@@ -713,9 +717,7 @@ def _segment(P, normal_hint, frame, xy, px, sign, threshold, closing, margin, mi
     if margin < 0:
         margin = max(relief_length(float(np.percentile(s * h, 99.5)), size), 2 * px)
     mask, regions = _regions_from_heights(xy, hd, t, closing, margin, min_region, px, within)
-    for _ in range(1 if refine else 0):  # pass 2
-        if not mask.any():
-            break
+    for _ in range(1 if refine else 0):  # pass 2 (also when pass 1 found nothing: its field may be too stiff)
         ign = _regions_from_heights(xy, hd, t, closing, 2 * margin + closing, min_region, px, within)[0]
         if ign.mean() > 0.6:
             break  # too little background left for a fine refit: keep pass 1
