@@ -10,6 +10,7 @@ from meshfilters.core.boundary import (
     contour_distance,
     fit_best_step,
     fit_step_profile,
+    band_rings,
     holes_taken,
     local_linear,
     neighbourhood_scale,
@@ -231,3 +232,22 @@ def test_holes_taken_counts_only_the_background_the_relief_encloses():
     assert holes_taken(faces, ring, half, patch) == pytest.approx(0.5, abs=0.08)
     # growing into the outside background does not count
     assert holes_taken(faces, ring, ring | (r < 4.5) & ~hole, patch) == 0.0
+
+
+def test_band_rings_compares_the_growth_into_holes_with_the_growth_outside():
+    """A ring relief grown by one band all round gains about as many rings of
+    vertices in its hole as outside it; grown three bands into the hole and
+    one outside, about three times as many (the foot the step stage would
+    refuse, HOLE_BAND_RATIO)."""
+    P, faces, step = _grid(121, 12.0, seed=1)
+    r = np.hypot(P[:, 0], P[:, 1])
+    ring = (r > 2.5) & (r < 4.0)
+    patch = np.ones(P.shape[0], bool)
+    assert band_rings(faces, ring, ring, patch) == (0.0, 0.0)
+    even = (r > 2.5 - 2 * step) & (r < 4.0 + 2 * step)
+    outer, holes = band_rings(faces, ring, even, patch)
+    assert outer == pytest.approx(2.0, rel=0.25) and holes == pytest.approx(2.0, rel=0.25)
+    deep = (r > 2.5 - 6 * step) & (r < 4.0 + 2 * step)
+    outer, holes = band_rings(faces, ring, deep, patch)
+    assert holes / outer > 2.5
+    assert band_rings(faces, r < 4.0, r < 5.0, patch) == (0.0, 0.0)  # no hole

@@ -9,6 +9,7 @@ import pytest
 
 from meshfilters.core.coarse import (LocalMean, Raster, auto_threshold, coarse_segmentation, mask_with_margin,
                                      polygon_mask, relief_left_outside, robust_background_height)
+from meshfilters.core.neighbours import DEPTH_TARGET_SHARE
 from meshfilters.core.parametrisation import frame_all
 from meshfilters.errors import FitError
 
@@ -216,11 +217,17 @@ def test_coarse_segmentation_is_the_box_grown_by_the_margin():
     assert (d <= margin - 1.5 * px).sum() <= res.mask.sum() <= (d <= margin + 0.5 * px).sum()
 
 
-def test_coarse_segmentation_default_margin_is_the_relief_height():
-    P, relief, _ = scan(depth=1.5)
+@pytest.mark.parametrize("depth", [1.1, 3.0])
+def test_coarse_segmentation_default_margin_is_the_relief_height(depth):
+    """The relief height, up to DEPTH_TARGET_SHARE of the scan's size (1.2 mm
+    on an 80 mm plate: a taller box is read as a depth map's relief)."""
+    xy = grid_xy(200, 0.4, 0.3)
+    box = (np.abs(xy - 40.0) <= 5.0).all(axis=1)
+    z = 0.05 * xy[:, 0] + depth * box + np.random.default_rng(100).normal(0.0, SIGMA, box.size)
+    P = np.column_stack([xy, z])
     res = coarse_segmentation(P, UP)
-    assert res.margin == pytest.approx(1.5, abs=0.2)
-    d = box_distance(P)
+    assert res.margin == pytest.approx(min(depth, DEPTH_TARGET_SHARE * 80.0), abs=0.1)
+    d = box_distance(P, 35.0, 45.0)
     assert res.mask[d <= res.margin - 0.8].all()
     assert not res.mask[d >= res.margin + 0.8].any()
 

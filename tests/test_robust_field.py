@@ -105,7 +105,7 @@ def test_a_depth_map_works_on_a_copy_in_one_unit(coins, coin_results):
     factor is read off the relief, not the truth), and heights come back in
     counts: the millimetre coin's heights (same seed, same vertices) x 1000,
     to the few per cent the estimated factor leaves of the tilt."""
-    scan, res = coins["pixel"], coin_results["pixel"]
+    res = coin_results["pixel"]
     assert 15 < res.depth.factor < 60
     np.testing.assert_allclose(res.depth.axis, UP, atol=1e-9)
     h_mm = coins["mm"].truth["height"]
@@ -137,7 +137,8 @@ def test_a_depth_map_whose_relief_reads_four_percent_of_its_size(coins, coin_res
     iou = [segmentation_scores(r.label, t["label"] == 1, t["hidden"])["iou"] for r in (base, res)]
     assert iou[1] >= iou[0] - 0.025
     both = res.label & base.label
-    assert np.median(res.height[both] / base.height[both]) == pytest.approx(1.0 / 11.0, rel=0.05)
+    tall = both & (base.height > np.median(base.height[both]))  # low ones move with the field's fit
+    assert np.median(res.height[tall] / base.height[tall]) == pytest.approx(1.0 / 11.0, rel=0.05)
 
 
 def test_a_depth_map_tilted_in_its_own_units_is_a_graph_over_its_own_plane(coins):

@@ -676,6 +676,18 @@ def refine_boundary(points: np.ndarray, faces: np.ndarray, coords: np.ndarray, h
 MAX_HOLE_SHARE = 0.3
 #: Fewest enclosed background vertices for that share to be judged.
 MIN_HOLE_VERTICES = 20
+#: A foot is one offset all round a relief, so the band the step stage adds
+#: inside the relief's holes is about as wide as the band it adds outside
+#: (0.8-1.9 x on the generator's flanks, :func:`band_rings`).  In holes not
+#: much wider than the smoothing, the mid-height contour is pulled inwards and
+#: the foot with it: a coin's glyph counters took bands 2.7-3.6 x wider,
+#: and the step stage cost 0.006 IoU and a third of the hidden recall.  Wider
+#: than this ratio, the stage keeps the SVM's labels.
+HOLE_BAND_RATIO = 2.0
+#: The outer band the ratio is taken against is at least this many rings of
+#: vertices: thinner bands (a quarter round's foot, under a tenth of a ring)
+#: make a ratio of noise.
+MIN_BAND_RINGS = 0.2
 
 #: The automatic smoothing width of h_hat, in neighbourhood scales (the
 #: distance to the 16th nearest vertex): ~20 vertices under the Gaussian.
@@ -738,11 +750,41 @@ def place_boundary(points: np.ndarray, faces: np.ndarray, surface, foot_uv: np.n
         res = refine_boundary(q, faces, foot_uv, height_signed, label, patch, radius, reach, options.seed,
                               profiles=options.profiles)
     share = holes_taken(faces, label, res.label, patch)
+    rings = band_rings(faces, label, res.label, patch)
+    why = ""
     if share > MAX_HOLE_SHARE:
-        res = dataclasses.replace(res, label=np.asarray(label, dtype=bool).copy(), changed=0, fit=None,
-                                  reason=f"the fitted foot would take {share:.0%} of the relief's holes and pockets")
+        why = f"the fitted foot would take {share:.0%} of the relief's holes and pockets"
+    elif rings[1] > HOLE_BAND_RATIO * max(rings[0], MIN_BAND_RINGS):
+        why = (f"the fitted foot would widen the relief by {rings[1]:.2g} rings of vertices into its holes "
+               f"against {rings[0]:.2g} outside")
+    if why:
+        res = dataclasses.replace(res, label=np.asarray(label, dtype=bool).copy(), changed=0, fit=None, reason=why)
     res.seconds = time.perf_counter() - t0
     return res
+
+
+def _enclosed_background(faces: np.ndarray, before: np.ndarray, patch: np.ndarray):
+    """The background of ``before`` within ``patch``: (open (n,) bool, the largest
+    mesh-connected component; enclosed (n,) bool, the others: holes, pockets),
+    or None when there is no enclosed background."""
+    n_comp, comp = connected_components(~np.asarray(before, bool) & patch, vertex_adjacency(faces, patch.shape[0]))
+    if n_comp < 2:
+        return None
+    largest = np.argmax(np.bincount(comp[comp >= 0]))
+    return comp == largest, (comp >= 0) & (comp != largest)
+
+
+def band_rings(faces: np.ndarray, before: np.ndarray, after: np.ndarray, patch: np.ndarray) -> tuple[float, float]:
+    """How many rings of vertices the relief ``before`` gained in ``after``,
+    outside it and into its holes (:func:`_enclosed_background`): the
+    background vertices turned relief over the background vertices next to
+    the relief, on each side; (0, 0) without holes."""
+    parts = _enclosed_background(faces, before, patch)
+    if parts is None:
+        return 0.0, 0.0
+    next_to = (vertex_adjacency(faces, patch.shape[0]) @ np.asarray(before, np.float64)) > 0
+    after = np.asarray(after, bool)
+    return tuple(float(np.count_nonzero(m & after) / max(np.count_nonzero(m & next_to), 1)) for m in parts)
 
 
 def holes_taken(faces: np.ndarray, before: np.ndarray, after: np.ndarray, patch: np.ndarray) -> float:
@@ -750,11 +792,10 @@ def holes_taken(faces: np.ndarray, before: np.ndarray, after: np.ndarray, patch:
     mesh-connected background component of the patch but the largest: holes,
     pockets) that is relief ``after``; 0 with fewer than
     :data:`MIN_HOLE_VERTICES` of them."""
-    n = patch.shape[0]
-    n_comp, comp = connected_components(~np.asarray(before, bool) & patch, vertex_adjacency(faces, n))
-    if n_comp < 2:
+    parts = _enclosed_background(faces, before, patch)
+    if parts is None:
         return 0.0
-    enclosed = (comp >= 0) & (comp != np.argmax(np.bincount(comp[comp >= 0])))
+    enclosed = parts[1]
     if enclosed.sum() < MIN_HOLE_VERTICES:
         return 0.0
     return float(np.count_nonzero(enclosed & after) / np.count_nonzero(enclosed))
