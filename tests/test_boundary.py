@@ -166,14 +166,20 @@ def test_refine_boundary_is_deterministic():
     assert a.fit.width == b.fit.width and a.wobble == b.wobble
 
 
-def test_refine_boundary_keeps_labels_without_a_step():
-    """Flat noise with an arbitrary label: no step, nothing is re-decided."""
+def test_refine_boundary_without_a_step_places_none_and_keeps_only_significant_relief():
+    """Flat noise with an arbitrary label: no step is placed, and no vertex of
+    the label stands above the noise, so (but for a chance few) none stays
+    relief; a real low relief
+    (a fifth of a step, 4 noise sigmas) under the same label stays."""
     P, faces, _ = _grid(81, 8.0)
     h = np.random.default_rng(0).normal(0, 0.05, P.shape[0])
     label = np.hypot(P[:, 0], P[:, 1]) < 2
     res = refine_boundary(P, faces, P[:, :2], h, label, np.ones(P.shape[0], bool), 0.3, 1.0)
     assert res.fit is None and res.reason
-    np.testing.assert_array_equal(res.label, label)
+    assert res.label.sum() < 0.01 * label.sum() and not (res.label & ~label).any()
+    assert res.changed == label.sum() - res.label.sum()
+    low = refine_boundary(P, faces, P[:, :2], h + 0.2 * label, label, np.ones(P.shape[0], bool), 0.3, 1.0)
+    assert low.label[np.hypot(P[:, 0], P[:, 1]) < 1.5].all() and not (low.label & ~label).any()
 
 
 def test_refine_boundary_with_no_relief_is_a_no_op():
@@ -251,3 +257,25 @@ def test_band_rings_compares_the_growth_into_holes_with_the_growth_outside():
     outer, holes = band_rings(faces, ring, deep, patch)
     assert holes / outer > 2.5
     assert band_rings(faces, r < 4.0, r < 5.0, patch) == (0.0, 0.0)  # no hole
+
+
+def test_kept_labels_lose_relief_specks_that_do_not_stand_above_the_noise():
+    """Where the stage keeps the SVM's labels (here: the step is declared
+    unresolved), relief vertices whose smoothed height is background noise --
+    specks in the relief's hole or out on the field, each at its own boundary
+    -- become background; the relief itself is kept."""
+    P, faces, step = _grid(121, 12.0, seed=2)
+    r = np.hypot(P[:, 0], P[:, 1])
+    disc = (r > 1.0) & (r < 3.0)
+    rng = np.random.default_rng(3)
+    height = np.where(disc, 1.0, 0.0) + 0.05 * rng.standard_normal(r.size)
+    specks = (r < 0.6) & (rng.random(r.size) < 0.2)          # in the disc's hole
+    far = (r > 5.0) & (rng.random(r.size) < 0.01)              # out on the field
+    label = disc | specks | far
+    patch = np.ones(r.size, bool)
+    res = refine_boundary(P, faces, P[:, :2], height, label, patch, radius=2 * step, reach=1.0,
+                          min_step_samples=10 ** 9)
+    assert res.fit is None and "not resolved" in res.reason
+    assert not res.label[specks].any()
+    assert not res.label[far].any() and res.label[disc & (np.abs(r - 2.0) < 0.5)].all()
+    assert res.extra["insignificant"].sum() == res.changed

@@ -304,5 +304,6 @@ def test_a_gentle_bas_relief_keeps_the_svms_boundary_rather_than_eat_its_holes()
     scan = synthetic.make_scan("dome", "figure", 100_000, 0.08, 0, flank="bas_relief")
     res = extract_relief(scan.vertices, scan.faces)
     assert res.boundary.fit is None and "holes and pockets" in res.boundary.reason
-    np.testing.assert_array_equal(res.label, res.refinement.label)
+    assert not (res.label & ~res.refinement.label).any()  # kept, less specks in the noise
+    assert (res.label != res.refinement.label).mean() < 0.002
     assert segmentation_scores(res.label, scan.truth["label"] == 1, scan.truth["hidden"])["hidden_recall"] >= 0.95

@@ -27,6 +27,10 @@ actually leaves the background, from the data:
 4. the foot: every vertex near the boundary with ``d > offset - w / 2`` is
    relief, the others background.
 
+Where no step can be placed (or its foot would eat the relief's holes), the
+SVM's labels are kept, less the relief vertices whose smoothed height does
+not stand above the background's noise (:func:`insignificant_relief`).
+
 The step families (a smoothstep ``3q^2 - 2q^3``: fillets at the foot and the
 top; a ramp; a quarter round) are the swappable piece: :data:`STEP_PROFILES`.
 Pure numpy/scipy; no pymeshlab.
@@ -370,6 +374,9 @@ PROFILE_CLIP = (-0.5, 1.5)
 WOBBLE_ZONE_REACH, WOBBLE_MIN_PAIRS, WOBBLE_OUTLIER_MADS = 0.3, 20, 5.0
 #: A step must stand above this many noise sigmas to be placed.
 MIN_STEP_SNR = 4.0
+#: Fewest background vertices beyond reach of the relief for their noise to
+#: be measured there (else every background vertex of the band counts).
+MIN_BACKGROUND_SAMPLES = 20
 #: The side of the area per vertex, as a fraction of the distance to the 16th
 #: nearest vertex: sqrt(pi / 16), 16 vertices in a disc of that radius.
 SPACING_PER_SCALE = 0.443
@@ -551,6 +558,55 @@ def _background_noise(b: _Band) -> float:
     return robust_sigma(hf)
 
 
+#: Where the step stage keeps the SVM's labels, a relief vertex near the
+#: boundary stays relief only where its smoothed height stands this many
+#: noise sigmas of a smoothed height (:func:`insignificant_relief`) above the
+#: background beyond reach of the relief: the 4 sigmas the coarse threshold
+#: and a placed step (:data:`MIN_STEP_SNR`) stand on.  On a bas-relief with no
+#: plateau the SVM's threshold follows the faint tails down to about one
+#: sigma, and glyph counters held relief specks wherever the noise rose:
+#: hidden recall 0.885 / 0.803 on the plane and the dome, 0.983 / 0.979 with
+#: the floor (IoU 0.790 -> 0.845, 0.741 -> 0.856; 3 sigmas: recall 0.943 /
+#: 0.921).  Where a step is placed, its fitted foot decides instead.
+SIGNIFICANCE_SIGMAS = 4.0
+
+
+def insignificant_relief(b: _Band, label: np.ndarray, seed: int = 0) -> np.ndarray:
+    """(n,) bool: the relief vertices of the band's neighbourhood whose
+    smoothed height does not stand :data:`SIGNIFICANCE_SIGMAS` above the
+    background's.  The noise of a smoothed height is the raw heights' noise
+    (of the background beyond reach of the relief) through the smoother
+    (:func:`_smoothing_gain`), not the spread of the smoothed background
+    itself, which a background fit's slow misfit inflates (2 x on the
+    turned-up tray, where the floor then cut its faint lettering)."""
+    out = np.zeros(label.shape, dtype=bool)
+    i1 = b.i1[np.isfinite(b.hh[b.i1])]
+    far = b.outside[i1] & ~b.near_relief[i1]
+    if far.sum() < MIN_BACKGROUND_SAMPLES:
+        far = b.outside[i1]
+    if not far.any():
+        return out
+    level = float(np.median(b.hh[i1][far]))
+    noise = robust_sigma(b.height[i1][far]) * _smoothing_gain(b, seed)
+    out[i1] = label[i1] & (b.hh[i1] <= level + SIGNIFICANCE_SIGMAS * noise)
+    return out
+
+
+#: Vertices the smoother's noise gain is measured at (a fixed-seed subset).
+GAIN_SAMPLES = 5000
+
+
+def _smoothing_gain(b: _Band, seed: int) -> float:
+    """The standard deviation of the band's local-linear smoothing of unit
+    white noise: how much of a vertex's noise a smoothed height keeps."""
+    rng = np.random.default_rng(seed + 2)
+    at = b.i1 if b.i1.size <= GAIN_SAMPLES else np.sort(rng.choice(b.i1, GAIN_SAMPLES, replace=False))
+    g = local_linear(rng.standard_normal(b.points.shape[0]), b.points, b.coords, at, b.radius, b.tree, b.k,
+                     usable=b.patch)
+    g = g[np.isfinite(g)]
+    return robust_sigma(g) if g.size else 1.0
+
+
 def _why_not_a_step(b: _Band, fit: StepFit, where: np.ndarray, sd: np.ndarray, y: np.ndarray,
                     min_width_spacings: float, min_step_samples: int) -> str:
     """Why ``fit`` (of the vertices ``where``) is not a usable step, or ''."""
@@ -627,14 +683,18 @@ def refine_boundary(points: np.ndarray, faces: np.ndarray, coords: np.ndarray, h
     t0 = time.perf_counter()
     label, patch = np.asarray(label, dtype=bool), np.asarray(patch, dtype=bool)
 
+    weak = np.zeros(label.shape, dtype=bool)
+
     def skipped(reason, band=0, wobble=0.0, at_limit=False):
-        return BoundaryResult(label.copy(), 0, band, None, radius, reach, wobble, reason,
+        return BoundaryResult(label & ~weak, int(weak.sum()), band, None, radius, reach, wobble, reason,
                               seconds=time.perf_counter() - t0, width_at_limit=at_limit,
-                              extra={"segments": 0, "pass1": None, "noise": float("nan"), "regions": {}})
+                              extra={"segments": 0, "pass1": None, "noise": float("nan"), "regions": {},
+                                     "insignificant": weak})
 
     b = _band(points, faces, coords, height, label, patch, radius, reach, seed, profiles)
     if isinstance(b, str):
         return skipped(b, 0)
+    weak = insignificant_relief(b, label, seed)
     amp = _amplitudes(b, _AmplitudeField(b, label, seed), relief_height_estimate(height, b.inside), min_segments)
     if isinstance(amp, str):
         return skipped(amp, b.ib.size)
@@ -663,7 +723,8 @@ def refine_boundary(points: np.ndarray, faces: np.ndarray, coords: np.ndarray, h
     new[decide] = sd[decide] > foot[decide]
     return BoundaryResult(new, int((new != label).sum()), int(decide.size), fit, radius, reach, wobble, "",
                           time.perf_counter() - t0,
-                          extra={"segments": nseg, "pass1": fit1, "noise": noise, "regions": regions})
+                          extra={"segments": nseg, "pass1": fit1, "noise": noise, "regions": regions,
+                                 "insignificant": weak})
 
 
 #: The step stage may turn at most this share of the background the SVM found
@@ -758,7 +819,9 @@ def place_boundary(points: np.ndarray, faces: np.ndarray, surface, foot_uv: np.n
         why = (f"the fitted foot would widen the relief by {rings[1]:.2g} rings of vertices into its holes "
                f"against {rings[0]:.2g} outside")
     if why:
-        res = dataclasses.replace(res, label=np.asarray(label, dtype=bool).copy(), changed=0, fit=None, reason=why)
+        weak = res.extra.get("insignificant", np.zeros(label.shape, dtype=bool))
+        res = dataclasses.replace(res, label=np.asarray(label, dtype=bool) & ~weak, changed=int(weak.sum()), fit=None,
+                                  reason=why)
     res.seconds = time.perf_counter() - t0
     return res
 

@@ -79,7 +79,8 @@ def _svm_filter(ms, min_gap, smooth_radius, max_rounds, tol, refit_margin, seed)
         "its mid-height contour found, and a step profile fitted to the heights against the distance to that "
         "contour; vertices within 'reach' of the current boundary are relief where they lie inside the fitted "
         "foot (one fit per relief region with enough data). Keeps the labels, and says why, when no step "
-        "stands above the noise or the sampling does not resolve it. Run after the SVM refinement."
+        "stands above the noise or the sampling does not resolve it; then only relief vertices whose smoothed "
+        "height stands 4 robust sigmas above the background's stay relief. Run after the SVM refinement."
     ),
     params=(
         Param("radius", "float", 0.0, "Smoothing width of the height for the mid-height contour, mesh units; "
