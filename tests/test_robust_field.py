@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 
 from meshfilters import synthetic
-from meshfilters.core import extract_relief
+from meshfilters.core import extract_relief, segment_coarse
 from meshfilters.core.coarse import coarse_segmentation, field_level, level_scale, robust_background_height
+from meshfilters.core.depth import depth_scale
 from meshfilters.core.parametrisation import frame_all, graph_frame
 from meshfilters.core.topology import vertex_normals
 from meshfilters.evaluate import segmentation_scores
@@ -125,20 +126,19 @@ def test_depth_units_do_not_change_the_labels(coins, coin_results, factor):
 
 def test_a_depth_map_whose_relief_reads_four_percent_of_its_size(coins, coin_results):
     """z in counts 11 x coarser: the relief reads 4 % of the coin's size, just
-    under the share a detection threshold once had (IoU 0.50 at 100k and
-    0.81 here, against 0.95 in finer counts).  Every relief taller than 1.5 %
-    now gives about the same working copy, and heights come back in the
-    coarser counts.  Measured here 0.928 against 0.946: the few per cent by
-    which the factor's estimate moves move ~2 % of the labels."""
+    under the share a detection threshold once had, and the coin ran 3 x
+    exaggerated (IoU 0.50 at 100k against 0.95 in finer counts; the
+    benchmark's z sweep measures the whole run).  Every relief taller than
+    1.5 % now gives about the same working copy: the factor follows z's
+    units, and the coarse region, segmented again on that copy, is the
+    finer counts' one but for its edge."""
     scan, base = coins["pixel"], coin_results["pixel"]
-    t = scan.truth
-    res = extract_relief(scan.vertices * np.array([1.0, 1.0, 1.0 / 11.0]), scan.faces)
-    assert res.depth.factor == pytest.approx(base.depth.factor / 11.0, rel=0.1)
-    iou = [segmentation_scores(r.label, t["label"] == 1, t["hidden"])["iou"] for r in (base, res)]
-    assert iou[1] >= iou[0] - 0.025
-    both = res.label & base.label
-    tall = both & (base.height > np.median(base.height[both]))  # low ones move with the field's fit
-    assert np.median(res.height[tall] / base.height[tall]) == pytest.approx(1.0 / 11.0, rel=0.05)
+    N = vertex_normals(scan.vertices, scan.faces)
+    coarse = segment_coarse(scan.vertices * np.array([1.0, 1.0, 1.0 / 11.0]), N.mean(axis=0), normals=N)
+    depth = depth_scale(scan.vertices * np.array([1.0, 1.0, 1.0 / 11.0]), N.mean(axis=0), coarse.mask, coarse.sign, N)
+    assert depth.factor == pytest.approx(base.depth.factor / 11.0, rel=0.1)
+    assert np.mean(coarse.mask == base.coarse) > 0.97
+    assert coarse.margin == pytest.approx(base.coarse_report.margin, rel=0.1)
 
 
 def test_a_depth_map_tilted_in_its_own_units_is_a_graph_over_its_own_plane(coins):
