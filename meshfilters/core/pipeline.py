@@ -78,20 +78,30 @@ def segment_coarse(points: np.ndarray, normal_hint: np.ndarray,
     return res
 
 
+#: A depth map is segmented again on its working copy only when that copy is
+#: flatter than the scan by more than this factor.  The margins already cap a
+#: relief height at the copy's share, so the second pass changes what the
+#: first measured in 3-D only where z is much exaggerated: on the GelSight
+#: plate (factor 1.7, 316k vertices) it gave the same region and doubled the
+#: coarse stage's 30 s; the pixel coins' factors are 2-33.
+SECOND_PASS_FACTOR = 2.0
+
+
 def _coarse_on_working_copy(points, normal_hint, options: CoarseOptions, normals) -> CoarseResult:
     """The coarse segmentation of the scan's working copy (:mod:`~meshfilters.core.depth`).
 
     The working copy's scale is read off a coarse region, so a depth map is
-    segmented twice: once as given (enough to read its relief's height) and
-    again on the copy it gives, where safety margins, strips and the pass-2
-    refit's closest points measure in one unit.  Heights, noise and threshold
+    segmented twice (when its copy is more than :data:`SECOND_PASS_FACTOR`
+    flatter): once as given (enough to read its relief's height) and again on
+    the copy it gives, where the pass-2 refit's closest points measure in one
+    unit.  Heights, noise and threshold
     are given back in the scan's z units; the mask is per vertex either way."""
     args = (options.sign, options.threshold, options.closing, options.margin)
     res = coarse_segmentation(points, normal_hint, *args, normals=normals)
     if not res.mask.any() or res.mask.all():
         return res
     depth = depth_scale(points, normal_hint, res.mask, res.sign, normals)
-    if depth.identity:
+    if depth.factor <= SECOND_PASS_FACTOR:
         return res
     NW = None if normals is None else depth.normals_to_working(normals)
     hint = normal_hint if NW is None else NW.mean(axis=0)
