@@ -810,8 +810,7 @@ def place_boundary(points: np.ndarray, faces: np.ndarray, surface, foot_uv: np.n
         reach *= 2.0
         res = refine_boundary(q, faces, foot_uv, height_signed, label, patch, radius, reach, options.seed,
                               profiles=options.profiles)
-    share = holes_taken(faces, label, res.label, patch)
-    rings = band_rings(faces, label, res.label, patch)
+    share, rings = _hole_measures(faces, label, res.label, patch)
     why = ""
     if share > MAX_HOLE_SHARE:
         why = f"the fitted foot would take {share:.0%} of the relief's holes and pockets"
@@ -826,39 +825,38 @@ def place_boundary(points: np.ndarray, faces: np.ndarray, surface, foot_uv: np.n
     return res
 
 
-def _enclosed_background(faces: np.ndarray, before: np.ndarray, patch: np.ndarray):
-    """The background of ``before`` within ``patch``: (open (n,) bool, the largest
-    mesh-connected component; enclosed (n,) bool, the others: holes, pockets),
-    or None when there is no enclosed background."""
-    n_comp, comp = connected_components(~np.asarray(before, bool) & patch, vertex_adjacency(faces, patch.shape[0]))
+def _hole_measures(faces: np.ndarray, before: np.ndarray, after: np.ndarray, patch: np.ndarray):
+    """What the relief ``before`` gained in ``after`` of the background it
+    encloses (every mesh-connected background component of the patch but the
+    largest: holes, pockets), from one adjacency and one labelling of the
+    components: (the share of that enclosed background now relief, 0 with
+    fewer than :data:`MIN_HOLE_VERTICES` of it; the rings of vertices gained
+    outside and into the holes, :func:`band_rings`)."""
+    before, after = np.asarray(before, bool), np.asarray(after, bool)
+    A = vertex_adjacency(faces, patch.shape[0])
+    n_comp, comp = connected_components(~before & patch, A)
     if n_comp < 2:
-        return None
+        return 0.0, (0.0, 0.0)
     largest = np.argmax(np.bincount(comp[comp >= 0]))
-    return comp == largest, (comp >= 0) & (comp != largest)
+    open_, enclosed = comp == largest, (comp >= 0) & (comp != largest)
+    next_to = (A @ before.astype(np.float64)) > 0
+    rings = tuple(float(np.count_nonzero(m & after) / max(np.count_nonzero(m & next_to), 1)) for m in (open_, enclosed))
+    if enclosed.sum() < MIN_HOLE_VERTICES:
+        return 0.0, rings
+    return float(np.count_nonzero(enclosed & after) / np.count_nonzero(enclosed)), rings
 
 
 def band_rings(faces: np.ndarray, before: np.ndarray, after: np.ndarray, patch: np.ndarray) -> tuple[float, float]:
     """How many rings of vertices the relief ``before`` gained in ``after``,
-    outside it and into its holes (:func:`_enclosed_background`): the
-    background vertices turned relief over the background vertices next to
-    the relief, on each side; (0, 0) without holes."""
-    parts = _enclosed_background(faces, before, patch)
-    if parts is None:
-        return 0.0, 0.0
-    next_to = (vertex_adjacency(faces, patch.shape[0]) @ np.asarray(before, np.float64)) > 0
-    after = np.asarray(after, bool)
-    return tuple(float(np.count_nonzero(m & after) / max(np.count_nonzero(m & next_to), 1)) for m in parts)
+    outside it and into its holes: the background vertices turned relief over
+    the background vertices next to the relief, on each side; (0, 0) without
+    holes (:func:`_hole_measures`)."""
+    return _hole_measures(faces, before, after, patch)[1]
 
 
 def holes_taken(faces: np.ndarray, before: np.ndarray, after: np.ndarray, patch: np.ndarray) -> float:
     """The share of the background enclosed by the relief ``before`` (every
     mesh-connected background component of the patch but the largest: holes,
     pockets) that is relief ``after``; 0 with fewer than
-    :data:`MIN_HOLE_VERTICES` of them."""
-    parts = _enclosed_background(faces, before, patch)
-    if parts is None:
-        return 0.0
-    enclosed = parts[1]
-    if enclosed.sum() < MIN_HOLE_VERTICES:
-        return 0.0
-    return float(np.count_nonzero(enclosed & after) / np.count_nonzero(enclosed))
+    :data:`MIN_HOLE_VERTICES` of them (:func:`_hole_measures`)."""
+    return _hole_measures(faces, before, after, patch)[0]

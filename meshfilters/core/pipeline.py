@@ -94,10 +94,10 @@ def _coarse_on_working_copy(points, normal_hint, options: CoarseOptions, normals
     segmented twice (when its copy is more than :data:`SECOND_PASS_FACTOR`
     flatter): once as given (enough to read its relief's height) and again on
     the copy it gives, where the pass-2 refit's closest points measure in one
-    unit.  Heights, noise and threshold
-    are given back in the scan's z units; the mask is per vertex either way."""
-    args = (options.sign, options.threshold, options.closing, options.margin)
-    res = coarse_segmentation(points, normal_hint, *args, normals=normals)
+    unit.  Heights, noise and threshold are given back in the scan's z units;
+    the mask is per vertex either way."""
+    res = coarse_segmentation(points, normal_hint, options.sign, options.threshold, options.closing, options.margin,
+                              normals=normals)
     if not res.mask.any() or res.mask.all():
         return res
     depth = depth_scale(points, normal_hint, res.mask, res.sign, normals)
@@ -105,11 +105,11 @@ def _coarse_on_working_copy(points, normal_hint, options: CoarseOptions, normals
         return res
     NW = None if normals is None else depth.normals_to_working(normals)
     hint = normal_hint if NW is None else NW.mean(axis=0)
-    threshold = float(depth.heights_to_working(np.array(options.threshold)))
-    work = coarse_segmentation(depth.to_working(points), hint, options.sign, threshold, options.closing,
-                               options.margin, normals=NW)
-    back = lambda v: float(depth.heights(np.array(v)))  # noqa: E731  (a scalar height in z's units)
-    return replace(work, height=depth.heights(work.height), noise=back(work.noise), threshold=back(work.threshold))
+    work = coarse_segmentation(depth.to_working(points), hint, options.sign,
+                               float(depth.heights_to_working(options.threshold)), options.closing, options.margin,
+                               normals=NW)
+    return replace(work, height=depth.heights(work.height), noise=float(depth.heights(work.noise)),
+                   threshold=float(depth.heights(work.threshold)))
 
 
 @dataclass(frozen=True)
