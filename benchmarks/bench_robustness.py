@@ -1,6 +1,6 @@
 """Robustness benchmark (issue 9): flank x background x shape, coins and high coverage.
 
-    python benchmarks/bench_robustness.py [--vertices 100000] [--backgrounds plane,dome,turned_up]
+    python benchmarks/bench_robustness.py [--vertices 100000] [--backgrounds plane,dome,turned_up,cylinder]
                                           [--shapes figure,lettering] [--no-coins] [--only TEXT]
 
 Every scan is a ground-truth scan of ``meshfilters.synthetic`` (the generator's
@@ -109,7 +109,7 @@ def scans(a):
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--vertices", type=int, default=100_000)
-    ap.add_argument("--backgrounds", default="plane,dome,turned_up")
+    ap.add_argument("--backgrounds", default="plane,dome,turned_up,cylinder")
     ap.add_argument("--shapes", default="figure,lettering")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--no-coins", dest="coins", action="store_false")

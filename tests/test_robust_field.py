@@ -161,6 +161,29 @@ def test_a_plaque_over_70_percent_of_the_scan_end_to_end():
     assert res.sign == 1 and s["iou"] >= 0.98 and s["hidden_recall"] >= 0.95
 
 
+@pytest.mark.parametrize("shape, flank, engraved", [("lettering", "bevel", True), ("figure", "wall", False)])
+def test_the_sign_on_the_cylinder_does_not_hang_on_the_flank(shape, flank, engraved):
+    """On the R 50 cylinder one cubic span leaves both readings' inliers
+    spread about 1.3 noise sigmas and 1-10 % apart: the sign is the majority
+    field's, not a toss of which reading is a hair over the spread limit
+    (before: engraved bevel lettering read raised, the raised wall figure
+    engraved and segmented with IoU 0.015; both at 100k, which this needs)."""
+    P = synthetic.make_scan("cylinder", shape, 100_000, 0.08, 0, flank=flank, engraved=engraved).vertices
+    assert robust_background_height(P, graph_frame(P, UP, None))[3] == (-1 if engraved else 1)
+
+
+def test_a_bas_relief_on_a_tray_leaves_the_rims_out_of_the_coarse_region():
+    """The local means of pass 2 read no relief along the tray's curved border
+    (before: 577 vertices of the rims, 45 mm from the figure, at 60k)."""
+    from scipy.spatial import cKDTree
+
+    scan = synthetic.make_scan("turned_up", "figure", 60_000, 0.08, 0, flank="bas_relief")
+    truth = scan.truth["label"] == 1
+    res = coarse_segmentation(scan.vertices, UP)
+    far = cKDTree(scan.vertices[truth]).query(scan.vertices[res.mask & ~truth])[0] > 5.0
+    assert res.averaging == "local" and not far.any() and res.mask[truth].mean() > 0.93
+
+
 @pytest.fixture(scope="module")
 def figure():
     scan = synthetic.make_scan("plane", "figure", 40_000, 0.08, 5)

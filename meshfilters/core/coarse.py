@@ -74,6 +74,20 @@ NO_FIELD = ("the robust first background found no field (too few points left on 
 #: of vertex spacings wide must still seed its region.
 MIN_SEED_VERTICES = 2
 
+#: Tension of the pass-2 background (a 16 x 16 thin plate on at most
+#: :data:`PASS2_POINTS` points): the paper's 1e-3 when single vertices are
+#: thresholded, a tenth of it under local means.  At 1e-3 the thin plate
+#: flattens a background that still curves at the data's border (a tray's
+#: rim: 0.09 mm within 0.5 mm of the edge, 0.025 mm at 1e-4); a vertex's
+#: noise hides that, but local means, four times less noisy, read it as
+#: relief along the border.  Per vertex the stiffer plate stays: it bridges a
+#: large ignore area on a small scan (a ring of data round a relief over 70 %
+#: of it) without bending into the hole.
+PASS2_GAMMA = {False: 1e-3, True: 1e-4}
+
+#: Points of the pass-2 fit at most (a fixed random subset of the background).
+PASS2_POINTS = 60_000
+
 
 @dataclass
 class CoarseResult:
@@ -229,9 +243,20 @@ STIFF_POINTS = 20_000
 #: levels, not a field: one level's band of +-3 sigma gives about 1.
 MAX_SPREAD = 1.3
 
+#: ... and the spreads of the two readings must differ by this factor for that
+#: to decide the sign: a coin's one-level field against its mix of rim and
+#: portrait differ by 1.4-1.8 x, while a strongly curved background (the R 50
+#: cylinder) leaves both readings at about 1.3 within 2 %, on either side of
+#: MAX_SPREAD by chance.
+SPREAD_RATIO = 1.2
+
 #: The stiff fields of both signs are one field if their inliers differ on at
-#: most this share of the points.
-SAME_FIELD = 0.02
+#: most this share of the points.  On a plane or a dome they agree exactly; a
+#: strongly curved background (the R 50 cylinder), which one cubic span cannot
+#: follow, leaves residuals the two readings cut 1-10 % apart, by the relief's
+#: flank more than by its sign; readings of a relief over most of the scan
+#: (a plaque, a coin, a tray's rims) differ on 55-95 % of the points.
+SAME_FIELD = 0.2
 
 #: The inlier band is k times the inliers' robust sigma, but at most this many
 #: times the scan's local noise (:func:`local_noise`): the band does not widen
@@ -362,8 +387,8 @@ def _choose_sign(fields: dict, k: float) -> int:
        times larger (grooves in a plate: read as raised, the plate would be
        a relief over nearly all of it);
     2. the field on one level, if the other's inliers are a mix of levels
-       (spread over :data:`MAX_SPREAD`): a coin's field, not its rim and
-       portrait;
+       (spread over :data:`MAX_SPREAD` and :data:`SPREAD_RATIO` times the
+       first's): a coin's field, not its rim and portrait;
     3. one field for both (the same inliers but for :data:`SAME_FIELD` of the
        points): 0, undecided -- the field is the majority of the scan and
        :func:`majority_field` finds it and the sign (a stiff model of a curved
@@ -375,8 +400,9 @@ def _choose_sign(fields: dict, k: float) -> int:
         return 0 if up.spread == dn.spread else (1 if np.isfinite(up.spread) else -1)
     if dn.inlier.mean() >= ENGRAVED_RATIO * up.inlier.mean():
         return -1
-    if (up.spread > MAX_SPREAD) != (dn.spread > MAX_SPREAD):
-        return 1 if dn.spread > MAX_SPREAD else -1
+    lo, hi = sorted((up.spread, dn.spread))
+    if hi > MAX_SPREAD and hi >= SPREAD_RATIO * lo:
+        return 1 if dn.spread > up.spread else -1
     if np.mean(up.inlier != dn.inlier) <= SAME_FIELD:
         return 0
     return 1
@@ -724,9 +750,9 @@ def _segment(P, normal_hint, frame, xy, px, sign, threshold, closing, margin, mi
         par = parametrise(P, frame, fit_mask=~ign)
         fit = np.flatnonzero(par.patch & ~ign)
         rng = np.random.default_rng(0)
-        sub = np.sort(rng.choice(fit, min(fit.size, 60_000), replace=False))
+        sub = np.sort(rng.choice(fit, min(fit.size, PASS2_POINTS), replace=False))
         try:
-            surf, _ = shared_fitter(16, 16).fit(par.uv[sub], P[sub], 1e-3)
+            surf, _ = shared_fitter(16, 16).fit(par.uv[sub], P[sub], PASS2_GAMMA[local])
         except FitError:
             surf = None
         if surf is not None:
