@@ -89,10 +89,12 @@ def load_scan(ms, path: str) -> None:
         mds.set_scalar(ms, mds.INPUT_INDEX, np.arange(ms.current_mesh().vertex_number(), dtype=np.float64))
 
 
-def run_file(script: str, input_path: str, output_path: str, overrides: dict, progress=None) -> list[dict]:
+def run_file(script: str, input_path: str, output_path: str, overrides: dict, progress=None,
+             export_dir: str | None = None) -> list[dict]:
     """What ``meshfilters run`` does to one file: load (memory checked first),
-    run the script, save atomically.  Returns the script's per-step results
-    and, last, ``{"vertices", "relief_share"}``."""
+    run the script, save atomically, and with ``export_dir`` write the
+    exports there (:mod:`meshfilters.export`).  Returns the script's per-step
+    results and, last, ``{"vertices", "relief_share"}``."""
     import pymeshlab
 
     from . import meshset as mds
@@ -113,6 +115,16 @@ def run_file(script: str, input_path: str, output_path: str, overrides: dict, pr
     save_output(ms, output_path, overwrite=True)
     if progress:
         progress(f"save {os.path.basename(output_path)}", time.perf_counter() - t0)
+    if export_dir:
+        from .export import export
+
+        t0 = time.perf_counter()
+        report = {"script": script, "input": os.path.abspath(input_path), "output": os.path.abspath(output_path),
+                  "steps": results}
+        meta = export(mds.extracted(ms, "--export", report), export_dir)
+        if progress:
+            progress(f"export into {export_dir} (height map {meta['cols']} x {meta['rows']}, pixel "
+                     f"{meta['pixel']:.3g})", time.perf_counter() - t0)
     label = mds.get_scalar(ms, mds.LABEL)
     results.append({"vertices": ms.current_mesh().vertex_number(),
                     "relief_share": float((label > 0.5).mean()) if label is not None else float("nan")})

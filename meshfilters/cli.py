@@ -1,6 +1,6 @@
 """The ``meshfilters`` command.
 
-    meshfilters run SCRIPT INPUT OUTPUT [--set FILTER.PARAM=VALUE ...] [--quiet] [--overwrite]
+    meshfilters run SCRIPT INPUT OUTPUT [--set FILTER.PARAM=VALUE ...] [--quiet] [--overwrite] [--export DIR]
     meshfilters batch SCRIPT INPUT... --out-dir DIR [--jobs N] [--scheduler ADDRESS] [--set ...] [--quiet]
     meshfilters list
     meshfilters info FILTER
@@ -46,6 +46,8 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--set", action="append", default=[], metavar="FILTER.PARAM=VALUE", help="override a parameter (repeatable)")
     r.add_argument("--quiet", action="store_true", help="no stage reports on stderr")
     r.add_argument("--overwrite", action="store_true", help="allow OUTPUT to be the INPUT file")
+    r.add_argument("--export", metavar="DIR", help="also write the height map, relief and background meshes, the "
+                   "flattened relief and report.json into DIR (generate_relief_exports)")
     b = sub.add_parser("batch", help="run a script over many scans (files, folders, globs) on N worker processes")
     b.add_argument("script")
     b.add_argument("inputs", nargs="+", help="scan files, folders of scans, or glob patterns")
@@ -109,6 +111,22 @@ def _check_output(a) -> None:
         raise InputError(f"output directory '{out_dir}' does not exist")
     if not a.output.lower().endswith(".ply"):
         raise InputError(f"output file '{a.output}' must be a .ply file")
+    if getattr(a, "export", None):
+        _check_export_dir(a.export)
+
+
+def _check_export_dir(path: str) -> None:
+    """The --export folder exists (made now if missing) and is writable, before anything runs."""
+    from .errors import InputError
+
+    if os.path.exists(path) and not os.path.isdir(path):
+        raise InputError(f"--export '{path}' is a file, not a folder; give a folder to write the exports into")
+    try:
+        os.makedirs(path, exist_ok=True)
+    except OSError as e:
+        raise InputError(f"--export '{path}': cannot create the folder ({e.strerror}); give a writable folder") from None
+    if not os.access(path, os.W_OK):
+        raise InputError(f"--export '{path}' is not writable; give a writable folder")
 
 
 def _checked_script(script: str, items: list[str]) -> dict:
@@ -124,7 +142,8 @@ def cmd_run(a) -> int:
     from .batch import run_file
 
     _check_output(a)
-    run_file(a.script, a.input, a.output, _checked_script(a.script, a.set), progress=_progress)
+    run_file(a.script, a.input, a.output, _checked_script(a.script, a.set), progress=_progress,
+             export_dir=a.export)
     return 0
 
 

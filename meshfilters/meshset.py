@@ -283,3 +283,18 @@ def read_background(ms, filter_name: str, depth: DepthScale = DepthScale()) -> t
     except (ValueError, FitError) as e:
         raise InputError(f"{filter_name}: layer '{lab}' does not describe a background fit: {e}") from None
     return depth.surface_to_working(BSplineSurface(C.reshape(nu, nv, 3), deg)), fit
+
+
+def extracted(ms, filter_name: str, report: dict | None = None):
+    """The current mesh's extraction (labels, heights, foot points, the
+    background layer) as an :class:`~meshfilters.export.Extracted`, in the
+    scan's coordinates and units."""
+    from .export import Extracted
+
+    label = require_scalar(ms, LABEL, filter_name, "compute_selection_by_relief_svm_per_vertex")
+    patch = require_scalar(ms, PATCH, filter_name, "compute_texcoord_by_relief_plane_per_vertex")
+    h, foot = heights_and_feet(ms, filter_name)
+    surface, _ = read_background(ms, filter_name)
+    lab = label > 0.5
+    sign = 1 if not lab.any() or np.median(h[lab]) >= 0 else -1
+    return Extracted(vertices(ms), faces(ms), lab, h, patch > 0.5, foot, surface, sign, dict(report or {}))

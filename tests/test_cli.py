@@ -2,12 +2,14 @@
 from __future__ import annotations
 
 import hashlib
+import json
 import os
 import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
+import pymeshlab
 import pytest
 
 import meshfilters
@@ -61,7 +63,7 @@ def relief_run(scan, tmp_path_factory):
     d = tmp_path_factory.mktemp("relief")
     src = scan[0]
     before = sha(src)
-    r = cli("run", "relief", src, d / "out.ply", "--quiet", cwd=d)
+    r = cli("run", "relief", src, d / "out.ply", "--quiet", "--export", d / "export", cwd=d)
     return r, d / "out.ply", src, before
 
 
@@ -109,6 +111,40 @@ def test_synth_writes_scan_and_truth(synth):
 
 
 # ------------------------------------------------------------------ run relief
+def test_run_relief_exports_load_with_standard_tools(relief_run):
+    """--export writes every file; each loads with Pillow, plyfile, pymeshlab
+    or json, and the PNG's levels give back the TIFF's heights."""
+    from PIL import Image
+    from plyfile import PlyData
+
+    from meshfilters.export import FILES
+
+    r, out, _, _ = relief_run
+    assert r.returncode == 0, r.stderr
+    d = out.parent / "export"
+    assert sorted(p.name for p in d.iterdir()) == sorted(FILES)  # no temporary file left
+    meta = json.loads((d / "heightmap.json").read_text())
+    tif = np.array(Image.open(d / "heightmap.tif"))
+    png = np.array(Image.open(d / "heightmap.png"))
+    assert tif.dtype == np.float32 and png.dtype == np.uint16 and tif.shape == png.shape == (meta["rows"], meta["cols"])
+    ok = np.isfinite(tif)
+    assert 0.5 < ok.mean() < 1.0 and np.array_equal(png > 0, ok)
+    back = meta["png"]["offset"] + meta["png"]["scale"] * (png[ok].astype(float) - 1)
+    assert np.abs(back - tif[ok]).max() <= meta["png"]["scale"]
+    assert 0.5 < np.nanmax(tif) < 1.5  # the figure stands 1 mm over the plane
+    relief = PlyData.read(str(d / "relief.ply"))
+    flat = PlyData.read(str(d / "relief_flat.ply"))
+    q = np.asarray(relief["vertex"]["quality"])
+    assert len(relief["face"]) > 1000 and np.median(q) > 0.5
+    np.testing.assert_allclose(np.asarray(flat["vertex"]["z"]), q, atol=1e-6)
+    ms = pymeshlab.MeshSet()
+    ms.load_new_mesh(str(d / "background.ply"))
+    assert ms.current_mesh().face_number() > 1000
+    assert len(PlyData.read(str(d / "background_net.ply"))["vertex"]) == np.prod(meta["background"]["control_net"])
+    report = json.loads((d / "report.json").read_text())
+    assert report["relief_vertices"] > 0 and report["heightmap"] == meta
+
+
 def test_run_relief_output(relief_run):
     r, out, src, before = relief_run
     assert r.returncode == 0, r.stderr
@@ -329,6 +365,13 @@ def test_error_output_directory_missing(scan, tmp_path):
     r = cli("run", "relief", scan[0], tmp_path / "nodir" / "out.ply", "--quiet", cwd=tmp_path)
     assert_one_line_error(r, "nodir")
     assert not (tmp_path / "nodir").exists()
+
+
+def test_error_export_into_a_file_before_any_work(scan, tmp_path):
+    (tmp_path / "taken").write_text("not a folder")
+    r = cli("run", "relief", scan[0], tmp_path / "out.ply", "--export", tmp_path / "taken", cwd=tmp_path)
+    assert_one_line_error(r, "--export", "not a folder")
+    assert not (tmp_path / "out.ply").exists()
 
 
 def test_error_usage_one_line(tmp_path):

@@ -46,7 +46,7 @@ from scipy.ndimage import gaussian_filter1d
 from scipy.spatial import cKDTree
 
 from ..errors import ParameterError
-from .neighbours import SCALE_NEIGHBOURS, capped_length, near_mask, neighbourhood_scale, scan_size
+from .neighbours import SCALE_NEIGHBOURS, capped_length, local_linear, near_mask, neighbourhood_scale, scan_size
 from .robust import robust_location_scale, robust_sigma
 from .svm import relief_height_estimate
 from .topology import connected_components, vertex_adjacency
@@ -156,46 +156,6 @@ AMPLITUDE_RANGE = (0.7, 1.3)
 #: as a smoothstep, a bevel puts the foot ~0.2 x its width too far out
 #: (hidden-background recall fell to 0.80).
 PROFILE_Z = 2.0
-
-
-def local_linear(values: np.ndarray, points: np.ndarray, coords: np.ndarray, index: np.ndarray, radius: float,
-                 tree: cKDTree, k: int, usable: np.ndarray | None = None, chunk: int = 20_000) -> np.ndarray:
-    """Local-linear smoothing of ``values`` at the vertices ``index``.
-
-    values : (n,);  points : (n, 3) positions the neighbours and the Gaussian
-    weights ``exp(-2 (r / radius)^2)`` are taken in (``tree`` is built on
-    them);  coords : (n, 2) local surface coordinates the plane
-    ``a + b . (x - x_i)`` is fitted over (any smooth parametrisation: only
-    the intercept is returned, which is invariant to a local affine change);
-    index : (m,) int;  k : most neighbours (within 1.5 radius);  usable :
-    (n,) bool, neighbours allowed (all if None).  Returns (m,) float, NaN
-    where fewer than 3 usable neighbours or a degenerate neighbourhood.
-    """
-    out = np.full(index.size, np.nan)
-    k = int(min(k, points.shape[0]))
-    for lo in range(0, index.size, chunk):
-        ii = index[lo:lo + chunk]
-        d, nb = tree.query(points[ii], k=k, distance_upper_bound=1.5 * radius)
-        if d.ndim == 1:
-            d, nb = d[:, None], nb[:, None]
-        ok = np.isfinite(d)
-        nb = np.where(ok, nb, 0)
-        if usable is not None:
-            ok &= usable[nb]
-        w = np.where(ok, np.exp(-2.0 * (np.where(ok, d, 0.0) / radius) ** 2), 0.0)
-        P = coords[nb] - coords[ii][:, None, :]
-        X = np.concatenate([np.ones(P.shape[:2] + (1,)), P], axis=-1)
-        A = np.einsum("nk,nki,nkj->nij", w, X, X)
-        b = np.einsum("nk,nki,nk->ni", w, X, values[nb])
-        # a tiny ridge on the slope keeps collinear neighbourhoods solvable
-        scale = np.einsum("nii->n", A[:, 1:, 1:])[:, None, None] + 1e-30
-        A[:, 1:, 1:] += 1e-9 * scale * np.eye(2)
-        good = ok.sum(axis=1) >= 3
-        sol = np.full((ii.size, 3), np.nan)
-        if good.any():
-            sol[good] = np.linalg.solve(A[good], b[good][..., None])[..., 0]
-        out[lo:lo + chunk] = sol[:, 0]
-    return out
 
 
 def contour_distance(F: np.ndarray, faces: np.ndarray, points: np.ndarray, index: np.ndarray,

@@ -88,3 +88,59 @@ def near_mask(points: np.ndarray, mask: np.ndarray, radius: float) -> np.ndarray
         return mask.copy()
     d, _ = cKDTree(points[mask]).query(points, k=1, distance_upper_bound=radius)
     return np.isfinite(d)
+
+
+def local_linear(values: np.ndarray, points: np.ndarray, coords: np.ndarray, index: np.ndarray, radius: float,
+                 tree: cKDTree, k: int, usable: np.ndarray | None = None) -> np.ndarray:
+    """Local-linear smoothing of ``values`` at the vertices ``index`` (m,):
+    :func:`local_linear_at` their own positions and coordinates."""
+    index = np.asarray(index)
+    return local_linear_at(values, coords, points[index], coords[index], radius, tree, k, usable)
+
+
+def local_linear_at(values: np.ndarray, coords: np.ndarray, at_points: np.ndarray, at_coords: np.ndarray,
+                    radius: float, tree: cKDTree, k: int, usable: np.ndarray | None = None,
+                    bounded: bool = False, chunk: int = 20_000) -> np.ndarray:
+    """Local-linear smoothing of ``values`` (n,) evaluated at ``at_points``.
+
+    ``tree`` is built on the n positions the neighbours and the Gaussian
+    weights ``exp(-2 (r / radius)^2)`` are taken in (``at_points`` (m, d)
+    are in the same space);  coords : (n, 2) local surface coordinates the
+    plane ``a + b . (x - x_q)`` is fitted over, ``at_coords`` (m, 2) the
+    query's (any smooth parametrisation: only the intercept is returned,
+    which is invariant to a local affine change);  k : most neighbours
+    (within 1.5 radius);  usable : (n,) bool, neighbours allowed (all if
+    None);  bounded : each value is clipped to its neighbours' range (a query
+    at the edge of the data, where the plane would extrapolate).  Returns
+    (m,) float, NaN where fewer than 3 usable neighbours or a degenerate
+    neighbourhood.
+    """
+    m = at_points.shape[0]
+    out = np.full(m, np.nan)
+    k = int(min(k, tree.n))
+    for lo in range(0, m, chunk):
+        q, qc = at_points[lo:lo + chunk], at_coords[lo:lo + chunk]
+        d, nb = tree.query(q, k=k, distance_upper_bound=1.5 * radius)
+        if d.ndim == 1:
+            d, nb = d[:, None], nb[:, None]
+        ok = np.isfinite(d)
+        nb = np.where(ok, nb, 0)
+        if usable is not None:
+            ok &= usable[nb]
+        w = np.where(ok, np.exp(-2.0 * (np.where(ok, d, 0.0) / radius) ** 2), 0.0)
+        P = coords[nb] - qc[:, None, :]
+        X = np.concatenate([np.ones(P.shape[:2] + (1,)), P], axis=-1)
+        A = np.einsum("nk,nki,nkj->nij", w, X, X)
+        b = np.einsum("nk,nki,nk->ni", w, X, values[nb])
+        # a tiny ridge on the slope keeps collinear neighbourhoods solvable
+        scale = np.einsum("nii->n", A[:, 1:, 1:])[:, None, None] + 1e-30
+        A[:, 1:, 1:] += 1e-9 * scale * np.eye(2)
+        good = ok.sum(axis=1) >= 3
+        sol = np.full((q.shape[0], 3), np.nan)
+        if good.any():
+            sol[good] = np.linalg.solve(A[good], b[good][..., None])[..., 0]
+        if bounded:
+            vals = values[nb]
+            sol[:, 0] = np.clip(sol[:, 0], np.where(ok, vals, np.inf).min(axis=1), np.where(ok, vals, -np.inf).max(axis=1))
+        out[lo:lo + chunk] = sol[:, 0]
+    return out

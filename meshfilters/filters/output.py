@@ -6,27 +6,11 @@ import numpy as np
 from .. import meshset as mds
 from ..errors import InputError
 from ..params import Param
+from ..colors import height_colors
+from ..core.flatten import SMOOTHING_SPACINGS
 from ..registry import register
 
 COLOR_NAME = "compute_color_by_relief_height_per_vertex"
-
-
-def height_colors(h: np.ndarray, label: np.ndarray | None, vrange: float, colormap: str = "coolwarm") -> np.ndarray:
-    """Preview colours. h : (n,) heights; label : (n,) 0/1 or None.
-
-    Heights map through ``colormap`` over [-vrange, vrange]; background vertices
-    (label 0) are blended 70 % towards grey so the relief stands out.
-    Returns (n, 3) float in 0..255.
-    """
-    import matplotlib
-
-    cmap = matplotlib.colormaps[colormap]
-    t = np.clip(0.5 + 0.5 * h / vrange, 0.0, 1.0)
-    rgb = cmap(t)[:, :3] * 255.0
-    if label is not None:
-        bg = label < 0.5
-        rgb[bg] = 0.3 * rgb[bg] + 0.7 * 170.0
-    return rgb
 
 
 @register(
@@ -51,3 +35,36 @@ def _color_filter(ms, range, colormap):  # noqa: A002  (MeshLab-style parameter 
     vr = range if range > 0 else float(np.percentile(np.abs(h), 99)) or 1.0
     mds.set_colors(ms, height_colors(h, label, vr, colormap))
     return {"range": vr}
+
+
+EXPORT_NAME = "generate_relief_exports"
+
+
+@register(
+    name=EXPORT_NAME,
+    display_name="Relief: Export Height Map, Meshes and Report",
+    description=(
+        "Write the extraction into a folder: heightmap.tif (float32) and heightmap.png (16-bit) of the height "
+        "over the background on a regular grid of lengths along the background, heightmap.json (pixel, origin, "
+        "PNG scale and offset, which side is up), relief.ply (the relief alone, quality = height), "
+        "relief_flat.ply (the relief flattened onto z = 0, x and y lengths along the background, z = height), "
+        "background.ply and background_net.ply (the fitted surface and its control net) and report.json. "
+        "Needs the labels and heights of the relief script."
+    ),
+    params=(
+        Param("directory", "string", "", "Folder the files are written into (created if missing)."),
+        Param("pixel", "float", 0.0, "Pixel of the height map, mesh units; 0 = the scan's vertex spacing.", low=0.0),
+        Param("smoothing", "float", SMOOTHING_SPACINGS,
+              "Radius of the height map's local-linear smoothing, in vertex spacings; 0 = linear interpolation "
+              "of the raw heights.", low=0.0, high=10.0),
+    ),
+    returns=("pixel", "rows", "cols"),
+)
+def _export_filter(ms, directory, pixel, smoothing):
+    from ..export import export
+
+    if not directory:
+        raise InputError(f"{EXPORT_NAME}: directory is empty; give the folder to write the files into")
+    mds.scan_mesh(ms, EXPORT_NAME)
+    meta = export(mds.extracted(ms, EXPORT_NAME), directory, pixel, smoothing)
+    return {k: meta[k] for k in ("pixel", "rows", "cols")}

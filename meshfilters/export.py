@@ -1,0 +1,163 @@
+"""Files for reuse: the height map, the relief and the background as meshes,
+the relief flattened, and a report (``meshfilters run ... --export DIR``).
+
+The numbers come from :mod:`meshfilters.core.flatten` (pure functions); this
+module only writes them, each file atomically (a temporary file renamed over
+the destination), with plyfile, Pillow and json.  No pymeshlab here: the
+array pipeline's result exports as well as a MeshSet's.
+"""
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .atomic import atomic_path
+from .colors import height_colors
+from .core.bspline import BSplineSurface, grid_faces
+from .core.flatten import SMOOTHING_SPACINGS, flatten, flattening, height_map
+from .errors import InputError
+
+#: Levels of the 16-bit PNG: 0 is "no data", 1..65535 span the heights.
+PNG_LEVELS = 65535
+
+#: Samples per direction of the background mesh written to background.ply.
+BACKGROUND_RESOLUTION = 96
+
+FILES = ("heightmap.tif", "heightmap.png", "heightmap.json", "relief.ply", "relief_flat.ply", "background.ply",
+         "background_net.ply", "report.json")
+
+
+@dataclass
+class Extracted:
+    """What an export needs of an extraction, per vertex (n,) of the scan:
+    vertices (n, 3), faces (f, 3), label bool, height (signed along the
+    background's outward normal: an engraved relief's are negative), patch
+    bool (measured), foot_uv (n, 2) on ``surface`` (in the scan's
+    coordinates); ``sign`` +1 raised / -1 engraved; ``report`` whatever the
+    run reports (parameters, choices, timings), JSON-able."""
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    label: np.ndarray
+    height: np.ndarray
+    patch: np.ndarray
+    foot_uv: np.ndarray
+    surface: BSplineSurface
+    sign: int = 1
+    report: dict = field(default_factory=dict)
+
+    @classmethod
+    def from_result(cls, vertices: np.ndarray, faces: np.ndarray, result) -> "Extracted":
+        """From :func:`meshfilters.core.extract_relief`'s result."""
+        fit = result.fit
+        report = {"sign": int(result.sign), "eps_B": float(fit.eps_B), "seconds": dict(result.seconds),
+                  "control_net": list(result.surface.shape)}
+        return cls(np.asarray(vertices, float), np.asarray(faces), result.label, result.height, result.patch,
+                   result.foot_uv, result.surface, int(result.sign), report)
+
+
+def _write_ply(path: str, vertices: np.ndarray, faces: np.ndarray, quality: np.ndarray | None = None,
+               rgb: np.ndarray | None = None, comment: str = "meshfilters export") -> None:
+    """Binary PLY (x y z float, optional quality float and red green blue uchar, triangles)."""
+    from plyfile import PlyData, PlyElement
+
+    dt = [("x", "<f4"), ("y", "<f4"), ("z", "<f4")]
+    if quality is not None:
+        dt.append(("quality", "<f4"))
+    if rgb is not None:
+        dt += [("red", "u1"), ("green", "u1"), ("blue", "u1")]
+    v = np.empty(len(vertices), dtype=dt)
+    v["x"], v["y"], v["z"] = (vertices[:, k] for k in range(3))
+    if quality is not None:
+        v["quality"] = quality
+    if rgb is not None:
+        c = np.clip(np.rint(rgb), 0, 255).astype(np.uint8)
+        v["red"], v["green"], v["blue"] = c[:, 0], c[:, 1], c[:, 2]
+    f = np.empty(len(faces), dtype=[("vertex_indices", "<i4", (3,))])
+    f["vertex_indices"] = faces
+    ply = PlyData([PlyElement.describe(v, "vertex"), PlyElement.describe(f, "face")], text=False,
+                  byte_order="<", comments=[comment])
+    with atomic_path(path) as tmp:
+        ply.write(tmp)
+
+
+def submesh(faces: np.ndarray, keep: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The faces whose three vertices are in ``keep`` (n,) bool, re-indexed onto
+    the kept vertices they use.  Returns (vertex index (m,), faces (g, 3))."""
+    F = np.asarray(faces)[np.all(np.asarray(keep, bool)[faces], axis=1)]
+    used = np.unique(F)
+    remap = np.full(len(keep), -1, dtype=np.int64)
+    remap[used] = np.arange(used.size)
+    return used, remap[F]
+
+
+def _png_levels(img: np.ndarray) -> tuple[np.ndarray, float, float]:
+    """16-bit levels of a float image (NaN = 0) and (scale, offset): height =
+    offset + scale * (level - 1)."""
+    ok = np.isfinite(img)
+    lo, hi = (float(img[ok].min()), float(img[ok].max())) if ok.any() else (0.0, 0.0)
+    scale = (hi - lo) / (PNG_LEVELS - 1) or 1.0
+    lev = np.zeros(img.shape, np.uint16)
+    lev[ok] = 1 + np.rint((img[ok] - lo) / scale).astype(np.uint16)
+    return lev, scale, lo
+
+
+def _save_image(path: str, arr: np.ndarray, fmt: str) -> None:
+    from PIL import Image
+
+    with atomic_path(path) as tmp:
+        Image.fromarray(arr).save(tmp, format=fmt)
+
+
+def export(ex: Extracted, directory: str, pixel: float = 0.0, smoothing: float = SMOOTHING_SPACINGS) -> dict:
+    """Write :data:`FILES` into ``directory`` (created if missing).  ``pixel``:
+    the height map's pixel in mesh units (0: the vertex spacing);
+    ``smoothing``: its local-linear radius in vertex spacings (0: linear
+    interpolation).  Returns the height map's description (heightmap.json)."""
+    if not ex.patch.any():
+        raise InputError("export: no vertex is on the measured background patch; nothing to export")
+    os.makedirs(directory, exist_ok=True)
+    out = lambda name: os.path.join(directory, name)  # noqa: E731
+    V, F, lab, h = ex.vertices, np.asarray(ex.faces), np.asarray(ex.label, bool), np.asarray(ex.height, float)
+    pv = np.flatnonzero(ex.patch)
+    flat_map = flattening(ex.surface)
+    flat = np.zeros_like(V)
+    flat[pv] = flatten(ex.surface, V[pv], ex.foot_uv[pv], h[pv], flat_map)
+    hm = height_map(flat[pv], lab[pv], pixel, smoothing)
+    meta = {
+        "pixel": hm.pixel, "rows": hm.image.shape[0], "cols": hm.image.shape[1],
+        "origin": list(hm.origin),
+        "axes": "x = column, y = up the image (row 0 on top); pixel (r, c) centre at "
+                "(origin[0] + (c + 0.5) pixel, origin[1] + (rows - r - 0.5) pixel); lengths along the background",
+        "height": "mesh units along the background's outward normal (the side the scan was taken from); "
+                  f"the relief is {'raised (positive)' if ex.sign > 0 else 'engraved (negative)'}",
+        "tif": {"file": "heightmap.tif", "dtype": "float32", "nodata": "NaN"},
+        "smoothing_spacings": smoothing,
+        "background": {"kind": "bicubic B-spline over [0, 1]^2", "control_net": list(ex.surface.shape),
+                       "degree": ex.surface.degree, "file": "background_net.ply (control points, row-major u then v)"},
+    }
+    lev, scale, offset = _png_levels(hm.image)
+    meta["png"] = {"file": "heightmap.png", "dtype": "uint16", "nodata": 0, "scale": scale, "offset": offset,
+                   "height": "offset + scale * (value - 1)"}
+    _save_image(out("heightmap.tif"), hm.image, "TIFF")
+    _save_image(out("heightmap.png"), lev, "PNG")
+    vr = float(np.percentile(np.abs(h[pv]), 99)) or 1.0
+    idx, RF = submesh(F, lab & ex.patch)
+    rgb = height_colors(h[idx], None, vr)
+    _write_ply(out("relief.ply"), V[idx], RF, h[idx], rgb, "meshfilters relief: quality = height")
+    _write_ply(out("relief_flat.ply"), flat[idx], RF, h[idx], rgb,
+               "meshfilters relief flattened: x, y lengths along the background, z = height")
+    Vs, Fs, _ = ex.surface.grid(BACKGROUND_RESOLUTION)
+    _write_ply(out("background.ply"), Vs, Fs, comment="meshfilters fitted background")
+    nu, nv = ex.surface.shape
+    _write_ply(out("background_net.ply"), ex.surface.control.reshape(-1, 3), grid_faces(nu, nv),
+               comment=f"meshfilters background control net {nu} x {nv}, degree {ex.surface.degree}")
+    report = dict(ex.report, vertices=int(len(V)), relief_vertices=int(lab.sum()), patch_vertices=int(pv.size),
+                  relief_faces=int(len(RF)), heightmap=meta)
+    for name, obj in (("heightmap.json", meta), ("report.json", report)):
+        with atomic_path(out(name)) as tmp, open(tmp, "w", encoding="utf-8") as fh:
+            json.dump(obj, fh, indent=2, default=float)
+    return meta

@@ -1,0 +1,117 @@
+"""Exports (issue 11): the flattening keeps lengths along the background, the
+height map holds the true heights, and the files load with standard tools."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.interpolate import LinearNDInterpolator
+
+from meshfilters import synthetic
+from meshfilters.core import extract_relief
+from meshfilters.core.bspline import BSplineSurface
+from meshfilters.core.flatten import flatten, flattening, height_map
+from meshfilters.errors import InputError
+from meshfilters.export import FILES, Extracted, export
+
+
+def rigid_fit(A: np.ndarray, B: np.ndarray):
+    """The rotation (or reflection) R and centres that map A (m, 2) onto B best:
+    B ~ (A - ca) @ R + cb.  Returns (R, ca, cb)."""
+    ca, cb = A.mean(axis=0), B.mean(axis=0)
+    U, _, Vt = np.linalg.svd((A - ca).T @ (B - cb))
+    return U @ Vt, ca, cb
+
+
+@pytest.fixture(scope="module")
+def cylinder():
+    scan = synthetic.make_scan("cylinder", "figure", 40_000, 0.08, 0)
+    return scan, extract_relief(scan.vertices, scan.faces)
+
+
+@pytest.fixture(scope="module")
+def flat(cylinder):
+    scan, res = cylinder
+    pv = res.patch
+    return pv, flatten(res.surface, scan.vertices[pv], res.foot_uv[pv], res.height[pv])
+
+
+def test_the_flattened_cylinder_keeps_arc_lengths(cylinder, flat):
+    """The plane parametrisation's lines are oblique to the R 50 cylinder's
+    rulings; the flattening is still its development: positions match the
+    exact arc-length coordinates up to a rotation (no mirror), and the
+    relief's extents are kept (measured 0.01 %; the target is 2 %)."""
+    scan, res = cylinder
+    pv, F = flat
+    st, relief = scan.truth["st"][pv], scan.truth["label"][pv] == 1
+    R, ca, cb = rigid_fit(F[:, :2], st)
+    assert np.linalg.det(R) > 0
+    moved = (F[:, :2] - ca) @ R + cb
+    assert np.abs(moved - st).max(axis=1).mean() < 0.01  # mm, over a 100 x 120 mm patch
+    for k in range(2):
+        assert np.ptp(moved[relief, k]) == pytest.approx(np.ptp(st[relief, k]), rel=0.005)
+    np.testing.assert_array_equal(F[:, 2], res.height[pv])
+
+
+def test_the_height_map_holds_the_true_heights(cylinder, flat):
+    """Mean error at the relief's pixels: 0.039 mm at 40k vertices (0.030 at
+    150k, 0.031 at 100k; the 0.08 mm scanner noise averaged by the smoothing)."""
+    scan, res = cylinder
+    pv, F = flat
+    hm = height_map(F, res.label[pv])
+    R, ca, cb = rigid_fit(F[:, :2], scan.truth["st"][pv])
+    q = hm.centres().reshape(-1, 2)
+    truth = LinearNDInterpolator(scan.truth["st"], scan.truth["height"])((q - ca) @ R + cb)
+    img, lab = hm.image.reshape(-1).astype(float), hm.label.reshape(-1)
+    m = lab & np.isfinite(img) & np.isfinite(truth)
+    assert m.sum() > 2000
+    assert np.abs(img[m] - truth[m]).mean() < 0.045
+    assert np.isnan(img).any()  # outside the scan: no data, not a bridge
+
+
+def test_a_mirrored_parametrisation_gives_the_same_footprint(cylinder):
+    """u reversed (S_u x S_v pointing into the cylinder): the footprint is not
+    mirrored -- lettering still reads as on the scan."""
+    scan, res = cylinder
+    pv = res.patch
+    a = flatten(res.surface, scan.vertices[pv], res.foot_uv[pv], res.height[pv])
+    s = res.surface
+    mirrored = BSplineSurface(s.control[::-1].copy(), s.degree)
+    uv = res.foot_uv[pv].copy()
+    uv[:, 0] = 1.0 - uv[:, 0]
+    b = flatten(mirrored, scan.vertices[pv], uv, res.height[pv])
+    R, ca, cb = rigid_fit(b[:, :2], a[:, :2])
+    assert np.linalg.det(R) > 0
+    assert np.abs((b[:, :2] - ca) @ R + cb - a[:, :2]).max() < 1e-3
+
+
+def test_a_stretched_plane_flattens_to_itself():
+    """A plane parametrised unevenly (control points bunched towards one side)
+    flattens to its own coordinates up to a rigid motion."""
+    g = np.linspace(0.0, 1.0, 8)
+    x = 60.0 * g ** 2
+    y = 40.0 * g
+    X, Y = np.meshgrid(x, y, indexing="ij")
+    C = np.stack([X + 0.3 * Y, Y, 0.0 * X], axis=-1)  # sheared and stretched
+    surf = BSplineSurface(C, 3)
+    fl = flattening(surf)
+    uv = np.random.default_rng(0).uniform(0, 1, (500, 2))
+    P = surf.evaluate(uv)
+    got = fl(uv)
+    R, ca, cb = rigid_fit(got, P[:, :2])
+    assert np.abs((got - ca) @ R + cb - P[:, :2]).max() < 0.01
+
+
+def test_export_of_nothing_measured_is_a_clear_error(cylinder, tmp_path):
+    scan, res = cylinder
+    ex = Extracted.from_result(scan.vertices, scan.faces, res)
+    ex.patch = np.zeros_like(ex.patch)
+    with pytest.raises(InputError, match="no vertex is on the measured background patch"):
+        export(ex, str(tmp_path / "out"))
+    assert not (tmp_path / "out").exists()
+
+
+def test_the_array_pipeline_exports_every_file(cylinder, tmp_path):
+    scan, res = cylinder
+    meta = export(Extracted.from_result(scan.vertices, scan.faces, res), str(tmp_path))
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(FILES)
+    assert meta["png"]["scale"] > 0 and meta["pixel"] > 0
