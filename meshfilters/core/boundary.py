@@ -699,12 +699,15 @@ MAX_HOLE_SHARE = 0.3
 MIN_HOLE_VERTICES = 20
 #: A foot is one offset all round a relief, so the band the step stage adds
 #: inside the relief's holes is about as wide as the band it adds outside
-#: (0.8-1.9 x on the generator's flanks, :func:`band_rings`).  In holes not
-#: much wider than the smoothing, the mid-height contour is pulled inwards and
-#: the foot with it: a coin's glyph counters took bands 2.7-3.6 x wider,
-#: and the step stage cost 0.006 IoU and a third of the hidden recall.  Wider
-#: than this ratio, the stage keeps the SVM's labels.
-HOLE_BAND_RATIO = 2.0
+#: (0.2-2.0 x on the generator's flanks, :func:`band_rings`; 2.04 for the
+#: figure's narrow pockets on the R 50 cylinder at 100k, where keeping the
+#: SVM's labels cost 0.026 IoU).  In holes not much wider than the
+#: smoothing, the mid-height contour is pulled inwards and the foot with it:
+#: a coin's glyph counters took bands 2.3-2.7 x wider (2.64 and 2.68 on the
+#: pixel coin at z / 11 and z / 50, where the step stage cost 0.006 IoU and a
+#: third of the hidden recall).  Wider than this ratio (the two sets'
+#: geometric middle), the stage keeps the SVM's labels.
+HOLE_BAND_RATIO = 2.3
 #: The outer band the ratio is taken against is at least this many rings of
 #: vertices: thinner bands (a quarter round's foot, under a tenth of a ring)
 #: make a ratio of noise.
