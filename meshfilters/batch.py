@@ -121,7 +121,7 @@ def run_file(script: str, input_path: str, output_path: str, overrides: dict, pr
         t0 = time.perf_counter()
         report = {"script": script, "input": os.path.abspath(input_path), "output": os.path.abspath(output_path),
                   "steps": results}
-        meta = export(mds.extracted(ms, "--export", report), export_dir)
+        meta = export(mds.extracted(ms, "--export", report), export_dir, scan_file=output_path)
         if progress:
             progress(f"export into {export_dir} (height map {meta['cols']} x {meta['rows']}, pixel "
                      f"{meta['pixel']:.3g})", time.perf_counter() - t0)

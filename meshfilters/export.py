@@ -27,7 +27,10 @@ PNG_LEVELS = 65535
 BACKGROUND_RESOLUTION = 96
 
 FILES = ("heightmap.tif", "heightmap.png", "heightmap.json", "relief.ply", "relief_flat.ply", "background.ply",
-         "background_net.ply", "report.json")
+         "background_net.ply", "report.json", "project.mlp")
+
+#: The layers of project.mlp besides the scan, in the order MeshLab lists them.
+PROJECT_LAYERS = ("relief.ply", "background.ply")
 
 
 @dataclass
@@ -112,11 +115,30 @@ def _save_image(path: str, arr: np.ndarray, fmt: str) -> None:
         Image.fromarray(arr).save(tmp, format=fmt)
 
 
-def export(ex: Extracted, directory: str, pixel: float = 0.0, smoothing: float = SMOOTHING_SPACINGS) -> dict:
+def write_project(path: str, meshes: list[str]) -> None:
+    """A MeshLab project (.mlp) that opens ``meshes`` (paths) as layers, each
+    with the identity transform; paths are written relative to the project."""
+    from xml.sax.saxutils import quoteattr
+
+    folder = os.path.dirname(os.path.abspath(path))
+    identity = "\n".join(" ".join("1" if i == j else "0" for j in range(4)) + " " for i in range(4))
+    layers = "".join(
+        f' <MLMesh label={quoteattr(os.path.splitext(os.path.basename(m))[0])} visible="1" '
+        f'filename={quoteattr(os.path.relpath(os.path.abspath(m), folder))}>\n'
+        f'  <MLMatrix44>\n{identity}\n</MLMatrix44>\n </MLMesh>\n' for m in meshes)
+    text = f"<!DOCTYPE MeshLabDocument>\n<MeshLabProject>\n <MeshGroup>\n{layers} </MeshGroup>\n <RasterGroup/>\n</MeshLabProject>\n"
+    with atomic_path(path) as tmp, open(tmp, "w", encoding="utf-8") as fh:
+        fh.write(text)
+
+
+def export(ex: Extracted, directory: str, pixel: float = 0.0, smoothing: float = SMOOTHING_SPACINGS,
+           scan_file: str | None = None) -> dict:
     """Write :data:`FILES` into ``directory`` (created if missing).  ``pixel``:
     the height map's pixel in mesh units (0: the vertex spacing);
     ``smoothing``: its local-linear radius in vertex spacings (0: linear
-    interpolation).  Returns the height map's description (heightmap.json)."""
+    interpolation); ``scan_file``: the saved scan, the first layer of
+    project.mlp (the relief and the background follow).  Returns the height
+    map's description (heightmap.json)."""
     if not ex.patch.any():
         raise InputError("export: no vertex is on the measured background patch; nothing to export")
     os.makedirs(directory, exist_ok=True)
@@ -160,4 +182,5 @@ def export(ex: Extracted, directory: str, pixel: float = 0.0, smoothing: float =
     for name, obj in (("heightmap.json", meta), ("report.json", report)):
         with atomic_path(out(name)) as tmp, open(tmp, "w", encoding="utf-8") as fh:
             json.dump(obj, fh, indent=2, default=float)
+    write_project(out("project.mlp"), ([scan_file] if scan_file else []) + [out(n) for n in PROJECT_LAYERS])
     return meta

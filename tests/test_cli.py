@@ -143,6 +143,9 @@ def test_run_relief_exports_load_with_standard_tools(relief_run):
     assert len(PlyData.read(str(d / "background_net.ply"))["vertex"]) == np.prod(meta["background"]["control_net"])
     report = json.loads((d / "report.json").read_text())
     assert report["relief_vertices"] > 0 and report["heightmap"] == meta
+    project = pymeshlab.MeshSet()
+    project.load_project(str(d / "project.mlp"))  # the saved scan, the relief, the background
+    assert project.mesh_number() == 3 and project.mesh(0).vertex_number() == len(read_ply_vertex_properties(out)["quality"])
 
 
 def test_run_relief_output(relief_run):

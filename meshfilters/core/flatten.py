@@ -155,15 +155,34 @@ def flatten(surface: BSplineSurface, points: np.ndarray, foot_uv: np.ndarray, he
     """The vertices flattened onto z = 0: (x, y) the lengths of their foot
     points along the background, z their signed height (positive on the side
     the heights are, so a raised relief is raised here too).  The footprint
-    is seen from that side: where ``S_u x S_v`` points the other way, y is
-    mirrored, so lettering reads as on the scan.  points (n, 3), foot_uv
-    (n, 2), height (n,) -> (n, 3)."""
+    is seen from that side and turned as the scan is seen from it
+    (:func:`as_seen`): lettering reads as on the scan, the right way up.
+    points (n, 3), foot_uv (n, 2), height (n,) -> (n, 3)."""
     flat = flat or flattening(surface)
     h = np.asarray(height, dtype=np.float64)
     xy = flat(foot_uv)
-    if handedness(surface, points, foot_uv, h) < 0:
+    side = handedness(surface, points, foot_uv, h)
+    if side < 0:
         xy[:, 1] = -xy[:, 1]
-    return np.column_stack([xy, h])
+    return np.column_stack([as_seen(xy, surface, points, foot_uv, side), h])
+
+
+def as_seen(xy: np.ndarray, surface: BSplineSurface, points: np.ndarray, foot_uv: np.ndarray, side: int) -> np.ndarray:
+    """``xy`` (m, 2) turned about the origin to match the scan as seen along
+    its mean outward normal, with the scan's x axis to the right (its y axis
+    where x is along the normal): the best rotation, no mirror."""
+    n = side * surface.normals(foot_uv).mean(axis=0)
+    n /= np.linalg.norm(n)
+    axis = np.eye(3)[0] if abs(n[0]) < 0.9 else np.eye(3)[1]
+    e1 = axis - (axis @ n) * n
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(n, e1)
+    d = np.asarray(points, dtype=np.float64) - points.mean(axis=0)
+    target = np.column_stack([d @ e1, d @ e2])
+    M = (xy - xy.mean(axis=0)).T @ (target - target.mean(axis=0))
+    ang = np.arctan2(M[0, 1] - M[1, 0], M[0, 0] + M[1, 1])  # the rotation maximising sum <R a, b>
+    c, s = np.cos(ang), np.sin(ang)
+    return xy @ np.array([[c, s], [-s, c]])
 
 
 def handedness(surface: BSplineSurface, points: np.ndarray, foot_uv: np.ndarray, height: np.ndarray) -> int:
