@@ -258,8 +258,10 @@ def evaluate_output(ms, truth: dict) -> dict:
 def cmd_demo(a) -> int:
     import pymeshlab
 
+    from . import meshset as mds
     from . import synthetic
     from .batch import load_scan
+    from .export import export
     from .script import run_script
     from .io import save_output
 
@@ -278,9 +280,14 @@ def cmd_demo(a) -> int:
     total = time.perf_counter() - t1
     out = os.path.join(a.outdir, "relief.ply")
     save_output(ms, out, overwrite=True)
+    t2 = time.perf_counter()
+    export_dir = os.path.join(a.outdir, "export")
+    export(mds.extracted(ms, "demo", {"script": "relief", "input": os.path.abspath(ply)}), export_dir, scan_file=out)
+    _progress(f"export into {export_dir}", time.perf_counter() - t2)
     res = evaluate_output(ms, scan.truth)
     res["pipeline_seconds"] = total
     print(f"scan      {ply}\ntruth     {truth_path}\nresult    {out}  (quality = height, relief_label, colours, selection)")
+    print(f"exports   {export_dir}  (report.png, height map, relief and background meshes, project.mlp)")
     print(f"relief IoU            {res['svm']['iou']:.4f}   (coarse segmentation alone: {res['coarse']['iou']:.4f})")
     print(f"hidden bg recall      {res['svm']['hidden_recall']:.4f}   (coarse: {res['coarse']['hidden_recall']:.4f})")
     print(f"eps_I                 {res['eps_I']:.4f} mm   eps_B {res['eps_B']:.4f} mm")

@@ -27,7 +27,7 @@ PNG_LEVELS = 65535
 BACKGROUND_RESOLUTION = 96
 
 FILES = ("heightmap.tif", "heightmap.png", "heightmap.json", "relief.ply", "relief_flat.ply", "background.ply",
-         "background_net.ply", "report.json", "project.mlp")
+         "background_net.ply", "report.json", "report.png", "project.mlp")
 
 #: The layers of project.mlp besides the scan, in the order MeshLab lists them.
 PROJECT_LAYERS = ("relief.ply", "background.ply")
@@ -115,6 +115,46 @@ def _save_image(path: str, arr: np.ndarray, fmt: str) -> None:
         Image.fromarray(arr).save(tmp, format=fmt)
 
 
+def write_report_png(path: str, hm, height: np.ndarray, label: np.ndarray, title: str = "") -> None:
+    """A picture read at a glance: the height map, the labels with the
+    boundary over it, and the height histograms of relief and background."""
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    rows, cols = hm.image.shape
+    x0, y0 = hm.origin
+    extent = (x0, x0 + cols * hm.pixel, y0, y0 + rows * hm.pixel)
+    fig, ax = plt.subplots(1, 3, figsize=(15, 4.8), gridspec_kw={"width_ratios": [1, 1, 0.9]})
+    vr = float(np.nanpercentile(np.abs(hm.image), 99.5)) or 1.0
+    im = ax[0].imshow(hm.image, cmap="coolwarm", vmin=-vr, vmax=vr, extent=extent)
+    fig.colorbar(im, ax=ax[0], shrink=0.8, label="height")
+    ax[0].set_title("height map (lengths along the background)")
+    shade = np.where(np.isfinite(hm.image), np.where(hm.label, 1.0, 0.35), np.nan)
+    ax[1].imshow(shade, cmap="gray", vmin=0, vmax=1, extent=extent)
+    ax[1].contour(hm.label.astype(float), levels=[0.5], colors="red", linewidths=0.8, extent=extent,
+                  origin="upper")
+    ax[1].set_title(f"relief (white) and its boundary: {int(label.sum())} of {label.size} vertices")
+    for a in ax[:2]:
+        a.set_xlabel("x")
+        a.set_ylabel("y")
+    lo, hi = np.percentile(height, [0.1, 99.9])
+    bins = np.linspace(lo, hi, 120)
+    ax[2].hist(height[~label], bins=bins, color="0.55", label="background", log=True)
+    ax[2].hist(height[label], bins=bins, color="tab:red", alpha=0.7, label="relief", log=True)
+    ax[2].set_xlabel("height")
+    ax[2].set_ylabel("vertices")
+    ax[2].legend()
+    ax[2].set_title("heights of relief and background")
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=90)
+    plt.close(fig)
+
+
 def write_project(path: str, meshes: list[str]) -> None:
     """A MeshLab project (.mlp) that opens ``meshes`` (paths) as layers, each
     with the identity transform; paths are written relative to the project."""
@@ -182,5 +222,7 @@ def export(ex: Extracted, directory: str, pixel: float = 0.0, smoothing: float =
     for name, obj in (("heightmap.json", meta), ("report.json", report)):
         with atomic_path(out(name)) as tmp, open(tmp, "w", encoding="utf-8") as fh:
             json.dump(obj, fh, indent=2, default=float)
+    write_report_png(out("report.png"), hm, h[pv], lab[pv],
+                     os.path.basename(scan_file) if scan_file else "meshfilters relief")
     write_project(out("project.mlp"), ([scan_file] if scan_file else []) + [out(n) for n in PROJECT_LAYERS])
     return meta

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pymeshlab
+from PIL import Image
 import pytest
 
 import meshfilters
@@ -114,7 +115,6 @@ def test_synth_writes_scan_and_truth(synth):
 def test_run_relief_exports_load_with_standard_tools(relief_run):
     """--export writes every file; each loads with Pillow, plyfile, pymeshlab
     or json, and the PNG's levels give back the TIFF's heights."""
-    from PIL import Image
     from plyfile import PlyData
 
     from meshfilters.export import FILES
@@ -143,6 +143,8 @@ def test_run_relief_exports_load_with_standard_tools(relief_run):
     assert len(PlyData.read(str(d / "background_net.ply"))["vertex"]) == np.prod(meta["background"]["control_net"])
     report = json.loads((d / "report.json").read_text())
     assert report["relief_vertices"] > 0 and report["heightmap"] == meta
+    with Image.open(d / "report.png") as im:
+        assert im.format == "PNG" and im.width > 800
     project = pymeshlab.MeshSet()
     project.load_project(str(d / "project.mlp"))  # the saved scan, the relief, the background
     assert project.mesh_number() == 3 and project.mesh(0).vertex_number() == len(read_ply_vertex_properties(out)["quality"])
