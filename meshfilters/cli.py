@@ -2,6 +2,7 @@
 
     meshfilters run SCRIPT INPUT OUTPUT [--set FILTER.PARAM=VALUE ...] [--quiet] [--overwrite] [--export DIR]
     meshfilters batch SCRIPT INPUT... --out-dir DIR [--jobs N] [--scheduler ADDRESS] [--set ...] [--quiet]
+    meshfilters apply SOURCE OUTPUT [--base plane|cylinder] [--radius R] [--origin X,Y,Z] [--x-dir ..] [--y-dir ..]
     meshfilters list
     meshfilters info FILTER
     meshfilters synth OUTPUT.ply [--background ...] [--relief ...] [--vertices N] [--noise S] [--seed K] [--engraved]
@@ -56,6 +57,16 @@ def _parser() -> argparse.ArgumentParser:
     b.add_argument("--scheduler", help="address of a dask.distributed scheduler to run on instead (needs meshfilters[dask])")
     b.add_argument("--set", action="append", default=[], metavar="FILTER.PARAM=VALUE", help="override a parameter (repeatable)")
     b.add_argument("--quiet", action="store_true", help="no progress bar")
+    ap = sub.add_parser("apply", help="put an exported relief (relief_flat.ply or heightmap.json) onto a plane or a cylinder")
+    ap.add_argument("source", help="relief_flat.ply or heightmap.json from --export")
+    ap.add_argument("output", help="PLY of the relief on the new base (quality = height)")
+    ap.add_argument("--base", default="plane", help="plane (default) or cylinder")
+    ap.add_argument("--radius", type=float, default=0.0, help="the cylinder's radius (mesh units)")
+    ap.add_argument("--origin", default="0,0,0", help="where the relief's origin lands, x,y,z (on the cylinder's surface)")
+    ap.add_argument("--x-dir", default="1,0,0", help="direction of the relief's x there (on a cylinder: round the axis)")
+    ap.add_argument("--y-dir", default="0,1,0", help="direction of its y (on a cylinder: the axis)")
+    ap.add_argument("--keep-border", action="store_true",
+                    help="keep the border's heights (default: set to 0, so the relief meets the base along its border)")
     sub.add_parser("list", help="list our filters")
     i = sub.add_parser("info", help="describe a filter and its parameters")
     i.add_argument("filter")
@@ -298,6 +309,36 @@ def cmd_demo(a) -> int:
     return 0
 
 
+def _vector(name: str, text: str) -> np.ndarray:
+    from .errors import ParameterError
+
+    try:
+        v = np.array([float(x) for x in text.replace(" ", "").split(",")])
+    except ValueError:
+        v = np.zeros(0)
+    if v.shape != (3,) or not np.all(np.isfinite(v)):
+        raise ParameterError(f"--{name} must be three numbers x,y,z; got '{text}'")
+    return v
+
+
+def cmd_apply(a) -> int:
+    from .core.apply import Base, apply_relief, seat_border
+    from .export import _write_ply, read_flat_relief
+
+    _check_choice("base", a.base, ("plane", "cylinder"))
+    if not a.output.lower().endswith(".ply"):
+        from .errors import InputError
+
+        raise InputError(f"output file '{a.output}' must be a .ply file")
+    base = Base(a.base, _vector("origin", a.origin), _vector("x-dir", a.x_dir), _vector("y-dir", a.y_dir), a.radius)
+    flat, faces = read_flat_relief(a.source)
+    if not a.keep_border:
+        flat = seat_border(flat, faces)
+    _write_ply(a.output, apply_relief(flat, base), faces, flat[:, 2], comment=f"meshfilters relief on a {a.base}")
+    print(f"{a.output}: {len(flat)} vertices, {len(faces)} faces on the {a.base}")
+    return 0
+
+
 def cmd_study(a) -> int:
     from . import study
 
@@ -322,6 +363,7 @@ def main(argv=None) -> int:
     log.propagate = False
     try:
         return {"run": cmd_run, "batch": cmd_batch, "list": cmd_list, "info": cmd_info, "synth": cmd_synth, "demo": cmd_demo,
+                "apply": cmd_apply,
                 "study": cmd_study}[a.cmd](a)
     except _Usage as e:
         print(f"meshfilters: error: {e}", file=sys.stderr)

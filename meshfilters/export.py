@@ -226,3 +226,36 @@ def export(ex: Extracted, directory: str, pixel: float = 0.0, smoothing: float =
                      os.path.basename(scan_file) if scan_file else "meshfilters relief")
     write_project(out("project.mlp"), ([scan_file] if scan_file else []) + [out(n) for n in PROJECT_LAYERS])
     return meta
+
+
+def read_flat_relief(path: str) -> tuple[np.ndarray, np.ndarray]:
+    """A flattened relief to re-apply: ``relief_flat.ply`` (x, y, z = height,
+    faces) or ``heightmap.json`` (its TIFF, a vertex per pixel with data).
+    Returns (vertices (n, 3), faces (f, 3)); InputError naming the file if it
+    is neither."""
+    from plyfile import PlyData, PlyParseError
+
+    if path.lower().endswith(".json"):
+        from PIL import Image
+
+        from .core.apply import height_map_mesh
+
+        try:
+            with open(path, encoding="utf-8") as fh:
+                meta = json.load(fh)
+            tif = os.path.join(os.path.dirname(os.path.abspath(path)), meta["tif"]["file"])
+            with Image.open(tif) as im:
+                img = np.array(im, dtype=np.float64)
+            return height_map_mesh(img, float(meta["pixel"]), tuple(meta["origin"]))
+        except (OSError, ValueError, KeyError, TypeError) as e:
+            raise InputError(f"'{path}' is not a meshfilters heightmap.json with its TIFF beside it ({e})") from None
+    try:
+        ply = PlyData.read(path)
+        v = ply["vertex"]
+        V = np.column_stack([v["x"], v["y"], v["z"]]).astype(np.float64)
+        F = np.vstack(ply["face"]["vertex_indices"]).astype(np.int64)
+    except (OSError, ValueError, KeyError, IndexError, PlyParseError) as e:
+        raise InputError(f"'{path}' is not a flattened relief PLY (x, y, z = height and triangles): {e}") from None
+    if F.ndim != 2 or F.shape[1] != 3 or F.size == 0 or F.max() >= len(V) or F.min() < 0:
+        raise InputError(f"'{path}' has no valid triangles; give a relief_flat.ply written by --export")
+    return V, F

@@ -150,6 +150,25 @@ def test_run_relief_exports_load_with_standard_tools(relief_run):
     assert project.mesh_number() == 3 and project.mesh(0).vertex_number() == len(read_ply_vertex_properties(out)["quality"])
 
 
+def test_apply_puts_the_exported_relief_onto_a_cylinder(relief_run):
+    """The exported flattened relief wrapped round a cylinder of radius 20:
+    every vertex at 20 + its height from the axis, the border seated on it."""
+    from plyfile import PlyData
+
+    r, out, _, _ = relief_run
+    d = out.parent
+    r = cli("apply", d / "export" / "relief_flat.ply", d / "on_cyl.ply", "--base", "cylinder", "--radius", 20,
+            "--origin", "0,0,20", cwd=d)
+    assert r.returncode == 0, r.stderr
+    v = PlyData.read(str(d / "on_cyl.ply"))["vertex"]
+    P = np.column_stack([v["x"], v["y"], v["z"]]).astype(float)
+    np.testing.assert_allclose(np.hypot(P[:, 0], P[:, 2]), 20.0 + np.asarray(v["quality"]), atol=1e-4)
+    assert (np.asarray(v["quality"]) == 0).sum() > 50  # the border
+    r = cli("apply", d / "export" / "relief_flat.ply", d / "bad.ply", "--base", "cylinder", cwd=d)
+    assert_one_line_error(r, "radius > 0")
+    assert not (d / "bad.ply").exists()
+
+
 def test_run_relief_output(relief_run):
     r, out, src, before = relief_run
     assert r.returncode == 0, r.stderr

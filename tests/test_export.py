@@ -8,9 +8,10 @@ from scipy.interpolate import LinearNDInterpolator
 
 from meshfilters import synthetic
 from meshfilters.core import extract_relief
+from meshfilters.core.apply import Base, apply_relief, height_map_mesh, seat_border
 from meshfilters.core.bspline import BSplineSurface
 from meshfilters.core.flatten import flatten, flattening, height_map
-from meshfilters.errors import InputError
+from meshfilters.errors import InputError, ParameterError
 from meshfilters.export import FILES, Extracted, export
 
 
@@ -115,3 +116,46 @@ def test_the_array_pipeline_exports_every_file(cylinder, tmp_path):
     meta = export(Extracted.from_result(scan.vertices, scan.faces, res), str(tmp_path))
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted(FILES)
     assert meta["png"]["scale"] > 0 and meta["pixel"] > 0
+
+
+def test_a_relief_taken_off_a_cylinder_goes_back_onto_it(cylinder, flat):
+    """Extracted from the R 50 cylinder, put onto a plane and from there back
+    onto the same cylinder: the relief's vertices come back where they were
+    (mean 0.012 mm, 99 % within 0.029 mm at 40k; the target is 0.05 mm
+    mean).  The flattened plane is placed on the cylinder by its best rigid
+    motion onto the exact arc-length coordinates (where on the cylinder it
+    goes is the user's to say)."""
+    scan, res = cylinder
+    pv, F = flat
+    rel = res.label[pv]
+    on_plane = apply_relief(F[rel], Base("plane", [0, 0, 0], [1, 0, 0], [0, 1, 0]))
+    np.testing.assert_allclose(on_plane, F[rel], atol=1e-12)
+    R, ca, cb = rigid_fit(on_plane[:, :2], scan.truth["st"][pv][rel])
+    placed = np.column_stack([(on_plane[:, :2] - ca) @ R + cb, on_plane[:, 2]])
+    back = apply_relief(placed, Base("cylinder", [0, 0, 50.0], [1, 0, 0], [0, 1, 0], 50.0))
+    err = np.linalg.norm(back - scan.vertices[pv][rel], axis=1)
+    assert err.mean() < 0.02 and np.quantile(err, 0.99) < 0.1
+
+
+def test_a_height_map_becomes_a_mesh_seen_from_above_and_seated_on_its_border():
+    img = np.array([[1.0, 2.0, np.nan], [3.0, 4.0, 5.0], [6.0, 7.0, 8.0]], dtype=np.float32)
+    V, Fc = height_map_mesh(img, 0.5, (10.0, 20.0))
+    assert V.shape == (8, 3) and Fc.shape == (6, 3)  # the square with the NaN corner is left out
+    np.testing.assert_allclose(V[0], [10.25, 21.25, 1.0])  # top-left pixel: top row, y up
+    a, b, c = V[Fc[:, 0], :2], V[Fc[:, 1], :2], V[Fc[:, 2], :2]
+    cross = (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0])
+    assert np.all(cross > 0)  # counter-clockwise seen from +z: normals up, on the relief's side
+    assert np.all(seat_border(V, Fc)[:, 2] == 0)  # each of these 8 pixels is on the border
+    V4, F4 = height_map_mesh(np.arange(16.0).reshape(4, 4), 1.0, (0.0, 0.0))
+    seated = seat_border(V4, F4)[:, 2].reshape(4, 4)
+    np.testing.assert_array_equal(seated[1:3, 1:3], [[5.0, 6.0], [9.0, 10.0]])  # the inside keeps its heights
+    assert seated[0].tolist() == seated[:, 0].tolist() == [0.0] * 4
+
+
+def test_a_base_says_what_is_wrong_with_it():
+    with pytest.raises(ParameterError, match="perpendicular"):
+        Base("plane", [0, 0, 0], [1, 0, 0], [1, 1, 0])
+    with pytest.raises(ParameterError, match="radius > 0"):
+        Base("cylinder", [0, 0, 0], [1, 0, 0], [0, 1, 0])
+    with pytest.raises(ParameterError, match="base must be one of"):
+        Base("sphere", [0, 0, 0], [1, 0, 0], [0, 1, 0])
