@@ -54,8 +54,8 @@ def test_the_flattened_cylinder_keeps_arc_lengths(cylinder, flat):
 
 
 def test_the_height_map_holds_the_true_heights(cylinder, flat):
-    """Mean error at the relief's pixels: 0.039 mm at 40k vertices (0.030 at
-    150k, 0.031 at 100k; the 0.08 mm scanner noise averaged by the smoothing)."""
+    """Mean error at the relief's pixels: 0.038 mm at 40k vertices (0.030 at
+    150k, 0.032 at 100k; the 0.08 mm scanner noise averaged by the smoothing)."""
     scan, res = cylinder
     pv, F = flat
     hm = height_map(F, res.label[pv])

@@ -46,8 +46,8 @@ EMPTY_DISTANCE = 1.5
 #: Gaussian's sigma is half of it): about 7 vertices' heights are averaged, so
 #: scanner noise falls by about 2.5 while a 0.4 mm flank at 0.3 mm spacing is
 #: blurred less than linear interpolation misplaces it (measured on the R 50
-#: cylinder: mean error at the relief's pixels 0.032 mm at 1.5, 0.045 mm
-#: linearly interpolated, 0.034 at 2 and 0.042 at 3).
+#: cylinder at 100k: mean error at the relief's pixels 0.031 mm at 1.5,
+#: 0.044 mm linearly interpolated, 0.037 at 1, 0.032 at 2 and 0.041 at 3).
 SMOOTHING_SPACINGS = 1.5
 
 #: Neighbours of a pixel's fit at most: the ball of 1.5 radii holds ~16 at the
