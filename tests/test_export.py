@@ -159,3 +159,22 @@ def test_a_base_says_what_is_wrong_with_it():
         Base("cylinder", [0, 0, 0], [1, 0, 0], [0, 1, 0])
     with pytest.raises(ParameterError, match="base must be one of"):
         Base("sphere", [0, 0, 0], [1, 0, 0], [0, 1, 0])
+
+
+def test_the_export_filter_in_a_meshset(meshset_from, tmp_path):
+    """generate_relief_exports as a MeshSet method after the relief script
+    (20k vertices): every file, the filter's result, and one-line errors for
+    an empty folder name and for a mesh with no extraction on it."""
+    from meshfilters.script import run_script
+
+    scan = synthetic.make_scan("plane", "figure", 20_000, 0.08, 0)
+    ms = meshset_from(scan.vertices, scan.faces)
+    with pytest.raises(InputError, match="no 'relief_label' attribute"):
+        ms.generate_relief_exports(directory=str(tmp_path / "early"))
+    assert not (tmp_path / "early").exists()
+    run_script(ms, "relief")
+    with pytest.raises(InputError, match="directory is empty"):
+        ms.generate_relief_exports()
+    out = ms.generate_relief_exports(directory=str(tmp_path / "x"), pixel=0.5)
+    assert out["pixel"] == 0.5 and out["rows"] > 100
+    assert sorted(p.name for p in (tmp_path / "x").iterdir()) == sorted(FILES)
