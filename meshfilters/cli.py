@@ -3,6 +3,7 @@
     meshfilters run SCRIPT INPUT OUTPUT [--set FILTER.PARAM=VALUE ...] [--quiet] [--overwrite] [--export DIR]
     meshfilters batch SCRIPT INPUT... --out-dir DIR [--jobs N] [--scheduler ADDRESS] [--set ...] [--quiet]
     meshfilters apply SOURCE OUTPUT [--base plane|cylinder] [--radius R] [--origin X,Y,Z] [--x-dir ..] [--y-dir ..]
+    meshfilters meshlab-part SCRIPT OUTPUT.mlx
     meshfilters list
     meshfilters info FILTER
     meshfilters synth OUTPUT.ply [--background ...] [--relief ...] [--vertices N] [--noise S] [--seed K] [--engraved]
@@ -67,6 +68,9 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--y-dir", default="0,1,0", help="direction of its y (on a cylinder: the axis)")
     ap.add_argument("--keep-border", action="store_true",
                     help="keep the border's heights (default: set to 0, so the relief meets the base along its border)")
+    mp = sub.add_parser("meshlab-part", help="write a script's MeshLab built-in filters alone, as an .mlx MeshLab runs")
+    mp.add_argument("script", help="a .mlx path or a bundled name (relief, relief_from_quality)")
+    mp.add_argument("output", help="the .mlx to write")
     sub.add_parser("list", help="list our filters")
     i = sub.add_parser("info", help="describe a filter and its parameters")
     i.add_argument("filter")
@@ -339,6 +343,22 @@ def cmd_apply(a) -> int:
     return 0
 
 
+def cmd_meshlab_part(a) -> int:
+    from . import mlx
+    from .errors import InputError
+    from .script import load_script
+
+    if not a.output.lower().endswith(".mlx"):
+        raise InputError(f"output file '{a.output}' must be a .mlx file")
+    steps = load_script(a.script).steps
+    left = [s.display_name for s in steps if mlx.is_ours(s)]
+    mlx.write_script(steps, a.output, meshlab_only=True)
+    kept = len(steps) - len(left)
+    print(f"{a.output}: {kept} MeshLab filters" + (f"; left out {len(left)} meshfilters filters: {', '.join(left)}"
+                                                   if left else ""))
+    return 0
+
+
 def cmd_study(a) -> int:
     from . import study
 
@@ -363,7 +383,7 @@ def main(argv=None) -> int:
     log.propagate = False
     try:
         return {"run": cmd_run, "batch": cmd_batch, "list": cmd_list, "info": cmd_info, "synth": cmd_synth, "demo": cmd_demo,
-                "apply": cmd_apply,
+                "apply": cmd_apply, "meshlab-part": cmd_meshlab_part,
                 "study": cmd_study}[a.cmd](a)
     except _Usage as e:
         print(f"meshfilters: error: {e}", file=sys.stderr)

@@ -332,16 +332,32 @@ def chain_steps(chain: Iterable, what: str = "step", probe_mesh=None) -> list[Sc
     return steps
 
 
-def script_text(steps: Iterable) -> str:
-    """The .mlx text of ``steps`` (see :func:`write_script`)."""
+#: The comment a script holding our filters carries after its DOCTYPE, so that
+#: whoever opens it in MeshLab (whose Apply Script stops, or crashes, at the
+#: first filter it does not have) reads what it is (no double hyphen: XML).
+OURS_NOTE = ("meshfilters script: the filters named 'Relief: ...' in it are meshfilters filters, which MeshLab "
+             "does not have. Run it with: meshfilters run SCRIPT INPUT OUTPUT.ply. Its MeshLab part alone, "
+             "as a script MeshLab runs: meshfilters meshlab-part SCRIPT OUTPUT.mlx")
+
+
+def is_ours(step: ScriptStep) -> bool:
+    """Whether a script step is one of our filters (scripts name them by display name)."""
+    return registry.has(step.display_name)
+
+
+def script_text(steps: Iterable, meshlab_only: bool = False) -> str:
+    """The .mlx text of ``steps`` (see :func:`write_script`); ``meshlab_only``:
+    MeshLab's built-ins alone, in order (a script MeshLab itself runs)."""
+    steps = [s for s in chain_steps(steps) if not (meshlab_only and is_ours(s))]
     root = ET.Element("FilterScript")
-    for step in chain_steps(steps):
+    for step in steps:
         root.append(step_to_xml(step))
     ET.indent(root, space=" ")
-    return _DOCTYPE + "\n" + ET.tostring(root, encoding="unicode") + "\n"
+    note = f"<!-- {OURS_NOTE} -->\n" if any(is_ours(s) for s in steps) else ""
+    return _DOCTYPE + "\n" + note + ET.tostring(root, encoding="unicode") + "\n"
 
 
-def write_script(steps: Iterable, path) -> None:
+def write_script(steps: Iterable, path, meshlab_only: bool = False) -> None:
     """Write a MeshLab filter script.
 
     Parameters
@@ -360,9 +376,11 @@ def write_script(steps: Iterable, path) -> None:
     -----
     The file starts with ``<!DOCTYPE FilterScript>`` and uses one-space indentation,
     as MeshLab writes it.  A script holding our filters runs with
-    :func:`meshfilters.run_script`, not in the MeshLab GUI.
+    :func:`meshfilters.run_script`, not in the MeshLab GUI, and says so in a
+    comment after the DOCTYPE (:data:`OURS_NOTE`); ``meshlab_only`` writes
+    MeshLab's built-ins alone.
     """
-    text = script_text(steps)
+    text = script_text(steps, meshlab_only)
     with atomic_path(path, suffix=".tmp") as tmp, open(tmp, "w", encoding="utf-8", newline="\n") as fh:
         fh.write(text)
 

@@ -398,6 +398,15 @@ def test_error_export_into_a_file_before_any_work(scan, tmp_path):
     assert not (tmp_path / "out.ply").exists()
 
 
+def test_meshlab_part_of_the_relief_script(tmp_path):
+    r = cli("meshlab-part", "relief", "ml.mlx", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert "left out 7 meshfilters filters" in r.stdout
+    steps = mlx.read_script(tmp_path / "ml.mlx").steps
+    assert len(steps) == 5 and not any(mlx.is_ours(s) for s in steps)
+    assert_one_line_error(cli("meshlab-part", "relief", "ml.txt", cwd=tmp_path), ".mlx")
+
+
 def test_error_usage_one_line(tmp_path):
     r = cli("run", "relief", cwd=tmp_path)
     assert_one_line_error(r)

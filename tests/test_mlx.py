@@ -430,7 +430,7 @@ def test_write_read_round_trip(tmp_path):
     fn = tmp_path / "mixed.mlx"
     mlx.write_script([b1, ours1, b2, ours2, b3], fn)
     text = fn.read_text()
-    assert text.startswith("<!DOCTYPE FilterScript>\n<FilterScript>")
+    assert text.startswith(f"<!DOCTYPE FilterScript>\n<!-- {mlx.OURS_NOTE} -->\n<FilterScript>")  # ours inside
     assert [p.name for p in tmp_path.iterdir()] == ["mixed.mlx"]  # no temporary file left
     back = mlx.read_script(fn)
     assert [s.display_name for s in back.steps] == [
@@ -459,3 +459,26 @@ def test_write_script_refuses_unknown_and_keeps_old_file(tmp_path):
         mlx.write_script([("testonly_mlx_count", {"scale": 0.0})], fn)
     mlx.write_script([], fn)
     assert mlx.read_script(fn).steps == []
+
+
+def test_a_script_with_our_filters_says_so_and_its_meshlab_part_is_meshlab_s_alone():
+    """A script holding our filters carries OURS_NOTE after its DOCTYPE (and still
+    reads back); its MeshLab part keeps the built-ins, in order, without the note;
+    a built-in-only script has no note.  Both bundled scripts start with it."""
+    from meshfilters.script import bundled_scripts, load_script
+
+    chain = [mlx.builtin_step("meshing_remove_duplicate_vertices"),
+             ("compute_scalar_by_planarity_per_vertex", {"rings": 1}),
+             mlx.builtin_step("meshing_remove_unreferenced_vertices")]
+    text = mlx.script_text(chain)
+    assert text.splitlines()[1] == f"<!-- {mlx.OURS_NOTE} -->" and "--" not in mlx.OURS_NOTE
+    assert [s.display_name for s in mlx.read_script(text).steps][1] == "Relief: Per Vertex Planarity"
+    part = mlx.script_text(chain, meshlab_only=True)
+    assert "<!--" not in part
+    assert [s.display_name for s in mlx.read_script(part).steps] == ["Remove Duplicate Vertices",
+                                                                     "Remove Unreferenced Vertices"]
+    bundled = bundled_scripts()
+    assert {"relief", "relief_from_quality"} <= set(bundled)
+    for name, resource in bundled.items():
+        assert resource.read_text(encoding="utf-8").splitlines()[1] == f"<!-- {mlx.OURS_NOTE} -->"
+        assert len(load_script(name).steps) > 5
