@@ -1,7 +1,8 @@
-"""The whole relief pipeline against ground truth (the issue's targets: IoU >=
-0.97 and hidden-background recall >= 0.95 for figures on cylinder and freeform
-backgrounds, IoU >= 0.93 for lettering; sigma 0.08 mm depth noise), and on the
-real GelSight scan of engraved grooves of known depth."""
+"""The whole relief pipeline against ground truth on the paper's cylinder (the
+issue's targets: IoU >= 0.97 and hidden-background recall >= 0.95; sigma 0.08
+mm depth noise), the script against the array pipeline, the depth-map copy,
+and the real GelSight scan of engraved grooves of known depth.  Freeform
+backgrounds, lettering and an engraved relief: test_pipeline_backgrounds.py."""
 from __future__ import annotations
 
 import os
@@ -21,6 +22,7 @@ from meshfilters.script import run_script
 GELSIGHT = Path(__file__).resolve().parent.parent.parent / "shared" / "data" / "real" / "gelsight_grooves.ply"
 PIPE = ["compute_selection_by_relief_coarse_per_vertex", "compute_texcoord_by_relief_plane_per_vertex",
         "generate_relief_background_bspline", "compute_scalar_by_relief_height_per_vertex"]
+
 
 
 def _meshset(scan):
@@ -121,17 +123,6 @@ def test_step_boundary_beats_the_svm_alone(figure_run):
     assert 0 < changed.sum() <= b["band"] and b["changed"] == changed.sum()
 
 
-@pytest.mark.parametrize("background, seed", [("dome", 1), ("turned_up", 2)])
-def test_figure_on_freeform_backgrounds_meets_targets(background, seed):
-    scan = synthetic.make_scan(background, "figure", 150_000, 0.08, seed)
-    ms = _meshset(scan)
-    run_script(ms, "relief")
-    t = scan.truth
-    s = segmentation_scores(mds.get_scalar(ms, mds.LABEL) > 0.5, t["label"] == 1, t["hidden"])
-    # measured 0.987 / 0.974 (dome, seed 1) and 0.989 / 0.976 (turned-up, seed 2)
-    assert s["iou"] >= 0.97 and s["hidden_recall"] >= 0.95
-
-
 def test_refit_loop_reports_rounds_and_converges(figure_run):
     _, _, results = figure_run
     svm = [r for r in results if "rounds" in r and "log" in r][0]
@@ -143,30 +134,6 @@ def test_refit_loop_reports_rounds_and_converges(figure_run):
     assert svm["log"][0]["changed"] == 1.0
     # once the holes are background the labels settle: far fewer change in the last round
     assert svm["log"][-1]["changed"] < 0.01
-
-
-def test_lettering_on_plane_finds_the_counters():
-    scan = synthetic.make_scan("plane", "lettering", 150_000, 0.08, 2)
-    ms = _meshset(scan)
-    run_script(ms, "relief")
-    t = scan.truth
-    s = segmentation_scores(mds.get_scalar(ms, mds.LABEL) > 0.5, t["label"] == 1, t["hidden"])
-    assert s["hidden_recall"] >= 0.95
-    assert s["iou"] >= 0.93  # measured 0.973 / 0.988 (seed 2)
-
-
-def test_engraved_relief_has_negative_heights_and_is_segmented():
-    scan = synthetic.make_scan("dome", "figure", 150_000, 0.08, 4, engraved=True)
-    ms = _meshset(scan)
-    res = run_script(ms, "relief")
-    assert res[5]["sign"] == -1  # the coarse filter saw an engraved relief
-    t = scan.truth
-    h = mds.get_quality(ms)
-    label = mds.get_scalar(ms, mds.LABEL) > 0.5
-    rel = t["label"] == 1
-    assert np.median(h[rel & (t["height"] < -0.3)]) < -0.3
-    s = segmentation_scores(label, rel, t["hidden"])
-    assert s["iou"] >= 0.97 and s["hidden_recall"] >= 0.95  # measured 0.987 / 0.961
 
 
 @pytest.mark.skipif(not GELSIGHT.is_file(), reason="../shared/data/real/gelsight_grooves.ply is absent")
