@@ -49,7 +49,7 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--quiet", action="store_true", help="no stage reports on stderr")
     r.add_argument("--overwrite", action="store_true", help="allow OUTPUT to be the INPUT file")
     r.add_argument("--export", metavar="DIR", help="also write the height map, relief and background meshes, the "
-                   "flattened relief and report.json into DIR (generate_relief_exports)")
+                   "flattened relief, report.json, report.png and project.mlp into DIR (generate_relief_exports)")
     b = sub.add_parser("batch", help="run a script over many scans (files, folders, globs) on N worker processes")
     b.add_argument("script")
     b.add_argument("inputs", nargs="+", help="scan files, folders of scans, or glob patterns")
@@ -131,17 +131,14 @@ def _check_output(a) -> None:
 
 
 def _check_export_dir(path: str) -> None:
-    """The --export folder exists (made now if missing) and is writable, before anything runs."""
+    """The --export folder can be made (it is made after the run, so a failed run leaves none)."""
     from .errors import InputError
 
     if os.path.exists(path) and not os.path.isdir(path):
         raise InputError(f"--export '{path}' is a file, not a folder; give a folder to write the exports into")
-    try:
-        os.makedirs(path, exist_ok=True)
-    except OSError as e:
-        raise InputError(f"--export '{path}': cannot create the folder ({e.strerror}); give a writable folder") from None
-    if not os.access(path, os.W_OK):
-        raise InputError(f"--export '{path}' is not writable; give a writable folder")
+    parent = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(path) and not os.path.isdir(parent):
+        raise InputError(f"--export '{path}': its parent folder '{parent}' does not exist; give a folder in one that does")
 
 
 def _checked_script(script: str, items: list[str]) -> dict:

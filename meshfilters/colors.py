@@ -21,3 +21,16 @@ def height_colors(h: np.ndarray, label: np.ndarray | None, vrange: float, colorm
         bg = label < 0.5
         rgb[bg] = 0.3 * rgb[bg] + 0.7 * 170.0
     return rgb
+
+
+#: The automatic colour range: this percentile of |height|.
+RANGE_PERCENTILE = 99.0
+
+
+def colour_range(h: np.ndarray, percentile: float = RANGE_PERCENTILE) -> float:
+    """The height mapped to the colour map's ends: ``percentile`` of the finite
+    |h|, or 1 where there is none (or it is 0)."""
+    a = np.abs(np.asarray(h, dtype=np.float64))
+    a = a[np.isfinite(a)]
+    r = float(np.percentile(a, percentile)) if a.size else 0.0
+    return r if r > 0 else 1.0

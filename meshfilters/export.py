@@ -15,16 +15,23 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .atomic import atomic_path
-from .colors import height_colors
+from .colors import colour_range, height_colors
+from .core.background import BACKGROUND_RESOLUTION
 from .core.bspline import BSplineSurface, grid_faces
 from .core.flatten import SMOOTHING_SPACINGS, flatten, flattening, height_map
 from .errors import InputError
+from .jsonio import json_text, jsonable
 
 #: Levels of the 16-bit PNG: 0 is "no data", 1..65535 span the heights.
 PNG_LEVELS = 65535
 
-#: Samples per direction of the background mesh written to background.ply.
-BACKGROUND_RESOLUTION = 96
+#: report.png: the colour range is this percentile of |height| (a few
+#: spikes do not wash the map out), the background's grey, the histograms'
+#: bins and the resolution (a 1350 x 430 picture).
+REPORT_RANGE_PERCENTILE = 99.5
+BACKGROUND_SHADE = 0.35
+HISTOGRAM_BINS = 120
+REPORT_DPI = 90
 
 FILES = ("heightmap.tif", "heightmap.png", "heightmap.json", "relief.ply", "relief_flat.ply", "background.ply",
          "background_net.ply", "report.json", "report.png", "project.mlp")
@@ -118,20 +125,20 @@ def _save_image(path: str, arr: np.ndarray, fmt: str) -> None:
 def write_report_png(path: str, hm, height: np.ndarray, label: np.ndarray, title: str = "") -> None:
     """A picture read at a glance: the height map, the labels with the
     boundary over it, and the height histograms of relief and background."""
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
 
     rows, cols = hm.image.shape
     x0, y0 = hm.origin
     extent = (x0, x0 + cols * hm.pixel, y0, y0 + rows * hm.pixel)
-    fig, ax = plt.subplots(1, 3, figsize=(15, 4.8), gridspec_kw={"width_ratios": [1, 1, 0.9]})
-    vr = float(np.nanpercentile(np.abs(hm.image), 99.5)) or 1.0
+    fig = Figure(figsize=(15, 4.8))  # no pyplot: the caller's backend and figures are left alone
+    FigureCanvasAgg(fig)
+    ax = fig.subplots(1, 3, gridspec_kw={"width_ratios": [1, 1, 0.9]})
+    vr = colour_range(hm.image[np.isfinite(hm.image)], REPORT_RANGE_PERCENTILE)
     im = ax[0].imshow(hm.image, cmap="coolwarm", vmin=-vr, vmax=vr, extent=extent)
     fig.colorbar(im, ax=ax[0], shrink=0.8, label="height")
     ax[0].set_title("height map (lengths along the background)")
-    shade = np.where(np.isfinite(hm.image), np.where(hm.label, 1.0, 0.35), np.nan)
+    shade = np.where(np.isfinite(hm.image), np.where(hm.label, 1.0, BACKGROUND_SHADE), np.nan)
     ax[1].imshow(shade, cmap="gray", vmin=0, vmax=1, extent=extent)
     ax[1].contour(hm.label.astype(float), levels=[0.5], colors="red", linewidths=0.8, extent=extent,
                   origin="upper")
@@ -140,7 +147,7 @@ def write_report_png(path: str, hm, height: np.ndarray, label: np.ndarray, title
         a.set_xlabel("x")
         a.set_ylabel("y")
     lo, hi = np.percentile(height, [0.1, 99.9])
-    bins = np.linspace(lo, hi, 120)
+    bins = np.linspace(lo, hi, HISTOGRAM_BINS)
     ax[2].hist(height[~label], bins=bins, color="0.55", label="background", log=True)
     ax[2].hist(height[label], bins=bins, color="tab:red", alpha=0.7, label="relief", log=True)
     ax[2].set_xlabel("height")
@@ -151,8 +158,7 @@ def write_report_png(path: str, hm, height: np.ndarray, label: np.ndarray, title
         fig.suptitle(title)
     fig.tight_layout()
     with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png", dpi=90)
-    plt.close(fig)
+        fig.savefig(tmp, format="png", dpi=REPORT_DPI)
 
 
 def write_project(path: str, meshes: list[str]) -> None:
@@ -171,6 +177,54 @@ def write_project(path: str, meshes: list[str]) -> None:
         fh.write(text)
 
 
+def export_folder(directory: str, what: str = "export") -> str:
+    """``directory``, made if missing; InputError naming it (and ``what`` asked
+    for it) if it is a file or cannot be made or written."""
+    if os.path.exists(directory) and not os.path.isdir(directory):
+        raise InputError(f"{what}: '{directory}' is a file, not a folder; give a folder to write the exports into")
+    try:
+        os.makedirs(directory, exist_ok=True)
+    except OSError as e:
+        raise InputError(f"{what}: cannot create the folder '{directory}' ({e.strerror}); give a writable folder") from None
+    if not os.access(directory, os.W_OK):
+        raise InputError(f"{what}: the folder '{directory}' is not writable; give a writable folder")
+    return directory
+
+
+def _measured(ex: Extracted) -> np.ndarray:
+    """Indices of the vertices with a measurement: on the patch, with a finite
+    height and foot point; InputError if fewer than 3."""
+    ok = np.asarray(ex.patch, bool) & np.isfinite(ex.height) & np.all(np.isfinite(ex.foot_uv), axis=1)
+    if ok.sum() < 3:
+        raise InputError("export: no vertex is on the measured background patch with a finite height; "
+                         "nothing to export (run the relief script first)")
+    return np.flatnonzero(ok)
+
+
+def _heightmap_meta(hm, ex: Extracted, smoothing: float) -> tuple[dict, np.ndarray]:
+    """heightmap.json (how the images turn back into geometry) and the PNG's levels."""
+    lev, scale, offset = _png_levels(hm.image)
+    return {
+        "pixel": hm.pixel, "rows": hm.image.shape[0], "cols": hm.image.shape[1],
+        "origin": list(hm.origin),
+        "axes": "x = column, y = up the image (row 0 on top); pixel (r, c) centre at "
+                "(origin[0] + (c + 0.5) pixel, origin[1] + (rows - r - 0.5) pixel); lengths along the background",
+        "height": "mesh units along the background's outward normal (the side the scan was taken from); "
+                  f"the relief is {'raised (positive)' if ex.sign > 0 else 'engraved (negative)'}",
+        "tif": {"file": "heightmap.tif", "dtype": "float32", "nodata": "NaN"},
+        "png": {"file": "heightmap.png", "dtype": "uint16", "nodata": 0, "scale": scale, "offset": offset,
+                "height": "offset + scale * (value - 1)"},
+        "smoothing_spacings": smoothing,
+        "background": {"kind": "bicubic B-spline over [0, 1]^2", "control_net": list(ex.surface.shape),
+                       "degree": ex.surface.degree, "file": "background_net.ply (control points, row-major u then v)"},
+    }, lev
+
+
+def _write_json(path: str, obj) -> None:
+    with atomic_path(path) as tmp, open(tmp, "w", encoding="utf-8") as fh:
+        fh.write(json_text(obj, indent=2))
+
+
 def export(ex: Extracted, directory: str, pixel: float = 0.0, smoothing: float = SMOOTHING_SPACINGS,
            scan_file: str | None = None) -> dict:
     """Write :data:`FILES` into ``directory`` (created if missing).  ``pixel``:
@@ -179,36 +233,19 @@ def export(ex: Extracted, directory: str, pixel: float = 0.0, smoothing: float =
     interpolation); ``scan_file``: the saved scan, the first layer of
     project.mlp (the relief and the background follow).  Returns the height
     map's description (heightmap.json)."""
-    if not ex.patch.any():
-        raise InputError("export: no vertex is on the measured background patch; nothing to export")
-    os.makedirs(directory, exist_ok=True)
-    out = lambda name: os.path.join(directory, name)  # noqa: E731
+    pv = _measured(ex)
+    out = lambda name: os.path.join(export_folder(directory), name)  # noqa: E731
     V, F, lab, h = ex.vertices, np.asarray(ex.faces), np.asarray(ex.label, bool), np.asarray(ex.height, float)
-    pv = np.flatnonzero(ex.patch)
-    flat_map = flattening(ex.surface)
     flat = np.zeros_like(V)
-    flat[pv] = flatten(ex.surface, V[pv], ex.foot_uv[pv], h[pv], flat_map)
+    flat[pv] = flatten(ex.surface, V[pv], ex.foot_uv[pv], h[pv], flattening(ex.surface))
     hm = height_map(flat[pv], lab[pv], pixel, smoothing)
-    meta = {
-        "pixel": hm.pixel, "rows": hm.image.shape[0], "cols": hm.image.shape[1],
-        "origin": list(hm.origin),
-        "axes": "x = column, y = up the image (row 0 on top); pixel (r, c) centre at "
-                "(origin[0] + (c + 0.5) pixel, origin[1] + (rows - r - 0.5) pixel); lengths along the background",
-        "height": "mesh units along the background's outward normal (the side the scan was taken from); "
-                  f"the relief is {'raised (positive)' if ex.sign > 0 else 'engraved (negative)'}",
-        "tif": {"file": "heightmap.tif", "dtype": "float32", "nodata": "NaN"},
-        "smoothing_spacings": smoothing,
-        "background": {"kind": "bicubic B-spline over [0, 1]^2", "control_net": list(ex.surface.shape),
-                       "degree": ex.surface.degree, "file": "background_net.ply (control points, row-major u then v)"},
-    }
-    lev, scale, offset = _png_levels(hm.image)
-    meta["png"] = {"file": "heightmap.png", "dtype": "uint16", "nodata": 0, "scale": scale, "offset": offset,
-                   "height": "offset + scale * (value - 1)"}
+    meta, lev = _heightmap_meta(hm, ex, smoothing)
     _save_image(out("heightmap.tif"), hm.image, "TIFF")
     _save_image(out("heightmap.png"), lev, "PNG")
-    vr = float(np.percentile(np.abs(h[pv]), 99)) or 1.0
-    idx, RF = submesh(F, lab & ex.patch)
-    rgb = height_colors(h[idx], None, vr)
+    keep = np.zeros(len(V), bool)
+    keep[pv] = lab[pv]
+    idx, RF = submesh(F, keep)
+    rgb = height_colors(h[idx], None, colour_range(h[pv]))
     _write_ply(out("relief.ply"), V[idx], RF, h[idx], rgb, "meshfilters relief: quality = height")
     _write_ply(out("relief_flat.ply"), flat[idx], RF, h[idx], rgb,
                "meshfilters relief flattened: x, y lengths along the background, z = height")
@@ -217,15 +254,13 @@ def export(ex: Extracted, directory: str, pixel: float = 0.0, smoothing: float =
     nu, nv = ex.surface.shape
     _write_ply(out("background_net.ply"), ex.surface.control.reshape(-1, 3), grid_faces(nu, nv),
                comment=f"meshfilters background control net {nu} x {nv}, degree {ex.surface.degree}")
-    report = dict(ex.report, vertices=int(len(V)), relief_vertices=int(lab.sum()), patch_vertices=int(pv.size),
-                  relief_faces=int(len(RF)), heightmap=meta)
-    for name, obj in (("heightmap.json", meta), ("report.json", report)):
-        with atomic_path(out(name)) as tmp, open(tmp, "w", encoding="utf-8") as fh:
-            json.dump(obj, fh, indent=2, default=float)
+    _write_json(out("heightmap.json"), meta)
+    _write_json(out("report.json"), dict(ex.report, vertices=len(V), relief_vertices=int(keep.sum()),
+                                         measured_vertices=int(pv.size), relief_faces=len(RF), heightmap=meta))
     write_report_png(out("report.png"), hm, h[pv], lab[pv],
                      os.path.basename(scan_file) if scan_file else "meshfilters relief")
     write_project(out("project.mlp"), ([scan_file] if scan_file else []) + [out(n) for n in PROJECT_LAYERS])
-    return meta
+    return jsonable(meta)
 
 
 def read_flat_relief(path: str) -> tuple[np.ndarray, np.ndarray]:
@@ -246,16 +281,19 @@ def read_flat_relief(path: str) -> tuple[np.ndarray, np.ndarray]:
             tif = os.path.join(os.path.dirname(os.path.abspath(path)), meta["tif"]["file"])
             with Image.open(tif) as im:
                 img = np.array(im, dtype=np.float64)
-            return height_map_mesh(img, float(meta["pixel"]), tuple(meta["origin"]))
+            V, F = height_map_mesh(img, float(meta["pixel"]), tuple(meta["origin"]))
         except (OSError, ValueError, KeyError, TypeError) as e:
             raise InputError(f"'{path}' is not a meshfilters heightmap.json with its TIFF beside it ({e})") from None
+        if F.size == 0:
+            raise InputError(f"'{path}': the height map has no square of four pixels with data; nothing to apply")
+        return V, F
     try:
-        ply = PlyData.read(path)
+        ply = PlyData.read(path, known_list_len={"face": {"vertex_indices": 3}})  # triangles: read as one array
         v = ply["vertex"]
         V = np.column_stack([v["x"], v["y"], v["z"]]).astype(np.float64)
-        F = np.vstack(ply["face"]["vertex_indices"]).astype(np.int64)
+        F = np.asarray(ply["face"]["vertex_indices"], dtype=np.int64).reshape(-1, 3)
     except (OSError, ValueError, KeyError, IndexError, PlyParseError) as e:
         raise InputError(f"'{path}' is not a flattened relief PLY (x, y, z = height and triangles): {e}") from None
-    if F.ndim != 2 or F.shape[1] != 3 or F.size == 0 or F.max() >= len(V) or F.min() < 0:
+    if F.size == 0 or F.max() >= len(V) or F.min() < 0 or not np.all(np.isfinite(V)):
         raise InputError(f"'{path}' has no valid triangles; give a relief_flat.ply written by --export")
     return V, F

@@ -36,7 +36,7 @@ import re
 import numpy as np
 import pymeshlab
 
-from .core.background import FitOptions
+from .core.background import BACKGROUND_RESOLUTION, FitOptions
 from .core.depth import DepthScale, depth_scale
 from .core.bspline import BSplineSurface, grid_faces
 from .errors import FitError, InputError
@@ -247,7 +247,7 @@ def fit_meta(options: FitOptions) -> dict:
             "adapt_net": int(options.adapt_net)}
 
 
-def write_background(ms, surface: BSplineSurface, meta: dict, resolution: int = 96,
+def write_background(ms, surface: BSplineSurface, meta: dict, resolution: int = BACKGROUND_RESOLUTION,
                      depth: DepthScale = DepthScale()) -> tuple[int, int]:
     """Write the fitted background (fitted on ``depth``'s working copy) and its
     control net as layers, in the scan's coordinates."""
@@ -295,6 +295,5 @@ def extracted(ms, filter_name: str, report: dict | None = None):
     patch = require_scalar(ms, PATCH, filter_name, "compute_texcoord_by_relief_plane_per_vertex")
     h, foot = heights_and_feet(ms, filter_name)
     surface, _ = read_background(ms, filter_name)
-    lab = label > 0.5
-    sign = 1 if not lab.any() or np.median(h[lab]) >= 0 else -1
-    return Extracted(vertices(ms), faces(ms), lab, h, patch > 0.5, foot, surface, sign, dict(report or {}))
+    sign = coarse_region(ms, filter_name)[1]  # the sign the stages ran with
+    return Extracted(vertices(ms), faces(ms), label > 0.5, h, patch > 0.5, foot, surface, sign, dict(report or {}))

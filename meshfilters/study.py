@@ -31,7 +31,6 @@ Pure numpy (matplotlib's Agg canvas for the plot); no pymeshlab.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import os
 import sys
@@ -41,10 +40,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from .atomic import atomic_path
-
 from .core.bspline import TENSIONS, BSplineFitter, design_matrix, foot_points
 from .core.parametrisation import frame_all, parametrise
 from .errors import FitError, MeshfiltersError, ParameterError
+from .jsonio import json_text
 from .synthetic import BACKGROUNDS, make_background_test
 
 __all__ = ["gamma_control_study", "format_tables", "format_mm", "plot_study", "study_json",
@@ -405,16 +404,6 @@ def plot_study(result: dict, path) -> str:
     return os.fspath(path)
 
 
-def _nan_to_none(obj):
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: _nan_to_none(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_nan_to_none(v) for v in obj]
-    return obj
-
-
 def _write_text(path: str, text: str) -> None:
     with open(path, "w", encoding="utf-8") as fh:
         fh.write(text)
@@ -422,7 +411,7 @@ def _write_text(path: str, text: str) -> None:
 
 def study_json(result: dict) -> str:
     """Strict JSON of a study result (NaN written as null)."""
-    return json.dumps(_nan_to_none(result), indent=1, allow_nan=False)
+    return json_text(result)
 
 
 def output_stem(background: str, noise: float) -> str:

@@ -80,9 +80,8 @@ def test_a_mirrored_parametrisation_gives_the_same_footprint(cylinder):
     uv = res.foot_uv[pv].copy()
     uv[:, 0] = 1.0 - uv[:, 0]
     b = flatten(mirrored, scan.vertices[pv], uv, res.height[pv])
-    R, ca, cb = rigid_fit(b[:, :2], a[:, :2])
-    assert np.linalg.det(R) > 0
-    assert np.abs((b[:, :2] - ca) @ R + cb - a[:, :2]).max() < 1e-3
+    # the same footprint the same way round (the grid's diagonals run the other way: 0.13 um apart)
+    np.testing.assert_allclose(b, a, atol=1e-3)
 
 
 def test_a_stretched_plane_flattens_to_itself():
@@ -178,3 +177,47 @@ def test_the_export_filter_in_a_meshset(meshset_from, tmp_path):
     out = ms.generate_relief_exports(directory=str(tmp_path / "x"), pixel=0.5)
     assert out["pixel"] == 0.5 and out["rows"] > 100
     assert sorted(p.name for p in (tmp_path / "x").iterdir()) == sorted(FILES)
+
+
+def test_the_flattened_footprint_is_turned_as_the_scan_is_seen():
+    """A plane z = 5 parametrised with u along -y and v along +x: the flattened
+    points are the vertices' own (x, y) up to a shift -- turned back from the
+    parameter lines to the scan's axes, not mirrored."""
+    g = np.linspace(0.0, 1.0, 6)
+    U, Vv = np.meshgrid(g, g, indexing="ij")
+    C = np.stack([30.0 * Vv, -40.0 * U, np.full_like(U, 5.0)], axis=-1)
+    surf = BSplineSurface(C, 3)
+    uv = np.random.default_rng(1).uniform(0.05, 0.95, (400, 2))
+    h = np.random.default_rng(2).uniform(0.0, 1.0, 400)
+    P = surf.evaluate(uv) + h[:, None] * np.array([0.0, 0.0, 1.0])
+    F = flatten(surf, P, uv, h)
+    shift = (F[:, :2] - P[:, :2]).mean(axis=0)
+    np.testing.assert_allclose(F[:, :2] - shift, P[:, :2], atol=5e-3)  # measured 1.4 um over 50 mm
+    np.testing.assert_array_equal(F[:, 2], h)
+
+
+def test_nan_heights_are_left_out_not_mirroring_the_export(cylinder, tmp_path):
+    """A vertex with a NaN height (or foot point) is not measured: the export
+    goes on without it and gives the same footprint."""
+    scan, res = cylinder
+    ex = Extracted.from_result(scan.vertices, scan.faces, res)
+    ex.height = ex.height.copy()
+    ex.height[np.flatnonzero(ex.patch & ex.label)[:5]] = np.nan
+    meta = export(ex, str(tmp_path))
+    ref = export(Extracted.from_result(scan.vertices, scan.faces, res), str(tmp_path / "ref"))
+    # mirrored, the origin would move by the footprint's size; here within a pixel
+    assert meta["origin"] == pytest.approx(ref["origin"], abs=ref["pixel"])
+    assert abs(meta["rows"] - ref["rows"]) <= 1 and abs(meta["cols"] - ref["cols"]) <= 1
+
+
+def test_the_export_modules_need_no_pymeshlab():
+    """export, colors, jsonio and the flattening and re-application cores import
+    with pymeshlab unavailable (the array pipeline exports without MeshLab)."""
+    import subprocess
+    import sys
+
+    code = ("import sys; sys.modules['pymeshlab'] = None\n"
+            "import meshfilters.export, meshfilters.colors, meshfilters.jsonio\n"
+            "import meshfilters.core.flatten, meshfilters.core.apply")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr

@@ -94,6 +94,12 @@ class Heights:
 SHARED_FITTERS = 16
 
 
+#: Samples per direction of the fitted background drawn as a mesh (its layer
+#: in the MeshSet and the export's background.ply): 96 x 96 vertices show a
+#: 16 x 16 bicubic net's shape, a few spans per control point.
+BACKGROUND_RESOLUTION = 96
+
+
 @lru_cache(maxsize=SHARED_FITTERS)
 def shared_fitter(n_u: int, n_v: int, tension: str = "thin_plate") -> BSplineFitter:
     """A :class:`BSplineFitter` for the control net, built once and reused by

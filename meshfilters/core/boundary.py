@@ -699,14 +699,15 @@ MAX_HOLE_SHARE = 0.3
 MIN_HOLE_VERTICES = 20
 #: A foot is one offset all round a relief, so the band the step stage adds
 #: inside the relief's holes is about as wide as the band it adds outside
-#: (0.2-2.0 x on the generator's flanks, :func:`band_rings`; 2.04 for the
-#: figure's narrow pockets on the R 50 cylinder at 100k, where keeping the
-#: SVM's labels cost 0.026 IoU).  In holes not much wider than the
-#: smoothing, the mid-height contour is pulled inwards and the foot with it:
-#: a coin's glyph counters took bands 2.3-2.7 x wider (2.64 and 2.68 on the
-#: pixel coin at z / 11 and z / 50, where the step stage cost 0.006 IoU and a
-#: third of the hidden recall).  Wider than this ratio (the two sets'
-#: geometric middle), the stage keeps the SVM's labels.
+#: (0.2-2.04 x on 32 flank cells at 100k, :func:`band_rings`; 2.04 for the
+#: figure's narrow pockets on the R 50 cylinder, where keeping the SVM's
+#: labels cost 0.026 IoU).  In holes not much wider than the smoothing, the
+#: mid-height contour is pulled inwards and the foot with it: the pixel
+#: coin's glyph counters took bands 2.64 and 2.68 x wider at z / 11 and
+#: z / 50, where the step stage cost 0.006 IoU and a third of the hidden
+#: recall (the coins in mm, 2.33 and 2.69, are refused by the hole share
+#: already).  Wider than this ratio, about the geometric middle of 2.04 and
+#: 2.64, the stage keeps the SVM's labels.
 HOLE_BAND_RATIO = 2.3
 #: The outer band the ratio is taken against is at least this many rings of
 #: vertices: thinner bands (a quarter round's foot, under a tenth of a ring)

@@ -47,7 +47,8 @@ EMPTY_DISTANCE = 1.5
 #: scanner noise falls by about 2.5 while a 0.4 mm flank at 0.3 mm spacing is
 #: blurred less than linear interpolation misplaces it (measured on the R 50
 #: cylinder at 100k: mean error at the relief's pixels 0.031 mm at 1.5,
-#: 0.044 mm linearly interpolated, 0.037 at 1, 0.032 at 2 and 0.041 at 3).
+#: 0.044 mm linearly interpolated, 0.037 at 1, 0.032 at 2, 0.036 at 2.5 and
+#: 0.041 at 3).
 SMOOTHING_SPACINGS = 1.5
 
 #: Neighbours of a pixel's fit at most: the ball of 1.5 radii holds ~16 at the
@@ -259,4 +260,5 @@ def height_map(flat: np.ndarray, label: np.ndarray, pixel: float = 0.0, smoothin
         img[near] = LinearNDInterpolator(xy, h)(q[near])
     lab = np.zeros(q.shape[0], bool)
     lab[near] = np.asarray(label, bool)[nearest[near]]
+    lab &= np.isfinite(img)  # no label where there is no height
     return HeightMap(img.reshape(rows, cols).astype(np.float32), lab.reshape(rows, cols), pixel, origin)

@@ -1,12 +1,10 @@
 """Outputs for MeshLab: preview colours from the height and label."""
 from __future__ import annotations
 
-import numpy as np
-
 from .. import meshset as mds
 from ..errors import InputError
 from ..params import Param
-from ..colors import height_colors
+from ..colors import colour_range, height_colors
 from ..core.flatten import SMOOTHING_SPACINGS
 from ..registry import register
 
@@ -32,7 +30,7 @@ def _color_filter(ms, range, colormap):  # noqa: A002  (MeshLab-style parameter 
     if h is None:
         raise InputError(f"{COLOR_NAME}: the mesh has no vertex quality; run compute_scalar_by_relief_height_per_vertex first")
     label = mds.get_scalar(ms, mds.LABEL)
-    vr = range if range > 0 else float(np.percentile(np.abs(h), 99)) or 1.0
+    vr = range if range > 0 else colour_range(h)
     mds.set_colors(ms, height_colors(h, label, vr, colormap))
     return {"range": vr}
 
@@ -48,7 +46,8 @@ EXPORT_NAME = "generate_relief_exports"
         "over the background on a regular grid of lengths along the background, heightmap.json (pixel, origin, "
         "PNG scale and offset, which side is up), relief.ply (the relief alone, quality = height), "
         "relief_flat.ply (the relief flattened onto z = 0, x and y lengths along the background, z = height), "
-        "background.ply and background_net.ply (the fitted surface and its control net) and report.json. "
+        "background.ply and background_net.ply (the fitted surface and its control net), report.json, report.png "
+        "(the height map, the labels and the height histograms) and project.mlp (a MeshLab project of them). "
         "Needs the labels and heights of the relief script."
     ),
     params=(
