@@ -1,8 +1,8 @@
 """The whole relief pipeline against ground truth on the paper's cylinder (the
 issue's targets: IoU >= 0.97 and hidden-background recall >= 0.95; sigma 0.08
-mm depth noise), the script against the array pipeline, the depth-map copy,
-and the real GelSight scan of engraved grooves of known depth.  Freeform
-backgrounds, lettering and an engraved relief: test_pipeline_backgrounds.py."""
+mm depth noise), the script against the array pipeline, and the real GelSight
+scan of engraved grooves of known depth.  Freeform backgrounds, lettering, an
+engraved relief and a depth map: test_pipeline_backgrounds.py."""
 from __future__ import annotations
 
 import os
@@ -67,22 +67,6 @@ def test_array_pipeline_equals_the_relief_script(figure_run):
     assert res.boundary.fit is not None
     np.testing.assert_array_equal(res.label, mds.get_scalar(ms, mds.LABEL) > 0.5)
     np.testing.assert_allclose(res.height, mds.get_quality(ms), rtol=0, atol=1e-9)
-
-
-def test_the_relief_script_works_on_the_array_pipelines_copy_of_a_depth_map():
-    """A coin in pixels and depth counts: every filter derives the same
-    working copy in one unit (meshfilters.core.depth) from the mesh and its
-    coarse region, so the script gives the array pipeline's labels, and both
-    give heights in counts."""
-    from meshfilters.core import extract_relief
-
-    scan = synthetic.make_coin(12_000, seed=2, units="pixel", tilt_deg=6.0, bowl=0.5)
-    ms = _meshset(scan)
-    run_script(ms, "relief")
-    res = extract_relief(scan.vertices, scan.faces)
-    assert res.depth.factor > 10
-    np.testing.assert_array_equal(res.label, mds.get_scalar(ms, mds.LABEL) > 0.5)
-    np.testing.assert_allclose(res.height, mds.get_quality(ms), rtol=0, atol=1e-6)
 
 
 def test_svm_beats_plain_threshold_on_same_background(figure_run):

@@ -1,5 +1,5 @@
-"""The relief script on freeform backgrounds, lettering and an engraved relief
-against ground truth (the issue's targets: IoU >= 0.97 and hidden-background
+"""The relief script on freeform backgrounds, lettering, an engraved relief and
+a depth map against ground truth (the issue's targets: IoU >= 0.97 and hidden-background
 recall >= 0.95 for figures, IoU >= 0.93 for lettering; sigma 0.08 mm depth
 noise, 150k vertices).  A file of its own so that pytest-xdist runs it beside
 test_pipeline.py."""
@@ -46,3 +46,19 @@ def test_engraved_relief_has_negative_heights_and_is_segmented(meshset_from):
     assert np.median(h[rel & (t["height"] < -0.3)]) < -0.3
     s = segmentation_scores(label, rel, t["hidden"])
     assert s["iou"] >= 0.97 and s["hidden_recall"] >= 0.95  # measured 0.987 / 0.961
+
+
+def test_the_relief_script_works_on_the_array_pipelines_copy_of_a_depth_map(meshset_from):
+    """A coin in pixels and depth counts: every filter derives the same
+    working copy in one unit (meshfilters.core.depth) from the mesh and its
+    coarse region, so the script gives the array pipeline's labels, and both
+    give heights in counts."""
+    from meshfilters.core import extract_relief
+
+    scan = synthetic.make_coin(12_000, seed=2, units="pixel", tilt_deg=6.0, bowl=0.5)
+    ms = meshset_from(scan.vertices, scan.faces)
+    run_script(ms, "relief")
+    res = extract_relief(scan.vertices, scan.faces)
+    assert res.depth.factor > 10
+    np.testing.assert_array_equal(res.label, mds.get_scalar(ms, mds.LABEL) > 0.5)
+    np.testing.assert_allclose(res.height, mds.get_quality(ms), rtol=0, atol=1e-6)
