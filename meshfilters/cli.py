@@ -324,7 +324,7 @@ def _vector(name: str, text: str) -> np.ndarray:
 
 def cmd_apply(a) -> int:
     from .core.apply import Base, apply_relief, seat_border
-    from .export import _write_ply, read_flat_relief
+    from .export import read_flat_relief, write_ply
 
     _check_choice("base", a.base, ("plane", "cylinder"))
     if not a.output.lower().endswith(".ply"):
@@ -335,7 +335,7 @@ def cmd_apply(a) -> int:
     flat, faces = read_flat_relief(a.source)
     if not a.keep_border:
         flat = seat_border(flat, faces)
-    _write_ply(a.output, apply_relief(flat, base), faces, flat[:, 2], comment=f"meshfilters relief on a {a.base}")
+    write_ply(a.output, apply_relief(flat, base), faces, flat[:, 2], comment=f"meshfilters relief on a {a.base}")
     print(f"{a.output}: {len(flat)} vertices, {len(faces)} faces on the {a.base}")
     return 0
 

@@ -69,7 +69,7 @@ class Extracted:
                    result.foot_uv, result.surface, int(result.sign), report)
 
 
-def _write_ply(path: str, vertices: np.ndarray, faces: np.ndarray, quality: np.ndarray | None = None,
+def write_ply(path: str, vertices: np.ndarray, faces: np.ndarray, quality: np.ndarray | None = None,
                rgb: np.ndarray | None = None, comment: str = "meshfilters export") -> None:
     """Binary PLY (x y z float, optional quality float and red green blue uchar, triangles)."""
     from plyfile import PlyData, PlyElement
@@ -234,7 +234,8 @@ def export(ex: Extracted, directory: str, pixel: float = 0.0, smoothing: float =
     project.mlp (the relief and the background follow).  Returns the height
     map's description (heightmap.json)."""
     pv = _measured(ex)
-    out = lambda name: os.path.join(export_folder(directory), name)  # noqa: E731
+    folder = export_folder(directory)
+    out = lambda name: os.path.join(folder, name)  # noqa: E731
     V, F, lab, h = ex.vertices, np.asarray(ex.faces), np.asarray(ex.label, bool), np.asarray(ex.height, float)
     flat = np.zeros_like(V)
     flat[pv] = flatten(ex.surface, V[pv], ex.foot_uv[pv], h[pv], flattening(ex.surface))
@@ -246,13 +247,13 @@ def export(ex: Extracted, directory: str, pixel: float = 0.0, smoothing: float =
     keep[pv] = lab[pv]
     idx, RF = submesh(F, keep)
     rgb = height_colors(h[idx], None, colour_range(h[pv]))
-    _write_ply(out("relief.ply"), V[idx], RF, h[idx], rgb, "meshfilters relief: quality = height")
-    _write_ply(out("relief_flat.ply"), flat[idx], RF, h[idx], rgb,
+    write_ply(out("relief.ply"), V[idx], RF, h[idx], rgb, "meshfilters relief: quality = height")
+    write_ply(out("relief_flat.ply"), flat[idx], RF, h[idx], rgb,
                "meshfilters relief flattened: x, y lengths along the background, z = height")
     Vs, Fs, _ = ex.surface.grid(BACKGROUND_RESOLUTION)
-    _write_ply(out("background.ply"), Vs, Fs, comment="meshfilters fitted background")
+    write_ply(out("background.ply"), Vs, Fs, comment="meshfilters fitted background")
     nu, nv = ex.surface.shape
-    _write_ply(out("background_net.ply"), ex.surface.control.reshape(-1, 3), grid_faces(nu, nv),
+    write_ply(out("background_net.ply"), ex.surface.control.reshape(-1, 3), grid_faces(nu, nv),
                comment=f"meshfilters background control net {nu} x {nv}, degree {ex.surface.degree}")
     _write_json(out("heightmap.json"), meta)
     _write_json(out("report.json"), dict(ex.report, vertices=len(V), relief_vertices=int(keep.sum()),

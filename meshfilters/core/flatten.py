@@ -26,7 +26,7 @@ from scipy.spatial import cKDTree
 
 from ..errors import FitError
 from .bspline import BSplineSurface, grid_faces
-from .neighbours import SCALE_NEIGHBOURS, local_linear_at, neighbourhood_scale
+from .neighbours import local_linear_at, scan_size
 
 #: Samples per parameter direction of the flattening grid: bilinear lookup
 #: between samples is within ~0.005 mm of the map on the R 50 cylinder's
@@ -162,18 +162,21 @@ def flatten(surface: BSplineSurface, points: np.ndarray, foot_uv: np.ndarray, he
     flat = flat or flattening(surface)
     h = np.asarray(height, dtype=np.float64)
     xy = flat(foot_uv)
-    side = handedness(surface, points, foot_uv, h)
+    D = surface.derivatives(foot_uv, 1)  # the feet and their S_u x S_v, once for both turns
+    n = np.cross(D[1, 0], D[0, 1])
+    side = handedness(points, D[0, 0], n, h)
     if side < 0:
         xy[:, 1] = -xy[:, 1]
-    return np.column_stack([as_seen(xy, surface, points, foot_uv, side), h])
+    unit = n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+    return np.column_stack([as_seen(xy, points, side * unit.mean(axis=0)), h])
 
 
-def as_seen(xy: np.ndarray, surface: BSplineSurface, points: np.ndarray, foot_uv: np.ndarray, side: int) -> np.ndarray:
-    """``xy`` (m, 2) turned about the origin to match the scan as seen along
-    its mean outward normal, with the scan's x axis to the right (its y axis
-    where x is along the normal): the best rotation, no mirror."""
-    n = side * surface.normals(foot_uv).mean(axis=0)
-    n /= np.linalg.norm(n)
+def as_seen(xy: np.ndarray, points: np.ndarray, outward: np.ndarray) -> np.ndarray:
+    """``xy`` (m, 2) turned about the origin to match the scan ``points`` as
+    seen along ``outward`` (their mean outward normal, any length), with the
+    scan's x axis to the right (its y axis where x is along the normal): the
+    best rotation, no mirror."""
+    n = outward / np.linalg.norm(outward)
     axis = np.eye(3)[0] if abs(n[0]) < 0.9 else np.eye(3)[1]
     e1 = axis - (axis @ n) * n
     e1 /= np.linalg.norm(e1)
@@ -186,13 +189,11 @@ def as_seen(xy: np.ndarray, surface: BSplineSurface, points: np.ndarray, foot_uv
     return xy @ np.array([[c, s], [-s, c]])
 
 
-def handedness(surface: BSplineSurface, points: np.ndarray, foot_uv: np.ndarray, height: np.ndarray) -> int:
-    """+1 if ``S_u x S_v`` points to the side of positive heights, else -1
-    (from the offsets of the points from their foot points, weighted by the
-    heights)."""
-    D = surface.derivatives(foot_uv, 1)
-    n = np.cross(D[1, 0], D[0, 1])
-    off = np.einsum("ij,ij->i", np.asarray(points, dtype=np.float64) - D[0, 0], n)
+def handedness(points: np.ndarray, feet: np.ndarray, normals: np.ndarray, height: np.ndarray) -> int:
+    """+1 if ``normals`` (S_u x S_v at the ``feet``) point to the side of
+    positive heights, else -1 (from the offsets of the points from their
+    feet, weighted by the heights)."""
+    off = np.einsum("ij,ij->i", np.asarray(points, dtype=np.float64) - feet, normals)
     return 1 if float(np.dot(off, height)) >= 0 else -1
 
 
@@ -213,19 +214,23 @@ class HeightMap:
 
     def centres(self) -> np.ndarray:
         """(rows, cols, 2) x, y of every pixel centre."""
-        rows, cols = self.image.shape
-        x = self.origin[0] + (np.arange(cols) + 0.5) * self.pixel
-        y = self.origin[1] + (rows - np.arange(rows) - 0.5) * self.pixel
-        X, Y = np.meshgrid(x, y)
-        return np.stack([X, Y], axis=-1)
+        return pixel_centres(self.image.shape, self.pixel, self.origin)
+
+
+def pixel_centres(shape: tuple[int, int], pixel: float, origin: tuple[float, float]) -> np.ndarray:
+    """(rows, cols, 2) x, y of the pixel centres of a grid (see :class:`HeightMap`)."""
+    rows, cols = shape
+    x = origin[0] + (np.arange(cols) + 0.5) * pixel
+    y = origin[1] + (rows - np.arange(rows) - 0.5) * pixel
+    X, Y = np.meshgrid(x, y)
+    return np.stack([X, Y], axis=-1)
 
 
 def vertex_spacing(xy: np.ndarray) -> float:
     """Typical distance between neighbouring points of a 2-D sampling (m, 2):
-    the ball of radius r (:func:`neighbourhood_scale`) holds k points, so one
-    point covers pi r^2 / k."""
-    P = np.column_stack([xy, np.zeros(len(xy))])
-    return neighbourhood_scale(P) * float(np.sqrt(np.pi / SCALE_NEIGHBOURS))
+    the size they cover (:func:`~meshfilters.core.neighbours.scan_size`) over
+    the square root of their number."""
+    return scan_size(np.column_stack([xy, np.zeros(len(xy))])) / float(np.sqrt(len(xy)))
 
 
 def height_map(flat: np.ndarray, label: np.ndarray, pixel: float = 0.0, smoothing: float = SMOOTHING_SPACINGS,
@@ -247,8 +252,7 @@ def height_map(flat: np.ndarray, label: np.ndarray, pixel: float = 0.0, smoothin
         raise FitError(f"a {cols} x {rows} height map (pixel {pixel:.4g}) is over {max_pixels} pixels; "
                        "choose a larger pixel")
     origin = (float(lo[0] - pixel / 2), float(lo[1] - pixel / 2))
-    hm = HeightMap(np.empty((rows, cols), np.float32), np.zeros((rows, cols), bool), pixel, origin)
-    q = hm.centres().reshape(-1, 2)
+    q = pixel_centres((rows, cols), pixel, origin).reshape(-1, 2)
     tree = cKDTree(xy)
     dist, nearest = tree.query(q)
     near = dist <= EMPTY_DISTANCE * max(pixel, spacing)
