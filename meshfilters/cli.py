@@ -2,7 +2,8 @@
 
     meshfilters run SCRIPT INPUT OUTPUT [--set FILTER.PARAM=VALUE ...] [--quiet] [--overwrite] [--export DIR]
     meshfilters batch SCRIPT INPUT... --out-dir DIR [--jobs N] [--scheduler ADDRESS] [--set ...] [--quiet]
-    meshfilters apply SOURCE OUTPUT [--base plane|cylinder] [--radius R] [--origin X,Y,Z] [--x-dir ..] [--y-dir ..]
+    meshfilters apply SOURCE OUTPUT [--base plane|cylinder|mesh] [--radius R] [--origin X,Y,Z] [--x-dir ..] [--y-dir ..]
+                                    [--base-mesh FILE] [--uv-scale S] [--uv-origin U,V]
     meshfilters meshlab-part SCRIPT OUTPUT.mlx
     meshfilters list
     meshfilters info FILTER
@@ -44,7 +45,7 @@ def _parser() -> argparse.ArgumentParser:
     r = sub.add_parser("run", help="run a .mlx script (a path or a bundled name: relief, relief_from_quality) on a mesh")
     r.add_argument("script")
     r.add_argument("input")
-    r.add_argument("output", help="binary PLY with quality (= height), relief_label, colours and selection flags")
+    r.add_argument("output", help="binary PLY with quality (= height), relief_label and colours (the label in them too)")
     r.add_argument("--set", action="append", default=[], metavar="FILTER.PARAM=VALUE", help="override a parameter (repeatable)")
     r.add_argument("--quiet", action="store_true", help="no stage reports on stderr")
     r.add_argument("--overwrite", action="store_true", help="allow OUTPUT to be the INPUT file")
@@ -58,14 +59,17 @@ def _parser() -> argparse.ArgumentParser:
     b.add_argument("--scheduler", help="address of a dask.distributed scheduler to run on instead (needs meshfilters[dask])")
     b.add_argument("--set", action="append", default=[], metavar="FILTER.PARAM=VALUE", help="override a parameter (repeatable)")
     b.add_argument("--quiet", action="store_true", help="no progress bar")
-    ap = sub.add_parser("apply", help="put an exported relief (relief_flat.ply or heightmap.json) onto a plane or a cylinder")
+    ap = sub.add_parser("apply", help="put an exported relief (relief_flat.ply or heightmap.json) onto a plane, a cylinder or a parametrised mesh")
     ap.add_argument("source", help="relief_flat.ply or heightmap.json from --export")
     ap.add_argument("output", help="PLY of the relief on the new base (quality = height)")
-    ap.add_argument("--base", default="plane", help="plane (default) or cylinder")
+    ap.add_argument("--base", default="plane", help="plane (default), cylinder, or mesh (--base-mesh)")
     ap.add_argument("--radius", type=float, default=0.0, help="the cylinder's radius (mesh units)")
     ap.add_argument("--origin", default="0,0,0", help="where the relief's origin lands, x,y,z (on the cylinder's surface)")
     ap.add_argument("--x-dir", default="1,0,0", help="direction of the relief's x there (on a cylinder: round the axis)")
     ap.add_argument("--y-dir", default="0,1,0", help="direction of its y (on a cylinder: the axis)")
+    ap.add_argument("--base-mesh", help="--base mesh: a mesh with texture coordinates (wedge or vertex) to put it on")
+    ap.add_argument("--uv-scale", type=float, default=0.0, help="--base mesh: mesh units per (u, v) unit (default: the chart's mean)")
+    ap.add_argument("--uv-origin", default="", help="--base mesh: u,v where the relief's origin lands (default: centred)")
     ap.add_argument("--keep-border", action="store_true",
                     help="keep the border's heights (default: set to 0, so the relief meets the base along its border)")
     mp = sub.add_parser("meshlab-part", help="write a script's MeshLab built-in filters alone, as an .mlx MeshLab runs")
@@ -298,7 +302,7 @@ def cmd_demo(a) -> int:
     _progress(f"export into {export_dir}", time.perf_counter() - t2)
     res = evaluate_output(ms, scan.truth)
     res["pipeline_seconds"] = total
-    print(f"scan      {ply}\ntruth     {truth_path}\nresult    {out}  (quality = height, relief_label, colours, selection)")
+    print(f"scan      {ply}\ntruth     {truth_path}\nresult    {out}  (quality = height, relief_label, colours)")
     print(f"exports   {export_dir}  (report.png, height map, relief and background meshes, project.mlp)")
     print(f"relief IoU            {res['svm']['iou']:.4f}   (coarse segmentation alone: {res['coarse']['iou']:.4f})")
     print(f"hidden bg recall      {res['svm']['hidden_recall']:.4f}   (coarse: {res['coarse']['hidden_recall']:.4f})")
@@ -322,21 +326,37 @@ def _vector(name: str, text: str) -> np.ndarray:
     return v
 
 
-def cmd_apply(a) -> int:
-    from .core.apply import Base, apply_relief, seat_border
-    from .export import read_flat_relief, write_ply
+def _mesh_base(a):
+    import pymeshlab
 
-    _check_choice("base", a.base, ("plane", "cylinder"))
+    from . import meshset as mds
+    from .errors import InputError
+    from .filters.output import parse_uv_origin
+    from .io import load_mesh
+
+    if not a.base_mesh:
+        raise InputError("apply: --base mesh needs --base-mesh FILE, a mesh with texture coordinates")
+    ms = pymeshlab.MeshSet()
+    load_mesh(ms, a.base_mesh)
+    return mds.uv_base(ms, f"apply: --base-mesh '{a.base_mesh}'", a.uv_scale, parse_uv_origin(a.uv_origin))
+
+
+def cmd_apply(a) -> int:
+    from .core.apply import Base
+    from .export import reapply, write_ply
+
+    _check_choice("base", a.base, ("plane", "cylinder", "mesh"))
     if not a.output.lower().endswith(".ply"):
         from .errors import InputError
 
         raise InputError(f"output file '{a.output}' must be a .ply file")
-    base = Base(a.base, _vector("origin", a.origin), _vector("x-dir", a.x_dir), _vector("y-dir", a.y_dir), a.radius)
-    flat, faces = read_flat_relief(a.source)
-    if not a.keep_border:
-        flat = seat_border(flat, faces)
-    write_ply(a.output, apply_relief(flat, base), faces, flat[:, 2], comment=f"meshfilters relief on a {a.base}")
-    print(f"{a.output}: {len(flat)} vertices, {len(faces)} faces on the {a.base}")
+    if a.base == "mesh":
+        base = _mesh_base(a)
+    else:
+        base = Base(a.base, _vector("origin", a.origin), _vector("x-dir", a.x_dir), _vector("y-dir", a.y_dir), a.radius)
+    V, faces, h = reapply(a.source, base, a.keep_border)
+    write_ply(a.output, V, faces, h, comment=f"meshfilters relief on a {a.base}")
+    print(f"{a.output}: {len(V)} vertices, {len(faces)} faces on the {a.base}")
     return 0
 
 

@@ -161,17 +161,18 @@ def write_report_png(path: str, hm, height: np.ndarray, label: np.ndarray, title
         fig.savefig(tmp, format="png", dpi=REPORT_DPI)
 
 
-def write_project(path: str, meshes: list[str]) -> None:
-    """A MeshLab project (.mlp) that opens ``meshes`` (paths) as layers, each
-    with the identity transform; paths are written relative to the project."""
+def write_project(path: str, meshes: list[tuple[str, str]]) -> None:
+    """A MeshLab project (.mlp) that opens ``meshes`` ((layer name, path)
+    pairs) as layers, each with the identity transform; paths are written
+    relative to the project."""
     from xml.sax.saxutils import quoteattr
 
     folder = os.path.dirname(os.path.abspath(path))
     identity = "\n".join(" ".join("1" if i == j else "0" for j in range(4)) + " " for i in range(4))
     layers = "".join(
-        f' <MLMesh label={quoteattr(os.path.splitext(os.path.basename(m))[0])} visible="1" '
+        f' <MLMesh label={quoteattr(name)} visible="1" '
         f'filename={quoteattr(os.path.relpath(os.path.abspath(m), folder))}>\n'
-        f'  <MLMatrix44>\n{identity}\n</MLMatrix44>\n </MLMesh>\n' for m in meshes)
+        f'  <MLMatrix44>\n{identity}\n</MLMatrix44>\n </MLMesh>\n' for name, m in meshes)
     text = f"<!DOCTYPE MeshLabDocument>\n<MeshLabProject>\n <MeshGroup>\n{layers} </MeshGroup>\n <RasterGroup/>\n</MeshLabProject>\n"
     with atomic_path(path) as tmp, open(tmp, "w", encoding="utf-8") as fh:
         fh.write(text)
@@ -260,7 +261,8 @@ def export(ex: Extracted, directory: str, pixel: float = 0.0, smoothing: float =
                                          measured_vertices=int(pv.size), relief_faces=len(RF), heightmap=meta))
     write_report_png(out("report.png"), hm, h[pv], lab[pv],
                      os.path.basename(scan_file) if scan_file else "meshfilters relief")
-    write_project(out("project.mlp"), ([scan_file] if scan_file else []) + [out(n) for n in PROJECT_LAYERS])
+    layers = [(os.path.splitext(n)[0], out(n)) for n in PROJECT_LAYERS]
+    write_project(out("project.mlp"), ([("scan", scan_file)] if scan_file else []) + layers)
     return jsonable(meta)
 
 
@@ -298,3 +300,17 @@ def read_flat_relief(path: str) -> tuple[np.ndarray, np.ndarray]:
     if F.size == 0 or F.max() >= len(V) or F.min() < 0 or not np.all(np.isfinite(V)):
         raise InputError(f"'{path}' has no valid triangles; give a relief_flat.ply written by --export")
     return V, F
+
+
+def reapply(source: str, base, keep_border: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The relief in ``source`` (see :func:`read_flat_relief`) put onto
+    ``base`` (a :class:`~meshfilters.core.apply.Base` or
+    :class:`~meshfilters.core.apply.UVBase`), its border seated at height 0
+    unless ``keep_border``.  Returns (vertices (n, 3), faces (f, 3), heights (n,))."""
+    from .core.apply import UVBase, apply_onto_mesh, apply_relief, seat_border
+
+    flat, faces = read_flat_relief(source)
+    if not keep_border:
+        flat = seat_border(flat, faces)
+    V = apply_onto_mesh(flat, base) if isinstance(base, UVBase) else apply_relief(flat, base)
+    return V, faces, flat[:, 2]

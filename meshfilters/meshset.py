@@ -6,7 +6,8 @@ Per vertex of the scan layer (the current mesh when a filter starts):
 vertex quality       signed relief height in mesh units (+ raised along the
                      background's outward normal, - engraved)
 vertex selection     the relief (``relief_label == 1``)
-vertex colour        preview colours from the height / label
+vertex colour        preview colours from the height / label (background exact
+                     greys, relief never: the label survives a MeshLab re-save)
 ``relief_label``     1 relief, 0 background (custom scalar attribute)
 ``relief_coarse``    the coarse segmentation (the ignore area): the relief's
                      sign inside it (+1 raised, -1 engraved), 0 outside
@@ -238,6 +239,23 @@ def replace_layer(ms, prefix: str, label: str, V: np.ndarray, F: np.ndarray) -> 
     new = ms.current_mesh_id()
     ms.set_current_mesh(keep)
     return new
+
+
+def uv_base(ms, filter_name: str, scale: float = 0.0, uv_origin=None):
+    """The current mesh as a :class:`~meshfilters.core.apply.UVBase`: its
+    wedge texture coordinates (or its vertex ones) as the (u, v) chart."""
+    from .core.apply import UVBase
+
+    m = ms.current_mesh()
+    F = np.asarray(m.face_matrix(), dtype=np.int64)
+    if m.has_wedge_tex_coord():
+        cuv = np.asarray(m.wedge_tex_coord_matrix(), dtype=np.float64).reshape(-1, 3, 2)
+    elif m.has_vertex_tex_coord():
+        cuv = np.asarray(m.vertex_tex_coord_matrix(), dtype=np.float64)[F]
+    else:
+        raise InputError(f"{filter_name}: the mesh '{m.label()}' has no texture coordinates to put the relief by; "
+                         "parametrise it first (MeshLab: Filters > Texture, e.g. Parametrization: Flat Plane)")
+    return UVBase(np.asarray(m.vertex_matrix(), dtype=np.float64), F, cuv, normals(ms), scale, uv_origin)
 
 
 def fit_meta(options: FitOptions) -> dict:

@@ -272,7 +272,6 @@ def test_height_filter_writes_heights_into_quality(small_plane):
     h = orient * np.einsum("ij,ij->i", V - fp.points, fp.normals)
     q = np.array(ms.current_mesh().vertex_scalar_array())
     np.testing.assert_allclose(q[patch], h[patch], rtol=0, atol=1e-9)
-    assert np.all(q[~patch] == 0)
     np.testing.assert_allclose(mds.get_scalar(ms, mds.FOOT_U)[patch], fp.uv[patch, 0], atol=1e-9)
     np.testing.assert_allclose(mds.get_scalar(ms, mds.FOOT_V)[patch], fp.uv[patch, 1], atol=1e-9)
     assert rep["patch_vertices"] == int(patch.sum()) and rep["converged"] == 1.0

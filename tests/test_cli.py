@@ -15,6 +15,7 @@ import pytest
 
 import meshfilters
 from meshfilters import mlx
+from meshfilters.colors import label_from_colors
 from meshfilters.io import read_ply_vertex_properties
 
 REPO = Path(__file__).resolve().parent.parent
@@ -147,6 +148,7 @@ def test_run_relief_exports_load_with_standard_tools(relief_run):
         assert im.format == "PNG" and im.width > 800
     project = pymeshlab.MeshSet()
     project.load_project(str(d / "project.mlp"))  # the saved scan, the relief, the background
+    assert [project.mesh(i).label() for i in range(3)] == ["scan", "relief", "background"]
     assert project.mesh_number() == 3 and project.mesh(0).vertex_number() == len(read_ply_vertex_properties(out)["quality"])
 
 
@@ -169,20 +171,71 @@ def test_apply_puts_the_exported_relief_onto_a_cylinder(relief_run):
     assert not (d / "bad.ply").exists()
 
 
+def test_apply_puts_the_exported_relief_onto_a_parametrised_mesh(relief_run, tmp_path):
+    """--base mesh: a plane mesh whose wedge (u, v) are its (x, y) / 40 + 0.5, saved with them as
+    MeshLab does; the relief lands at its own (x, y) (the chart's scale found from the areas), its
+    heights along the plane's normal; a mesh without (u, v) is one clear line."""
+    from plyfile import PlyData
+
+    r, out, _, _ = relief_run
+    assert r.returncode == 0, r.stderr
+    d = out.parent
+    g = np.linspace(-60.0, 60.0, 81)
+    X, Y = np.meshgrid(g, g, indexing="ij")
+    P = np.column_stack([X.ravel(), Y.ravel(), np.zeros(X.size)])
+    i, j = np.meshgrid(np.arange(80), np.arange(80), indexing="ij")
+    a = (i * 81 + j).ravel()
+    F = np.concatenate([np.column_stack([a, a + 81, a + 1]), np.column_stack([a + 1, a + 81, a + 82])]).astype(np.int32)
+    ms = pymeshlab.MeshSet()
+    ms.add_mesh(pymeshlab.Mesh(vertex_matrix=P, face_matrix=F, w_tex_coords_matrix=(P[F.ravel(), :2] / 120.0 + 0.5)))
+    ms.save_current_mesh(str(tmp_path / "base.ply"), save_wedge_texcoord=True)
+    r = cli("apply", d / "export" / "relief_flat.ply", tmp_path / "on.ply", "--base", "mesh",
+            "--base-mesh", tmp_path / "base.ply", "--uv-origin", "0.5,0.5", cwd=d)
+    assert r.returncode == 0, r.stderr
+    v = PlyData.read(str(tmp_path / "on.ply"))["vertex"]
+    flat = PlyData.read(str(d / "export" / "relief_flat.ply"))["vertex"]
+    np.testing.assert_allclose(np.column_stack([v["x"], v["y"]]), np.column_stack([flat["x"], flat["y"]]), atol=1e-4)
+    np.testing.assert_allclose(v["z"], v["quality"], atol=1e-6)
+    r = cli("apply", d / "export" / "relief_flat.ply", tmp_path / "bad.ply", "--base", "mesh",
+            "--base-mesh", d / "export" / "background.ply", cwd=d)
+    assert_one_line_error(r, "has no texture coordinates")
+    assert not (tmp_path / "bad.ply").exists()
+
+
 def test_run_relief_output(relief_run):
     r, out, src, before = relief_run
     assert r.returncode == 0, r.stderr
     assert r.stderr == ""  # --quiet: no stage reports
     props = read_ply_vertex_properties(out)
-    for name in ("quality", "relief_label", "red", "green", "blue", "flags", "input_vertex"):
+    for name in ("quality", "relief_label", "red", "green", "blue", "input_vertex"):
         assert name in props, (name, sorted(props))
     label = props["relief_label"]
     assert set(np.unique(label)) == {0.0, 1.0}
-    sel = (props["flags"].astype(np.int64) & SELECTED) != 0
-    np.testing.assert_array_equal(sel, label > 0.5)
+    # no selection flags: MeshLab would draw the relief red over the height colours; the colours carry the label
+    assert "flags" not in props
     assert np.all(np.isfinite(props["quality"]))
     rgb = np.column_stack([props["red"], props["green"], props["blue"]])
     assert len(np.unique(rgb, axis=0)) > 10
+    np.testing.assert_array_equal(label_from_colors(rgb), label > 0.5)
+
+
+def test_the_label_survives_a_meshlab_resave_in_the_colours(relief_run, tmp_path):
+    """MeshLab (and pymeshlab, the same vcg code) drops our PLY properties on a re-save; the label is
+    still there in the colours, and MeshLab's own Conditional Vertex Selection 'r != b' gets it back."""
+    r, out, _, _ = relief_run
+    assert r.returncode == 0, r.stderr
+    ms = pymeshlab.MeshSet()
+    ms.load_new_mesh(str(out))
+    ms.save_current_mesh(str(tmp_path / "resaved.ply"))
+    props = read_ply_vertex_properties(tmp_path / "resaved.ply")
+    assert "relief_label" not in props
+    again = pymeshlab.MeshSet()
+    again.load_new_mesh(str(tmp_path / "resaved.ply"))
+    again.compute_selection_by_condition_per_vertex(condselect="r != b")
+    label = read_ply_vertex_properties(out)["relief_label"] > 0.5
+    np.testing.assert_array_equal(again.current_mesh().vertex_selection_array(), label)
+    q = again.current_mesh().vertex_scalar_array()  # quality too: no spike of exact zeros outside the patch
+    assert np.count_nonzero(q == 0) < 0.001 * q.size
 
 
 def test_run_relief_leaves_input_unchanged(relief_run):

@@ -15,7 +15,7 @@ import meshfilters
 from meshfilters import meshset as mds, synthetic
 from meshfilters.core import (BoundaryOptions, FitOptions, RefineOptions, ReliefOptions, extract_relief,
                               signed_heights)
-from meshfilters.core.background import fit_background, outward_orientation, shared_fitter
+from meshfilters.core.background import fit_background, outward_orientation, patch_heights, shared_fitter
 from meshfilters.core.coarse import region_sign
 from meshfilters.core.neighbours import near_mask, neighbourhood_scale
 from meshfilters.core.refine import components_touching
@@ -153,6 +153,26 @@ def test_signed_heights_point_out_of_the_material():
     np.testing.assert_allclose(down.height, -0.3, atol=1e-9)
     assert up.orientation == -down.orientation
     assert outward_orientation(np.tile([0, 0, 1.0], (3, 1)), np.array([0, 0.1, -1.0])) == -1.0
+
+
+def test_heights_run_on_past_the_patch_over_the_tangent_plane_within_the_measured_range():
+    V, _ = _grid(40, 10.0)
+    V[:, 2] = 0.1 * V[:, 0] + 0.02 * np.sin(7 * V[:, 1])  # a tilted plane with 0.02 of waviness
+    uv = (V[:, :2] - 2.5) / 5.0  # the patch is the middle quarter; beyond it uv leaves [0, 1]
+    patch = np.all((uv >= 0) & (uv <= 1), axis=1)
+    surf, _ = fit_background(V, uv, patch, FitOptions(6, 6))
+    N = np.tile([0, 0, 1.0], (len(V), 1))
+    h, foot_uv, hp = patch_heights(surf, V, uv, patch, N)
+    out = ~patch
+    assert 0.5 < out.mean() < 0.9
+    # the extension is the tangent plane at the border: a plane stays the plane, so outside heights are
+    # the waviness again (no jump to 0 at the border) and never leave the measured range
+    assert np.abs(h[out]).max() <= np.abs(h[patch]).max() + 1e-12 and not np.any(h[out] == 0)
+    assert np.abs(h[out]).mean() > 0.5 * np.abs(h[patch]).mean()
+    np.testing.assert_array_equal(foot_uv[out], uv[out])
+    raised = V + np.array([0, 0, 5.0]) * out[:, None]  # far off the background: bounded by the patch's heights
+    h2, _, _ = patch_heights(surf, raised, uv, patch, N)
+    assert h2[out].max() == pytest.approx(h[patch].max())
 
 
 def test_fitter_is_built_once_per_control_net():

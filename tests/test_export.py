@@ -3,12 +3,14 @@ height map holds the true heights, and the files load with standard tools."""
 from __future__ import annotations
 
 import numpy as np
+import pymeshlab
 import pytest
 from scipy.interpolate import LinearNDInterpolator
 
 from meshfilters import synthetic
+from meshfilters.colors import height_colors, label_from_colors
 from meshfilters.core import extract_relief
-from meshfilters.core.apply import Base, apply_relief, height_map_mesh, seat_border
+from meshfilters.core.apply import Base, UVBase, apply_onto_mesh, apply_relief, height_map_mesh, seat_border, uv_scale
 from meshfilters.core.bspline import BSplineSurface
 from meshfilters.core.flatten import flatten, flattening, height_map
 from meshfilters.errors import InputError, ParameterError
@@ -136,6 +138,41 @@ def test_a_relief_taken_off_a_cylinder_goes_back_onto_it(cylinder, flat):
     assert err.mean() < 0.02 and np.quantile(err, 0.99) < 0.1
 
 
+def cylinder_mesh(R=50.0, half_angle=1.0, half_length=40.0, n=(600, 160), L=100.0):
+    """A triangulated R cylinder patch round the y axis and its (u, v) = (arc length, y) / L + 0.5."""
+    th, y = np.meshgrid(np.linspace(-half_angle, half_angle, n[0]), np.linspace(-half_length, half_length, n[1]),
+                        indexing="ij")
+    th, y = th.ravel(), y.ravel()
+    P = np.column_stack([R * np.sin(th), y, R * np.cos(th)])
+    N = np.column_stack([np.sin(th), np.zeros_like(th), np.cos(th)])
+    i, j = np.meshgrid(np.arange(n[0] - 1), np.arange(n[1] - 1), indexing="ij")
+    a = (i * n[1] + j).ravel()
+    faces = np.concatenate([np.column_stack([a, a + n[1], a + 1]), np.column_stack([a + 1, a + n[1], a + n[1] + 1])])
+    uv = np.column_stack([R * th, y]) / L + 0.5
+    return P, faces, uv[faces], N
+
+
+def test_a_relief_goes_onto_a_mesh_through_its_uv_parametrisation(cylinder, flat):
+    """A mesh of the R 50 cylinder with (u, v) = arc length / 100: the relief lands where the exact
+    cylinder puts it, to the triangulation's chord error."""
+    _, res = cylinder
+    pv, F = flat
+    rel = F[res.label[pv]]
+    P, faces, cuv, N = cylinder_mesh()
+    exact = apply_relief(rel, Base("cylinder", [0, 0, 50.0], [1, 0, 0], [0, 1, 0], 50.0))
+    on_mesh = apply_onto_mesh(rel, UVBase(P, faces, cuv, N, scale=100.0, uv_origin=np.array([0.5, 0.5])))
+    assert np.abs(on_mesh - exact).max() < 2e-3
+    assert uv_scale(P, faces, cuv) == pytest.approx(100.0, rel=1e-4)
+    centred = apply_onto_mesh(rel, UVBase(P, faces, cuv, N))  # automatic scale, footprint centred on the chart
+    mid = 0.5 * (rel[:, :2].min(axis=0) + rel[:, :2].max(axis=0))
+    shifted = apply_relief(rel - np.r_[mid, 0.0], Base("cylinder", [0, 0, 50.0], [1, 0, 0], [0, 1, 0], 50.0))
+    assert np.abs(centred - shifted).max() < 1e-2
+    with pytest.raises(ParameterError, match="fall outside the base's"):
+        apply_onto_mesh(rel, UVBase(P, faces, cuv, N, scale=1.0))
+    with pytest.raises(ParameterError, match="zero area"):
+        apply_onto_mesh(rel, UVBase(P, faces, np.zeros_like(cuv), N))
+
+
 def test_a_height_map_becomes_a_mesh_seen_from_above_and_seated_on_its_border():
     img = np.array([[1.0, 2.0, np.nan], [3.0, 4.0, 5.0], [6.0, 7.0, 8.0]], dtype=np.float32)
     V, Fc = height_map_mesh(img, 0.5, (10.0, 20.0))
@@ -177,6 +214,33 @@ def test_the_export_filter_in_a_meshset(meshset_from, tmp_path):
     out = ms.generate_relief_exports(directory=str(tmp_path / "x"), pixel=0.5)
     assert out["pixel"] == 0.5 and out["rows"] > 100
     assert sorted(p.name for p in (tmp_path / "x").iterdir()) == sorted(FILES)
+
+    # and back onto bases, as a filter: a cylinder placed by its frame, and a parametrised mesh
+    from meshfilters.export import read_flat_relief
+
+    src = str(tmp_path / "x" / "relief_flat.ply")
+    flat = seat_border(*read_flat_relief(src))
+    got = ms.generate_relief_on_base(source=src, base="cylinder", radius=30.0, frame="0 0 30; 1 0 0; 0 1 0")
+    m = ms.current_mesh()
+    assert m.label() == "relief_on_cylinder" and got == {"vertices": len(flat), "faces": m.face_number()}
+    exact = apply_relief(flat, Base("cylinder", [0, 0, 30.0], [1, 0, 0], [0, 1, 0], 30.0))
+    np.testing.assert_allclose(m.vertex_matrix(), exact, atol=1e-9)
+    np.testing.assert_allclose(m.vertex_scalar_array(), flat[:, 2], atol=1e-6)
+    P, faces, cuv, N = cylinder_mesh(R=30.0, half_angle=1.5)  # (u, v) = arc length / 100 + 0.5, as wedges
+    base = pymeshlab.MeshSet()
+    base.add_mesh(pymeshlab.Mesh(vertex_matrix=P, face_matrix=faces.astype(np.int32), v_normals_matrix=N,
+                                 w_tex_coords_matrix=cuv.reshape(-1, 2)), "base")
+    base.generate_relief_on_base(source=src, base="current_mesh", uv_scale=100.0, uv_origin="0.5 0.5")
+    on = base.current_mesh()
+    assert on.label() == "relief_on_mesh" and on.vertex_number() == len(flat)
+    np.testing.assert_allclose(on.vertex_matrix(), exact, atol=2e-3)  # the same cylinder, as a mesh
+    base.set_current_mesh(0)
+    with pytest.raises(ParameterError, match="generate_relief_on_base: .* fall outside the base's"):
+        base.generate_relief_on_base(source=src, base="current_mesh", uv_scale=100.0, uv_origin="5 0")
+    with pytest.raises(InputError, match="generate_relief_on_base: the mesh 'scan' has no texture coordinates"):
+        ms.set_current_mesh(0) or ms.generate_relief_on_base(source=src, base="current_mesh")
+    with pytest.raises(InputError, match="generate_relief_on_base: .*nope.ply' is not a flattened relief"):
+        ms.generate_relief_on_base(source=str(tmp_path / "nope.ply"))
 
 
 def test_the_flattened_footprint_is_turned_as_the_scan_is_seen():
@@ -221,3 +285,17 @@ def test_the_export_modules_need_no_pymeshlab():
             "import meshfilters.core.flatten, meshfilters.core.apply")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
+
+
+@pytest.mark.parametrize("colormap", ["coolwarm", "RdBu_r", "viridis", "turbo"])
+def test_the_colours_carry_the_label(colormap):
+    rng = np.random.default_rng(3)
+    h = np.concatenate([rng.normal(0, 0.3, 5000), np.zeros(50), np.full(50, 9.0), np.full(50, -9.0)])
+    label = rng.random(h.size) < 0.4
+    rgb = height_colors(h, label, 1.0, colormap)
+    assert rgb.min() >= 0 and rgb.max() <= 255 and np.array_equal(rgb, np.round(rgb))
+    np.testing.assert_array_equal(label_from_colors(rgb), label)  # zero height too, where coolwarm is grey
+    np.testing.assert_array_equal(label_from_colors(rgb / 255.0), label)
+    bg = rgb[~label]
+    assert np.all(bg[:, 0] == bg[:, 1]) and np.all(bg[:, 1] == bg[:, 2])
+    assert len(np.unique(bg[:, 0])) > 5  # the background's own height structure stays visible

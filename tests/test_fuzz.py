@@ -167,7 +167,11 @@ def test_a_valid_script_round_trips(script):
     plan = _plan(mlx.read_script(text), None)
     assert [p.target.python_name for p in plan] == names
     for p, v in zip(plan, values):
-        assert {k: p.values[k] for k in v} == pytest.approx(v) if v else True
+        for k, want in v.items():
+            if isinstance(want, np.ndarray):  # a 'points' parameter
+                np.testing.assert_allclose(p.values[k], want, rtol=1e-9)
+            else:
+                assert p.values[k] == pytest.approx(want), k
 
 
 @FUZZ

@@ -192,12 +192,28 @@ def patch_heights(surface: BSplineSurface, points: np.ndarray, uv: np.ndarray, p
                   normals: np.ndarray) -> tuple[np.ndarray, np.ndarray, Heights]:
     """:func:`signed_heights` of the patch vertices, spread to all n vertices.
 
-    Returns (height (n,), 0 outside the patch; foot_uv (n, 2), ``uv`` outside
-    the patch; the patch's :class:`Heights`)."""
+    Returns (height (n,), :func:`extended_heights` outside the patch; foot_uv
+    (n, 2), ``uv`` outside the patch; the patch's :class:`Heights`)."""
     idx = np.flatnonzero(patch)
     hp = signed_heights(surface, points[idx], uv[idx], normals[idx])
     h = np.zeros(points.shape[0])
     h[idx] = hp.height
+    out = np.flatnonzero(~np.asarray(patch, dtype=bool))
+    if out.size and idx.size:
+        h[out] = extended_heights(surface, points[out], uv[out], hp.orientation, hp.height)
     foot_uv = np.array(uv, dtype=np.float64, copy=True)
     foot_uv[idx] = hp.foot_uv
     return h, foot_uv, hp
+
+
+def extended_heights(surface: BSplineSurface, points: np.ndarray, uv: np.ndarray, orientation: float,
+                     measured: np.ndarray) -> np.ndarray:
+    """Heights of points beyond the patch (parameters ``uv`` (m, 2) outside
+    [0, 1]^2) over the background's first-order extension: the tangent plane
+    at the nearest border parameter, so the height field runs on continuously
+    past the border instead of jumping to 0.  Bounded by the ``measured``
+    patch heights' range: far from the border the extension is a guess, and it
+    must not widen the colour range or the histogram MeshLab draws."""
+    foot = np.clip(uv, 0.0, 1.0)
+    h = orientation * np.einsum("ij,ij->i", points - surface.evaluate(foot), surface.normals(foot))
+    return np.clip(h, measured.min(), measured.max())

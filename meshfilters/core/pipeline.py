@@ -128,7 +128,8 @@ class ReliefResult:
     """Everything :func:`extract_relief` found, per vertex (n,) and per stage.
 
     label : bool relief;  height : signed height along the background's
-    outward normal (0 outside the patch);  coarse : bool coarse region (the
+    outward normal (beyond the patch: over the background's tangent-plane
+    extension, within the patch's range);  coarse : bool coarse region (the
     first ignore area);  sign : +1 raised / -1 engraved;  patch : bool inside
     the parametrisation rectangle;  uv (n, 2) : its parameters;  foot_uv
     (n, 2) : the foot points' parameters on ``surface``, the final background.

@@ -142,7 +142,7 @@ def _fit_filter(ms, n_u, n_v, gamma, tension, ignore, resolution, adapt_net):
     display_name="Relief: Height Above Background",
     description=(
         "Foot point of every patch vertex on the fitted background and the signed height (positive along "
-        "the outward normal: raised relief; negative: engraved) into vertex quality (0 outside the patch); "
+        "the outward normal: raised relief; negative: engraved) into vertex quality (beyond the patch: over the background's tangent-plane extension, bounded by the patch's heights, so MeshLab's histogram and colour range see no spike at 0); "
         "the foot-point parameters into relief_foot_u / relief_foot_v."
     ),
     params=(),
