@@ -158,7 +158,10 @@ def _local(jobs: int, tasks):
     files: whole outputs or none, and no temporary file left."""
     import multiprocessing
 
-    pool = ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn"))
+    from .resources import keep_freed_memory
+
+    pool = ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn"),
+                               initializer=keep_freed_memory)
     pending = iter(tasks)
     try:
         # one scan per worker in flight: the pool queues whatever it is given

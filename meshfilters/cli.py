@@ -386,6 +386,9 @@ def main(argv=None) -> int:
     import pymeshlab
 
     from .errors import MeshfiltersError
+    from .resources import keep_freed_memory
+
+    keep_freed_memory()
 
     try:
         a = _parser().parse_args(argv)

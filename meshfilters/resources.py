@@ -52,3 +52,35 @@ def check_memory_from_header(path: str) -> None:
     n = ply_vertex_count(path) if path.lower().endswith(".ply") and os.path.isfile(path) else None
     if n is not None:
         check_memory(n, f"input file '{path}'")
+
+
+#: glibc's mallopt parameters (malloc.h) and what the command line sets them
+#: to.  numpy frees and reallocates arrays of a few MB dozens of times a stage;
+#: by default each comes from a fresh mmap whose pages fault in again (costly
+#: in a virtual machine: 15.4 s -> 12.5 s for a 100k run measured here).  Kept
+#: on the heap and not trimmed, the pages are reused.  The peak memory grows by
+#: about the pad (373 -> 404 MB at 100k).
+M_TRIM_THRESHOLD, M_TOP_PAD, M_MMAP_THRESHOLD = -1, -2, -3
+MMAP_THRESHOLD = 32 * 1024 * 1024  # glibc's maximum on 64-bit (DEFAULT_MMAP_THRESHOLD_MAX)
+TRIM_THRESHOLD = 1024 * 1024 * 1024
+TOP_PAD = 64 * 1024 * 1024
+
+
+def keep_freed_memory() -> bool:
+    """Ask glibc's allocator to keep freed memory for reuse (see
+    :data:`M_MMAP_THRESHOLD`).  For our own processes (the command line, the
+    batch workers), never on import: a host application's allocator is its
+    own.  Returns whether it took effect (False off glibc)."""
+    import ctypes
+    import ctypes.util
+
+    name = ctypes.util.find_library("c")
+    try:
+        libc = ctypes.CDLL(name) if name else None
+        mallopt = libc.mallopt if libc is not None else None
+    except (OSError, AttributeError):
+        return False
+    if mallopt is None:
+        return False
+    return all(mallopt(k, v) == 1 for k, v in ((M_MMAP_THRESHOLD, MMAP_THRESHOLD),
+                                                (M_TRIM_THRESHOLD, TRIM_THRESHOLD), (M_TOP_PAD, TOP_PAD)))

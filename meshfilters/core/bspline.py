@@ -24,13 +24,14 @@ tuned for ~60k points over a rectangle a few centimetres across.
 """
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.linalg
 import scipy.sparse as sp
-from threadpoolctl import threadpool_limits
+from threadpoolctl import ThreadpoolController
 
 from ..errors import FitError
 
@@ -125,9 +126,11 @@ _TABLES: dict = {}
 def _span_tables(knots: np.ndarray, degree: int):
     """Per-span polynomial coefficients of the nonzero basis functions.
 
-    Returns (breaks (n_spans+1,), coef (n_spans, degree+1, degree+1)) with
-    ``N_{s-degree+a}(x) = sum_k coef[s', a, k] t^k`` on span s' (local t in
-    [0, 1]), found exactly by interpolating the recursion at degree+1 nodes.
+    Returns (breaks (n_spans+1,), coef (degree+1, n_spans, degree+1)) with
+    ``N_{s-degree+a}(x) = sum_k coef[k, s', a] t^k`` on span s' (local t in
+    [0, 1]), found exactly by interpolating the recursion at degree+1 nodes;
+    k first, so that one power's coefficients at m points are one contiguous
+    ``np.take``.
     """
     key = (knots.tobytes(), degree)
     hit = _TABLES.get(key)
@@ -147,7 +150,7 @@ def _span_tables(knots: np.ndarray, degree: int):
         vals.append(_raise_degree(vals[-1], span_ids, knots, q, x))
     V = vals[degree].reshape(len(spans), p1, p1)  # (spans, node, a)
     vander = np.vander(tnodes, p1, increasing=True)  # (node, k)
-    coef = np.linalg.solve(vander[None], V).transpose(0, 2, 1)  # (spans, a, k)
+    coef = np.ascontiguousarray(np.linalg.solve(vander[None], V).transpose(1, 0, 2))  # (k, spans, a)
     out = (np.concatenate([lo, hi[-1:]]), coef, spans)
     _TABLES[key] = out
     return out
@@ -175,17 +178,16 @@ def basis(x: np.ndarray, knots: np.ndarray, degree: int = 3, n_derivs: int = 0):
     si = span - degree
     h = breaks[si + 1] - breaks[si]
     t = (x - breaks[si]) / h
-    p1 = degree + 1
-    C = coef[si]  # (m, p1 a, p1 k)
-    B = np.zeros((n_derivs + 1, x.shape[0], p1))
-    k = np.arange(p1)
+    C = [np.take(coef[k], si, axis=0) for k in range(degree + 1)]  # (m, a) each: N_a(t) = sum_k C[k] t^k
+    B = np.zeros((n_derivs + 1, x.shape[0], degree + 1))
+    tc = t[:, None]
     for d in range(min(n_derivs, degree) + 1):
-        # d^d/dt^d t^k = k!/(k-d)! t^(k-d)
-        fall = np.ones(p1)
-        for j in range(d):
-            fall *= np.maximum(k - j, 0)
-        pw = fall[None, :] * t[:, None] ** np.maximum(k - d, 0)[None, :]
-        B[d] = np.einsum("mak,mk->ma", C, pw) / h[:, None] ** d
+        # d^d/dt^d t^k = k!/(k-d)! t^(k-d), summed by Horner's rule (no powers: they were half the time)
+        acc = C[degree] * math.perm(degree, d)
+        for k in range(degree - 1, d - 1, -1):
+            acc *= tc
+            acc += C[k] * math.perm(k, d) if d else C[k]
+        B[d] = acc / h[:, None] ** d if d else acc
     return span, B
 
 
@@ -209,6 +211,19 @@ def design_matrix(uv: np.ndarray, knots_u: np.ndarray, knots_v: np.ndarray, degr
     data = (Bu[0][:, :, None] * Bv[0][:, None, :]).reshape(m, -1)
     indptr = np.arange(0, m * p1 * p1 + 1, p1 * p1)
     return sp.csr_matrix((data.ravel(), cols.ravel(), indptr), shape=(m, nu * nv))
+
+
+_threads = None
+
+
+def one_blas_thread():
+    """A context with BLAS on one thread.  The controller that finds the BLAS
+    libraries is made once: ``threadpool_limits`` looks them up anew on every
+    call (5 ms each, over a hundred fits a scan)."""
+    global _threads
+    if _threads is None:
+        _threads = ThreadpoolController()
+    return _threads.limit(limits=1)
 
 
 # ----------------------------------------------------------------- tension
@@ -388,7 +403,7 @@ class BSplineFitter:
         return ab
 
     def fit(self, uv: np.ndarray, points: np.ndarray, gamma: float = 1e-3, weights: np.ndarray | None = None,
-            reference_points: int | None = REFERENCE_POINTS):
+            reference_points: int | None = REFERENCE_POINTS, design: sp.csr_matrix | None = None):
         """Penalised least-squares fit
         ``min (m_ref / m) sum w_i |S(u_i,v_i) - p_i|^2 + gamma T(S)``
         (m = sum of the weights, or the number of points).
@@ -408,6 +423,9 @@ class BSplineFitter:
         weights : (m,) float >= 0, optional
         reference_points : int or None
             m_ref; None for the unscaled sum.
+        design : (m, n_u * n_v) csr, optional
+            :func:`design_matrix` of ``uv`` on this net, when the caller has
+            it already (repeated fits on subsets of one point set).
 
         Returns
         -------
@@ -435,7 +453,9 @@ class BSplineFitter:
             raise FitError(f"gamma must be >= 0, got {gamma}")
         if gamma == 0 and m < n:
             raise FitError(f"{m} points cannot determine {self.n_u}x{self.n_v} = {n} control points with gamma = 0")
-        A = design_matrix(uv, self.knots_u, self.knots_v, self.degree)
+        A = design_matrix(uv, self.knots_u, self.knots_v, self.degree) if design is None else design
+        if A.shape != (m, n):
+            raise FitError(f"the design matrix is {A.shape}, not ({m}, {n}) for these points and this net")
         if weights is not None:
             w = np.asarray(weights, dtype=np.float64).ravel()
             if w.shape != (m,) or np.any(w < 0):
@@ -462,7 +482,7 @@ class BSplineFitter:
         ab = self._to_banded(Ms)
         try:
             # a tiny banded system: BLAS threads only contend (seen: 1.6 s vs 0.1 ms)
-            with threadpool_limits(1):
+            with one_blas_thread():
                 cb = scipy.linalg.cholesky_banded(ab, lower=False)
         except np.linalg.LinAlgError:
             raise FitError("the fitting system is singular (not positive definite): too few points for the control net or gamma too small over a hole") from None
@@ -472,7 +492,7 @@ class BSplineFitter:
             raise FitError(f"the fitting system is numerically singular (reciprocal condition {rcond:.1e}): "
                            "increase gamma or reduce the control net")
         rhs = (Dinv @ (AtW @ P))
-        with threadpool_limits(1):
+        with one_blas_thread():
             c = scipy.linalg.cho_solve_banded((cb, False), rhs) / d[:, None]
         control = c.reshape(self.n_u, self.n_v, 3)
         surf = BSplineSurface(control, self.degree, self.knots_u, self.knots_v)

@@ -33,6 +33,7 @@ from scipy import ndimage
 
 from ..errors import FitError
 from .background import shared_fitter
+from .bspline import design_matrix
 from .neighbours import relief_length
 from .parametrisation import PlaneFrame, frame_all, graph_frame
 from .robust import robust_location_scale
@@ -331,6 +332,33 @@ def _plane_fit(uv: np.ndarray, z: np.ndarray) -> np.ndarray:
     return A @ np.linalg.lstsq(A, z, rcond=None)[0]
 
 
+class MongeFit:
+    """Scalar Monge fits z(u, v) on one fixed point set (uv (m, 2), z (m,)):
+    ``fit(n_ctrl, inlier)`` fits a cubic n_ctrl x n_ctrl B-spline to the
+    inliers, ``fit.z(surface)`` evaluates one at every point.  The robust
+    rounds refit the same points dozens of times, so each net's design matrix
+    is built once and sliced (the basis evaluation was most of their time)."""
+
+    def __init__(self, uv: np.ndarray, z: np.ndarray, gamma: float):
+        self.uv, self.gamma = uv, gamma
+        self.Z = np.column_stack([np.zeros((z.size, 2)), z])  # the 3-D fitter on (0, 0, z)
+        self._design: dict = {}
+
+    def design(self, n_u: int, n_v: int):
+        if (n_u, n_v) not in self._design:
+            f = shared_fitter(n_u, n_v)
+            self._design[(n_u, n_v)] = design_matrix(self.uv, f.knots_u, f.knots_v, f.degree)
+        return self._design[(n_u, n_v)]
+
+    def __call__(self, n_ctrl: int, inlier: np.ndarray):
+        idx = np.flatnonzero(inlier)
+        return shared_fitter(n_ctrl, n_ctrl).fit(self.uv[idx], self.Z[idx], self.gamma,
+                                                 design=self.design(n_ctrl, n_ctrl)[idx])[0]
+
+    def z(self, surface) -> np.ndarray:
+        return self.design(*surface.shape) @ surface.control[..., 2].ravel()
+
+
 @dataclass(frozen=True)
 class _Field:
     """A field found by stiff models (:func:`stiff_field`).  inlier : (m,) bool;
@@ -353,7 +381,7 @@ def _stiff_rounds(fit, uv, z, s, k, noise, start) -> _Field:
         if inlier.sum() < MIN_NET * MIN_NET:  # no field at all: the other start or sign may find one
             return _Field(np.zeros(z.size, dtype=bool), np.inf)
         surf = None if it == 0 and start == "plane" else fit(MIN_NET, inlier)
-        x = z - (_plane_fit(uv, z) if surf is None else surf.evaluate(uv)[:, 2])
+        x = z - (_plane_fit(uv, z) if surf is None else fit.z(surf))
         scale = level_scale(x, noise)
         level = field_level(x, s, scale)
         new = np.abs(x - level) <= k * scale
@@ -427,7 +455,7 @@ def majority_field(fit, uv, z, sign, schedule, k, lmean=None):
         if inlier.sum() < n_ctrl * n_ctrl:
             raise FitError(NO_FIELD)
         surf = fit(n_ctrl, inlier)
-        r = z - surf.evaluate(uv)[:, 2]
+        r = z - fit.z(surf)
         med, sigma = _robust_sigma(r[inlier])
         r = r - med
         if lmean is not None:
@@ -460,7 +488,7 @@ def refine_field(fit, uv, z, s, inlier, schedule, k, noise, ras, size):
         if inlier.sum() < n_ctrl * n_ctrl:
             raise FitError(NO_FIELD)
         surf = fit(n_ctrl, inlier)
-        r = z - surf.evaluate(uv)[:, 2]
+        r = z - fit.z(surf)
         med, sigma = _robust_sigma(r[inlier])
         x, xs = r - med, min(sigma, NOISE_SLACK * noise)
         new = (s * x <= k * xs) & (s * x >= -2 * k * xs)
@@ -503,10 +531,6 @@ def robust_background_height(points: np.ndarray, frame: PlaneFrame, sign: str = 
     sub = np.arange(n) if n <= max_points else np.sort(np.random.default_rng(seed).choice(n, max_points, replace=False))
     uv, z, xy = uv_all[sub], z_all[sub], c[sub, :2]
     ras = Raster(xy, default_pixel(xy, sub.size))
-    Z = np.column_stack([np.zeros((sub.size, 2)), z])  # a scalar Monge fit: the 3-D fitter on (0, 0, z)
-
-    def fitter(uv_, Z_):
-        return lambda n_ctrl, inlier: shared_fitter(n_ctrl, n_ctrl).fit(uv_[inlier], Z_[inlier], gamma)[0]
 
     lmean = LocalMean(ras, local) if local > 0 else None
     noise = local_noise(xy, z, ras.pixel)
@@ -515,16 +539,17 @@ def robust_background_height(points: np.ndarray, frame: PlaneFrame, sign: str = 
     few = np.arange(sub.size)
     if sub.size > STIFF_POINTS:
         few = np.sort(np.random.default_rng(seed).choice(sub.size, STIFF_POINTS, replace=False))
-    fields = {t: stiff_field(fitter(uv[few], Z[few]), uv[few], z[few], t, k, noise) for t in signs}
+    stiff = MongeFit(uv[few], z[few], gamma)
+    fields = {t: stiff_field(stiff, uv[few], z[few], t, k, noise) for t in signs}
     s = _choose_sign(fields, k) if sign == "auto" else signs[0]
     if s == 0 or (lmean is not None and sign != "auto"):
-        surf, med, sigma, s = majority_field(fitter(uv, Z), uv, z, sign, schedule, k, lmean)
+        surf, med, sigma, s = majority_field(MongeFit(uv, z, gamma), uv, z, sign, schedule, k, lmean)
     else:
-        f = fields[s]
+        f, fit = fields[s], MongeFit(uv, z, gamma)
         inlier = f.inlier
         if few.size < sub.size:
-            inlier = np.abs(z - f.surface.evaluate(uv)[:, 2] - f.level) <= k * f.scale
-        surf, med, sigma = refine_field(fitter(uv, Z), uv, z, s, inlier, schedule, k, noise, ras,
+            inlier = np.abs(z - fit.z(f.surface) - f.level) <= k * f.scale
+        surf, med, sigma = refine_field(fit, uv, z, s, inlier, schedule, k, noise, ras,
                                         float(max(frame.size)))
     r_all = z_all - surf.evaluate(uv_all)[:, 2] - med
     lim = k * sigma

@@ -19,9 +19,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.integrate import cumulative_trapezoid
-from scipy.interpolate import LinearNDInterpolator, RegularGridInterpolator
-from scipy.sparse.linalg import splu
 from scipy.spatial import cKDTree
 
 from ..errors import FitError
@@ -68,6 +65,8 @@ class Flattening:
 
     def __call__(self, uv: np.ndarray) -> np.ndarray:
         """(m, 2) parameters in [0, 1]^2 -> (m, 2) plane positions (x, y)."""
+        from scipy.interpolate import RegularGridInterpolator
+
         uv = np.clip(np.asarray(uv, dtype=np.float64).reshape(-1, 2), 0.0, 1.0)
         return np.column_stack([RegularGridInterpolator((self.t, self.t), tab)(uv) for tab in (self.x, self.y)])
 
@@ -75,6 +74,7 @@ class Flattening:
 def _line_lengths(P: np.ndarray, t: np.ndarray) -> np.ndarray:
     """(r, r, 2) lengths along the parameter lines of the grid ``P`` (r, r, 3)
     from the centre lines: the start of the flattening."""
+    from scipy.integrate import cumulative_trapezoid  # lazy: only the exports need it
     du = np.linalg.norm(np.gradient(P, t, axis=0), axis=2)
     dv = np.linalg.norm(np.gradient(P, t, axis=1), axis=2)
     x = cumulative_trapezoid(du, t, axis=0, initial=0.0)
@@ -113,6 +113,7 @@ def _closest_rotations(J: np.ndarray) -> np.ndarray:
 
 def flattening(surface: BSplineSurface, samples: int = FLAT_SAMPLES, rounds: int = FLAT_ROUNDS) -> Flattening:
     """The as-rigid-as-possible flattening of ``surface`` (see the module)."""
+    from scipy.sparse.linalg import splu
     t = np.linspace(0.0, 1.0, samples)
     uu, vv = np.meshgrid(t, t, indexing="ij")
     P = surface.evaluate(np.column_stack([uu.ravel(), vv.ravel()])).reshape(samples, samples, 3)
@@ -240,6 +241,7 @@ def height_map(flat: np.ndarray, label: np.ndarray, pixel: float = 0.0, smoothin
     heights within ``smoothing`` vertex spacings (Gaussian weights; 0: linear
     interpolation of the Delaunay triangles), the label the nearest vertex's.
     ``pixel`` = 0: the vertex spacing."""
+    from scipy.interpolate import LinearNDInterpolator
     flat = np.asarray(flat, dtype=np.float64)
     if flat.shape[0] < 3:
         raise FitError(f"a height map needs at least 3 vertices on the background, got {flat.shape[0]}")
