@@ -321,3 +321,25 @@ def test_relief_left_outside_pure_noise_is_not_a_relief(seed):
     xy, hs, mask = noisy_plane(seed)
     # the masked corner holds a tall relief: it is excluded
     assert not relief_left_outside(xy, hs + 10.0 * mask, mask, 1.0)
+
+
+def test_a_large_scan_is_segmented_on_a_working_subset_and_spread_to_every_vertex():
+    """The scale path: above working_vertices the automatic coarse stage runs on a random subset of
+    that size and every vertex takes its nearest subset vertex's region.  At a third of the density
+    its rasters and margin are coarser (1.29 against 0.83 here), so the region is close to the whole
+    scan's, not equal to it, and still covers the relief."""
+    from meshfilters import synthetic
+    from meshfilters.core.pipeline import CoarseOptions, segment_coarse
+    from meshfilters.errors import ParameterError
+
+    scan = synthetic.make_scan("plane", "figure", 60_000, 0.08, 1)
+    hint = np.array([0.0, 0.0, 1.0])
+    full = segment_coarse(scan.vertices, hint, CoarseOptions(working_vertices=0))
+    part = segment_coarse(scan.vertices, hint, CoarseOptions(working_vertices=20_000))
+    assert part.mask.shape == full.mask.shape == (len(scan.vertices),) and part.sign == full.sign == 1
+    agree = (part.mask & full.mask).sum() / (part.mask | full.mask).sum()
+    assert 0.85 < agree < 1.0  # close to the same region, not the same computation
+    truth = scan.truth["label"] == 1
+    assert part.mask[truth].mean() > 0.99 and full.mask[truth].mean() > 0.99
+    with pytest.raises(ParameterError, match="working_vertices"):
+        CoarseOptions(working_vertices=500)

@@ -21,6 +21,7 @@ import time
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from ..errors import FitError, InputError, ParameterError
 from .background import FitOptions, FitSummary, fit_background, patch_heights
@@ -33,22 +34,42 @@ from .refine import RefineOptions, Refinement, refine_segmentation
 from .topology import _check_faces, _check_float3, vertex_normals
 
 
+#: The automatic coarse segmentation runs on at most this many vertices (a
+#: fixed-seed random subset; every vertex then takes its nearest subset
+#: vertex's region and height).  The region is coarse by design - an outer
+#: contour grown by a safety margin several vertex spacings wide - and the
+#: later stages set the labels on every vertex; its rasters and robust fits
+#: cost time in proportion to the vertices (38.6 s of a 2M scan's 146 s).
+COARSE_WORKING_VERTICES = 250_000
+
+
 @dataclass(frozen=True)
 class CoarseOptions:
     """The automatic coarse segmentation (:func:`~meshfilters.core.coarse.coarse_segmentation`):
     sign 'auto' | 'raised' | 'engraved'; threshold (0 = automatic), closing
-    radius and safety margin (negative = automatic), mesh units."""
+    radius and safety margin (negative = automatic), mesh units;
+    working_vertices: above this many, it runs on a subset of this size (0 =
+    on every vertex; :data:`COARSE_WORKING_VERTICES`)."""
 
     sign: str = "auto"
     threshold: float = 0.0
     closing: float = -1.0
     margin: float = -1.0
+    working_vertices: int = COARSE_WORKING_VERTICES
 
     def __post_init__(self):
         if self.sign not in SIGNS:
             raise ParameterError(f"sign must be one of {SIGNS}, got {self.sign!r}")
         if not (self.threshold >= 0 and (self.closing >= 0 or self.closing == -1.0)):
             raise ParameterError("CoarseOptions needs threshold >= 0 and closing >= 0 (or -1, automatic)")
+        if not (self.working_vertices == 0 or self.working_vertices >= MIN_WORKING_VERTICES):
+            raise ParameterError(f"CoarseOptions needs working_vertices = 0 (all) or >= {MIN_WORKING_VERTICES}, "
+                                 f"got {self.working_vertices}")
+
+
+#: A working subset smaller than this would leave too few vertices for the
+#: coarse stage's rasters on a small relief.
+MIN_WORKING_VERTICES = 20_000
 
 
 #: The automatic coarse region must leave at least this share of the scan as
@@ -64,7 +85,7 @@ def segment_coarse(points: np.ndarray, normal_hint: np.ndarray,
     Raises FitError, saying what was found and what to do, when it finds no
     relief, or when the region leaves less than :data:`MIN_BACKGROUND_SHARE`
     of the scan as background."""
-    res = _coarse_on_working_copy(points, normal_hint, options, normals)
+    res = _coarse_on_subset(points, normal_hint, options, normals)
     if not res.mask.any():
         raise FitError(f"the automatic coarse segmentation found no relief above the height threshold "
                        f"{res.threshold:.3g} (robust noise {res.noise:.3g}); if the scan has a relief, give the "
@@ -85,6 +106,19 @@ def segment_coarse(points: np.ndarray, normal_hint: np.ndarray,
 #: plate (factor 1.7, 316k vertices) it gave the same region and doubled the
 #: coarse stage's 30 s; the pixel coins' factors are 2-33.
 SECOND_PASS_FACTOR = 2.0
+
+
+def _coarse_on_subset(points, normal_hint, options: CoarseOptions, normals) -> CoarseResult:
+    """:func:`_coarse_on_working_copy` of every vertex, or of a fixed-seed
+    random subset of ``options.working_vertices`` when the scan has more,
+    spread to every vertex by its nearest subset vertex (in 3-D)."""
+    n, k = len(points), options.working_vertices
+    if k == 0 or n <= k:
+        return _coarse_on_working_copy(points, normal_hint, options, normals)
+    sub = np.sort(np.random.default_rng(0).choice(n, k, replace=False))
+    res = _coarse_on_working_copy(points[sub], normal_hint, options, None if normals is None else normals[sub])
+    _, near = cKDTree(points[sub]).query(points, workers=-1)
+    return replace(res, mask=res.mask[near], height=res.height[near])
 
 
 def _coarse_on_working_copy(points, normal_hint, options: CoarseOptions, normals) -> CoarseResult:

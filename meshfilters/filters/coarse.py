@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from .. import meshset as mds
 from ..core.coarse import SIGNS, mask_with_margin, polygon_mask, region_sign
-from ..core.pipeline import CoarseOptions, segment_coarse
+from ..core.pipeline import COARSE_WORKING_VERTICES, CoarseOptions, segment_coarse
 from ..errors import FitError, InputError
 from ..io import read_pp
 from ..params import Param
@@ -41,7 +41,9 @@ def _given_region(ms, m, source, quality_threshold, pp_file, V, hint):
         "of the background fit. 'automatic' thresholds heights over a robust low-order background, keeps "
         "the main regions, closes narrow concavities and fills holes as an outer contour would. Or taken "
         "from the current vertex selection, from vertex quality > quality_threshold, or from a closed "
-        "contour of points picked in MeshLab (.pp file). Writes relief_coarse (the relief's sign inside "
+        "contour of points picked in MeshLab (.pp file). On a scan of over "
+        f"{COARSE_WORKING_VERTICES:,} vertices the automatic region is found on a fixed random subset of that "
+        "many and spread to every vertex by its nearest. Writes relief_coarse (the relief's sign inside "
         "the region: +1 raised, -1 engraved; 0 outside) and selects the region."
     ),
     params=(
