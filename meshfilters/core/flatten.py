@@ -40,13 +40,13 @@ FLAT_ROUNDS = 12
 EMPTY_DISTANCE = 1.5
 
 #: Radius of the height map's local-linear smoothing, in vertex spacings (the
-#: Gaussian's sigma is half of it): about 7 vertices' heights are averaged, so
-#: scanner noise falls by about 2.5 while a 0.4 mm flank at 0.3 mm spacing is
-#: blurred less than linear interpolation misplaces it (measured on the R 50
-#: cylinder at 100k: mean error at the relief's pixels 0.031 mm at 1.5,
-#: 0.044 mm linearly interpolated, 0.037 at 1, 0.032 at 2, 0.036 at 2.5 and
-#: 0.041 at 3).
-SMOOTHING_SPACINGS = 1.5
+#: Gaussian's sigma is half of it).  A pixel averages only vertices of its own
+#: label, so the relief's heights are not smoothed into the background's
+#: across the step's foot, and a wider radius pays: mean error at the relief's
+#: pixels on the R 50 cylinder 0.0295 mm at 100k and 0.0375 mm at 40k with
+#: 2 spacings, against 0.0318 / 0.0379 mm for the best label-blind radius
+#: (1.5; 0.044 mm linearly interpolated at 100k).
+SMOOTHING_SPACINGS = 2.0
 
 #: Neighbours of a pixel's fit at most: the ball of 1.5 radii holds ~16 at the
 #: default radius.
@@ -234,13 +234,28 @@ def vertex_spacing(xy: np.ndarray) -> float:
     return scan_size(np.column_stack([xy, np.zeros(len(xy))])) / float(np.sqrt(len(xy)))
 
 
+def _smoothed(h, xy, q, q_label, label, radius, tree) -> np.ndarray:
+    """Local-linear heights at the pixels ``q`` from the vertices of each
+    pixel's own label (``q_label``, ``label``), from every vertex where that
+    leaves too few."""
+    out = np.full(q.shape[0], np.nan)
+    for side in (True, False):
+        sel = np.flatnonzero(q_label == side)
+        out[sel] = local_linear_at(h, xy, q[sel], q[sel], radius, tree, SMOOTHING_NEIGHBOURS, usable=label == side,
+                                   bounded=True)
+    few = np.flatnonzero(~np.isfinite(out))
+    out[few] = local_linear_at(h, xy, q[few], q[few], radius, tree, SMOOTHING_NEIGHBOURS, bounded=True)
+    return out
+
+
 def height_map(flat: np.ndarray, label: np.ndarray, pixel: float = 0.0, smoothing: float = SMOOTHING_SPACINGS,
                max_pixels: int = 50_000_000) -> HeightMap:
     """Resample the flattened vertices (n, 3; :func:`flatten`) on a regular
-    grid.  The height at a pixel is the local-linear fit of the vertices'
-    heights within ``smoothing`` vertex spacings (Gaussian weights; 0: linear
-    interpolation of the Delaunay triangles), the label the nearest vertex's.
-    ``pixel`` = 0: the vertex spacing."""
+    grid.  The label at a pixel is the nearest vertex's, the height the
+    local-linear fit of the heights of the vertices of that label within
+    ``smoothing`` vertex spacings (Gaussian weights; all labels where one has
+    too few; 0: linear interpolation of the Delaunay triangles).  ``pixel`` =
+    0: the vertex spacing."""
     from scipy.interpolate import LinearNDInterpolator
     flat = np.asarray(flat, dtype=np.float64)
     if flat.shape[0] < 3:
@@ -258,13 +273,13 @@ def height_map(flat: np.ndarray, label: np.ndarray, pixel: float = 0.0, smoothin
     tree = cKDTree(xy)
     dist, nearest = tree.query(q)
     near = dist <= EMPTY_DISTANCE * max(pixel, spacing)
+    label = np.asarray(label, bool)
+    lab = np.zeros(q.shape[0], bool)
+    lab[near] = label[nearest[near]]
     img = np.full(q.shape[0], np.nan)
     if smoothing > 0:
-        img[near] = local_linear_at(h, xy, q[near], q[near], smoothing * spacing, tree, SMOOTHING_NEIGHBOURS,
-                                    bounded=True)
+        img[near] = _smoothed(h, xy, q[near], lab[near], label, smoothing * spacing, tree)
     else:
         img[near] = LinearNDInterpolator(xy, h)(q[near])
-    lab = np.zeros(q.shape[0], bool)
-    lab[near] = np.asarray(label, bool)[nearest[near]]
     lab &= np.isfinite(img)  # no label where there is no height
     return HeightMap(img.reshape(rows, cols).astype(np.float32), lab.reshape(rows, cols), pixel, origin)
