@@ -338,7 +338,7 @@ def _mesh_base(a):
         raise InputError("apply: --base mesh needs --base-mesh FILE, a mesh with texture coordinates")
     ms = pymeshlab.MeshSet()
     load_mesh(ms, a.base_mesh)
-    return mds.uv_base(ms, f"apply: --base-mesh '{a.base_mesh}'", a.uv_scale, parse_uv_origin(a.uv_origin))
+    return mds.uv_base(ms, f"apply: --base-mesh '{a.base_mesh}'", a.uv_scale, parse_uv_origin(a.uv_origin, "apply: --uv-origin"))
 
 
 def cmd_apply(a) -> int:

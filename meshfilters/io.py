@@ -181,7 +181,7 @@ def save_output(ms: pymeshlab.MeshSet, path: str, overwrite: bool = True) -> Non
     """Write the current mesh as binary PLY with quality, colour and our custom
     attributes, atomically (temp file in the same folder + rename).
 
-    Selection flags only when the selection says something the label does not:
+    Selection flags only when there is a selection that says something the label does not:
     MeshLab draws a vertex selection red over the colours, so a selection that
     merely repeats ``relief_label`` would hide the height colours the file is
     opened for.  The label is kept in ``relief_label`` and, for tools that drop
@@ -192,7 +192,8 @@ def save_output(ms: pymeshlab.MeshSet, path: str, overwrite: bool = True) -> Non
     m = ms.current_mesh()
     extra = {f"__ca_vs__{a}": True for a in mds.ATTRIBUTES if mds.get_scalar(ms, a) is not None}
     label = mds.get_scalar(ms, mds.LABEL)
-    flags = label is None or not np.array_equal(mds.get_selection(ms), label > 0.5)
+    sel = mds.get_selection(ms)
+    flags = bool(sel.any()) and (label is None or not np.array_equal(sel, label > 0.5))
     with atomic_path(path, suffix=".ply") as tmp:
         ms.save_current_mesh(tmp, binary=True, save_vertex_quality=m.has_vertex_scalar(),
                              save_vertex_color=m.has_vertex_color(), save_vertex_flag=flags,

@@ -140,8 +140,8 @@ def reference_markdown() -> str:
         out.append("| parameter | type | default | allowed | description |")
         out.append("|---|---|---|---|---|")
         for p in spec.params:
-            d = p.default if not hasattr(p.default, "shape") else ""
-            cells = [f"`{p.name}`", p.kind, f"`{d!r}`", p.allowed(), p.description]
+            d = repr(p.default) if not hasattr(p.default, "shape") else repr(p.to_text(p.default))
+            cells = [f"`{p.name}`", p.kind, f"`{d}`", p.allowed(), p.description]
             out.append("| " + " | ".join(c.replace("|", "\\|") for c in cells) + " |")
         out.append(f"\nReturns: {', '.join(f'`{k}`' for k in spec.returns) or '(nothing)'}\n")
     return "\n".join(out)

@@ -82,5 +82,6 @@ def keep_freed_memory() -> bool:
         return False
     if mallopt is None:
         return False
-    return all(mallopt(k, v) == 1 for k, v in ((M_MMAP_THRESHOLD, MMAP_THRESHOLD),
-                                                (M_TRIM_THRESHOLD, TRIM_THRESHOLD), (M_TOP_PAD, TOP_PAD)))
+    done = [mallopt(k, v) == 1 for k, v in ((M_MMAP_THRESHOLD, MMAP_THRESHOLD), (M_TRIM_THRESHOLD, TRIM_THRESHOLD),
+                                            (M_TOP_PAD, TOP_PAD))]  # each on its own: one refused leaves the others
+    return all(done)

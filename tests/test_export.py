@@ -171,6 +171,10 @@ def test_a_relief_goes_onto_a_mesh_through_its_uv_parametrisation(cylinder, flat
         apply_onto_mesh(rel, UVBase(P, faces, cuv, N, scale=1.0))
     with pytest.raises(ParameterError, match="zero area"):
         apply_onto_mesh(rel, UVBase(P, faces, np.zeros_like(cuv), N))
+    flat_uv = cuv.copy()
+    flat_uv[: len(faces) // 2] = 0.0  # half the faces untextured (wedges at 0, 0): they hold no point
+    with pytest.raises(ParameterError, match="fall outside the base's"):
+        apply_onto_mesh(rel, UVBase(P, faces, flat_uv, N, scale=100.0, uv_origin=np.array([-3.0, -3.0])))
 
 
 def test_a_height_map_becomes_a_mesh_seen_from_above_and_seated_on_its_border():

@@ -146,7 +146,7 @@ def _locate(corner_uv: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarra
     l1 = (r[..., 0] * e2[..., 1] - r[..., 1] * e2[..., 0]) / safe
     l2 = (e1[..., 0] * r[..., 1] - e1[..., 1] * r[..., 0]) / safe
     lam = np.stack([1.0 - l1 - l2, l1, l2], axis=-1)  # (m, k, 3)
-    score = lam.min(axis=-1)
+    score = np.where(np.abs(det) > 0, lam.min(axis=-1), -np.inf)  # a zero-area (u, v) face holds nothing
     best = np.argmax(score, axis=1)
     rows = np.arange(len(q))
     return cand[rows, best], lam[rows, best], score[rows, best] >= -UV_SLACK

@@ -208,12 +208,15 @@ def patch_heights(surface: BSplineSurface, points: np.ndarray, uv: np.ndarray, p
 
 def extended_heights(surface: BSplineSurface, points: np.ndarray, uv: np.ndarray, orientation: float,
                      measured: np.ndarray) -> np.ndarray:
-    """Heights of points beyond the patch (parameters ``uv`` (m, 2) outside
-    [0, 1]^2) over the background's first-order extension: the tangent plane
-    at the nearest border parameter, so the height field runs on continuously
-    past the border instead of jumping to 0.  Bounded by the ``measured``
-    patch heights' range: far from the border the extension is a guess, and it
-    must not widen the colour range or the histogram MeshLab draws."""
+    """Heights of points beyond the patch (their parametrisation's ``uv`` (m,
+    2), clamped to [0, 1]^2: the nearest border parameter for a point past the
+    rectangle) over the background's first-order extension: the tangent plane
+    there, so the height field runs on continuously past the border instead of
+    jumping to 0.  Bounded by the ``measured`` patch heights' range: far from
+    the border the extension is a guess, and it must not widen the colour
+    range or the histogram MeshLab draws.  0 where nothing was measured."""
+    if measured.size == 0:
+        return np.zeros(len(points))
     foot = np.clip(uv, 0.0, 1.0)
     h = orientation * np.einsum("ij,ij->i", points - surface.evaluate(foot), surface.normals(foot))
     return np.clip(h, measured.min(), measured.max())

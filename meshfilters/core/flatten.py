@@ -48,8 +48,8 @@ EMPTY_DISTANCE = 1.5
 #: (1.5; 0.044 mm linearly interpolated at 100k).
 SMOOTHING_SPACINGS = 2.0
 
-#: Neighbours of a pixel's fit at most: the ball of 1.5 radii holds ~16 at the
-#: default radius.
+#: Neighbours of a pixel's fit at most: the ball of 1.5 radii holds about 28
+#: at the default radius.
 SMOOTHING_NEIGHBOURS = 48
 
 

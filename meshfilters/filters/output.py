@@ -79,7 +79,7 @@ APPLY_NAME = "generate_relief_on_base"
 BASE_KINDS = ("plane", "cylinder", "current_mesh")
 
 
-def parse_uv_origin(text: str) -> np.ndarray | None:
+def parse_uv_origin(text: str, what: str = f"{APPLY_NAME}: uv_origin") -> np.ndarray | None:
     if not text.strip():
         return None
     try:
@@ -87,7 +87,7 @@ def parse_uv_origin(text: str) -> np.ndarray | None:
     except ValueError:
         uv = np.zeros(0)
     if uv.shape != (2,) or not np.all(np.isfinite(uv)):
-        raise ParameterError(f"{APPLY_NAME}: uv_origin must be two numbers 'u v' (or empty: centred), got {text!r}")
+        raise ParameterError(f"{what} must be two numbers 'u v' (or empty: centred), got {text!r}")
     return uv
 
 
