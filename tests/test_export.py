@@ -10,7 +10,8 @@ from scipy.interpolate import LinearNDInterpolator
 from meshfilters import synthetic
 from meshfilters.colors import height_colors, label_from_colors
 from meshfilters.core import extract_relief
-from meshfilters.core.apply import Base, UVBase, apply_onto_mesh, apply_relief, height_map_mesh, seat_border, uv_scale
+from meshfilters.core.apply import (Base, UVBase, apply_onto_mesh, apply_relief, chart_orientation, height_map_mesh,
+                                    seat_border, uv_scale)
 from meshfilters.core.bspline import BSplineSurface
 from meshfilters.core.flatten import flatten, flattening, height_map
 from meshfilters.errors import InputError, ParameterError
@@ -171,6 +172,10 @@ def test_a_relief_goes_onto_a_mesh_through_its_uv_parametrisation(cylinder, flat
         apply_onto_mesh(rel, UVBase(P, faces, cuv, N, scale=1.0))
     with pytest.raises(ParameterError, match="zero area"):
         apply_onto_mesh(rel, UVBase(P, faces, np.zeros_like(cuv), N))
+    mirrored = cuv * np.array([1.0, -1.0]) + np.array([0.0, 1.0])  # v runs the other way: read from behind
+    assert chart_orientation(P, faces, cuv, N) == 1.0 and chart_orientation(P, faces, mirrored, N) == -1.0
+    np.testing.assert_allclose(apply_onto_mesh(rel, UVBase(P, faces, mirrored, N, scale=100.0,
+                                                          uv_origin=np.array([0.5, 0.5]))), exact, atol=2e-3)
     flat_uv = cuv.copy()
     flat_uv[: len(faces) // 2] = 0.0  # half the faces untextured (wedges at 0, 0): they hold no point
     with pytest.raises(ParameterError, match="fall outside the base's"):

@@ -152,13 +152,30 @@ def _locate(corner_uv: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarra
     return cand[rows, best], lam[rows, best], score[rows, best] >= -UV_SLACK
 
 
+def chart_orientation(points: np.ndarray, faces: np.ndarray, corner_uv: np.ndarray, normals: np.ndarray) -> float:
+    """+1 if the chart's (u, v) turn as the surface does seen from outside
+    (along ``normals``), -1 if the chart is mirrored: the sign of the (u, v)
+    areas summed, each face's taken against its own winding's agreement with
+    its vertices' normals."""
+    P = points[faces]
+    wind = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])
+    agree = np.sign(np.einsum("ij,ij->i", wind, normals[faces].sum(axis=1)))
+    d1, d2 = corner_uv[:, 1] - corner_uv[:, 0], corner_uv[:, 2] - corner_uv[:, 0]
+    area = d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0]
+    return 1.0 if float(np.sum(area * agree)) >= 0 else -1.0
+
+
 def apply_onto_mesh(flat: np.ndarray, base: UVBase) -> np.ndarray:
     """The flattened vertices ``flat`` (n, 3: x, y, height) put onto a mesh
     ``base``: (x, y) / scale + uv_origin located in the chart, the point
-    there plus the height along the interpolated normal.  Returns (n, 3);
-    ParameterError naming how many fall outside the chart."""
+    there plus the height along the interpolated normal.  On a mirrored chart
+    (:func:`chart_orientation`) y runs along -v, so the relief reads as it did
+    on its scan, seen from outside.  Returns (n, 3); ParameterError naming how
+    many fall outside the chart."""
     flat = np.asarray(flat, dtype=np.float64)
     cuv = np.asarray(base.corner_uv, dtype=np.float64)
+    if chart_orientation(base.points, np.asarray(base.faces), cuv, base.normals) < 0:
+        flat = flat * np.array([1.0, -1.0, 1.0])
     scale = base.scale or uv_scale(base.points, base.faces, cuv)
     if base.uv_origin is None:
         lo, hi = cuv.reshape(-1, 2).min(axis=0), cuv.reshape(-1, 2).max(axis=0)
