@@ -315,15 +315,9 @@ def cmd_demo(a) -> int:
 
 
 def _vector(name: str, text: str) -> np.ndarray:
-    from .errors import ParameterError
+    from .params import numbers_from_text
 
-    try:
-        v = np.array([float(x) for x in text.replace(" ", "").split(",")])
-    except ValueError:
-        v = np.zeros(0)
-    if v.shape != (3,) or not np.all(np.isfinite(v)):
-        raise ParameterError(f"--{name} must be three numbers x,y,z; got '{text}'")
-    return v
+    return numbers_from_text(text, 3, f"--{name}", "three numbers x,y,z")
 
 
 def _mesh_base(a):

@@ -322,3 +322,16 @@ def mlx_param(attrs: dict[str, str]) -> Param | None:
     if kind == "enum" and not extra["choices"]:
         return None
     return Param(attrs["name"], kind, None, "", **extra)
+
+
+def numbers_from_text(text: str, count: int, what: str, form: str) -> np.ndarray:
+    """``count`` finite numbers written with commas or spaces between them
+    (a command-line vector, a 'u v' parameter), or a ParameterError saying
+    ``what`` must be ``form``."""
+    try:
+        v = np.array([float(w) for w in text.replace(",", " ").split()])
+    except ValueError:
+        v = np.zeros(0)
+    if v.shape != (count,) or not np.all(np.isfinite(v)):
+        raise ParameterError(f"{what} must be {form}; got '{text}'")
+    return v

@@ -20,7 +20,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ..errors import ParameterError
-from .topology import boundary_vertices
+from .topology import boundary_vertices, face_cross
 
 BASES = ("plane", "cylinder")
 
@@ -123,8 +123,7 @@ def uv_scale(points: np.ndarray, faces: np.ndarray, corner_uv: np.ndarray) -> fl
     """Mesh units per (u, v) unit over the chart: sqrt(3-D area / (u, v)
     area), so a relief keeps its size on average wherever the chart is not
     too stretched.  ParameterError for a chart of zero area."""
-    P = points[faces]
-    area3 = 0.5 * np.linalg.norm(np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0]), axis=1).sum()
+    area3 = 0.5 * np.linalg.norm(face_cross(points, faces), axis=1).sum()
     d1, d2 = corner_uv[:, 1] - corner_uv[:, 0], corner_uv[:, 2] - corner_uv[:, 0]
     area2 = 0.5 * np.abs(d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0]).sum()
     if not area2 > 0:
@@ -157,9 +156,7 @@ def chart_orientation(points: np.ndarray, faces: np.ndarray, corner_uv: np.ndarr
     (along ``normals``), -1 if the chart is mirrored: the sign of the (u, v)
     areas summed, each face's taken against its own winding's agreement with
     its vertices' normals."""
-    P = points[faces]
-    wind = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])
-    agree = np.sign(np.einsum("ij,ij->i", wind, normals[faces].sum(axis=1)))
+    agree = np.sign(np.einsum("ij,ij->i", face_cross(points, faces), normals[faces].sum(axis=1)))
     d1, d2 = corner_uv[:, 1] - corner_uv[:, 0], corner_uv[:, 2] - corner_uv[:, 0]
     area = d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0]
     return 1.0 if float(np.sum(area * agree)) >= 0 else -1.0

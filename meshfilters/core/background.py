@@ -199,7 +199,7 @@ def patch_heights(surface: BSplineSurface, points: np.ndarray, uv: np.ndarray, p
     h = np.zeros(points.shape[0])
     h[idx] = hp.height
     out = np.flatnonzero(~np.asarray(patch, dtype=bool))
-    if out.size and idx.size:
+    if out.size:
         h[out] = extended_heights(surface, points[out], uv[out], hp.orientation, hp.height)
     foot_uv = np.array(uv, dtype=np.float64, copy=True)
     foot_uv[idx] = hp.foot_uv
@@ -217,6 +217,6 @@ def extended_heights(surface: BSplineSurface, points: np.ndarray, uv: np.ndarray
     range or the histogram MeshLab draws.  0 where nothing was measured."""
     if measured.size == 0:
         return np.zeros(len(points))
-    foot = np.clip(uv, 0.0, 1.0)
-    h = orientation * np.einsum("ij,ij->i", points - surface.evaluate(foot), surface.normals(foot))
+    S, n = surface.points_and_normals(np.clip(uv, 0.0, 1.0))
+    h = orientation * np.einsum("ij,ij->i", points - S, n)
     return np.clip(h, measured.min(), measured.max())

@@ -329,9 +329,13 @@ class BSplineSurface:
 
     def normals(self, uv: np.ndarray) -> np.ndarray:
         """Unit normals ``S_u x S_v / |S_u x S_v|``. uv : (m, 2) -> (m, 3)."""
-        D = self.derivatives(uv, 1)
+        return self.points_and_normals(uv)[1]
+
+    def points_and_normals(self, uv: np.ndarray, chunk: int = 200_000) -> tuple[np.ndarray, np.ndarray]:
+        """Surface points and unit normals from one evaluation. uv : (m, 2) -> ((m, 3), (m, 3))."""
+        D = self.derivatives(uv, 1, chunk)
         n = np.cross(D[1, 0], D[0, 1])
-        return n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+        return D[0, 0], n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
 
     def grid(self, resolution: int = 64):
         """Triangulated sample of the surface for display.
@@ -598,9 +602,6 @@ def foot_points(surface: BSplineSurface, points: np.ndarray, uv0: np.ndarray, ma
         halvings[ai] = 0
         converged[ai[moved < tol]] = True
         active = active[~converged[active]]
-    D = surface.derivatives(uv, 1, chunk)
-    F = D[0, 0]
-    n = np.cross(D[1, 0], D[0, 1])
-    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+    F, n = surface.points_and_normals(uv, chunk)
     dist = np.linalg.norm(P - F, axis=1)
     return FootPoints(uv=uv, points=F, normals=n, distance=dist, converged=converged, iterations=it_used)

@@ -374,14 +374,14 @@ class _Field:
     scale: float = 0.0
 
 
-def _stiff_rounds(fit, uv, z, s, k, noise, start) -> _Field:
+def _stiff_rounds(fit, z, s, k, noise, start) -> _Field:
     """The rounds of :func:`stiff_field` from one start ('plane' or 'cubic')."""
     inlier = np.ones(z.size, dtype=bool)
     for it in range(STIFF_ROUNDS):
         if inlier.sum() < MIN_NET * MIN_NET:  # no field at all: the other start or sign may find one
             return _Field(np.zeros(z.size, dtype=bool), np.inf)
         surf = None if it == 0 and start == "plane" else fit(MIN_NET, inlier)
-        x = z - (_plane_fit(uv, z) if surf is None else fit.z(surf))
+        x = z - (_plane_fit(fit.uv, z) if surf is None else fit.z(surf))
         scale = level_scale(x, noise)
         level = field_level(x, s, scale)
         new = np.abs(x - level) <= k * scale
@@ -393,7 +393,7 @@ def _stiff_rounds(fit, uv, z, s, k, noise, start) -> _Field:
     return _Field(inlier, float(spread), surf, level, scale)
 
 
-def stiff_field(fit, uv, z, s, k, noise) -> _Field:
+def stiff_field(fit, z, s, k, noise) -> _Field:
     """The field under a relief of sign ``s`` (+1 raised: the field below it;
     -1 engraved: above it) from stiff models, which cannot follow a relief.
 
@@ -403,7 +403,7 @@ def stiff_field(fit, uv, z, s, k, noise) -> _Field:
     field's level (:func:`field_level`): a band that moves off the relief
     whatever share of the scan the relief covers.  Of the two starts, the one
     whose inliers are closer to a single level (smaller ``spread``)."""
-    return min((_stiff_rounds(fit, uv, z, s, k, noise, start) for start in ("plane", "cubic")),
+    return min((_stiff_rounds(fit, z, s, k, noise, start) for start in ("plane", "cubic")),
                key=lambda f: f.spread)
 
 
@@ -442,7 +442,7 @@ def heavier_tail(r: np.ndarray, lim: float) -> int:
     return 1 if np.clip(r - lim, 0, None).sum() >= np.clip(-r - lim, 0, None).sum() else -1
 
 
-def majority_field(fit, uv, z, sign, schedule, k, lmean=None):
+def majority_field(fit, z, sign, schedule, k, lmean=None):
     """The field of a relief that is a minority of the scan, coarse to fine
     along ``schedule``: the first round rejects both tails beyond ``k`` robust
     sigmas, the second takes the sign from the heavier one (``sign='auto'``),
@@ -475,7 +475,7 @@ def majority_field(fit, uv, z, sign, schedule, k, lmean=None):
     return surf, med, sigma, s
 
 
-def refine_field(fit, uv, z, s, inlier, schedule, k, noise, ras, size):
+def refine_field(fit, z, s, inlier, schedule, k, noise, ras, size):
     """The field refined coarse to fine along ``schedule`` from the stiff
     field's ``inlier``, each net no finer than the widest area then left
     without inliers allows (:func:`net_for_gap`), so that it follows the
@@ -540,16 +540,16 @@ def robust_background_height(points: np.ndarray, frame: PlaneFrame, sign: str = 
     if sub.size > STIFF_POINTS:
         few = np.sort(np.random.default_rng(seed).choice(sub.size, STIFF_POINTS, replace=False))
     stiff = MongeFit(uv[few], z[few], gamma)
-    fields = {t: stiff_field(stiff, uv[few], z[few], t, k, noise) for t in signs}
+    fields = {t: stiff_field(stiff, z[few], t, k, noise) for t in signs}
     s = _choose_sign(fields, k) if sign == "auto" else signs[0]
     if s == 0 or (lmean is not None and sign != "auto"):
-        surf, med, sigma, s = majority_field(MongeFit(uv, z, gamma), uv, z, sign, schedule, k, lmean)
+        surf, med, sigma, s = majority_field(MongeFit(uv, z, gamma), z, sign, schedule, k, lmean)
     else:
         f, fit = fields[s], MongeFit(uv, z, gamma)
         inlier = f.inlier
         if few.size < sub.size:
             inlier = np.abs(z - fit.z(f.surface) - f.level) <= k * f.scale
-        surf, med, sigma = refine_field(fit, uv, z, s, inlier, schedule, k, noise, ras,
+        surf, med, sigma = refine_field(fit, z, s, inlier, schedule, k, noise, ras,
                                         float(max(frame.size)))
     r_all = z_all - surf.evaluate(uv_all)[:, 2] - med
     lim = k * sigma

@@ -367,6 +367,13 @@ def erode(mask, adjacency, steps=1):
 # normals
 # --------------------------------------------------------------------------
 
+def face_cross(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """(f, 3) ``(v1 - v0) x (v2 - v0)`` of each triangle: twice its area
+    times its unit normal, oriented by the winding."""
+    v0 = vertices[faces[:, 0]]
+    return np.cross(vertices[faces[:, 1]] - v0, vertices[faces[:, 2]] - v0)
+
+
 def vertex_normals(vertices, faces):
     """Area-weighted unit vertex normals.
 
@@ -388,8 +395,7 @@ def vertex_normals(vertices, faces):
     v = _check_vertices(vertices)
     f = _check_faces(faces, v.shape[0])
     n = v.shape[0]
-    v0 = v[f[:, 0]]
-    fn = np.cross(v[f[:, 1]] - v0, v[f[:, 2]] - v0)      # (f, 3)
+    fn = face_cross(v, f)      # (f, 3)
     idx = f.ravel()
     acc = np.empty((n, 3), dtype=np.float64)
     for c in range(3):

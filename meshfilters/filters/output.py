@@ -7,7 +7,7 @@ import pymeshlab
 
 from .. import meshset as mds
 from ..errors import InputError, ParameterError
-from ..params import Param
+from ..params import Param, numbers_from_text
 from ..colors import colour_range, height_colors
 from ..core.flatten import SMOOTHING_SPACINGS
 from ..registry import register
@@ -82,13 +82,7 @@ BASE_KINDS = ("plane", "cylinder", "current_mesh")
 def parse_uv_origin(text: str, what: str = f"{APPLY_NAME}: uv_origin") -> np.ndarray | None:
     if not text.strip():
         return None
-    try:
-        uv = np.array([float(w) for w in text.replace(",", " ").split()])
-    except ValueError:
-        uv = np.zeros(0)
-    if uv.shape != (2,) or not np.all(np.isfinite(uv)):
-        raise ParameterError(f"{what} must be two numbers 'u v' (or empty: centred), got {text!r}")
-    return uv
+    return numbers_from_text(text, 2, what, "two numbers 'u v' (or empty: centred)")
 
 
 @register(
