@@ -171,11 +171,11 @@ def test_catalogue_matches_installed_pymeshlab_for_a_handful():
 
 
 def test_catalogue_covers_the_installed_pymeshlab():
+    """The same filters exactly when the catalogue was made for the installed pymeshlab; with another
+    version the rest still holds (the rule covers names the catalogue lacks: tested below)."""
     data = _shipped()
-    if data["pymeshlab"] != builtins.pymeshlab_version():
-        pytest.skip(f"catalogue made for pymeshlab {data['pymeshlab']}, {builtins.pymeshlab_version()} "
-                    f"installed (the fallback is tested below)")
-    assert set(data["filters"]) == set(pymeshlab.filter_list())
+    if data["pymeshlab"] == builtins.pymeshlab_version():
+        assert set(data["filters"]) == set(pymeshlab.filter_list())
     assert data["generated_by"] == builtins.GENERATED_BY
     named = [r["display"] for r in data["filters"].values() if r["display"]]
     assert len(named) >= 200 and len(named) == len(set(named))  # display names are unique
