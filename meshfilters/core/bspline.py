@@ -396,8 +396,9 @@ class BSplineFitter:
         # half-bandwidth of the normal matrix with index j * n_v + k
         self.bandwidth = degree * self.n_v + degree
 
-    def _to_banded(self, M: sp.spmatrix) -> np.ndarray:
-        """Upper band storage for scipy.linalg.cholesky_banded."""
+    def to_banded(self, M: sp.spmatrix) -> np.ndarray:
+        """Upper band storage (scipy.linalg.cholesky_banded's) of a symmetric
+        (n_u n_v, n_u n_v) matrix on this net: ``ab[bw + i - j, j] = M[i, j]``."""
         n = M.shape[0]
         bw = self.bandwidth
         ab = np.zeros((bw + 1, n))
@@ -405,6 +406,29 @@ class BSplineFitter:
         keep = (Mc.col >= Mc.row) & (Mc.col - Mc.row <= bw)
         np.add.at(ab, (bw + Mc.row[keep] - Mc.col[keep], Mc.col[keep]), Mc.data[keep])
         return ab
+
+    def solve_banded(self, ab: np.ndarray, rhs: np.ndarray) -> tuple[np.ndarray, float]:
+        """Control points (n_u, n_v, 3) solving ``M c = rhs`` for the banded
+        :meth:`to_banded` ``ab`` of M, and a reciprocal condition estimate of M
+        scaled to unit diagonal.  Raises FitError when M is (numerically) singular."""
+        bw = self.bandwidth
+        d = np.sqrt(np.maximum(ab[bw], 1e-300))
+        rows = np.clip(np.arange(ab.shape[1])[None, :] - bw + np.arange(bw + 1)[:, None], 0, None)
+        scaled = ab / (d[rows] * d[None, :])
+        try:
+            # a tiny banded system: BLAS threads only contend (seen: 1.6 s vs 0.1 ms)
+            with one_blas_thread():
+                cb = scipy.linalg.cholesky_banded(scaled, lower=False)
+        except np.linalg.LinAlgError:
+            raise FitError("the fitting system is singular (not positive definite): too few points for the control net or gamma too small over a hole") from None
+        diag = cb[-1]
+        rcond = float((diag.min() / diag.max()) ** 2)
+        if not np.isfinite(rcond) or rcond < 1e-13:
+            raise FitError(f"the fitting system is numerically singular (reciprocal condition {rcond:.1e}): "
+                           "increase gamma or reduce the control net")
+        with one_blas_thread():
+            c = scipy.linalg.cho_solve_banded((cb, False), rhs / d[:, None]) / d[:, None]
+        return c.reshape(self.n_u, self.n_v, 3), rcond
 
     def fit(self, uv: np.ndarray, points: np.ndarray, gamma: float = 1e-3, weights: np.ndarray | None = None,
             reference_points: int | None = REFERENCE_POINTS, design: sp.csr_matrix | None = None):
@@ -478,29 +502,9 @@ class BSplineFitter:
         if reference_points:
             m_eff = float(w.sum()) if weights is not None else float(m)  # weights count as repeats
             gamma = gamma * m_eff / float(reference_points)  # same minimiser as scaling the data term
-        M = N + gamma * self.E
-        # scale to unit diagonal for a meaningful condition estimate
-        d = np.sqrt(np.maximum(np.asarray(M.diagonal()), 1e-300))
-        Dinv = sp.diags(1.0 / d)
-        Ms = (Dinv @ M @ Dinv).tocsr()
-        ab = self._to_banded(Ms)
-        try:
-            # a tiny banded system: BLAS threads only contend (seen: 1.6 s vs 0.1 ms)
-            with one_blas_thread():
-                cb = scipy.linalg.cholesky_banded(ab, lower=False)
-        except np.linalg.LinAlgError:
-            raise FitError("the fitting system is singular (not positive definite): too few points for the control net or gamma too small over a hole") from None
-        diag = cb[-1]
-        rcond = float((diag.min() / diag.max()) ** 2)
-        if not np.isfinite(rcond) or rcond < 1e-13:
-            raise FitError(f"the fitting system is numerically singular (reciprocal condition {rcond:.1e}): "
-                           "increase gamma or reduce the control net")
-        rhs = (Dinv @ (AtW @ P))
-        with one_blas_thread():
-            c = scipy.linalg.cho_solve_banded((cb, False), rhs) / d[:, None]
-        control = c.reshape(self.n_u, self.n_v, 3)
+        control, rcond = self.solve_banded(self.to_banded(N + gamma * self.E), AtW @ P)
         surf = BSplineSurface(control, self.degree, self.knots_u, self.knots_v)
-        resid = np.linalg.norm(A @ c - P, axis=1)
+        resid = np.linalg.norm(A @ control.reshape(n, 3) - P, axis=1)
         rep = FitReport(n_points=m, eps_B=float(resid.mean()), rms=float(np.sqrt((resid ** 2).mean())),
                         zero_weakness=zero_weakness, rcond=rcond, seconds=time.perf_counter() - t0)
         return surf, rep
