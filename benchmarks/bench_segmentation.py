@@ -50,15 +50,15 @@ def _first_stages(scan):
     t0 = time.perf_counter()
     crs = segment_coarse(V, N.mean(axis=0))
     _, par = parametrise_patch(V, N.mean(axis=0), crs.mask)
-    surf, _ = fit_background(V, par.uv, par.patch & ~crs.mask)
+    surf, fit = fit_background(V, par.uv, par.patch & ~crs.mask)
     h, foot_uv, _ = patch_heights(surf, V, par.uv, par.patch, N)
     return dict(V=V, F=F, N=N, coarse=crs.mask, sign=crs.sign, patch=par.patch, uv=par.uv, surf=surf, h=h,
-                foot_uv=foot_uv), time.perf_counter() - t0
+                foot_uv=foot_uv, fit=fit.options), time.perf_counter() - t0
 
 
 def _refine(s, options):
     return refine_segmentation(s["V"], s["F"], s["N"], s["uv"], s["patch"], s["coarse"], s["sign"], s["surf"],
-                               s["h"], s["foot_uv"], options=options)
+                               s["h"], s["foot_uv"], s["fit"], options)
 
 
 def run_case(background, relief, n, seed=0, noise_model="normal"):

@@ -259,8 +259,9 @@ def uv_base(ms, filter_name: str, scale: float = 0.0, uv_origin=None):
 
 
 def fit_meta(options: FitOptions) -> dict:
-    """What the control-net layer's label records of the fit's options
-    (:func:`read_background` reads them back for a refit)."""
+    """What the control-net layer's label records of the fit's options, as
+    resolved ('as_given': an automatic choice's values), which
+    :func:`read_background` reads back for a refit."""
     return {"gamma": options.gamma, "tension": options.tension, "net": f"{options.n_u}x{options.n_v}",
             "adapt_net": int(options.adapt_net)}
 
@@ -297,7 +298,7 @@ def read_background(ms, filter_name: str, depth: DepthScale = DepthScale()) -> t
         # the net the fit was asked for (an adapted net was refined from it) and whether it adapts
         req_u, req_v = (int(x) for x in meta.get("net", f"{nu}x{nv}").split("x"))
         fit = FitOptions(req_u, req_v, float(meta.get("gamma", 1e-3)), meta.get("tension", "thin_plate"),
-                         meta.get("adapt_net", "0") == "1")
+                         meta.get("adapt_net", "0") == "1", mode="as_given")
     except (ValueError, FitError) as e:
         raise InputError(f"{filter_name}: layer '{lab}' does not describe a background fit: {e}") from None
     return depth.surface_to_working(BSplineSurface(C.reshape(nu, nv, 3), deg)), fit

@@ -42,12 +42,12 @@ def test_fit_background_refines_the_net_only_where_it_misses(adapt):
     """Three waves need more than 6 x 6 control points: the adapted fit moves
     to 9 x 9 or 12 x 12 and fits to the noise; without adapt_net it stays."""
     P, uv = _wavy(3)
-    surf, summary = fit_background(P, uv, np.ones(len(P), bool), FitOptions(6, 6, 1e-6, adapt_net=adapt))
+    surf, summary = fit_background(P, uv, np.ones(len(P), bool), FitOptions(6, 6, 1e-6, adapt_net=adapt, mode="as_given"))
     if adapt:
         assert surf.shape in ((9, 9), (12, 12)) and summary.eps_B < 1.5 * 0.8 * NOISE
     else:
         assert surf.shape == (6, 6) and summary.eps_B > 3 * NOISE
-    calm, _ = fit_background(*_wavy(1), np.ones(len(P), bool), FitOptions(16, 16, adapt_net=adapt))
+    calm, _ = fit_background(*_wavy(1), np.ones(len(P), bool), FitOptions(16, 16, adapt_net=adapt, mode="as_given"))
     assert calm.shape == (16, 16)
 
 

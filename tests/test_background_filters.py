@@ -19,6 +19,7 @@ import meshfilters
 from meshfilters import meshset as mds
 from meshfilters import synthetic
 from meshfilters.core.bspline import BSplineFitter, foot_points
+from meshfilters.core.choice import GAMMA_CANDIDATES, NET_CANDIDATES
 from meshfilters.errors import FitError, InputError
 from meshfilters.filters.background import FIT_NAME, HEIGHT_NAME, PARAM_NAME
 from meshfilters.filters.coarse import NAME as COARSE_NAME
@@ -32,9 +33,9 @@ def set_ignore(ms, mask, margin=0.0):
     return ms.compute_selection_by_relief_coarse_per_vertex(source="selection", margin=margin, fill_holes=False)
 
 
-def run_background(ms, mode, **fit):
-    """Parametrise, fit (paper defaults unless overridden) and compute heights."""
-    par = ms.compute_texcoord_by_relief_plane_per_vertex(mode=mode)
+def run_background(ms, patch_mode, **fit):
+    """Parametrise, fit (the automatic choice unless overridden) and compute heights."""
+    par = ms.compute_texcoord_by_relief_plane_per_vertex(mode=patch_mode)
     rep = ms.generate_relief_background_bspline(**fit)
     hgt = ms.compute_scalar_by_relief_height_per_vertex()
     return par, rep, hgt
@@ -67,10 +68,10 @@ class Result:
         self.relief = (scan.truth["label"] == 1) & self.patch
 
 
-def drive(scan, ignore, margin, mode, meshset_from):
+def drive(scan, ignore, margin, mode, meshset_from, fit_mode="automatic"):
     ms = meshset_from(scan.vertices, scan.faces)
     set_ignore(ms, ignore, margin)
-    run_background(ms, mode)
+    run_background(ms, mode, mode=fit_mode)
     return Result(scan, ms)
 
 
@@ -78,7 +79,7 @@ def drive(scan, ignore, margin, mode, meshset_from):
 @pytest.fixture(scope="module")
 def cylinder_clean(meshset_from):
     """The paper's cylinder (R 50, 120 long), 60k vertices, no noise, its
-    irregular polygon as the ignore area; all data, 16x16, gamma 1e-3."""
+    irregular polygon as the ignore area; all data, the automatic fit."""
     scan = synthetic.make_background_test("cylinder", n_vertices=60_000, noise=0.0, seed=0)
     return drive(scan, scan.truth["ignore"], 0.0, "all_data", meshset_from)
 
@@ -90,16 +91,36 @@ def cylinder_noisy(meshset_from):
     return drive(scan, scan.truth["ignore"], 0.0, "all_data", meshset_from)
 
 
-@pytest.mark.parametrize("case", ["cylinder_clean", "cylinder_noisy"])
+@pytest.fixture(scope="module")
+def cylinder_noisy_paper(meshset_from):
+    """The noisy cylinder with the paper's setting (16 x 16, gamma 1e-3, thin plate)."""
+    scan = synthetic.make_background_test("cylinder", n_vertices=150_000, noise=0.08, seed=0)
+    return drive(scan, scan.truth["ignore"], 0.0, "all_data", meshset_from, fit_mode="paper")
+
+
+@pytest.mark.parametrize("case", ["cylinder_clean", "cylinder_noisy", "cylinder_noisy_paper"])
 def test_cylinder_background_accuracy(case, request):
     r = request.getfixturevalue(case)
     # the ignore area is exactly the polygon: margin 0, no hole filling
     np.testing.assert_array_equal(r.ignore, r.scan.truth["ignore"])
     assert r.patch.mean() >= 0.99  # 'all_data': (nearly) every vertex in the rectangle
-    assert (r.meta.n_u, r.meta.n_v, r.meta.gamma) == (16, 16, 1e-3)
+    assert r.meta.mode == "as_given"  # the layer records the setting in force, for the refits
+    if case.endswith("paper"):
+        assert (r.meta.n_u, r.meta.n_v, r.meta.gamma, r.meta.tension) == (16, 16, 1e-3, "thin_plate")
+    else:
+        assert r.meta.n_u in NET_CANDIDATES and r.meta.gamma in GAMMA_CANDIDATES
     assert r.truth_converged.all()
     assert r.eps_I <= 0.02
     assert r.eps_B <= 0.01
+
+
+def test_automatic_fit_beats_the_papers_under_the_ignore_area(cylinder_noisy, cylinder_noisy_paper):
+    """The held-out choice (third-derivative tension on the cylinder) halves
+    the paper's error under the ignore area; the fitted points are no worse."""
+    auto, paper = cylinder_noisy, cylinder_noisy_paper
+    assert auto.meta.tension == "third"
+    assert auto.eps_I <= 0.5 * paper.eps_I
+    assert auto.eps_B <= paper.eps_B + 0.001
 
 
 def test_fitted_background_reaches_the_scan_edges(cylinder_clean):
@@ -231,10 +252,27 @@ def layer_labels(ms):
     return labels
 
 
+def test_automatic_fit_reports_and_records_its_choice(small_plane):
+    """The filter's report, the control-net layer and a direct core fit with
+    the chosen setting agree; the choice beat (or matched) the paper's on the
+    held-out background it was judged on."""
+    scan, ms = small_plane
+    rep = ms.generate_relief_background_bspline()
+    assert rep["chosen"] and rep["choice_seconds"] > 0
+    assert rep["held_out_error"] <= rep["paper_held_out_error"]
+    surf, meta = mds.read_background(ms, "test")
+    assert (meta.n_u, meta.n_v, meta.gamma, meta.tension) == (rep["n_u_used"], rep["n_v_used"], rep["gamma_used"],
+                                                              rep["tension_used"])
+    uv, patch, ignore = attributes(ms)
+    fit = patch & ~ignore
+    direct, _ = BSplineFitter(meta.n_u, meta.n_v, 3, meta.tension).fit(uv[fit], scan.vertices[fit], meta.gamma)
+    np.testing.assert_allclose(surf.control, direct.control, rtol=0, atol=1e-12)
+
+
 def test_fit_writes_layers_and_keeps_the_scan_current(small_plane):
     scan, ms = small_plane
     scan_id = ms.current_mesh_id()
-    rep = ms.generate_relief_background_bspline()
+    rep = ms.generate_relief_background_bspline(mode="paper")
     labels = layer_labels(ms)
     assert len(labels) == 3
     assert labels[0] == "scan" and labels[1] == mds.BACKGROUND_LAYER
@@ -285,7 +323,7 @@ def test_refit_replaces_the_layers(small_plane):
     _, ms = small_plane
     ms.generate_relief_background_bspline()
     first, _ = mds.read_background(ms, "test")
-    ms.generate_relief_background_bspline(n_u=12, gamma=1e-2, resolution=32)
+    ms.generate_relief_background_bspline(mode="as_given", n_u=12, gamma=1e-2, resolution=32)
     labels = layer_labels(ms)
     assert len(labels) == 3
     assert labels.count(mds.BACKGROUND_LAYER) == 1
@@ -326,7 +364,7 @@ def test_gamma_zero_over_a_large_ignore_area_raises_and_writes_nothing(meshset_f
     set_ignore(ms, big)
     ms.compute_texcoord_by_relief_plane_per_vertex(mode="all_data")
     with pytest.raises(FitError, match=f"^{FIT_NAME}: .*control points.*gamma"):
-        ms.generate_relief_background_bspline(gamma=0.0)
+        ms.generate_relief_background_bspline(mode="as_given", gamma=0.0)
     assert ms.mesh_number() == 1
     assert mds.find_layer(ms, mds.BACKGROUND_LAYER) is None and mds.find_layer(ms, mds.NET_LAYER) is None
     assert ms.current_mesh().label() == "scan"
@@ -341,7 +379,7 @@ def test_dense_control_net_on_few_points_with_gamma_zero_raises(meshset_from):
     ms = meshset_from(scan.vertices, scan.faces)
     ms.compute_texcoord_by_relief_plane_per_vertex(mode="all_data", ignore="none")
     with pytest.raises(FitError, match=f"^{FIT_NAME}: {n} points cannot determine 40x40 = 1600 control points with gamma = 0"):
-        ms.generate_relief_background_bspline(n_u=40, n_v=40, gamma=0.0, ignore="none")
+        ms.generate_relief_background_bspline(mode="as_given", n_u=40, n_v=40, gamma=0.0, ignore="none")
     assert ms.mesh_number() == 1
 
 

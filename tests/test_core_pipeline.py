@@ -58,7 +58,9 @@ def test_array_pipeline_equals_the_filter_chain(scan):
     np.testing.assert_array_equal(res.coarse, coarse)
     assert res.sign == sign == 1
     np.testing.assert_array_equal(res.patch, mds.get_scalar(ms, mds.PATCH) > 0.5)
-    np.testing.assert_allclose(res.foot_uv[:, 0], mds.get_scalar(ms, mds.FOOT_U), rtol=0, atol=1e-12)
+    # foot parameters are tangential, where a layer's rounding of the control points moves a Newton
+    # foot point most (a 1e-9 of the patch is 1e-7 mm)
+    np.testing.assert_allclose(res.foot_uv[:, 0], mds.get_scalar(ms, mds.FOOT_U), rtol=0, atol=1e-9)
     # and the result is a relief segmentation worth the name
     s = segmentation_scores(res.label, scan.truth["label"] == 1, scan.truth["hidden"])
     assert s["iou"] > 0.9
@@ -144,7 +146,7 @@ def test_signed_heights_point_out_of_the_material():
     V, _ = _grid(30, 10.0)
     uv = np.clip(V[:, :2] / 10.0, 0.0, 1.0)
     V[:, :2] = 10.0 * uv
-    surf, summary = fit_background(V, uv, np.ones(len(V), bool), FitOptions(6, 6))
+    surf, summary = fit_background(V, uv, np.ones(len(V), bool), FitOptions(6, 6, mode="as_given"))
     assert summary.eps_B < 1e-9 and summary.n_points == len(V)
     P = V + np.array([0, 0, 0.3])
     up = signed_heights(surf, P, uv, np.array([0, 0, 1.0]))
@@ -160,7 +162,7 @@ def test_heights_run_on_past_the_patch_over_the_tangent_plane_within_the_measure
     V[:, 2] = 0.1 * V[:, 0] + 0.02 * np.sin(7 * V[:, 1])  # a tilted plane with 0.02 of waviness
     uv = (V[:, :2] - 2.5) / 5.0  # the patch is the middle quarter; beyond it uv leaves [0, 1]
     patch = np.all((uv >= 0) & (uv <= 1), axis=1)
-    surf, _ = fit_background(V, uv, patch, FitOptions(6, 6))
+    surf, _ = fit_background(V, uv, patch, FitOptions(6, 6, mode="as_given"))
     N = np.tile([0, 0, 1.0], (len(V), 1))
     h, foot_uv, hp = patch_heights(surf, V, uv, patch, N)
     out = ~patch

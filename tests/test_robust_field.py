@@ -89,14 +89,17 @@ def coin_results(coins):
 def test_a_coin_is_segmented_with_no_parameters(coins, coin_results, units):
     """A 25 mm coin, tilted 6 degrees and bowl-shaped (40k vertices): the field
     is found under a relief covering 52 % of the face, rim included.  Measured
-    (seed 1): mm 0.946, pixels 0.945 (x, y in pixels and z in depth counts,
+    (seed 1): mm 0.926, pixels 0.924 (x, y in pixels and z in depth counts,
     measured on a working copy in one unit; it was 0.846 without); the old
-    first background gave 0.07-0.32 at 100k."""
+    first background gave 0.07-0.32 at 100k.  The paper's background setting
+    gave 0.946 / 0.945 at hidden-background recall 0.78 (0.98 now): its error
+    under the relief (eps_I 0.006 mm against 0.002) let the boundary stage grow
+    the relief into the legend's counters; at 100k both settings give 0.952."""
     scan, res = coins[units], coin_results[units]
     t = scan.truth
     assert res.sign == 1
     assert res.coarse[t["label"] == 1].mean() > 0.95  # the coarse region holds the relief (0.966 / 0.974)
-    assert segmentation_scores(res.label, t["label"] == 1, t["hidden"])["iou"] >= 0.93
+    assert segmentation_scores(res.label, t["label"] == 1, t["hidden"])["iou"] >= 0.92
     assert res.depth.identity == (units == "mm")
 
 
@@ -121,7 +124,8 @@ def test_depth_units_do_not_change_the_labels(coins, coin_results, factor):
     scan, base = coins["pixel"], coin_results["pixel"]
     res = extract_relief(scan.vertices * np.array([1.0, 1.0, factor]), scan.faces)
     np.testing.assert_array_equal(res.label, base.label)
-    np.testing.assert_allclose(res.height, base.height * factor, rtol=1e-6, atol=1e-6)
+    # to the rounding a refit amplifies (the working copy's z factor is estimated anew)
+    np.testing.assert_allclose(res.height, base.height * factor, rtol=1e-5, atol=1e-5)
 
 
 def test_a_depth_map_whose_relief_reads_four_percent_of_its_size(coins, coin_results):

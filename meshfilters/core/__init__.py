@@ -7,6 +7,7 @@ each stage is a function of its own module:
 ``coarse``             coarse segmentation (outer contour + safety margin)
 ``parametrisation``    plane frame, rectangle, base surface, closest points
 ``background``         the B-spline fit with an ignore area; signed heights
+``choice``             tension, gamma and net chosen by held-out background
 ``refine``             the SVM rounds with background refits
 ``boundary``           the boundary at the foot of the relief's step
 ``svm``                training strips, features, LIBSVM classifier
@@ -17,7 +18,8 @@ each stage is a function of its own module:
 ``robust``             the robust noise level
 =====================  ====================================================
 """
-from .background import FitOptions, FitSummary, Heights, fit_background, patch_heights, signed_heights
+from .background import PAPER_FIT, FitOptions, FitSummary, Heights, fit_background, patch_heights, signed_heights
+from .choice import FitChoice, choose_fit
 from .boundary import BoundaryOptions, BoundaryResult, place_boundary
 from .parametrisation import PatchOptions, parametrise_patch
 from .pipeline import CoarseOptions, ReliefOptions, ReliefResult, extract_relief, segment_coarse
@@ -27,7 +29,8 @@ __all__ = [
     "extract_relief", "ReliefOptions", "ReliefResult",
     "CoarseOptions", "segment_coarse",
     "PatchOptions", "parametrise_patch",
-    "FitOptions", "FitSummary", "fit_background", "Heights", "signed_heights", "patch_heights",
+    "FitOptions", "FitSummary", "PAPER_FIT", "fit_background", "Heights", "signed_heights", "patch_heights",
+    "FitChoice", "choose_fit",
     "RefineOptions", "Refinement", "refine_segmentation",
     "BoundaryOptions", "BoundaryResult", "place_boundary",
 ]

@@ -16,6 +16,7 @@ import numpy as np
 
 from ..errors import FitError, ParameterError
 from .bspline import TENSIONS, BSplineFitter, BSplineSurface, foot_points
+from .choice import FitChoice, choose_fit
 
 #: eps_B is measured on at most this many fitted points (a fixed random
 #: subset): its standard error is then negligible against any scanner noise,
@@ -38,10 +39,17 @@ NET_STEPS = (1.5, 2.0)
 MISFIT_POINTS = 30_000
 
 
+#: How a fit's control net, tension weight and functional are set:
+#: ``automatic`` chosen per scan by held-out background (:mod:`~meshfilters.core.choice`),
+#: ``paper`` the paper's 16 x 16, gamma 1e-3, thin plate, ``as_given`` the options' own values.
+FIT_MODES = ("automatic", "paper", "as_given")
+
+
 @dataclass(frozen=True)
 class FitOptions:
-    """The background's control net, tension weight and functional (the paper's
-    defaults: 16 x 16, gamma 1e-3, thin plate); ``adapt_net``: refine the net
+    """The background's control net, tension weight and functional, used as
+    given in ``mode`` 'as_given' (:data:`FIT_MODES`; their defaults are the
+    paper's: 16 x 16, gamma 1e-3, thin plate); ``adapt_net``: refine that net
     where the fit misses its own data (:func:`misfit`, :data:`NET_STEPS`)."""
 
     n_u: int = 16
@@ -49,6 +57,7 @@ class FitOptions:
     gamma: float = 1e-3
     tension: str = "thin_plate"
     adapt_net: bool = True
+    mode: str = "automatic"
 
     def __post_init__(self):
         if self.n_u < 4 or self.n_v < 4:
@@ -57,6 +66,12 @@ class FitOptions:
             raise ParameterError(f"gamma must be >= 0, got {self.gamma}")
         if self.tension not in TENSIONS:
             raise ParameterError(f"tension must be one of {TENSIONS}, got {self.tension!r}")
+        if self.mode not in FIT_MODES:
+            raise ParameterError(f"mode must be one of {FIT_MODES}, got {self.mode!r}")
+
+
+#: The paper's setting, as a preset (``FitOptions(mode='paper')`` resolves to it).
+PAPER_FIT = FitOptions(16, 16, 1e-3, "thin_plate", adapt_net=False, mode="as_given")
 
 
 @dataclass(frozen=True)
@@ -64,7 +79,9 @@ class FitSummary:
     """What a background fit reports: ``eps_B`` (mean closest-point distance of
     the fitted points, on at most :data:`MEASURE_POINTS` of them) and ``rms``,
     the number of fitted points, control points with no data in their support
-    (``zero_weakness``), a reciprocal condition estimate and the times."""
+    (``zero_weakness``), a reciprocal condition estimate and the times (the
+    fit's including the choice); ``options`` the fit was made with (mode
+    'as_given': what a refit reuses) and the automatic ``choice``, if one was made."""
 
     eps_B: float
     rms: float
@@ -73,6 +90,8 @@ class FitSummary:
     rcond: float
     fit_seconds: float
     measure_seconds: float
+    options: FitOptions = PAPER_FIT
+    choice: FitChoice | None = None
 
 
 @dataclass(frozen=True)
@@ -157,6 +176,7 @@ def fit_background(points: np.ndarray, uv: np.ndarray, fit_mask: np.ndarray,
     """
     fit_mask = np.asarray(fit_mask, dtype=bool)
     t_fit = time.perf_counter()
+    options, choice = resolved(points, uv, fit_mask, options)
     surf, rep = _fit_net(points[fit_mask], uv[fit_mask], options)
     t0 = time.perf_counter()
     idx = np.flatnonzero(fit_mask)
@@ -165,8 +185,29 @@ def fit_background(points: np.ndarray, uv: np.ndarray, fit_mask: np.ndarray,
     fp = foot_points(surf, points[idx], uv[idx])
     summary = FitSummary(eps_B=float(fp.distance.mean()), rms=float(np.sqrt(np.mean(fp.distance ** 2))),
                          n_points=rep.n_points, zero_weakness=rep.zero_weakness, rcond=rep.rcond,
-                         fit_seconds=t0 - t_fit, measure_seconds=time.perf_counter() - t0)
+                         fit_seconds=t0 - t_fit, measure_seconds=time.perf_counter() - t0,
+                         options=options, choice=choice)
     return surf, summary
+
+
+def resolved(points: np.ndarray, uv: np.ndarray, fit_mask: np.ndarray,
+             options: FitOptions) -> tuple[FitOptions, FitChoice | None]:
+    """``options`` in mode 'as_given' for this fit, and the automatic choice
+    behind them if one was made.  The ignore area the automatic choice holds
+    copies of is every point strictly inside the (u, v) square that is not
+    fitted (a point beyond the patch has its parameters clamped onto the
+    square's border); where no copy fits on the background
+    (:func:`~meshfilters.core.choice.choose_fit` returns None) the paper's
+    setting is used."""
+    if options.mode == "as_given":
+        return options, None
+    if options.mode == "paper":
+        return PAPER_FIT, None
+    inside = np.all((uv > 0.0) & (uv < 1.0), axis=1)
+    choice = choose_fit(points, uv, fit_mask, inside & ~fit_mask)
+    if choice is None:
+        return PAPER_FIT, None
+    return FitOptions(choice.net, choice.net, choice.gamma, choice.tension, adapt_net=False, mode="as_given"), choice
 
 
 def outward_orientation(surface_normals: np.ndarray, reference: np.ndarray) -> float:

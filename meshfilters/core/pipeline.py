@@ -223,7 +223,7 @@ def extract_relief(points: np.ndarray, faces: np.ndarray, normals: np.ndarray | 
     surf, fit = clock("fit", fit_background, W, par.uv, par.patch & ~mask, options.fit)
     h, foot_uv, _ = clock("heights", patch_heights, surf, W, par.uv, par.patch, NW)
     ref = clock("refine", refine_segmentation, W, F, NW, par.uv, par.patch, mask, sign, surf, h, foot_uv,
-                options.fit, options.refine)
+                fit.options, options.refine)  # the refits keep the first fit's (chosen) setting
     label, bnd = ref.label, None
     if options.boundary is not None:
         bnd = clock("boundary", place_boundary, W, F, ref.surface, ref.foot_uv, ref.sign * ref.height, ref.label,

@@ -10,7 +10,7 @@ import time
 import numpy as np
 
 from .. import meshset as mds
-from ..core.background import FitOptions, fit_background, patch_heights
+from ..core.background import FIT_MODES, FitOptions, FitSummary, fit_background, patch_heights
 from ..core.bspline import TENSIONS
 from ..core.parametrisation import PATCH_MODES, PatchOptions, parametrise_patch
 from ..errors import FitError, InputError, ParameterError
@@ -106,35 +106,52 @@ def patch_parameters(ms, filter_name):
         "the ignore area, minimising (60000 / m) sum |S(u_i,v_i) - p_i|^2 + gamma * T(S) over the m fitted "
         "points, with T the tension (thin plate: int S_uu^2 + 2 S_uv^2 + S_vv^2) over (u, v) in [0, 1]^2 "
         "(mesh units), so the surface continues smoothly under the relief and gamma smooths the same at any "
-        "scan density. Adds the layers relief_background and relief_control_net. Reports eps_B "
-        "(mean distance of the fitted points to the surface) and the control points with zero weakness."
+        "scan density. By default the tension (thin plate or third derivative), gamma and the net are chosen per "
+        "scan by held-out background. Adds the layers relief_background and relief_control_net. Reports eps_B "
+        "(mean distance of the fitted points to the surface), the setting used and the control points with zero weakness."
     ),
     params=(
-        Param("n_u", "int", 16, "Control points along u.", low=4, high=200),
-        Param("n_v", "int", 16, "Control points along v.", low=4, high=200),
-        Param("gamma", "float", 1e-3, "Tension weight (dimensionless with u, v in [0, 1] and lengths in mesh units).", low=0.0),
-        Param("tension", "enum", "thin_plate", "Tension functional.", choices=TENSIONS),
+        Param("mode", "enum", "automatic", "automatic: tension, gamma and a net of 16 to 32 per direction chosen by "
+              "how well each predicts background hidden under copies of the ignore area; paper: 16 x 16, gamma 1e-3, "
+              "thin plate; as_given: the values below.", choices=FIT_MODES),
+        Param("n_u", "int", 16, "Control points along u (as_given).", low=4, high=200),
+        Param("n_v", "int", 16, "Control points along v (as_given).", low=4, high=200),
+        Param("gamma", "float", 1e-3, "Tension weight (as_given; dimensionless with u, v in [0, 1] and lengths in mesh units).", low=0.0),
+        Param("tension", "enum", "thin_plate", "Tension functional (as_given).", choices=TENSIONS),
         Param("ignore", "enum", "coarse", "Vertices left out of the fit: the coarse segmentation, the current relief label, the selection, or none.",
               choices=IGNORE_CHOICES),
         Param("resolution", "int", 96, "Samples per direction of the relief_background display layer.", low=8, high=2048),
-        Param("adapt_net", "bool", True, "Refine the control net (1.5 x, then 2 x) where the fit misses its own points "
+        Param("adapt_net", "bool", True, "as_given: refine the control net (1.5 x, then 2 x) where the fit misses its own points "
               "(residuals that survive averaging over ~16 neighbours: a tray's turned-up edge under 16 x 16)."),
     ),
     returns=("eps_B", "rms", "n_points", "zero_weakness", "rcond", "fit_seconds", "measure_seconds", "n_u_used",
-             "n_v_used"),
+             "n_v_used", "gamma_used", "tension_used", "chosen", "held_out_error", "paper_held_out_error",
+             "choice_seconds"),
 )
-def _fit_filter(ms, n_u, n_v, gamma, tension, ignore, resolution, adapt_net):
+def _fit_filter(ms, mode, n_u, n_v, gamma, tension, ignore, resolution, adapt_net):
     mds.scan_mesh(ms, FIT_NAME)
     V, _, depth = mds.working_scan(ms)
     uv, patch = patch_parameters(ms, FIT_NAME)
     fit = patch & ~ignore_mask(ms, FIT_NAME, ignore)
     try:
-        options = FitOptions(n_u, n_v, gamma, tension, adapt_net)
-        surf, summary = fit_background(V, uv, fit, options)
+        surf, summary = fit_background(V, uv, fit, FitOptions(n_u, n_v, gamma, tension, adapt_net, mode))
     except (FitError, ParameterError) as e:
         raise FitError(f"{FIT_NAME}: {e}") from None
-    mds.write_background(ms, surf, mds.fit_meta(options), resolution, depth)
-    return dict(vars(summary), n_u_used=surf.shape[0], n_v_used=surf.shape[1])
+    mds.write_background(ms, surf, mds.fit_meta(summary.options), resolution, depth)
+    return dict(fit_report(summary), n_u_used=surf.shape[0], n_v_used=surf.shape[1])
+
+
+def fit_report(summary: FitSummary) -> dict:
+    """A fit's summary as the filter reports it: the measures, the setting in
+    force and, when it was chosen automatically, the held-out RMS residual of
+    the choice and of the paper's setting (mesh units, working copy)."""
+    ch = summary.choice
+    nan = float("nan")
+    return {**{k: getattr(summary, k) for k in ("eps_B", "rms", "n_points", "zero_weakness", "rcond", "fit_seconds",
+                                                "measure_seconds")},
+            "gamma_used": summary.options.gamma, "tension_used": summary.options.tension, "chosen": ch is not None,
+            "held_out_error": ch.held_out_error if ch else nan, "paper_held_out_error": ch.paper_error if ch else nan,
+            "choice_seconds": ch.seconds if ch else 0.0}
 
 
 @register(

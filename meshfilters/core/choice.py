@@ -1,0 +1,259 @@
+"""The background's tension, tension weight and control net, chosen per scan
+by how well each candidate predicts background it was not given.
+
+The paper chose gamma and the net by hand from ground-truth tests (its Fig. 3:
+eps_I, the error under a known ignore area, over gamma and nets).  No scan
+comes with that truth, but every scan has background outside the relief:
+hide some of it in an area shaped like the ignore area (a copy of it moved by
+half its extent along +-u and +-v, :data:`SHIFT_SHARE`), fit each candidate to
+the rest, and measure the hidden points' residuals along the surface normal.
+What predicts held-out background best under a gap of the ignore area's
+shape and size is what is kept.  The noise adds the same sigma^2 to every
+candidate's mean squared residual on the same held-out points, so it does not
+change the ranking.
+
+Each candidate costs one banded Cholesky solve: per net the normal equations
+of all the points are assembled once, and a held-out copy only subtracts its
+own points' share; the final fit on every point is then one ordinary fit.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+from ..errors import FitError
+from .bspline import REFERENCE_POINTS, BSplineSurface, design_matrix
+
+#: Candidates (the issue's ranges): the paper's thin plate and the third
+#: derivative, which continues a curvature under a gap where the thin plate
+#: flattens it; gamma over five decades; square nets from 8 to 32.
+TENSION_CANDIDATES = ("thin_plate", "third")
+GAMMA_CANDIDATES = (1e-5, 1e-4, 1e-3, 1e-2, 1e-1)
+NET_CANDIDATES = (16, 24, 32)
+
+#: The ignore area is drawn on a grid of this many cells per direction of the
+#: (u, v) square (1.5 mm cells on a 100 mm patch), grown by one cell so that
+#: its samples make one area.
+FOOTPRINT_CELLS = 64
+
+#: A held-out copy is the ignore area's footprint moved to where it lies on
+#: background: at most OVERLAP_SHARE of it on (or next to) the ignore area
+#: itself, so the gap a candidate is judged under has the ignore area's shape
+#: and size (a copy that overlaps it makes one wider gap, which favours
+#: stiffer fits than the real gap needs), and at least COVER_SHARE of its
+#: cells holding fitted points.
+OVERLAP_SHARE = 0.05
+COVER_SHARE = 0.95
+
+#: ... and it is surrounded by data as the real gap is: the copy grown by
+#: this many cells (3 mm on a 100 mm patch) lies on cells with fitted points
+#: (COVER_SHARE of them).  A copy at the patch's border would judge the
+#: candidates on extrapolation, where stiffer fits win, not on bridging.
+SURROUND_CELLS = 2
+
+#: Held-out copies per scan: the best-covered positions, each at least half
+#: the footprint's extent from the others.
+MAX_COPIES = 4
+
+#: Where no position qualifies (an ignore area too large for a copy to fit on
+#: the background beside it), copies moved by this share of its extent along
+#: +-u and +-v are used instead, each hiding at least MIN_HELD_SHARE of the
+#: ignore area's point count (and MIN_HELD_OUT points): the gaps are then
+#: about 1.5 x wider than the real one.
+SHIFT_SHARE = 0.5
+MIN_HELD_SHARE = 0.25
+MIN_HELD_OUT = 200
+
+#: The choice is made on at most this many fitted points (a fixed random
+#: subset): the paper's fit size, for which gamma is defined.
+CHOICE_POINTS = REFERENCE_POINTS
+
+
+@dataclass(frozen=True)
+class FitChoice:
+    """The kept candidate (``tension``, ``gamma``, ``net`` points per
+    direction), its held-out RMS residual ``held_out_error`` and that of the
+    paper's defaults (``paper_error``: 16 x 16, gamma 1e-3, thin plate), in the
+    scan's units; ``held_out`` copies used, ``points`` the choice was made on,
+    ``seconds``; ``table``: (tension, gamma, net, rms) of every candidate that
+    could be solved."""
+
+    tension: str
+    gamma: float
+    net: int
+    held_out_error: float
+    paper_error: float
+    held_out: int
+    points: int
+    seconds: float
+    table: tuple
+
+
+def _cells(uv: np.ndarray) -> np.ndarray:
+    """(m, 2) int: the footprint grid cell of each parameter pair."""
+    return np.clip((uv * FOOTPRINT_CELLS).astype(np.int64), 0, FOOTPRINT_CELLS - 1)
+
+
+def _occupied(uv: np.ndarray, grow: bool) -> np.ndarray:
+    """(G, G) bool: the cells holding these parameters (grown by one cell)."""
+    from scipy.ndimage import binary_dilation
+
+    occ = np.zeros((FOOTPRINT_CELLS, FOOTPRINT_CELLS), dtype=bool)
+    ij = _cells(uv)
+    occ[ij[:, 0], ij[:, 1]] = True
+    return binary_dilation(occ) if grow else occ
+
+
+def _moved(occ: np.ndarray, du: int, dv: int) -> np.ndarray:
+    """``occ`` moved by (du, dv) cells; what leaves the grid is dropped."""
+    G = occ.shape[0]
+    out = np.zeros_like(occ)
+    out[max(du, 0):G + min(du, 0), max(dv, 0):G + min(dv, 0)] = occ[max(-du, 0):G - max(du, 0),
+                                                                    max(-dv, 0):G - max(dv, 0)]
+    return out
+
+
+def _moved_sums(f: np.ndarray, k: np.ndarray) -> np.ndarray:
+    """(2G - 1, 2G - 1): entry (G - 1 + du, G - 1 + dv) is the sum of the (G, G)
+    grid ``f`` over the cells of ``k`` moved by (du, dv) (a correlation by FFT,
+    zero-padded so that nothing wraps round)."""
+    G, s = f.shape[0], 2 * f.shape[0]
+    c = np.fft.irfft2(np.fft.rfft2(f.astype(float), (s, s)) * np.conj(np.fft.rfft2(k.astype(float), (s, s))), (s, s))
+    idx = np.arange(-(G - 1), G) % s
+    return c[np.ix_(idx, idx)]
+
+
+def copy_offsets(occ: np.ndarray, data: np.ndarray) -> list[tuple[int, int]]:
+    """Offsets (in cells) that move the footprint ``occ`` onto background:
+    onto at most :data:`OVERLAP_SHARE` of ``occ`` grown by one more cell, and
+    with :data:`COVER_SHARE` of its cells on ``data`` (cells with fitted
+    points); the nearest first (their gaps lie where the real one does, as
+    far from the patch's border), at most :data:`MAX_COPIES`, each half the
+    footprint's extent from the others."""
+    from scipy.ndimage import binary_dilation
+
+    G, area = occ.shape[0], float(occ.sum())
+    overlap = _moved_sums(binary_dilation(occ), occ)
+    ring = binary_dilation(occ, iterations=SURROUND_CELLS)
+    cover = _moved_sums(data, ring)
+    ok = (overlap <= OVERLAP_SHARE * area + 0.5) & (cover >= COVER_SHARE * ring.sum() - 0.5)
+    rows, cols = np.nonzero(occ)
+    apart = (max(1, (np.ptp(rows) + 1) // 2), max(1, (np.ptp(cols) + 1) // 2))
+    du_all, dv_all = (np.nonzero(ok)[0] - (G - 1)), (np.nonzero(ok)[1] - (G - 1))
+    picked: list[tuple[int, int]] = []
+    for k in np.argsort(du_all ** 2 + dv_all ** 2, kind="stable"):
+        du, dv = int(du_all[k]), int(dv_all[k])
+        if all(abs(du - a) >= apart[0] or abs(dv - b) >= apart[1] for a, b in picked):
+            picked.append((du, dv))
+        if len(picked) == MAX_COPIES:
+            break
+    return picked
+
+
+def _shifted_offsets(occ: np.ndarray) -> list[tuple[int, int]]:
+    """The fallback copies: moved by :data:`SHIFT_SHARE` of the extent along +-u, +-v."""
+    rows, cols = np.nonzero(occ)
+    su = max(1, int(round(SHIFT_SHARE * (np.ptp(rows) + 1))))
+    sv = max(1, int(round(SHIFT_SHARE * (np.ptp(cols) + 1))))
+    return [(su, 0), (-su, 0), (0, sv), (0, -sv)]
+
+
+def held_out_masks(uv_fit: np.ndarray, uv_ignore: np.ndarray) -> tuple[list[np.ndarray], bool]:
+    """Held-out copies of the ignore area (parameters ``uv_ignore`` (k, 2))
+    among the fitted points (``uv_fit`` (m, 2)): a list of (m,) bool masks and
+    whether they are apart from the ignore area (:func:`copy_offsets`) or the
+    wider-gap fallback (:data:`SHIFT_SHARE`)."""
+    if uv_ignore.shape[0] == 0 or uv_fit.shape[0] == 0:
+        return [], True
+    occ = _occupied(uv_ignore, grow=True)
+    ij = _cells(uv_fit)
+    offsets = copy_offsets(occ, _occupied(uv_fit, grow=False))
+    apart = bool(offsets)
+    need = max(MIN_HELD_OUT, int(MIN_HELD_SHARE * uv_ignore.shape[0]))
+    masks = []
+    for du, dv in offsets or _shifted_offsets(occ):
+        held = _moved(occ, du, dv)[ij[:, 0], ij[:, 1]]
+        if held.sum() >= (MIN_HELD_OUT if apart else need) and (~held).sum() > held.sum():
+            masks.append(held)
+    return masks, apart
+
+
+@lru_cache(maxsize=2 * len(NET_CANDIDATES))
+def _banded_tension(net: int, tension: str) -> np.ndarray:
+    from .background import shared_fitter
+
+    fitter = shared_fitter(net, net, tension)
+    return fitter.to_banded(fitter.E)
+
+
+def _candidate_errors(net, uv, P, normals, masks):
+    """{(tension, gamma): mean over the held-out copies of the mean squared
+    normal residual of the hidden points} on one square net."""
+    from .background import shared_fitter
+
+    fitter = shared_fitter(net, net, TENSION_CANDIDATES[0])
+    A = design_matrix(uv, fitter.knots_u, fitter.knots_v)
+    N_all, b_all = fitter.to_banded((A.T @ A).tocsr()), A.T @ P
+    errors: dict = {}
+    for held in masks:
+        Ah = A[held]
+        N = N_all - fitter.to_banded((Ah.T @ Ah).tocsr())
+        b = b_all - Ah.T @ P[held]
+        scale = float(P.shape[0] - held.sum()) / REFERENCE_POINTS
+        for tension in TENSION_CANDIDATES:
+            E = _banded_tension(net, tension)
+            for gamma in GAMMA_CANDIDATES:
+                try:
+                    control, _ = fitter.solve_banded(N + gamma * scale * E, b)
+                except FitError:
+                    errors[(tension, gamma)] = np.inf
+                    continue
+                r = np.einsum("ij,ij->i", P[held] - Ah @ control.reshape(-1, 3), normals[held])
+                errors[(tension, gamma)] = errors.get((tension, gamma), 0.0) + float(np.mean(np.abs(r)))
+    return {k: v / len(masks) for k, v in errors.items()}
+
+
+def choose_fit(points: np.ndarray, uv: np.ndarray, fit_mask: np.ndarray, ignore: np.ndarray) -> FitChoice | None:
+    """Choose tension, gamma and net for a background fit by held-out background.
+
+    points : (n, 3);  uv : (n, 2) in [0, 1]^2;  fit_mask : (n,) bool, the
+    points the background is fitted to;  ignore : (n,) bool, the ignore area
+    inside the patch (the gap the fit must bridge).
+    Returns None when no copy of the ignore area fits on the background (an
+    ignore area covering most of the patch): nothing can be held out.
+    """
+    t0 = time.perf_counter()
+    idx = np.flatnonzero(fit_mask)
+    if idx.size > CHOICE_POINTS:
+        idx = np.sort(np.random.default_rng(0).choice(idx, CHOICE_POINTS, replace=False))
+    uv_fit, P = np.asarray(uv[idx], dtype=np.float64), np.asarray(points[idx], dtype=np.float64)
+    masks, apart = held_out_masks(uv_fit, np.asarray(uv[ignore], dtype=np.float64))
+    if not masks:
+        return None
+    normals = _reference_normals(uv_fit, P)
+    table = []
+    for net in NET_CANDIDATES:
+        if 3 * net * net > P.shape[0]:
+            continue  # far more control points than data to spare: not a candidate
+        for (tension, gamma), mse in _candidate_errors(net, uv_fit, P, normals, masks).items():
+            if np.isfinite(mse):
+                table.append((tension, gamma, net, float(mse)))
+    if not table:
+        return None
+    best = min(table, key=lambda row: row[3])
+    paper = next((row[3] for row in table if row[:3] == ("thin_plate", 1e-3, 16)), float("nan"))
+    return FitChoice(best[0], best[1], best[2], best[3], paper, len(masks), int(P.shape[0]),
+                     time.perf_counter() - t0, tuple(table))
+
+
+def _reference_normals(uv: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """(m, 3) normals of the paper's default fit of these points: the direction
+    every candidate's residuals are measured along (the candidates' own normals
+    differ from it by far less than a degree)."""
+    from .background import shared_fitter
+
+    surface: BSplineSurface = shared_fitter(16, 16, "thin_plate").fit(uv, points, 1e-3)[0]
+    return surface.normals(uv)

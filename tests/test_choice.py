@@ -1,0 +1,88 @@
+"""The automatic background setting (meshfilters.core.choice): held-out copies
+of the ignore area and the choice they make, on surfaces with a known answer."""
+import numpy as np
+import pytest
+from scipy.ndimage import binary_dilation
+
+from meshfilters.core.background import PAPER_FIT, FitOptions, fit_background
+from meshfilters.core.choice import (FOOTPRINT_CELLS, GAMMA_CANDIDATES, NET_CANDIDATES, OVERLAP_SHARE, TENSION_CANDIDATES,
+                                     _occupied, choose_fit, held_out_masks)
+
+RADIUS, HALF_ANGLE, LENGTH = 50.0, np.radians(45.0), 80.0
+
+
+def _cylinder(n=40_000, noise=0.08, seed=0, gap=0.2):
+    """A noisy 90 degree strip of a R 50 cylinder over (u, v) in [0, 1]^2 (u round
+    the axis, v along it; the exact arc-length parametrisation) and the true
+    points; the ignore area is a central disc of radius ``gap``."""
+    rng = np.random.default_rng(seed)
+    uv = rng.uniform(0.0, 1.0, (n, 2))
+    a = (2.0 * uv[:, 0] - 1.0) * HALF_ANGLE
+    true = np.column_stack([RADIUS * np.sin(a), LENGTH * uv[:, 1], RADIUS * np.cos(a)])
+    normal = np.column_stack([np.sin(a), np.zeros(n), np.cos(a)])
+    points = true + rng.normal(0.0, noise, n)[:, None] * normal
+    ignore = np.hypot(uv[:, 0] - 0.5, uv[:, 1] - 0.5) < gap
+    return uv, points, true, ignore
+
+
+def test_copies_have_the_ignore_areas_size_and_lie_apart_from_it_on_data():
+    uv, _, _, ignore = _cylinder(gap=0.12)
+    masks, apart = held_out_masks(uv[~ignore], uv[ignore])
+    assert apart and len(masks) >= 2
+    near = binary_dilation(_occupied(uv[ignore], grow=True))
+    cells = np.clip((uv[~ignore] * FOOTPRINT_CELLS).astype(int), 0, FOOTPRINT_CELLS - 1)
+    for held in masks:
+        assert 0.8 < held.sum() / ignore.sum() < 1.6  # the footprint's points, grown by a cell
+        assert near[cells[held, 0], cells[held, 1]].mean() <= 2 * OVERLAP_SHARE  # a gap of its own, not a wider one
+
+
+def test_an_ignore_area_too_large_for_a_copy_falls_back_to_shifted_copies():
+    uv, _, _, _ = _cylinder()
+    ignore = np.all(np.abs(uv - 0.5) < 0.35, axis=1)
+    masks, apart = held_out_masks(uv[~ignore], uv[ignore])
+    assert not apart and masks
+    assert all(m.sum() >= 0.25 * ignore.sum() for m in masks)
+
+
+@pytest.mark.parametrize("gap", [0.12, 0.2])  # copies apart from the ignore area, and the fallback
+def test_the_choice_continues_a_cylinder_the_thin_plate_flattens(gap):
+    """Under a gap the thin plate bends as little as it can; a cylinder has to
+    bend, and the third-derivative tension continues it.  The choice finds that
+    from the data alone and its fit is closer to the truth under the gap."""
+    uv, P, true, ignore = _cylinder(gap=gap)
+    ch = choose_fit(P, uv, ~ignore, ignore)
+    assert ch.tension == "third"
+    assert ch.held_out_error < ch.paper_error
+    assert ch.net in NET_CANDIDATES and ch.gamma in GAMMA_CANDIDATES
+    assert len(ch.table) == len(NET_CANDIDATES) * len(GAMMA_CANDIDATES) * len(TENSION_CANDIDATES)
+
+    def eps_I(options):
+        surf, summary = fit_background(P, uv, ~ignore, options)
+        return np.linalg.norm(surf.evaluate(uv[ignore]) - true[ignore], axis=1).mean(), summary
+
+    auto, summary = eps_I(FitOptions())
+    paper, _ = eps_I(PAPER_FIT)
+    assert summary.choice.table == ch.table and summary.options.mode == "as_given"
+    assert auto < 0.5 * paper
+
+
+def test_the_choice_is_deterministic():
+    uv, P, _, ignore = _cylinder(20_000)
+    a, b = choose_fit(P, uv, ~ignore, ignore), choose_fit(P, uv, ~ignore, ignore)
+    assert (a.tension, a.gamma, a.net, a.table) == (b.tension, b.gamma, b.net, b.table)
+
+
+def test_nothing_to_hold_out_falls_back_to_the_papers_setting():
+    uv, P, _, _ = _cylinder(20_000)
+    ignore = uv[:, 0] > 0.02  # all but a sliver of background
+    assert choose_fit(P, uv, ~ignore, ignore) is None
+    _, summary = fit_background(P, uv, ~ignore, FitOptions())
+    assert summary.choice is None and summary.options == PAPER_FIT
+
+
+@pytest.mark.parametrize("mode, expected", [("paper", PAPER_FIT),
+                                            ("as_given", FitOptions(12, 12, 1e-2, "third", False, "as_given"))])
+def test_paper_and_as_given_modes_fit_what_they_say(mode, expected):
+    uv, P, _, ignore = _cylinder(20_000)
+    _, summary = fit_background(P, uv, ~ignore, FitOptions(12, 12, 1e-2, "third", False, mode))
+    assert summary.choice is None and summary.options == expected
