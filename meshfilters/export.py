@@ -19,6 +19,7 @@ from .colors import colour_range, height_colors
 from .core.background import BACKGROUND_RESOLUTION
 from .core.bspline import BSplineSurface, grid_faces
 from .core.flatten import SMOOTHING_SPACINGS, flatten, flattening, height_map
+from .core.unroll import Unrolled
 from .errors import InputError
 from .jsonio import json_text, jsonable
 
@@ -46,8 +47,9 @@ class Extracted:
     vertices (n, 3), faces (f, 3), label bool, height (signed along the
     background's outward normal: an engraved relief's are negative), patch
     bool (measured), foot_uv (n, 2) on ``surface`` (in the scan's
-    coordinates); ``sign`` +1 raised / -1 engraved; ``report`` whatever the
-    run reports (parameters, choices, timings), JSON-able."""
+    coordinates, or the unrolled copy's when ``unrolled``: a background that
+    wraps round an axis); ``sign`` +1 raised / -1 engraved; ``report``
+    whatever the run reports (parameters, choices, timings), JSON-able."""
 
     vertices: np.ndarray
     faces: np.ndarray
@@ -58,6 +60,15 @@ class Extracted:
     surface: BSplineSurface
     sign: int = 1
     report: dict = field(default_factory=dict)
+    unrolled: Unrolled | None = None
+
+    def measured_vertices(self) -> np.ndarray:
+        """The vertices in the coordinates ``surface`` lives in (unrolled, if the scan was)."""
+        return self.vertices if self.unrolled is None else self.unrolled.to_working(self.vertices)
+
+    def to_scan(self, points: np.ndarray) -> np.ndarray:
+        """Points in ``surface``'s coordinates, in the scan's."""
+        return points if self.unrolled is None else self.unrolled.from_working(points)
 
     @classmethod
     def from_result(cls, vertices: np.ndarray, faces: np.ndarray, result) -> "Extracted":
@@ -66,7 +77,7 @@ class Extracted:
         report = {"sign": int(result.sign), "eps_B": float(fit.eps_B), "seconds": dict(result.seconds),
                   "control_net": list(result.surface.shape)}
         return cls(np.asarray(vertices, float), np.asarray(faces), result.label, result.height, result.patch,
-                   result.foot_uv, result.surface, int(result.sign), report)
+                   result.foot_uv, result.surface, int(result.sign), report, result.unrolled)
 
 
 def write_ply(path: str, vertices: np.ndarray, faces: np.ndarray, quality: np.ndarray | None = None,
@@ -239,7 +250,7 @@ def export(ex: Extracted, directory: str, pixel: float = 0.0, smoothing: float =
     out = lambda name: os.path.join(folder, name)  # noqa: E731
     V, F, lab, h = ex.vertices, np.asarray(ex.faces), np.asarray(ex.label, bool), np.asarray(ex.height, float)
     flat = np.zeros_like(V)
-    flat[pv] = flatten(ex.surface, V[pv], ex.foot_uv[pv], h[pv], flattening(ex.surface))
+    flat[pv] = flatten(ex.surface, ex.measured_vertices()[pv], ex.foot_uv[pv], h[pv], flattening(ex.surface))
     hm = height_map(flat[pv], lab[pv], pixel, smoothing)
     meta, lev = _heightmap_meta(hm, ex, smoothing)
     _save_image(out("heightmap.tif"), hm.image, "TIFF")
@@ -252,9 +263,9 @@ def export(ex: Extracted, directory: str, pixel: float = 0.0, smoothing: float =
     write_ply(out("relief_flat.ply"), flat[idx], RF, h[idx], rgb,
                "meshfilters relief flattened: x, y lengths along the background, z = height")
     Vs, Fs, _ = ex.surface.grid(BACKGROUND_RESOLUTION)
-    write_ply(out("background.ply"), Vs, Fs, comment="meshfilters fitted background")
+    write_ply(out("background.ply"), ex.to_scan(Vs), Fs, comment="meshfilters fitted background")
     nu, nv = ex.surface.shape
-    write_ply(out("background_net.ply"), ex.surface.control.reshape(-1, 3), grid_faces(nu, nv),
+    write_ply(out("background_net.ply"), ex.to_scan(ex.surface.control.reshape(-1, 3)), grid_faces(nu, nv),
                comment=f"meshfilters background control net {nu} x {nv}, degree {ex.surface.degree}")
     _write_json(out("heightmap.json"), meta)
     _write_json(out("report.json"), dict(ex.report, vertices=len(V), relief_vertices=int(keep.sum()),

@@ -38,7 +38,8 @@ import numpy as np
 import pymeshlab
 
 from .core.background import BACKGROUND_RESOLUTION, FitOptions
-from .core.depth import DepthScale, depth_scale
+from .core.depth import depth_scale
+from .core.unroll import Unrolled, WorkingCopy, unrolling
 from .core.bspline import BSplineSurface, grid_faces
 from .errors import FitError, InputError
 
@@ -136,19 +137,32 @@ def coarse_region(ms, filter_name: str) -> tuple[np.ndarray, int]:
     return _region(require_scalar(ms, COARSE, filter_name, "compute_selection_by_relief_coarse_per_vertex"))
 
 
-def working_scan(ms) -> tuple[np.ndarray, np.ndarray, DepthScale]:
-    """(vertices (n, 3), normals (n, 3), DepthScale) of the working copy the
-    stages measure on (:mod:`meshfilters.core.depth`): the scan itself unless
-    its z is in other units than x and y, as its coarse region tells (no
-    ``relief_coarse`` yet: the scan itself).  Every filter derives the same
-    copy from the same mesh, as :func:`~meshfilters.core.extract_relief` does."""
+def unrolled_scan(ms) -> tuple[np.ndarray, np.ndarray, Unrolled | None]:
+    """(vertices (n, 3), normals (n, 3), Unrolled or None): the scan, unrolled
+    when its background wraps round an axis (:mod:`meshfilters.core.unroll`;
+    derived from the mesh alone, so every filter finds the same copy)."""
     V, N = vertices(ms), normals(ms)
+    roll = unrolling(V, N)
+    if roll is None:
+        return V, N, None
+    return roll.to_working(V), roll.normals_to_working(V, N), roll
+
+
+def working_scan(ms) -> tuple[np.ndarray, np.ndarray, WorkingCopy]:
+    """(vertices (n, 3), normals (n, 3), WorkingCopy) of the working copy the
+    stages measure on: the scan unrolled when it wraps round an axis
+    (:func:`unrolled_scan`), with its z in the unit of x and y when it is a
+    depth map in other units (:mod:`meshfilters.core.depth`), as its coarse
+    region tells (no ``relief_coarse`` yet: not depth-scaled).  Every filter
+    derives the same copy from the same mesh, as
+    :func:`~meshfilters.core.extract_relief` does."""
+    V, N, roll = unrolled_scan(ms)
     c = get_scalar(ms, COARSE)
     if c is None:
-        return V, N, DepthScale()
+        return V, N, WorkingCopy(unrolled=roll)
     mask, sign = _region(c)
     depth = depth_scale(V, N.mean(axis=0), mask, sign, N)
-    return depth.to_working(V), depth.normals_to_working(N), depth
+    return depth.to_working(V), depth.normals_to_working(N), WorkingCopy(depth, roll)
 
 
 def set_coarse_region(ms, mask: np.ndarray, sign: int) -> None:
@@ -171,7 +185,7 @@ def set_quality(ms, values) -> None:
     ms.compute_scalar_by_function_per_vertex(q=tmp)
 
 
-def set_heights(ms, height: np.ndarray, foot_uv: np.ndarray, depth: DepthScale = DepthScale()) -> None:
+def set_heights(ms, height: np.ndarray, foot_uv: np.ndarray, depth: WorkingCopy = WorkingCopy()) -> None:
     """Heights into vertex quality (measured on ``depth``'s working copy,
     stored in the scan's units), foot-point parameters into relief_foot_u / _v."""
     set_quality(ms, depth.heights(height))
@@ -179,7 +193,7 @@ def set_heights(ms, height: np.ndarray, foot_uv: np.ndarray, depth: DepthScale =
     set_scalar(ms, FOOT_V, foot_uv[:, 1])
 
 
-def heights_and_feet(ms, filter_name: str, depth: DepthScale = DepthScale()) -> tuple[np.ndarray, np.ndarray]:
+def heights_and_feet(ms, filter_name: str, depth: WorkingCopy = WorkingCopy()) -> tuple[np.ndarray, np.ndarray]:
     """(height (n,) on ``depth``'s working copy, foot_uv (n, 2)) of the height filter."""
     h = get_quality(ms)
     fu, fv = get_scalar(ms, FOOT_U), get_scalar(ms, FOOT_V)
@@ -267,19 +281,21 @@ def fit_meta(options: FitOptions) -> dict:
 
 
 def write_background(ms, surface: BSplineSurface, meta: dict, resolution: int = BACKGROUND_RESOLUTION,
-                     depth: DepthScale = DepthScale()) -> tuple[int, int]:
+                     depth: WorkingCopy = WorkingCopy()) -> tuple[int, int]:
     """Write the fitted background (fitted on ``depth``'s working copy) and its
     control net as layers, in the scan's coordinates."""
-    surface = depth.surface_from_working(surface)
     Vs, Fs, _ = surface.grid(resolution)
-    bg = replace_layer(ms, BACKGROUND_LAYER, BACKGROUND_LAYER, Vs, Fs)
+    bg = replace_layer(ms, BACKGROUND_LAYER, BACKGROUND_LAYER, depth.from_working(Vs), Fs)
     nu, nv = surface.shape
     desc = " ".join(f"{k}={v}" for k, v in {"nu": nu, "nv": nv, "degree": surface.degree, **meta}.items())
-    net = replace_layer(ms, NET_LAYER, f"{NET_LAYER} {desc}", surface.control.reshape(-1, 3), grid_faces(nu, nv))
+    # the control points mapped back one by one (a B-spline maps with them under a depth scale; an unrolled
+    # net is drawn round the scan and read back exactly by read_background)
+    net = replace_layer(ms, NET_LAYER, f"{NET_LAYER} {desc}", depth.from_working(surface.control.reshape(-1, 3)),
+                        grid_faces(nu, nv))
     return bg, net
 
 
-def read_background(ms, filter_name: str, depth: DepthScale = DepthScale()) -> tuple[BSplineSurface, FitOptions]:
+def read_background(ms, filter_name: str, depth: WorkingCopy = WorkingCopy()) -> tuple[BSplineSurface, FitOptions]:
     """Rebuild the fitted background from its control-net layer, on ``depth``'s
     working copy; with the options it was fitted with (what a refit needs)."""
     mid = find_layer(ms, NET_LAYER)
@@ -301,18 +317,20 @@ def read_background(ms, filter_name: str, depth: DepthScale = DepthScale()) -> t
                          meta.get("adapt_net", "0") == "1", mode="as_given")
     except (ValueError, FitError) as e:
         raise InputError(f"{filter_name}: layer '{lab}' does not describe a background fit: {e}") from None
-    return depth.surface_to_working(BSplineSurface(C.reshape(nu, nv, 3), deg)), fit
+    return BSplineSurface(depth.to_working(C).reshape(nu, nv, 3), deg), fit
 
 
 def extracted(ms, filter_name: str, report: dict | None = None):
     """The current mesh's extraction (labels, heights, foot points, the
     background layer) as an :class:`~meshfilters.export.Extracted`, in the
-    scan's coordinates and units."""
+    scan's coordinates and units (its background unrolled where the scan is)."""
     from .export import Extracted
 
     label = require_scalar(ms, LABEL, filter_name, "compute_selection_by_relief_svm_per_vertex")
     patch = require_scalar(ms, PATCH, filter_name, "compute_texcoord_by_relief_plane_per_vertex")
     h, foot = heights_and_feet(ms, filter_name)
-    surface, _ = read_background(ms, filter_name)
+    roll = unrolled_scan(ms)[2]
+    surface, _ = read_background(ms, filter_name, WorkingCopy(unrolled=roll))  # unrolled, in the scan's z units
     sign = coarse_region(ms, filter_name)[1]  # the sign the stages ran with
-    return Extracted(vertices(ms), faces(ms), label > 0.5, h, patch > 0.5, foot, surface, sign, dict(report or {}))
+    return Extracted(vertices(ms), faces(ms), label > 0.5, h, patch > 0.5, foot, surface, sign, dict(report or {}),
+                     roll)

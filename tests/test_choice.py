@@ -1,12 +1,14 @@
 """The automatic background setting (meshfilters.core.choice): held-out copies
 of the ignore area and the choice they make, on surfaces with a known answer."""
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from scipy.ndimage import binary_dilation
 
 from meshfilters.core.background import PAPER_FIT, FitOptions, fit_background
-from meshfilters.core.choice import (FOOTPRINT_CELLS, GAMMA_CANDIDATES, NET_CANDIDATES, OVERLAP_SHARE, TENSION_CANDIDATES,
-                                     _occupied, choose_fit, held_out_masks)
+from meshfilters.core.choice import (CHOICE_POINTS, FOOTPRINT_CELLS, GAMMA_CANDIDATES, NET_CANDIDATES,
+                                     OVERLAP_SHARE, TENSION_CANDIDATES, _occupied, choose_fit, held_out_masks)
 
 RADIUS, HALF_ANGLE, LENGTH = 50.0, np.radians(45.0), 80.0
 
@@ -77,7 +79,18 @@ def test_nothing_to_hold_out_falls_back_to_the_papers_setting():
     ignore = uv[:, 0] > 0.02  # all but a sliver of background
     assert choose_fit(P, uv, ~ignore, ignore) is None
     _, summary = fit_background(P, uv, ~ignore, FitOptions())
-    assert summary.choice is None and summary.options == PAPER_FIT
+    assert summary.choice is None and summary.options == replace(PAPER_FIT, adapt_net=True)
+
+
+def test_shifted_copies_are_judged_at_the_density_they_are_counted_at():
+    """Above CHOICE_POINTS fitted points the choice runs on a subset; a large
+    ignore area's shifted copies must still hide enough of it (they were
+    counted against the full density and never qualified above ~120k points)."""
+    uv, P, _, _ = _cylinder(250_000)
+    ignore = np.all(np.abs(uv - 0.5) < 0.35, axis=1)
+    assert (~ignore).sum() > 2 * CHOICE_POINTS
+    ch = choose_fit(P, uv, ~ignore, ignore)
+    assert ch is not None and ch.held_out == 4 and ch.points == CHOICE_POINTS
 
 
 @pytest.mark.parametrize("mode, expected", [("paper", PAPER_FIT),

@@ -10,6 +10,7 @@ import pytest
 from scipy import ndimage
 
 from meshfilters import synthetic as syn
+from meshfilters.errors import ParameterError
 from meshfilters.synthetic.shapes import relief_bbox, top_field
 from meshfilters.synthetic import (
     BACKGROUNDS,
@@ -52,6 +53,10 @@ def _face_normals(points, faces):
 @pytest.mark.parametrize("relief", RELIEFS)
 def test_builds_with_valid_structure(background, relief):
     n_req = 12_000
+    if relief == "label" and background != "bottle":  # 115 mm of arc: made for the bottle
+        with pytest.raises(ParameterError, match="does not fit on background"):
+            make_scan(background, relief, n_vertices=n_req, seed=3)
+        return
     scan = make_scan(background, relief, n_vertices=n_req, seed=3)
     assert isinstance(scan, SyntheticScan)
     n = len(scan.vertices)
@@ -154,7 +159,12 @@ def test_normals_are_exact_and_outward(background):
     fd /= np.linalg.norm(fd, axis=1)[:, None]
     _, nrm = syn.background_surface(background, st)
     np.testing.assert_allclose(nrm, fd, atol=1e-6)
-    assert np.all(nrm[:, 2] > 0.3)  # patch faces +z
+    if background == "bottle":  # it wraps round: outward is away from the axis (y)
+        p, _ = syn.background_surface(background, st)
+        radial = p[:, [0, 2]] / np.linalg.norm(p[:, [0, 2]], axis=1)[:, None]
+        np.testing.assert_allclose(np.einsum("ij,ij->i", nrm[:, [0, 2]], radial), 1.0, atol=1e-12)
+    else:
+        assert np.all(nrm[:, 2] > 0.3)  # patch faces +z
 
 
 @pytest.mark.parametrize("background", BACKGROUNDS)

@@ -9,7 +9,7 @@ and oriented; the coarse segmentation's refined pass uses it too.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import lru_cache
 
 import numpy as np
@@ -198,7 +198,7 @@ def resolved(points: np.ndarray, uv: np.ndarray, fit_mask: np.ndarray,
     fitted (a point beyond the patch has its parameters clamped onto the
     square's border); where no copy fits on the background
     (:func:`~meshfilters.core.choice.choose_fit` returns None) the paper's
-    setting is used."""
+    setting is used, its net refined where it misses its data (``options.adapt_net``)."""
     if options.mode == "as_given":
         return options, None
     if options.mode == "paper":
@@ -206,7 +206,7 @@ def resolved(points: np.ndarray, uv: np.ndarray, fit_mask: np.ndarray,
     inside = np.all((uv > 0.0) & (uv < 1.0), axis=1)
     choice = choose_fit(points, uv, fit_mask, inside & ~fit_mask)
     if choice is None:
-        return PAPER_FIT, None
+        return replace(PAPER_FIT, adapt_net=options.adapt_net), None
     return FitOptions(choice.net, choice.net, choice.gamma, choice.tension, adapt_net=False, mode="as_given"), choice
 
 

@@ -4,13 +4,15 @@ by how well each candidate predicts background it was not given.
 The paper chose gamma and the net by hand from ground-truth tests (its Fig. 3:
 eps_I, the error under a known ignore area, over gamma and nets).  No scan
 comes with that truth, but every scan has background outside the relief:
-hide some of it in an area shaped like the ignore area (a copy of it moved by
-half its extent along +-u and +-v, :data:`SHIFT_SHARE`), fit each candidate to
-the rest, and measure the hidden points' residuals along the surface normal.
-What predicts held-out background best under a gap of the ignore area's
-shape and size is what is kept.  The noise adds the same sigma^2 to every
-candidate's mean squared residual on the same held-out points, so it does not
-change the ranking.
+hide some of it in a copy of the ignore area laid on background
+(:func:`copy_offsets`; else moved by :data:`SHIFT_SHARE` of its extent), fit
+each candidate to the rest, and measure the hidden points' mean absolute
+residual along the surface normal.  What predicts held-out background best
+under a gap of the ignore area's shape and size is what is kept.  Every
+candidate is scored on the same hidden points and so the same noise; a bias b
+raises the mean |noise + b| by about b^2 / (2 sigma) sqrt(2 / pi) while it is
+small against the noise sigma and by about |b| beyond, so the ranking follows
+the bias, and a few badly predicted points weigh less than in a squared error.
 
 Each candidate costs one banded Cholesky solve: per net the normal equations
 of all the points are assembled once, and a held-out copy only subtracts its
@@ -75,10 +77,10 @@ CHOICE_POINTS = REFERENCE_POINTS
 @dataclass(frozen=True)
 class FitChoice:
     """The kept candidate (``tension``, ``gamma``, ``net`` points per
-    direction), its held-out RMS residual ``held_out_error`` and that of the
+    direction), its held-out mean absolute residual ``held_out_error`` and that of the
     paper's defaults (``paper_error``: 16 x 16, gamma 1e-3, thin plate), in the
     scan's units; ``held_out`` copies used, ``points`` the choice was made on,
-    ``seconds``; ``table``: (tension, gamma, net, rms) of every candidate that
+    ``seconds``; ``table``: (tension, gamma, net, error) of every candidate that
     could be solved."""
 
     tension: str
@@ -161,24 +163,26 @@ def _shifted_offsets(occ: np.ndarray) -> list[tuple[int, int]]:
     return [(su, 0), (-su, 0), (0, sv), (0, -sv)]
 
 
-def held_out_masks(uv_fit: np.ndarray, uv_ignore: np.ndarray) -> tuple[list[np.ndarray], bool]:
+def held_out_masks(uv_fit: np.ndarray, uv_ignore: np.ndarray, density: float = 1.0) -> tuple[list[np.ndarray], bool]:
     """Held-out copies of the ignore area (parameters ``uv_ignore`` (k, 2))
-    among the fitted points (``uv_fit`` (m, 2)): a list of (m,) bool masks and
-    whether they are apart from the ignore area (:func:`copy_offsets`) or the
-    wider-gap fallback (:data:`SHIFT_SHARE`)."""
+    among the fitted points (``uv_fit`` (m, 2), a share ``density`` of the
+    fitted points kept): a list of (m,) bool masks and whether they are apart
+    from the ignore area (:func:`copy_offsets`) or the wider-gap fallback
+    (:data:`SHIFT_SHARE`, used too when no copy apart hides enough points)."""
     if uv_ignore.shape[0] == 0 or uv_fit.shape[0] == 0:
         return [], True
     occ = _occupied(uv_ignore, grow=True)
     ij = _cells(uv_fit)
-    offsets = copy_offsets(occ, _occupied(uv_fit, grow=False))
-    apart = bool(offsets)
-    need = max(MIN_HELD_OUT, int(MIN_HELD_SHARE * uv_ignore.shape[0]))
-    masks = []
-    for du, dv in offsets or _shifted_offsets(occ):
-        held = _moved(occ, du, dv)[ij[:, 0], ij[:, 1]]
-        if held.sum() >= (MIN_HELD_OUT if apart else need) and (~held).sum() > held.sum():
-            masks.append(held)
-    return masks, apart
+
+    def masks_of(offsets, need):
+        held = [_moved(occ, du, dv)[ij[:, 0], ij[:, 1]] for du, dv in offsets]
+        return [h for h in held if h.sum() >= need and (~h).sum() > h.sum()]
+
+    masks = masks_of(copy_offsets(occ, _occupied(uv_fit, grow=False)), MIN_HELD_OUT)
+    if masks:
+        return masks, True
+    need = max(MIN_HELD_OUT, int(MIN_HELD_SHARE * uv_ignore.shape[0] * density))
+    return masks_of(_shifted_offsets(occ), need), False
 
 
 @lru_cache(maxsize=2 * len(NET_CANDIDATES))
@@ -190,7 +194,7 @@ def _banded_tension(net: int, tension: str) -> np.ndarray:
 
 
 def _candidate_errors(net, uv, P, normals, masks):
-    """{(tension, gamma): mean over the held-out copies of the mean squared
+    """{(tension, gamma): mean over the held-out copies of the mean absolute
     normal residual of the hidden points} on one square net."""
     from .background import shared_fitter
 
@@ -230,17 +234,22 @@ def choose_fit(points: np.ndarray, uv: np.ndarray, fit_mask: np.ndarray, ignore:
     if idx.size > CHOICE_POINTS:
         idx = np.sort(np.random.default_rng(0).choice(idx, CHOICE_POINTS, replace=False))
     uv_fit, P = np.asarray(uv[idx], dtype=np.float64), np.asarray(points[idx], dtype=np.float64)
-    masks, apart = held_out_masks(uv_fit, np.asarray(uv[ignore], dtype=np.float64))
+    density = idx.size / max(int(np.count_nonzero(fit_mask)), 1)
+    masks, _ = held_out_masks(uv_fit, np.asarray(uv[ignore], dtype=np.float64), density)
     if not masks:
         return None
-    normals = _reference_normals(uv_fit, P)
+    try:
+        normals = _reference_normals(uv_fit, P)
+    except FitError:
+        return None
+    left = P.shape[0] - max(int(h.sum()) for h in masks)
     table = []
     for net in NET_CANDIDATES:
-        if 3 * net * net > P.shape[0]:
+        if 3 * net * net > left:
             continue  # far more control points than data to spare: not a candidate
-        for (tension, gamma), mse in _candidate_errors(net, uv_fit, P, normals, masks).items():
-            if np.isfinite(mse):
-                table.append((tension, gamma, net, float(mse)))
+        for (tension, gamma), err in _candidate_errors(net, uv_fit, P, normals, masks).items():
+            if np.isfinite(err):
+                table.append((tension, gamma, net, float(err)))
     if not table:
         return None
     best = min(table, key=lambda row: row[3])

@@ -32,6 +32,7 @@ from .depth import DepthScale, depth_scale
 from .parametrisation import Parametrisation, PatchOptions, parametrise_patch
 from .refine import RefineOptions, Refinement, refine_segmentation
 from .topology import _check_faces, _check_float3, vertex_normals
+from .unroll import Unrolled, unrolling
 
 
 #: The automatic coarse segmentation runs on at most this many vertices (a
@@ -171,7 +172,11 @@ class ReliefResult:
     (:mod:`~meshfilters.core.depth`: the scan itself unless its z is in other
     units than x and y; ``height`` and ``surface`` are in the scan's units);
     ``seconds`` is the time of each stage that ran (no 'boundary' entry when
-    the boundary stage is off).
+    the boundary stage is off).  A scan whose background wraps round an axis
+    is worked on unrolled (:mod:`~meshfilters.core.unroll`, ``unrolled``):
+    ``surface`` and every report are then in the unrolled copy's coordinates
+    (``unrolled.from_working`` maps points back); labels and heights are the
+    scan's own.
     """
 
     label: np.ndarray
@@ -189,6 +194,7 @@ class ReliefResult:
     boundary: BoundaryResult | None
     depth: DepthScale = field(default_factory=DepthScale)
     seconds: dict = field(default_factory=dict)
+    unrolled: Unrolled | None = None
 
 
 def extract_relief(points: np.ndarray, faces: np.ndarray, normals: np.ndarray | None = None,
@@ -207,6 +213,9 @@ def extract_relief(points: np.ndarray, faces: np.ndarray, normals: np.ndarray | 
     stage) when a stage cannot run.
     """
     P, F, N, mask = _checked(points, faces, normals, coarse)
+    roll = unrolling(P, N)
+    if roll is not None:  # a background that wraps round: every stage on the unrolled copy
+        P, N = roll.to_working(P), roll.normals_to_working(P, N)
     hint = N.mean(axis=0)
     clock = _Clock()
     if mask is None:
@@ -230,7 +239,7 @@ def extract_relief(points: np.ndarray, faces: np.ndarray, normals: np.ndarray | 
                     par.patch, ref.relief_height, options.boundary)
         label = bnd.label
     return ReliefResult(label, depth.heights(ref.height), mask, int(ref.sign), par.patch, par.uv, ref.foot_uv,
-                        depth.surface_from_working(ref.surface), crs, par, fit, ref, bnd, depth, clock.seconds)
+                        depth.surface_from_working(ref.surface), crs, par, fit, ref, bnd, depth, clock.seconds, roll)
 
 
 def _checked(points, faces, normals, coarse):

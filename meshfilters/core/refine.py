@@ -232,7 +232,7 @@ def _refit(scan: _Scan, label: np.ndarray, foot_uv: np.ndarray, fit: FitOptions,
 
 def refine_segmentation(points: np.ndarray, faces: np.ndarray, normals: np.ndarray, uv0: np.ndarray,
                         patch: np.ndarray, coarse: np.ndarray, sign: float, surface: BSplineSurface,
-                        height: np.ndarray, foot_uv: np.ndarray, fit: FitOptions = FitOptions(),
+                        height: np.ndarray, foot_uv: np.ndarray, fit: FitOptions = FitOptions(mode="as_given"),
                         options: RefineOptions = RefineOptions()) -> Refinement:
     """The SVM rounds with refits (module notes).
 
@@ -240,7 +240,10 @@ def refine_segmentation(points: np.ndarray, faces: np.ndarray, normals: np.ndarr
     parameters the background is fitted over;  patch, coarse : (n,) bool;
     sign : +1 raised / -1 engraved relief;  surface, height (n,), foot_uv
     (n, 2) : the first background and the heights over it;  fit : the
-    background's options for the refits.
+    background's options for the refits: the first fit's own
+    (``FitSummary.options``, an automatic choice resolved), so that every
+    round refits with one setting (an 'automatic' one would choose anew at
+    each refit).
     """
     t_all = time.perf_counter()
     if not (coarse & patch).any():

@@ -143,7 +143,7 @@ def _fit_filter(ms, mode, n_u, n_v, gamma, tension, ignore, resolution, adapt_ne
 
 def fit_report(summary: FitSummary) -> dict:
     """A fit's summary as the filter reports it: the measures, the setting in
-    force and, when it was chosen automatically, the held-out RMS residual of
+    force and, when it was chosen automatically, the held-out mean absolute residual of
     the choice and of the paper's setting (mesh units, working copy)."""
     ch = summary.choice
     nan = float("nan")

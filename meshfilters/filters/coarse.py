@@ -11,8 +11,9 @@ from ..registry import register
 
 NAME = "compute_selection_by_relief_coarse_per_vertex"
 
-def _given_region(ms, m, source, quality_threshold, pp_file, V, hint):
-    """The vertex mask of a user-given coarse region (before its margin)."""
+def _given_region(ms, m, source, quality_threshold, pp_file, V, hint, roll=None):
+    """The vertex mask of a user-given coarse region (before its margin); V
+    and the contour points unrolled by ``roll`` when the scan is."""
     if source == "selection":
         base = mds.get_selection(ms)
         if not base.any():
@@ -27,7 +28,8 @@ def _given_region(ms, m, source, quality_threshold, pp_file, V, hint):
     else:
         if not pp_file:
             raise InputError(f"{NAME}: source='polygon' needs pp_file, a MeshLab .pp file of contour points")
-        base = polygon_mask(V, hint, read_pp(pp_file))
+        picked = read_pp(pp_file)
+        base = polygon_mask(V, hint, picked if roll is None else roll.to_working(picked))
         if not base.any():
             raise InputError(f"{NAME}: the contour in '{pp_file}' encloses no vertex")
     return base
@@ -62,7 +64,7 @@ def _given_region(ms, m, source, quality_threshold, pp_file, V, hint):
 )
 def _coarse_filter(ms, source, margin, relief_sign, threshold, closing, fill_holes, quality_threshold, pp_file):
     m = mds.scan_mesh(ms, NAME, need_faces=False)
-    V, N = mds.vertices(ms), mds.normals(ms)
+    V, N, roll = mds.unrolled_scan(ms)  # a background that wraps round: segmented unrolled, as extract_relief does
     hint = N.mean(axis=0)
     noise, thr = float("nan"), float("nan")
     try:
@@ -70,7 +72,7 @@ def _coarse_filter(ms, source, margin, relief_sign, threshold, closing, fill_hol
             res = segment_coarse(V, hint, CoarseOptions(relief_sign, threshold, closing, margin), N)
             mask, sign, noise, thr, margin = res.mask, res.sign, res.noise, res.threshold, res.margin
         else:
-            base = _given_region(ms, m, source, quality_threshold, pp_file, V, hint)
+            base = _given_region(ms, m, source, quality_threshold, pp_file, V, hint, roll)
             mask = mask_with_margin(V, hint, base, margin, fill_holes=fill_holes)
             sign = {"raised": 1, "engraved": -1}.get(relief_sign) or region_sign(V, hint, mask)
     except FitError as e:

@@ -8,7 +8,7 @@ import numpy as np
 
 from ..errors import ParameterError
 
-BACKGROUNDS = ("plane", "cylinder", "dome", "turned_up")
+BACKGROUNDS = ("plane", "cylinder", "dome", "turned_up", "bottle")
 
 # ----------------------------------------------------------------------------
 # background scenes (mm / degrees); each patch is centred at (s, t) = (0, 0)
@@ -20,6 +20,10 @@ _PLANE_TILT_Y_DEG = -3.0
 _CYL_RADIUS = 50.0  # the paper's cylinder
 _CYL_LENGTH = 120.0
 _CYL_SPAN_DEG = 100.0
+
+_BOTTLE_RADIUS = 30.0  # a wine bottle's body
+_BOTTLE_LENGTH = 80.0
+_BOTTLE_SPAN_DEG = 280.0  # a scan from most sides: 30 degrees of field either side of a 220 degree label
 
 _DOME_SIZE = (100.0, 100.0)
 _DOME_RX = 150.0  # radius of curvature at the apex in the x-z plane
@@ -55,6 +59,8 @@ def background_domain(background):
         w, h = _PLANE_SIZE
     elif background == "cylinder":
         w, h = _CYL_RADIUS * math.radians(_CYL_SPAN_DEG), _CYL_LENGTH
+    elif background == "bottle":
+        w, h = _BOTTLE_RADIUS * math.radians(_BOTTLE_SPAN_DEG), _BOTTLE_LENGTH
     elif background == "dome":
         w, h = _DOME_SIZE
     else:
@@ -90,13 +96,13 @@ def _plane(s, t):
     return points, normals
 
 
-def _cylinder(s, t):
-    theta = s / _CYL_RADIUS
+def _cylinder(s, t, radius=_CYL_RADIUS):
+    theta = s / radius
     normals = np.empty((len(s), 3))
     normals[:, 0] = np.sin(theta)
     normals[:, 1] = 0.0
     normals[:, 2] = np.cos(theta)
-    points = _CYL_RADIUS * normals
+    points = radius * normals
     points[:, 1] = t
     return points, normals
 
@@ -154,6 +160,8 @@ def background_surface(background, st):
       -3 deg about y; ``N = Rot @ (0, 0, 1)``.
     * ``cylinder``: radius 50, axis along y, patch facing +z:
       ``B = (R sin(s/R), t, R cos(s/R))``, ``N = (sin(s/R), 0, cos(s/R))``.
+    * ``bottle``: the same with radius 30, 80 long, 280 deg round the axis:
+      it wraps round (no plane sees all of it).
     * ``dome``: elliptic paraboloid ``z = -(x^2 / (2*150) + y^2 / (2*250))``.
     * ``turned_up``: ``z = 6 * (r(x) + r(y))`` with the C2 rim
       ``r(u) = max(0, (|u| - (L - 15)) / 15)^3`` (L the half size).
@@ -165,6 +173,8 @@ def background_surface(background, st):
         return _plane(s, t)
     if background == "cylinder":
         return _cylinder(s, t)
+    if background == "bottle":
+        return _cylinder(s, t, _BOTTLE_RADIUS)
     return height_field(s, t, _dome_height if background == "dome" else _turned_up_height)
 
 
@@ -177,6 +187,9 @@ def background_meta(background):
     elif background == "cylinder":
         meta.update(cylinder_radius=_CYL_RADIUS, cylinder_length=_CYL_LENGTH, cylinder_span_deg=_CYL_SPAN_DEG,
                     cylinder_axis="y", cylinder_facing="+z")
+    elif background == "bottle":
+        meta.update(cylinder_radius=_BOTTLE_RADIUS, cylinder_length=_BOTTLE_LENGTH,
+                    cylinder_span_deg=_BOTTLE_SPAN_DEG, cylinder_axis="y", cylinder_facing="+z")
     elif background == "dome":
         meta.update(dome_kind="elliptic_paraboloid", dome_radius_x=_DOME_RX, dome_radius_y=_DOME_RY)
     else:

@@ -14,7 +14,7 @@ from . import coin_design
 from .flanks import check_flank, flank_height
 from .shapes import design_meta, design_sdf, relief_bbox, top_field
 
-RELIEFS = ("figure", "lettering", "plaque", "none")
+RELIEFS = ("figure", "lettering", "plaque", "label", "none")
 
 _RASTER_DX = 0.05  # raster resolution (mm) for the lettering counters
 _COIN_RASTER_DX = 0.02  # the coin's: its glyphs' counters are 0.3-0.5 mm across, its strokes 0.25 mm
@@ -173,7 +173,7 @@ def _relief_meta_cached(relief):
         "relief_area_mm2": float(label.sum() * dx * dx),
     }
     meta.update(design_meta(relief))
-    if relief in ("figure", "plaque"):  # the figure's pockets are open: fill_holes misses them, the solid does not
+    if relief in ("figure", "plaque", "label"):  # the figure's pockets are open: fill_holes misses them, the solid does not
         uu, vv = np.meshgrid(u0 + dx * np.arange(label.shape[1]), v0 + dx * np.arange(label.shape[0]))
         hidden = relief_fields(relief, np.column_stack([uu.ravel(), vv.ravel()]))["hidden"]
     else:

@@ -142,12 +142,26 @@ def _meta(kind, args, domain, ring, st, faces, grid, label):
     return meta
 
 
+def _check_fits(background, relief, domain):
+    """A ParameterError unless the relief lies inside the sampled patch with a
+    background ring of at least :data:`_MIN_RING` (the label is made for the bottle)."""
+    if relief == "none":
+        return
+    u0, u1, v0, v1 = relief_bbox(relief)
+    s0, s1, t0, t1 = domain
+    if u0 - _MIN_RING < s0 or u1 + _MIN_RING > s1 or v0 - _MIN_RING < t0 or v1 + _MIN_RING > t1:
+        raise ParameterError(f"relief {relief!r} ({u1 - u0:g} x {v1 - v0:g} mm) does not fit on background "
+                             f"{background!r} ({s1 - s0:g} x {t1 - t0:g} mm); put it on a larger background "
+                             "(the label: the bottle)")
+
+
 def _build(kind, background, relief, n_vertices, noise, seed, engraved=False, relief_height=1.0,
            noise_model="normal", flank="smoothstep", coverage=None):
     """The scan, and the generator left for the ignore polygon of :func:`make_background_test`."""
     args = dict(locals())
     _check_arguments(background, relief, noise, noise_model, flank)
     domain, ring = _scan_domain(background, relief, coverage)
+    _check_fits(background, relief, domain)
     rng_grid, rng_noise, rng_poly = (np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(3))
     st, faces, nx, ny = sample_and_triangulate(domain, n_vertices, rng_grid)
     bp, bn = background_surface(background, st)
@@ -168,13 +182,16 @@ def make_scan(background="cylinder", relief="figure", n_vertices=150_000, noise=
         about x and -3 deg about y), ``cylinder`` (R = 50 mm, axis y, 120 mm
         long, 100 deg span facing +z), ``dome`` (100 x 100 mm elliptic
         paraboloid, apex curvature radii 150 / 250 mm) or ``turned_up``
-        (100 x 90 mm, flat centre, C2 rims rising 6 mm over the last 15 mm).
+        (100 x 90 mm, flat centre, C2 rims rising 6 mm over the last 15 mm)
+        or ``bottle`` (R = 30 mm, axis y, 80 mm long, 280 deg round: it wraps).
     relief : str
         One of :data:`RELIEFS`: ``figure`` (a waving person ~42 x 50 mm with
         3 holes of 2.5 / 3.5 / 3 mm and 2 pockets of 6 / 5.5 mm behind
         mouths 1.2 / 1.8 mm wide), ``lettering`` (the word "BOARD", 18 mm
         letters, 2 mm strokes, 6 counters), ``plaque`` (a raised 60 x 48 mm
-        panel with 6 mm corners and 2 round holes of 5 / 6 mm) or ``none``.
+        panel with 6 mm corners and 2 round holes of 5 / 6 mm), ``label``
+        (a raised 115 x 36 mm band with 3 round holes of 4-6 mm, 220 deg
+        round the bottle; too wide for the other backgrounds) or ``none``.
     n_vertices : int
         Approximate number of vertices (within ~1%).
     noise : float

@@ -194,6 +194,21 @@ _PLAQUE_BUMPS = (  # (u, v, amplitude, sigma)
     (2.0, -2.0, -0.20, 5.0),
 )
 
+# Label: a band wrapped about 220 degrees round a R 30 mm bottle (115 mm of arc),
+# 36 mm tall, with three round holes along it.
+_LABEL_SOLID = (("rounded_rect", 0.0, 0.0, 57.5, 18.0, 4.0),)  # 115 x 36 mm, 4 mm corners
+_LABEL_HOLES = (
+    ("disc", -38.0, 5.0, 2.5),  # 5 mm
+    ("disc", 4.0, -6.0, 3.0),  # 6 mm
+    ("disc", 41.0, 4.0, 2.0),  # 4 mm
+)
+_LABEL_BASE = 0.6
+_LABEL_BUMPS = (  # (u, v, amplitude, sigma)
+    (-30.0, -4.0, 0.35, 10.0),
+    (20.0, 6.0, 0.30, 9.0),
+    (45.0, -8.0, -0.15, 6.0),
+)
+
 # Digits in the letters' 16 mm centre-line font, for a coin's date: (width, strokes).
 _DIGITS = {
     "1": (5.0, (("seg", (4.0, 0.0), (4.0, 16.0)), ("seg", (4.0, 16.0), (0.0, 12.5)))),
@@ -286,12 +301,20 @@ def plaque_sdf(p):
     return np.maximum(solid, -_union(p, _PLAQUE_HOLES, _sdf_prim)), solid
 
 
+def label_sdf(p):
+    """``(sdf, solid_sdf)`` of the bottle label: the band with its holes cut, and the uncut band."""
+    solid = _union(p, _LABEL_SOLID, _sdf_prim)
+    return np.maximum(solid, -_union(p, _LABEL_HOLES, _sdf_prim)), solid
+
+
 def design_sdf(relief, p):
     """``(sdf, solid_sdf or None)`` of a design; None: its enclosed background is found on a raster."""
     if relief == "figure":
         return figure_sdf(p)
     if relief == "plaque":
         return plaque_sdf(p)
+    if relief == "label":
+        return label_sdf(p)
     return lettering_sdf(p), None
 
 
@@ -301,6 +324,8 @@ def relief_bbox(relief):
         return _merge_bbox(_prim_bbox(q) for q in _FIG_SOLID)
     if relief == "plaque":
         return _merge_bbox(_prim_bbox(q) for q in _PLAQUE_SOLID)
+    if relief == "label":
+        return _merge_bbox(_prim_bbox(q) for q in _LABEL_SOLID)
     return _merge_bbox(_path_bbox(q, _LET_HALF_STROKE) for q in _word_paths())
 
 
@@ -310,6 +335,8 @@ def top_field(relief, p):
         return _bumps(p, _FIG_BASE, _FIG_BUMPS)
     if relief == "plaque":
         return _bumps(p, _PLAQUE_BASE, _PLAQUE_BUMPS)
+    if relief == "label":
+        return _bumps(p, _LABEL_BASE, _LABEL_BUMPS)
     return _bumps(p, _LET_BASE, _LET_BUMPS)
 
 
@@ -344,6 +371,14 @@ def design_meta(relief):
             "relief_description": "raised panel: 60 x 48 mm rounded rectangle, 6 mm corners, 2 round holes",
             "relief_n_holes": len(_PLAQUE_HOLES),
             "relief_hole_diameters_mm": ",".join(f"{2 * h[3]:g}" for h in _PLAQUE_HOLES),
+            "relief_n_pockets": 0,
+        }
+    if relief == "label":
+        return {
+            "relief_description": "raised band: 115 x 36 mm rounded rectangle, 4 mm corners, 3 round holes "
+                                  "(220 degrees round the bottle)",
+            "relief_n_holes": len(_LABEL_HOLES),
+            "relief_hole_diameters_mm": ",".join(f"{2 * h[3]:g}" for h in _LABEL_HOLES),
             "relief_n_pockets": 0,
         }
     return {

@@ -1,0 +1,204 @@
+"""Backgrounds that wrap round an axis: the scan unrolled onto a plane.
+
+The method's parametrisation is a plane and a rectangle: the background must
+be a height field over some plane.  A label wrapped 220 degrees round a
+bottle is not (no plane sees all of it), and the coarse segmentation, the
+rectangle and the foot points all fail on it.  Such a scan is unrolled: a
+cylinder is fitted to it (axis: the direction its normals are all
+perpendicular to; radius and centre: a circle fitted to the points seen along
+the axis), and every stage works on the copy
+
+    x' = R (theta - theta_0),   y' = height along the axis,   z' = r - R
+
+(arc length round the axis at the fitted radius, height, radial offset),
+where the background is close to a plane and a relief's height is its radial
+distance from it.  Lengths on the cylinder are kept; a point at height h over
+it has its arc lengths scaled by R / (R + h) (0.3 % for 1 mm on R 30), and
+heights along the background's normal are radial, the true normal of a
+cylinder.  The cut (theta_0 +- pi) lies in the widest angular gap of the data;
+a scan closed all the way round is not unrolled.
+
+The unrolled copy is the outermost working copy: a depth map's z scale
+(:mod:`~meshfilters.core.depth`) is derived on it.  The next parametrisations
+(a sphere for a dome that wraps, a general mesh parametrisation for a freeform
+base) would plug in here with the same interface: points, normals and back.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .depth import DepthScale
+
+#: A scan is considered for unrolling when at least this share of its
+#: vertices has a normal more than :data:`WRAP_ANGLE_DEG` from the mean normal:
+#: the background turns away from any one view (the paper's 100 degree
+#: cylinder: none; a bottle scanned 280 degrees round: 60 %).  Steep relief
+#: walls are a few per cent of a scan's vertices.
+WRAP_SHARE = 0.15
+WRAP_ANGLE_DEG = 75.0
+
+#: ... and when it is a cylinder: its normals all perpendicular to one axis
+#: (the smallest eigenvalue of their second moment at most AXIS_SPREAD: about
+#: sin^2 of their mean angle to the plane across the axis; a dome's normals
+#: spread both ways) and its points on a circle seen along that axis (radial
+#: RMS at most RADIAL_SPREAD of the radius; a relief 1 mm high on R 30 is 1-3 %).
+AXIS_SPREAD = 0.03
+RADIAL_SPREAD = 0.06
+
+#: The circle is fitted again to the points within this many times the
+#: median radial offset of the first fit: the background, not a relief a third
+#: of the points stand on (a 115 mm label on R 30: radius 30.17 -> 30.003 in four rounds).
+CIRCLE_REFIT = 2.0
+CIRCLE_ROUNDS = 4
+
+#: Angular bins the widest gap of the data (where the cut goes) is found in.
+GAP_BINS = 360
+
+
+@dataclass(frozen=True)
+class Unrolled:
+    """The unrolled copy of a scan round ``axis`` (3,) through ``centre`` (3,):
+    ``radius`` R, ``e1`` (3,) the direction theta is measured from (e2 = axis
+    x e1) and ``theta0`` the data's angular middle."""
+
+    axis: np.ndarray
+    centre: np.ndarray
+    radius: float
+    e1: np.ndarray
+    theta0: float
+
+    @property
+    def e2(self) -> np.ndarray:
+        return np.cross(self.axis, self.e1)
+
+    def _cylindrical(self, points):
+        d = np.asarray(points, dtype=np.float64) - self.centre
+        x, y, t = d @ self.e1, d @ self.e2, d @ self.axis
+        theta = np.angle(np.exp(1j * (np.arctan2(y, x) - self.theta0)))  # in (-pi, pi] about the middle
+        return theta, np.hypot(x, y), t
+
+    def to_working(self, points: np.ndarray) -> np.ndarray:
+        """(m, 3) scan coordinates -> the unrolled copy (module notes)."""
+        theta, r, t = self._cylindrical(points)
+        return np.column_stack([self.radius * theta, t, r - self.radius])
+
+    def from_working(self, points: np.ndarray) -> np.ndarray:
+        """(m, 3) unrolled coordinates -> scan coordinates."""
+        W = np.asarray(points, dtype=np.float64)
+        theta = W[:, 0] / self.radius + self.theta0
+        r = W[:, 2] + self.radius
+        radial = np.cos(theta)[:, None] * self.e1 + np.sin(theta)[:, None] * self.e2
+        return self.centre + W[:, 1:2] * self.axis + r[:, None] * radial
+
+    def normals_to_working(self, points: np.ndarray, normals: np.ndarray) -> np.ndarray:
+        """Unit normals (m, 3) at scan ``points`` (m, 3), on the unrolled copy
+        (the inverse transpose of the map: the tangential component grows by
+        r / R as arc lengths shrink by R / r)."""
+        theta, r, _ = self._cylindrical(points)
+        th = theta + self.theta0
+        radial = np.cos(th)[:, None] * self.e1 + np.sin(th)[:, None] * self.e2
+        tangential = np.cross(self.axis, radial)
+        N = np.asarray(normals, dtype=np.float64)
+        out = np.column_stack([(N * tangential).sum(1) * r / self.radius, N @ self.axis, (N * radial).sum(1)])
+        return out / np.maximum(np.linalg.norm(out, axis=1, keepdims=True), 1e-300)
+
+
+def _circle(xy: np.ndarray) -> tuple[np.ndarray, float]:
+    """Least-squares circle (Kasa) through (m, 2) points: (centre (2,), radius)."""
+    A = np.column_stack([xy, np.ones(len(xy))])
+    D, E, F = np.linalg.lstsq(A, -(xy ** 2).sum(1), rcond=None)[0]
+    centre = -0.5 * np.array([D, E])
+    return centre, float(np.sqrt(max(centre @ centre - F, 0.0)))
+
+
+def _widest_gap_middle(theta: np.ndarray) -> float | None:
+    """The middle angle of the data (opposite the middle of its widest empty
+    angular gap), or None when every bin holds data (a closed ring)."""
+    bins = np.floor((theta + np.pi) / (2 * np.pi) * GAP_BINS).astype(np.int64) % GAP_BINS
+    empty = np.bincount(bins, minlength=GAP_BINS) == 0
+    if not empty.any():
+        return None
+    # longest circular run of empty bins: unroll twice and measure runs
+    e = np.concatenate([empty, empty]).astype(np.int64)
+    run = np.zeros(e.size, dtype=np.int64)
+    starts = np.flatnonzero(np.diff(np.concatenate([[0], e])) == 1)
+    ends = np.flatnonzero(np.diff(np.concatenate([e, [0]])) == -1)
+    lengths = np.minimum(ends - starts + 1, GAP_BINS)
+    k = int(np.argmax(lengths))
+    del run
+    gap_mid = (starts[k] + lengths[k] / 2.0) / GAP_BINS * 2 * np.pi - np.pi
+    return float(np.angle(np.exp(1j * (gap_mid + np.pi))))
+
+
+def unrolling(points: np.ndarray, normals: np.ndarray) -> Unrolled | None:
+    """The unrolled copy of a scan that wraps round an axis (module notes), or
+    None for a scan the plane parametrisation sees whole (points, normals (n, 3))."""
+    N = np.asarray(normals, dtype=np.float64)
+    mean = N.mean(axis=0)
+    if not np.linalg.norm(mean) > 0:
+        return None
+    mean /= np.linalg.norm(mean)
+    if np.mean(N @ mean < np.cos(np.radians(WRAP_ANGLE_DEG))) < WRAP_SHARE:
+        return None
+    w, vecs = np.linalg.eigh(N.T @ N / N.shape[0])
+    if w[0] > AXIS_SPREAD:
+        return None
+    axis = vecs[:, 0]
+    e1 = mean - (mean @ axis) * axis
+    if not np.linalg.norm(e1) > 0:
+        return None
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(axis, e1)
+    P = np.asarray(points, dtype=np.float64)
+    xy = np.column_stack([P @ e1, P @ e2])
+    c2, radius = _circle(xy)
+    resid = np.linalg.norm(xy - c2, axis=1) - radius
+    if not radius > 0 or np.sqrt(np.mean(resid ** 2)) > RADIAL_SPREAD * radius:
+        return None
+    for _ in range(CIRCLE_ROUNDS):  # again without the relief: the points off the circle by more than is typical
+        c2, radius = _circle(xy[np.abs(resid) <= CIRCLE_REFIT * np.median(np.abs(resid))])
+        resid = np.linalg.norm(xy - c2, axis=1) - radius
+    centre = c2[0] * e1 + c2[1] * e2
+    d = P - centre
+    middle = _widest_gap_middle(np.arctan2(d @ e2, d @ e1))
+    if middle is None:
+        return None
+    return Unrolled(axis, centre, radius, e1, middle)
+
+
+@dataclass(frozen=True)
+class WorkingCopy:
+    """The copy every stage measures on: the scan unrolled when it wraps round
+    an axis (``unrolled``), then with its z in the unit of x and y when it is a
+    depth map (``depth``); both None / identity for most scans."""
+
+    depth: DepthScale = field(default_factory=DepthScale)
+    unrolled: Unrolled | None = None
+
+    @property
+    def identity(self) -> bool:
+        """No depth scaling (the copy may still be unrolled)."""
+        return self.depth.identity
+
+    @property
+    def factor(self) -> float:
+        return self.depth.factor
+
+    def to_working(self, points: np.ndarray) -> np.ndarray:
+        """(m, 3) scan coordinates -> the working copy."""
+        P = np.asarray(points, dtype=np.float64)
+        return self.depth.to_working(P if self.unrolled is None else self.unrolled.to_working(P))
+
+    def from_working(self, points: np.ndarray) -> np.ndarray:
+        """(m, 3) working coordinates -> the scan's."""
+        P = self.depth.from_working(points)
+        return P if self.unrolled is None else self.unrolled.from_working(P)
+
+    def heights(self, working_heights: np.ndarray) -> np.ndarray:
+        """Heights measured on the copy, in the scan's units (unrolled heights are radial lengths)."""
+        return self.depth.heights(working_heights)
+
+    def heights_to_working(self, heights: np.ndarray) -> np.ndarray:
+        return self.depth.heights_to_working(heights)

@@ -1,0 +1,89 @@
+"""Backgrounds that wrap round an axis (meshfilters.core.unroll): a label 220
+degrees round a R 30 mm bottle, segmented on the unrolled copy, by the core and
+by the filter chain alike."""
+import numpy as np
+import pymeshlab
+import pytest
+
+import meshfilters  # noqa: F401  (binds the filters as MeshSet methods)
+from meshfilters import meshset as mds
+from meshfilters import synthetic
+from meshfilters.core.bspline import foot_points
+from meshfilters.core.pipeline import extract_relief
+from meshfilters.core.topology import vertex_normals
+from meshfilters.core.unroll import unrolling
+from meshfilters.evaluate import segmentation_scores
+from meshfilters.script import run_script
+
+
+@pytest.fixture(scope="module")
+def bottle():
+    return synthetic.make_scan("bottle", "label", 60_000, 0.08, 0)
+
+
+@pytest.fixture(scope="module")
+def bottle_result(bottle):
+    return extract_relief(bottle.vertices, bottle.faces)
+
+
+def test_the_bottle_is_unrolled_round_its_own_axis(bottle):
+    roll = unrolling(bottle.vertices, vertex_normals(bottle.vertices, bottle.faces))
+    assert roll is not None
+    assert abs(abs(roll.axis[1]) - 1.0) < 1e-3  # the generator's axis is y
+    assert roll.radius == pytest.approx(30.0, abs=0.05)  # fitted without the label standing on a third of it
+    W = roll.to_working(bottle.vertices)
+    np.testing.assert_allclose(roll.from_working(W), bottle.vertices, rtol=0, atol=1e-10)
+    # unrolled, the background is nearly a plane and the label's heights are radial
+    B = roll.to_working(bottle.truth["background_point"])
+    assert np.ptp(B[:, 2]) < 0.1
+    assert np.ptp(W[:, 0]) == pytest.approx(30.0 * np.radians(280.0), rel=0.01)  # arc length round the axis
+
+
+@pytest.mark.parametrize("background", ["plane", "cylinder", "dome", "turned_up"])
+def test_backgrounds_a_plane_sees_whole_are_not_unrolled(background):
+    s = synthetic.make_scan(background, "figure", 20_000, 0.08, 0)
+    assert unrolling(s.vertices, vertex_normals(s.vertices, s.faces)) is None
+
+
+def test_a_label_220_degrees_round_a_bottle_is_one_relief(bottle, bottle_result):
+    """The issue's targets: IoU >= 0.92, hidden-background recall >= 0.9 and
+    eps_I <= 0.02 (measured at 60k: 0.992 / 0.997 / 0.004; at 100k 0.994 /
+    0.982 / 0.004).  Before the unrolled copy: IoU 0.28."""
+    r, t = bottle_result, bottle.truth
+    assert r.unrolled is not None
+    s = segmentation_scores(r.label, t["label"] == 1, t["hidden"])
+    assert s["iou"] >= 0.95 and s["hidden_recall"] >= 0.9
+    B = r.unrolled.to_working(t["background_point"])
+    ign = r.coarse & r.patch
+    assert foot_points(r.surface, B[ign], r.foot_uv[ign]).distance.mean() <= 0.01
+    raised = r.label & (t["height"] > 0.3)
+    assert np.median(np.abs(r.height[raised] - t["height"][raised])) < 0.08  # heights radial, in mm
+
+
+def test_the_filter_chain_unrolls_the_bottle_as_the_core_does(bottle):
+    ms = pymeshlab.MeshSet()
+    ms.add_mesh(pymeshlab.Mesh(vertex_matrix=bottle.vertices, face_matrix=bottle.faces), "scan")
+    run_script(ms, "relief")
+    r = extract_relief(bottle.vertices, bottle.faces, mds.normals(ms))
+    np.testing.assert_array_equal(r.label, mds.get_scalar(ms, mds.LABEL) > 0.5)
+    np.testing.assert_allclose(r.height, mds.get_quality(ms), rtol=0, atol=1e-9)
+    # the background layer is drawn round the scan, in its coordinates
+    bg = np.array(ms.mesh(mds.find_layer(ms, mds.BACKGROUND_LAYER)).vertex_matrix())
+    radial = np.linalg.norm(bg[:, [0, 2]], axis=1)
+    assert np.abs(radial - 30.0).max() < 0.2
+
+
+def test_the_exports_of_a_bottle_lie_round_it_and_flatten_the_label(bottle, bottle_result, tmp_path):
+    """The background mesh is in the scan's coordinates, round the bottle; the
+    flattened relief measures the label along the bottle (115 x 36 mm of arc)."""
+    from plyfile import PlyData
+
+    from meshfilters.export import Extracted, export
+
+    export(Extracted.from_result(bottle.vertices, bottle.faces, bottle_result), str(tmp_path))
+    folder = next(p for p in tmp_path.rglob("background.ply")).parent
+    bg = PlyData.read(str(folder / "background.ply"))["vertex"]
+    assert np.abs(np.hypot(bg["x"], bg["z"]) - 30.0).max() < 0.2
+    flat = PlyData.read(str(folder / "relief_flat.ply"))["vertex"]
+    assert np.ptp(flat["x"]) == pytest.approx(115.0, abs=1.5)
+    assert np.ptp(flat["y"]) == pytest.approx(36.0, abs=1.0)
