@@ -1,7 +1,8 @@
 """The background's automatic setting (held-out background) against the paper's
 (16 x 16, gamma 1e-3, thin plate), on ground truth (issue 10's table).
 
-For each background and relief (100k vertices, sigma 0.08 mm, seed 0):
+For each background and relief (100k vertices, sigma 0.08 mm, seed 0; the bottle
+unrolled, :mod:`meshfilters.core.unroll`, and measured on its unrolled copy):
 
 * seeded: the coarse region is the true relief grown by 1 mm (as
   ``relief_from_quality`` with a marked relief), the background is fitted once
@@ -35,16 +36,26 @@ from meshfilters.core.background import PAPER_FIT, FitOptions, fit_background  #
 from meshfilters.core.parametrisation import parametrise_patch  # noqa: E402
 from meshfilters.core.pipeline import ReliefOptions, extract_relief  # noqa: E402
 from meshfilters.core.topology import vertex_normals  # noqa: E402
+from meshfilters.core.unroll import unrolling  # noqa: E402
 from meshfilters.evaluate import background_scores, segmentation_scores  # noqa: E402
 
-CASES = [(bg, relief) for bg in ("plane", "cylinder", "dome", "turned_up") for relief in ("figure", "lettering")]
+CASES = [(bg, relief) for bg in ("plane", "cylinder", "dome", "turned_up") for relief in ("figure", "lettering")] + [
+    ("bottle", "figure"), ("bottle", "lettering"), ("bottle", "label")]
 SEED_GROWTH = 1.0  # mm: the issue's seeded coarse region, the true relief grown by 1 mm
+
+
+def unrolled_truth(truth, roll):
+    """The truth with its background points on the unrolled copy (where the surface is fitted)."""
+    return dict(truth, background_point=roll.to_working(truth["background_point"]))
 
 
 def seeded(scan):
     """(eps_I, eps_B) paper, (eps_I, eps_B) automatic, FitSummary automatic, seconds of one chosen fit."""
     V, t = scan.vertices, scan.truth
     N = vertex_normals(V, scan.faces)
+    roll = unrolling(V, N)
+    if roll is not None:  # the bottle: fitted on the unrolled copy, as extract_relief does
+        V, N, t = roll.to_working(V), roll.normals_to_working(V, N), unrolled_truth(t, roll)
     d, _ = cKDTree(V[t["label"] == 1]).query(V, distance_upper_bound=SEED_GROWTH)
     mask = np.isfinite(d)
     _, par = parametrise_patch(V, N.mean(axis=0), mask)
@@ -65,7 +76,8 @@ def automatic(scan):
     rows = []
     for options in (PAPER_FIT, FitOptions()):
         res = extract_relief(scan.vertices, scan.faces, options=ReliefOptions(fit=options))
-        sc = background_scores(res.surface, res.foot_uv, t, res.coarse, res.patch)
+        tw = t if res.unrolled is None else unrolled_truth(t, res.unrolled)
+        sc = background_scores(res.surface, res.foot_uv, tw, res.coarse, res.patch)
         seg = segmentation_scores(res.label, t["label"] == 1, t["hidden"])
         rows.append((sc["eps_I"], sc["eps_B"], seg["iou"], seg["hidden_recall"]))
     return rows
