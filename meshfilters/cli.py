@@ -253,6 +253,7 @@ def cmd_synth(a) -> int:
 def evaluate_output(ms, truth: dict) -> dict:
     """Accuracy of the results on ``ms`` (current mesh) against a synthetic truth."""
     from . import meshset as mds
+    from .core.unroll import WorkingCopy
     from .evaluate import background_scores, height_scores, segmentation_scores
 
     idx = mds.get_scalar(ms, mds.INPUT_INDEX)
@@ -263,10 +264,12 @@ def evaluate_output(ms, truth: dict) -> dict:
     coarse = mds.coarse_region(ms, "demo")[0]
     patch = mds.get_scalar(ms, mds.PATCH) > 0.5
     uv = np.column_stack([mds.get_scalar(ms, mds.FOOT_U), mds.get_scalar(ms, mds.FOOT_V)])
-    surf, _ = mds.read_background(ms, "demo")
+    roll = mds.unrolled_scan(ms)[2]  # a wrapped scan's background is a surface on its unrolled copy
+    surf, _ = mds.read_background(ms, "demo", WorkingCopy(unrolled=roll))
     out = {"svm": segmentation_scores(label, t["label"] == 1, t["hidden"]),
            "coarse": segmentation_scores(coarse, t["label"] == 1, t["hidden"])}
-    out.update(background_scores(surf, uv, t, coarse, patch))
+    tb = t if roll is None else dict(t, background_point=roll.to_working(t["background_point"]))
+    out.update(background_scores(surf, uv, tb, coarse, patch))
     out.update(height_scores(mds.get_quality(ms), mds.vertices(ms), t, patch))
     return out
 

@@ -227,9 +227,20 @@ def _heightmap_meta(hm, ex: Extracted, smoothing: float) -> tuple[dict, np.ndarr
         "png": {"file": "heightmap.png", "dtype": "uint16", "nodata": 0, "scale": scale, "offset": offset,
                 "height": "offset + scale * (value - 1)"},
         "smoothing_spacings": smoothing,
-        "background": {"kind": "bicubic B-spline over [0, 1]^2", "control_net": list(ex.surface.shape),
-                       "degree": ex.surface.degree, "file": "background_net.ply (control points, row-major u then v)"},
+        "background": _background_meta(ex),
     }, lev
+
+
+def _background_meta(ex: Extracted) -> dict:
+    """heightmap.json's description of the fitted background (and of the unrolled copy it lives on)."""
+    meta = {"kind": "bicubic B-spline over [0, 1]^2", "control_net": list(ex.surface.shape),
+            "degree": ex.surface.degree, "file": "background_net.ply (control points, row-major u then v)"}
+    if ex.unrolled is not None:
+        u = ex.unrolled
+        meta.update(file="background_net.ply (control points mapped back round the axis one by one: the surface is "
+                         "the B-spline on the unrolled copy x' = R (theta - theta0), y' = axial, z' = r - R)",
+                    unrolled={"axis": u.axis, "centre": u.centre, "radius": u.radius, "e1": u.e1, "theta0": u.theta0})
+    return meta
 
 
 def _write_json(path: str, obj) -> None:

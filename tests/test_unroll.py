@@ -1,6 +1,8 @@
 """Backgrounds that wrap round an axis (meshfilters.core.unroll): a label 220
 degrees round a R 30 mm bottle, segmented on the unrolled copy, by the core and
 by the filter chain alike."""
+import json
+
 import numpy as np
 import pymeshlab
 import pytest
@@ -87,3 +89,32 @@ def test_the_exports_of_a_bottle_lie_round_it_and_flatten_the_label(bottle, bott
     flat = PlyData.read(str(folder / "relief_flat.ply"))["vertex"]
     assert np.ptp(flat["x"]) == pytest.approx(115.0, abs=1.5)
     assert np.ptp(flat["y"]) == pytest.approx(36.0, abs=1.0)
+    meta = json.loads((folder / "heightmap.json").read_text())
+    assert meta["background"]["unrolled"]["radius"] == pytest.approx(30.0, abs=0.05)
+
+
+def _ribbed_plate(n_x=400, n_y=320, pitch=2.5):
+    """A 100 x 80 mm plate with 40 parallel ribs 1 mm high and vertical walls
+    (a quarter of its normals turn 90 degrees from the view, all across one axis)."""
+    x, y = np.meshgrid(np.linspace(0, 100, n_x), np.linspace(0, 80, n_y), indexing="ij")
+    P = np.column_stack([x.ravel(), y.ravel(), np.where((x % pitch) < pitch / 2, 1.0, 0.0).ravel()])
+    i, j = np.meshgrid(np.arange(n_x - 1), np.arange(n_y - 1), indexing="ij")
+    a = (i * n_y + j).ravel()
+    F = np.concatenate([np.column_stack([a, a + n_y, a + 1]), np.column_stack([a + 1, a + n_y, a + n_y + 1])])
+    return P, F
+
+
+def test_a_plate_with_parallel_walls_is_not_a_cylinder():
+    """Its walls pass the normals' tests (found in review: it was unrolled round a
+    R 149 mm 'cylinder' over 37 degrees, which bent the plate); the data must span
+    MIN_ARC_DEG round the axis."""
+    P, F = _ribbed_plate()
+    assert unrolling(P, vertex_normals(P, F)) is None
+
+
+def test_a_ring_closed_all_round_is_not_cut():
+    rng = np.random.default_rng(0)
+    a, y = rng.uniform(-np.pi, np.pi, 20_000), rng.uniform(0, 50, 20_000)
+    P = np.column_stack([30 * np.sin(a), y, 30 * np.cos(a)])
+    N = np.column_stack([np.sin(a), np.zeros_like(a), np.cos(a)])
+    assert unrolling(P, N) is None

@@ -16,7 +16,8 @@ distance from it.  Lengths on the cylinder are kept; a point at height h over
 it has its arc lengths scaled by R / (R + h) (0.3 % for 1 mm on R 30), and
 heights along the background's normal are radial, the true normal of a
 cylinder.  The cut (theta_0 +- pi) lies in the widest angular gap of the data;
-a scan closed all the way round is not unrolled.
+a scan that spans less than :data:`MIN_ARC_DEG` round the axis or leaves a gap
+narrower than :data:`MIN_GAP_DEG` (closed all the way round) is not unrolled.
 
 The unrolled copy is the outermost working copy: a depth map's z scale
 (:mod:`~meshfilters.core.depth`) is derived on it.  The next parametrisations
@@ -55,6 +56,16 @@ CIRCLE_ROUNDS = 4
 
 #: Angular bins the widest gap of the data (where the cut goes) is found in.
 GAP_BINS = 360
+
+#: The data must span at least MIN_ARC_DEG round the axis: a scan that
+#: turns its normals away from the view over a short arc is a plate with
+#: steep walls (40 parallel 1 mm ribs on a plate fitted a R 149 mm "cylinder"
+#: over 37 degrees), not a background that wraps.  And it must leave a gap of
+#: at least MIN_GAP_DEG: a ring scanned all round, or a lathe mesh with a few
+#: degrees between its segments, would be cut through its faces, and the
+#: control net (within the data's box) must stay clear of the cut.
+MIN_ARC_DEG = 150.0
+MIN_GAP_DEG = 20.0
 
 
 @dataclass(frozen=True)
@@ -113,23 +124,21 @@ def _circle(xy: np.ndarray) -> tuple[np.ndarray, float]:
     return centre, float(np.sqrt(max(centre @ centre - F, 0.0)))
 
 
-def _widest_gap_middle(theta: np.ndarray) -> float | None:
-    """The middle angle of the data (opposite the middle of its widest empty
-    angular gap), or None when every bin holds data (a closed ring)."""
+def _widest_gap(theta: np.ndarray) -> tuple[float, float]:
+    """(middle angle of the data, opposite the middle of its widest empty
+    angular gap; the gap's width in degrees, 0 when every bin holds data)."""
     bins = np.floor((theta + np.pi) / (2 * np.pi) * GAP_BINS).astype(np.int64) % GAP_BINS
     empty = np.bincount(bins, minlength=GAP_BINS) == 0
     if not empty.any():
-        return None
-    # longest circular run of empty bins: unroll twice and measure runs
+        return 0.0, 0.0
+    # longest circular run of empty bins: the bins twice over, runs measured by their ends
     e = np.concatenate([empty, empty]).astype(np.int64)
-    run = np.zeros(e.size, dtype=np.int64)
     starts = np.flatnonzero(np.diff(np.concatenate([[0], e])) == 1)
     ends = np.flatnonzero(np.diff(np.concatenate([e, [0]])) == -1)
     lengths = np.minimum(ends - starts + 1, GAP_BINS)
     k = int(np.argmax(lengths))
-    del run
     gap_mid = (starts[k] + lengths[k] / 2.0) / GAP_BINS * 2 * np.pi - np.pi
-    return float(np.angle(np.exp(1j * (gap_mid + np.pi))))
+    return float(np.angle(np.exp(1j * (gap_mid + np.pi)))), float(lengths[k]) * 360.0 / GAP_BINS
 
 
 def unrolling(points: np.ndarray, normals: np.ndarray) -> Unrolled | None:
@@ -162,8 +171,8 @@ def unrolling(points: np.ndarray, normals: np.ndarray) -> Unrolled | None:
         resid = np.linalg.norm(xy - c2, axis=1) - radius
     centre = c2[0] * e1 + c2[1] * e2
     d = P - centre
-    middle = _widest_gap_middle(np.arctan2(d @ e2, d @ e1))
-    if middle is None:
+    middle, gap = _widest_gap(np.arctan2(d @ e2, d @ e1))
+    if not MIN_GAP_DEG <= gap <= 360.0 - MIN_ARC_DEG:
         return None
     return Unrolled(axis, centre, radius, e1, middle)
 
