@@ -269,6 +269,14 @@ def test_automatic_fit_reports_and_records_its_choice(small_plane):
     np.testing.assert_allclose(surf.control, direct.control, rtol=0, atol=1e-12)
 
 
+def test_a_gamma_given_without_as_given_is_refused_and_writes_nothing(small_plane):
+    scan, ms = small_plane
+    before = layer_labels(ms)
+    with pytest.raises(FitError, match=f"^{FIT_NAME}: gamma=0.0001 would be ignored in mode 'automatic'"):
+        ms.generate_relief_background_bspline(gamma=1e-4)
+    assert layer_labels(ms) == before
+
+
 def test_fit_writes_layers_and_keeps_the_scan_current(small_plane):
     scan, ms = small_plane
     scan_id = ms.current_mesh_id()

@@ -93,9 +93,22 @@ def test_shifted_copies_are_judged_at_the_density_they_are_counted_at():
     assert ch is not None and ch.held_out == 4 and ch.points == CHOICE_POINTS
 
 
-@pytest.mark.parametrize("mode, expected", [("paper", PAPER_FIT),
-                                            ("as_given", FitOptions(12, 12, 1e-2, "third", False, "as_given"))])
-def test_paper_and_as_given_modes_fit_what_they_say(mode, expected):
+@pytest.mark.parametrize("options, expected", [(FitOptions(mode="paper"), PAPER_FIT),
+                                               (FitOptions(12, 12, 1e-2, "third", False, "as_given"),
+                                                FitOptions(12, 12, 1e-2, "third", False, "as_given"))])
+def test_paper_and_as_given_modes_fit_what_they_say(options, expected):
     uv, P, _, ignore = _cylinder(20_000)
-    _, summary = fit_background(P, uv, ~ignore, FitOptions(12, 12, 1e-2, "third", False, mode))
+    _, summary = fit_background(P, uv, ~ignore, options)
     assert summary.choice is None and summary.options == expected
+
+
+def test_values_the_automatic_mode_would_ignore_are_refused():
+    """gamma, a net or a tension given without mode='as_given' would be
+    silently replaced by the choice; they are refused, naming what to do."""
+    from meshfilters.errors import ParameterError
+
+    with pytest.raises(ParameterError, match=r"^gamma=0.0001 would be ignored in mode 'automatic'.*mode='as_given'"):
+        FitOptions(gamma=1e-4)
+    with pytest.raises(ParameterError, match=r"n_u=24, tension='third' would be ignored in mode 'paper'"):
+        FitOptions(24, tension="third", mode="paper")
+    assert FitOptions(24, 24, 1e-4, "third", mode="as_given").gamma == 1e-4

@@ -68,6 +68,11 @@ class FitOptions:
             raise ParameterError(f"tension must be one of {TENSIONS}, got {self.tension!r}")
         if self.mode not in FIT_MODES:
             raise ParameterError(f"mode must be one of {FIT_MODES}, got {self.mode!r}")
+        given = [f"{k}={getattr(self, k)!r}" for k in ("n_u", "n_v", "gamma", "tension")
+                 if getattr(self, k) != getattr(FitOptions, k)]
+        if given and self.mode != "as_given":  # never a value silently ignored
+            raise ParameterError(f"{', '.join(given)} would be ignored in mode {self.mode!r} (the net, gamma and "
+                                 "tension are chosen there); set mode='as_given' to use them, or leave them out")
 
 
 #: The paper's setting, as a preset (``FitOptions(mode='paper')`` resolves to it).
