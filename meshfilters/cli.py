@@ -264,7 +264,7 @@ def evaluate_output(ms, truth: dict) -> dict:
     coarse = mds.coarse_region(ms, "demo")[0]
     patch = mds.get_scalar(ms, mds.PATCH) > 0.5
     uv = np.column_stack([mds.get_scalar(ms, mds.FOOT_U), mds.get_scalar(ms, mds.FOOT_V)])
-    roll = mds.unrolled_scan(ms)[2]  # a wrapped scan's background is a surface on its unrolled copy
+    roll = mds.scan_unrolling(ms)  # a wrapped scan's background is a surface on its unrolled copy
     surf, _ = mds.read_background(ms, "demo", WorkingCopy(unrolled=roll))
     out = {"svm": segmentation_scores(label, t["label"] == 1, t["hidden"]),
            "coarse": segmentation_scores(coarse, t["label"] == 1, t["hidden"])}

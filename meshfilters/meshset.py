@@ -39,7 +39,7 @@ import pymeshlab
 
 from .core.background import BACKGROUND_RESOLUTION, FitOptions
 from .core.depth import depth_scale
-from .core.unroll import Unrolled, WorkingCopy, unrolling
+from .core.unroll import Unrolled, WorkingCopy, unrolled_copy, unrolling
 from .core.bspline import BSplineSurface, grid_faces
 from .errors import FitError, InputError
 
@@ -141,11 +141,12 @@ def unrolled_scan(ms) -> tuple[np.ndarray, np.ndarray, Unrolled | None]:
     """(vertices (n, 3), normals (n, 3), Unrolled or None): the scan, unrolled
     when its background wraps round an axis (:mod:`meshfilters.core.unroll`;
     derived from the mesh alone, so every filter finds the same copy)."""
-    V, N = vertices(ms), normals(ms)
-    roll = unrolling(V, N)
-    if roll is None:
-        return V, N, None
-    return roll.to_working(V), roll.normals_to_working(V, N), roll
+    return unrolled_copy(vertices(ms), normals(ms))
+
+
+def scan_unrolling(ms) -> Unrolled | None:
+    """The unroll :func:`unrolled_scan` applies (None: the scan is not wrapped), without the copy."""
+    return unrolling(vertices(ms), normals(ms))
 
 
 def working_scan(ms) -> tuple[np.ndarray, np.ndarray, WorkingCopy]:
@@ -329,7 +330,7 @@ def extracted(ms, filter_name: str, report: dict | None = None):
     label = require_scalar(ms, LABEL, filter_name, "compute_selection_by_relief_svm_per_vertex")
     patch = require_scalar(ms, PATCH, filter_name, "compute_texcoord_by_relief_plane_per_vertex")
     h, foot = heights_and_feet(ms, filter_name)
-    roll = unrolled_scan(ms)[2]
+    roll = scan_unrolling(ms)
     surface, _ = read_background(ms, filter_name, WorkingCopy(unrolled=roll))  # unrolled, in the scan's z units
     sign = coarse_region(ms, filter_name)[1]  # the sign the stages ran with
     return Extracted(vertices(ms), faces(ms), label > 0.5, h, patch > 0.5, foot, surface, sign, dict(report or {}),

@@ -114,8 +114,9 @@ class Heights:
 
 
 #: Fitters kept by :func:`shared_fitter`: every square net from 4 x 4 to 16 x 16
-#: (the coarse stage's stiff and capped nets, the background's) and a few more.
-SHARED_FITTERS = 16
+#: (the coarse stage's stiff and capped nets, the background's), the automatic
+#: choice's 16, 24 and 32 in both its tensions, and the refined nets.
+SHARED_FITTERS = 24
 
 
 #: Samples per direction of the fitted background drawn as a mesh (its layer

@@ -203,9 +203,9 @@ def _candidate_errors(net, uv, P, normals, masks):
     N_all, b_all = fitter.to_banded((A.T @ A).tocsr()), A.T @ P
     errors: dict = {}
     for held in masks:
-        Ah = A[held]
+        Ah, Ph, nh = A[held], P[held], normals[held]
         N = N_all - fitter.to_banded((Ah.T @ Ah).tocsr())
-        b = b_all - Ah.T @ P[held]
+        b = b_all - Ah.T @ Ph
         scale = float(P.shape[0] - held.sum()) / REFERENCE_POINTS
         for tension in TENSION_CANDIDATES:
             E = _banded_tension(net, tension)
@@ -215,7 +215,7 @@ def _candidate_errors(net, uv, P, normals, masks):
                 except FitError:
                     errors[(tension, gamma)] = np.inf
                     continue
-                r = np.einsum("ij,ij->i", P[held] - Ah @ control.reshape(-1, 3), normals[held])
+                r = np.einsum("ij,ij->i", Ph - Ah @ control.reshape(-1, 3), nh)
                 errors[(tension, gamma)] = errors.get((tension, gamma), 0.0) + float(np.mean(np.abs(r)))
     return {k: v / len(masks) for k, v in errors.items()}
 

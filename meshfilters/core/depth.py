@@ -87,10 +87,6 @@ class DepthScale:
         (a B-spline maps with its control points)."""
         return self._surface(surface, self.factor)
 
-    def surface_to_working(self, surface):
-        """A B-spline surface in scan coordinates, on the working copy."""
-        return self._surface(surface, 1.0 / self.factor)
-
     def normals_to_working(self, normals: np.ndarray) -> np.ndarray:
         """Unit normals (m, 3) of the scan, on the working copy (a normal's
         component along the axis grows by the factor the copy shrinks it by)."""

@@ -32,7 +32,7 @@ from .depth import DepthScale, depth_scale
 from .parametrisation import Parametrisation, PatchOptions, parametrise_patch
 from .refine import RefineOptions, Refinement, refine_segmentation
 from .topology import _check_faces, _check_float3, vertex_normals
-from .unroll import Unrolled, unrolling
+from .unroll import Unrolled, unrolled_copy
 
 
 #: The automatic coarse segmentation runs on at most this many vertices (a
@@ -213,9 +213,7 @@ def extract_relief(points: np.ndarray, faces: np.ndarray, normals: np.ndarray | 
     stage) when a stage cannot run.
     """
     P, F, N, mask = _checked(points, faces, normals, coarse)
-    roll = unrolling(P, N)
-    if roll is not None:  # a background that wraps round: every stage on the unrolled copy
-        P, N = roll.to_working(P), roll.normals_to_working(P, N)
+    P, N, roll = unrolled_copy(P, N)  # a background that wraps round: every stage on the unrolled copy
     hint = N.mean(axis=0)
     clock = _Clock()
     if mask is None:

@@ -54,6 +54,11 @@ RADIAL_SPREAD = 0.06
 CIRCLE_REFIT = 2.0
 CIRCLE_ROUNDS = 4
 
+#: The cylinder and the data's angular gap are found on at most this many
+#: points (a fixed random subset): every filter derives the copy again from
+#: the mesh, and all of a 2M-vertex bottle cost 2.5 s a call.
+FIT_POINTS = 200_000
+
 #: Angular bins the widest gap of the data (where the cut goes) is found in.
 GAP_BINS = 360
 
@@ -92,7 +97,9 @@ class Unrolled:
 
     def to_working(self, points: np.ndarray) -> np.ndarray:
         """(m, 3) scan coordinates -> the unrolled copy (module notes)."""
-        theta, r, t = self._cylindrical(points)
+        return self._working(*self._cylindrical(points))
+
+    def _working(self, theta, r, t):
         return np.column_stack([self.radius * theta, t, r - self.radius])
 
     def from_working(self, points: np.ndarray) -> np.ndarray:
@@ -103,11 +110,19 @@ class Unrolled:
         radial = np.cos(theta)[:, None] * self.e1 + np.sin(theta)[:, None] * self.e2
         return self.centre + W[:, 1:2] * self.axis + r[:, None] * radial
 
+    def working(self, points: np.ndarray, normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(points (m, 3), unit normals (m, 3)) of the scan on the unrolled copy."""
+        cyl = self._cylindrical(points)
+        return self._working(*cyl), self._normals(cyl, normals)
+
     def normals_to_working(self, points: np.ndarray, normals: np.ndarray) -> np.ndarray:
         """Unit normals (m, 3) at scan ``points`` (m, 3), on the unrolled copy
         (the inverse transpose of the map: the tangential component grows by
         r / R as arc lengths shrink by R / r)."""
-        theta, r, _ = self._cylindrical(points)
+        return self._normals(self._cylindrical(points), normals)
+
+    def _normals(self, cyl, normals):
+        theta, r, _ = cyl
         th = theta + self.theta0
         radial = np.cos(th)[:, None] * self.e1 + np.sin(th)[:, None] * self.e2
         tangential = np.cross(self.axis, radial)
@@ -161,6 +176,8 @@ def unrolling(points: np.ndarray, normals: np.ndarray) -> Unrolled | None:
     e1 /= np.linalg.norm(e1)
     e2 = np.cross(axis, e1)
     P = np.asarray(points, dtype=np.float64)
+    if P.shape[0] > FIT_POINTS:
+        P = P[np.sort(np.random.default_rng(0).choice(P.shape[0], FIT_POINTS, replace=False))]
     xy = np.column_stack([P @ e1, P @ e2])
     c2, radius = _circle(xy)
     resid = np.linalg.norm(xy - c2, axis=1) - radius
@@ -175,6 +192,15 @@ def unrolling(points: np.ndarray, normals: np.ndarray) -> Unrolled | None:
     if not MIN_GAP_DEG <= gap <= 360.0 - MIN_ARC_DEG:
         return None
     return Unrolled(axis, centre, radius, e1, middle)
+
+
+def unrolled_copy(points: np.ndarray, normals: np.ndarray) -> tuple[np.ndarray, np.ndarray, Unrolled | None]:
+    """(points, normals, Unrolled) of the scan on its unrolled copy when it
+    wraps round an axis (:func:`unrolling`); else the scan itself and None."""
+    roll = unrolling(points, normals)
+    if roll is None:
+        return np.asarray(points, dtype=np.float64), np.asarray(normals, dtype=np.float64), None
+    return (*roll.working(points, normals), roll)
 
 
 @dataclass(frozen=True)
