@@ -213,6 +213,68 @@ def design_matrix(uv: np.ndarray, knots_u: np.ndarray, knots_v: np.ndarray, degr
     return sp.csr_matrix((data.ravel(), cols.ravel(), indptr), shape=(m, nu * nv))
 
 
+class Collocation:
+    """The tensor-product basis of one point set (uv (m, 2)) on one net.
+
+    ``matrix`` is the design matrix (:func:`design_matrix`);
+    :meth:`normal` assembles ``A^T W A`` directly in band storage, knot cell by
+    knot cell: the points of one cell share their (degree + 1)^2 basis
+    functions, so each cell is one small dense product (for 200k points
+    0.01 s, against 0.5 s for the sparse product ``A.T @ A``).  Repeated fits
+    of subsets of one point set (robust rounds, held-out copies) weight the
+    points 0 or 1 instead of slicing the matrix.
+    """
+
+    def __init__(self, uv: np.ndarray, knots_u: np.ndarray, knots_v: np.ndarray, degree: int = 3):
+        uv = np.asarray(uv, dtype=np.float64)
+        self.n_u, self.n_v = len(knots_u) - degree - 1, len(knots_v) - degree - 1
+        su, Bu = basis(uv[:, 0], knots_u, degree)
+        sv, Bv = basis(uv[:, 1], knots_v, degree)
+        m, p1 = uv.shape[0], degree + 1
+        q = p1 * p1
+        values = (Bu[0][:, :, None] * Bv[0][:, None, :]).reshape(m, q)
+        ar = np.arange(p1)
+        cols = ((su[:, None] - degree + ar)[:, :, None] * self.n_v + (sv[:, None] - degree + ar)[:, None, :]).reshape(m, q)
+        self.matrix = sp.csr_matrix((values.ravel(), cols.ravel(), np.arange(0, m * q + 1, q)),
+                                    shape=(m, self.n_u * self.n_v))
+        cells_v = self.n_v - degree
+        cell = (su - degree) * cells_v + (sv - degree)
+        self._order = np.argsort(cell, kind="stable")
+        n_cells = self._n_cells = (self.n_u - degree) * cells_v
+        bounds = np.searchsorted(cell[self._order], np.arange(n_cells + 1))
+        self._sorted = values[self._order]
+        self._cells = [(c, bounds[c], bounds[c + 1]) for c in np.flatnonzero(np.diff(bounds))]
+        cu, cv = np.divmod(np.arange(n_cells), cells_v)
+        g = ((cu[:, None, None] + ar[:, None]) * self.n_v + (cv[:, None, None] + ar[None, :])).reshape(n_cells, q)
+        rows, colg = np.broadcast_to(g[:, :, None], (n_cells, q, q)), np.broadcast_to(g[:, None, :], (n_cells, q, q))
+        self._upper = (colg >= rows).ravel()  # band storage holds the upper triangle
+        self.bandwidth = degree * self.n_v + degree
+        n = self.n_u * self.n_v
+        self._band_index = ((self.bandwidth + rows - colg) * n + colg).ravel()[self._upper]
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.matrix.shape
+
+    def normal(self, weights: np.ndarray | None = None) -> np.ndarray:
+        """``A^T W A`` in upper band storage (``ab[bw + i - j, j]``, see
+        :meth:`BSplineFitter.to_banded`); weights (m,) >= 0, default all 1."""
+        S = self._sorted
+        WS = S if weights is None else S * np.asarray(weights, dtype=np.float64)[self._order][:, None]
+        q = S.shape[1]
+        blocks = np.zeros((self._n_cells, q, q))
+        for c, a, z in self._cells:
+            blocks[c] = S[a:z].T @ WS[a:z]
+        n = self.n_u * self.n_v
+        ab = np.bincount(self._band_index, weights=blocks.ravel()[self._upper], minlength=(self.bandwidth + 1) * n)
+        return ab.reshape(self.bandwidth + 1, n)
+
+    def rhs(self, values: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
+        """``A^T W values``; values (m, k)."""
+        values = np.asarray(values, dtype=np.float64)
+        return self.matrix.T @ (values if weights is None else values * np.asarray(weights)[:, None])
+
+
 _threads = None
 
 
@@ -395,6 +457,7 @@ class BSplineFitter:
         self.E = tension_matrix(self.knots_u, self.knots_v, degree, tension)
         # half-bandwidth of the normal matrix with index j * n_v + k
         self.bandwidth = degree * self.n_v + degree
+        self._E_banded = self.to_banded(self.E)
 
     def to_banded(self, M: sp.spmatrix) -> np.ndarray:
         """Upper band storage (scipy.linalg.cholesky_banded's) of a symmetric
@@ -431,7 +494,7 @@ class BSplineFitter:
         return c.reshape(self.n_u, self.n_v, 3), rcond
 
     def fit(self, uv: np.ndarray, points: np.ndarray, gamma: float = 1e-3, weights: np.ndarray | None = None,
-            reference_points: int | None = REFERENCE_POINTS, design: sp.csr_matrix | None = None):
+            reference_points: int | None = REFERENCE_POINTS, design: "Collocation | None" = None):
         """Penalised least-squares fit
         ``min (m_ref / m) sum w_i |S(u_i,v_i) - p_i|^2 + gamma T(S)``
         (m = sum of the weights, or the number of points).
@@ -451,9 +514,9 @@ class BSplineFitter:
         weights : (m,) float >= 0, optional
         reference_points : int or None
             m_ref; None for the unscaled sum.
-        design : (m, n_u * n_v) csr, optional
-            :func:`design_matrix` of ``uv`` on this net, when the caller has
-            it already (repeated fits on subsets of one point set).
+        design : Collocation, optional
+            The :class:`Collocation` of ``uv`` on this net, when the caller
+            has it already (repeated fits of one point set with other weights).
 
         Returns
         -------
@@ -479,33 +542,33 @@ class BSplineFitter:
             raise FitError("points or parameters contain NaN or inf")
         if gamma < 0:
             raise FitError(f"gamma must be >= 0, got {gamma}")
-        if gamma == 0 and m < n:
-            raise FitError(f"{m} points cannot determine {self.n_u}x{self.n_v} = {n} control points with gamma = 0")
-        A = design_matrix(uv, self.knots_u, self.knots_v, self.degree) if design is None else design
-        if A.shape != (m, n):
-            raise FitError(f"the design matrix is {A.shape}, not ({m}, {n}) for these points and this net")
+        m_fit = m if weights is None else int(np.count_nonzero(np.asarray(weights) > 0))
+        if gamma == 0 and m_fit < n:
+            raise FitError(f"{m_fit} points cannot determine {self.n_u}x{self.n_v} = {n} control points with gamma = 0")
+        colloc = Collocation(uv, self.knots_u, self.knots_v, self.degree) if design is None else design
+        if colloc.shape != (m, n):
+            raise FitError(f"the design matrix is {colloc.shape}, not ({m}, {n}) for these points and this net")
+        w = None
         if weights is not None:
             w = np.asarray(weights, dtype=np.float64).ravel()
             if w.shape != (m,) or np.any(w < 0):
                 raise FitError("weights must be (m,) and non-negative")
-            AtW = A.T.multiply(w[None, :]).tocsr()
-        else:
-            AtW = A.T.tocsr()
-        N = (AtW @ A).tocsr()
-        support = np.asarray(N.diagonal())
-        zero_weakness = int(np.count_nonzero(support <= 0))
+        ab = colloc.normal(w)
+        zero_weakness = int(np.count_nonzero(ab[self.bandwidth] <= 0))
         if gamma == 0 and zero_weakness:
             raise FitError(
                 f"{zero_weakness} of {n} control points have no data in their support and gamma = 0: "
                 "the system is singular (use gamma > 0 to bridge the ignore area)"
             )
         if reference_points:
-            m_eff = float(w.sum()) if weights is not None else float(m)  # weights count as repeats
+            m_eff = float(w.sum()) if w is not None else float(m)  # weights count as repeats
             gamma = gamma * m_eff / float(reference_points)  # same minimiser as scaling the data term
-        control, rcond = self.solve_banded(self.to_banded(N + gamma * self.E), AtW @ P)
+        control, rcond = self.solve_banded(ab + gamma * self._E_banded, colloc.rhs(P, w))
         surf = BSplineSurface(control, self.degree, self.knots_u, self.knots_v)
-        resid = np.linalg.norm(A @ control.reshape(n, 3) - P, axis=1)
-        rep = FitReport(n_points=m, eps_B=float(resid.mean()), rms=float(np.sqrt((resid ** 2).mean())),
+        resid = np.linalg.norm(colloc.matrix @ control.reshape(n, 3) - P, axis=1)
+        if w is not None:
+            resid = resid[w > 0]  # the fitted points
+        rep = FitReport(n_points=m_fit, eps_B=float(resid.mean()), rms=float(np.sqrt((resid ** 2).mean())),
                         zero_weakness=zero_weakness, rcond=rcond, seconds=time.perf_counter() - t0)
         return surf, rep
 
@@ -531,17 +594,68 @@ class FootPoints:
     iterations: int
 
 
+def _newton_step(D: np.ndarray, r: np.ndarray, uv: np.ndarray) -> np.ndarray:
+    """One Newton step of ``|S - p|^2 / 2`` from ``uv`` (k, 2) with
+    the surface derivatives ``D`` (order 2) and residuals ``r = S - p`` there:
+    the exact Hessian ``J^T J + sum_k r_k Hess(S_k)`` where it is positive
+    definite, the Gauss-Newton ``J^T J`` elsewhere; on the [0, 1]^2 border a
+    1-D step along the free coordinate.  Returns the new parameters, clamped."""
+    Su, Sv = D[1, 0], D[0, 1]
+    g0 = np.einsum("ij,ij->i", r, Su)
+    g1 = np.einsum("ij,ij->i", r, Sv)
+    Huu = np.einsum("ij,ij->i", Su, Su)
+    Huv = np.einsum("ij,ij->i", Su, Sv)
+    Hvv = np.einsum("ij,ij->i", Sv, Sv)
+    Nuu = Huu + np.einsum("ij,ij->i", r, D[2, 0])
+    Nuv = Huv + np.einsum("ij,ij->i", r, D[1, 1])
+    Nvv = Hvv + np.einsum("ij,ij->i", r, D[0, 2])
+    pd = (Nuu > 0) & (Nuu * Nvv - Nuv ** 2 > 1e-12 * (Huu * Hvv + 1e-300))
+    Auu = np.where(pd, Nuu, Huu)
+    Auv = np.where(pd, Nuv, Huv)
+    Avv = np.where(pd, Nvv, Hvv)
+    det = Auu * Avv - Auv ** 2
+    det = np.where(np.abs(det) > 1e-300, det, 1e-300)
+    du = -(Avv * g0 - Auv * g1) / det
+    dv = -(-Auv * g0 + Auu * g1) / det
+    out_u = ((uv[:, 0] <= 0.0) & (du < 0)) | ((uv[:, 0] >= 1.0) & (du > 0))
+    out_v = ((uv[:, 1] <= 0.0) & (dv < 0)) | ((uv[:, 1] >= 1.0) & (dv > 0))
+    du, dv = (np.where(out_u, 0.0, np.where(out_v, -g0 / np.maximum(Auu, 1e-300), du)),
+              np.where(out_v, 0.0, np.where(out_u, -g1 / np.maximum(Avv, 1e-300), dv)))
+    return np.clip(uv + np.column_stack([du, dv]), 0.0, 1.0)
+
+
+def _moved_to(D: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Surface points and unit normals a parameter step ``d`` (k, 2) away from
+    where the derivatives ``D`` (order 2) were evaluated, by Taylor's formula
+    (points to second order, normals to first): for the last step of a
+    converged point (below ``tol`` or predicted to be) the errors are of the
+    order of the step cubed and squared, so no new evaluation is needed."""
+    du, dv = d[:, :1], d[:, 1:]
+    S = (D[0, 0] + D[1, 0] * du + D[0, 1] * dv
+         + 0.5 * (D[2, 0] * du * du + 2.0 * D[1, 1] * du * dv + D[0, 2] * dv * dv))
+    n = np.cross(D[1, 0] + D[2, 0] * du + D[1, 1] * dv, D[0, 1] + D[1, 1] * du + D[0, 2] * dv)
+    return S, n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+
+
+#: Points projected together by :func:`foot_points`: the Newton arrays of a
+#: chunk stay in the cache and in the allocator's free lists (whole-scan
+#: arrays were fresh pages on every call: 1.7 -> 1.0 s for 400k points).
+FOOT_CHUNK = 16_384
+
+
 def foot_points(surface: BSplineSurface, points: np.ndarray, uv0: np.ndarray, max_iter: int = 30,
-                tol: float = 1e-7, chunk: int = 250_000) -> FootPoints:
+                tol: float = 1e-7, chunk: int = FOOT_CHUNK) -> FootPoints:
     """Project points onto ``surface``: damped Newton on ``f = |S(u,v) - p|^2 / 2``.
 
-    Starting from ``uv0`` (e.g. the parametrisation), each iteration uses the
-    exact Hessian ``J^T J + sum_k r_k Hess(S_k)`` where it is positive definite
-    and the Gauss-Newton ``J^T J`` elsewhere, clamps to [0, 1]^2 (on the
-    boundary, a 1-D Newton step along the free coordinate) and, where the
-    distance grew, halves the last step instead of taking a new one.  A point
-    has converged when its applied step is below ``tol`` (in parameter units).
-    Vectorised over points; only unconverged points are re-evaluated.
+    Starting from ``uv0`` (e.g. the parametrisation), each iteration takes a
+    Newton step (:func:`_newton_step`) and, where the distance grew, halves the
+    last step instead of taking a new one.  A point has converged when its
+    step is below ``tol`` (in parameter units) or the next one is predicted to
+    be: ``step^2 / previous step`` bounds it for linear convergence and
+    overestimates it for Newton's quadratic one.  Its foot point and normal
+    follow from the last evaluation by Taylor's formula (:func:`_moved_to`).
+    Vectorised over ``chunk`` points at a time; only unconverged points are
+    re-evaluated.
 
     points : (m, 3) float, uv0 : (m, 2) float
     """
@@ -550,8 +664,26 @@ def foot_points(surface: BSplineSurface, points: np.ndarray, uv0: np.ndarray, ma
     uv = np.clip(np.asarray(uv0, dtype=np.float64).reshape(-1, 2).copy(), 0.0, 1.0)
     if uv.shape != (m, 2):
         raise FitError(f"uv0 must be ({m}, 2), got {uv.shape}")
+    F, N = np.zeros((m, 3)), np.zeros((m, 3))
     converged = np.zeros(m, dtype=bool)
+    it_used = 0
+    for lo in range(0, m, chunk):
+        part = slice(lo, min(m, lo + chunk))
+        converged[part], iterations = _project(surface, P[part], uv[part], F[part], N[part], max_iter, tol)
+        it_used = max(it_used, iterations)
+    dist = np.linalg.norm(P - F, axis=1)
+    return FootPoints(uv=uv, points=F, normals=N, distance=dist, converged=converged, iterations=it_used)
+
+
+def _project(surface, P, uv, F, N, max_iter, tol) -> tuple[np.ndarray, int]:
+    """The iterations of :func:`foot_points` on one chunk: ``uv`` (k, 2) is
+    updated in place, ``F`` and ``N`` (k, 3) are filled with the foot points
+    and normals.  Returns (converged (k,) bool, iterations)."""
+    m = P.shape[0]
+    converged = np.zeros(m, dtype=bool)
+    settled = np.zeros(m, dtype=bool)  # foot point and normal known without a new evaluation
     f_prev = np.full(m, np.inf)
+    last_step = np.zeros(m)  # no previous step: nothing predicted
     uv_prev = uv.copy()
     halvings = np.zeros(m, dtype=np.int32)
     active = np.arange(m)
@@ -560,8 +692,7 @@ def foot_points(surface: BSplineSurface, points: np.ndarray, uv0: np.ndarray, ma
         if active.size == 0:
             break
         it_used = it + 1
-        a_uv = uv[active]
-        D = surface.derivatives(a_uv, 2, chunk)
+        D = surface.derivatives(uv[active], 2)
         r = D[0, 0] - P[active]
         f = np.einsum("ij,ij->i", r, r)
         worse = f > f_prev[active] * (1 + 1e-12) + 1e-30
@@ -572,40 +703,17 @@ def foot_points(surface: BSplineSurface, points: np.ndarray, uv0: np.ndarray, ma
         give_up = wi[halvings[wi] > 30]
         uv[give_up] = uv_prev[give_up]
         converged[give_up] = True
-        # Newton step for the others
         ok = ~worse
-        ai = active[ok]
-        a_uv = a_uv[ok]
-        r = r[ok]
-        Su, Sv = D[1, 0][ok], D[0, 1][ok]
-        g0 = np.einsum("ij,ij->i", r, Su)
-        g1 = np.einsum("ij,ij->i", r, Sv)
-        Huu = np.einsum("ij,ij->i", Su, Su)
-        Huv = np.einsum("ij,ij->i", Su, Sv)
-        Hvv = np.einsum("ij,ij->i", Sv, Sv)
-        Nuu = Huu + np.einsum("ij,ij->i", r, D[2, 0][ok])
-        Nuv = Huv + np.einsum("ij,ij->i", r, D[1, 1][ok])
-        Nvv = Hvv + np.einsum("ij,ij->i", r, D[0, 2][ok])
-        pd = (Nuu > 0) & (Nuu * Nvv - Nuv ** 2 > 1e-12 * (Huu * Hvv + 1e-300))
-        Auu = np.where(pd, Nuu, Huu)
-        Auv = np.where(pd, Nuv, Huv)
-        Avv = np.where(pd, Nvv, Hvv)
-        det = Auu * Avv - Auv ** 2
-        det = np.where(np.abs(det) > 1e-300, det, 1e-300)
-        du = -(Avv * g0 - Auv * g1) / det
-        dv = -(-Auv * g0 + Auu * g1) / det
-        out_u = ((a_uv[:, 0] <= 0.0) & (du < 0)) | ((a_uv[:, 0] >= 1.0) & (du > 0))
-        out_v = ((a_uv[:, 1] <= 0.0) & (dv < 0)) | ((a_uv[:, 1] >= 1.0) & (dv > 0))
-        du, dv = (np.where(out_u, 0.0, np.where(out_v, -g0 / np.maximum(Auu, 1e-300), du)),
-                  np.where(out_v, 0.0, np.where(out_u, -g1 / np.maximum(Avv, 1e-300), dv)))
-        new = np.clip(a_uv + np.column_stack([du, dv]), 0.0, 1.0)
+        ai, a_uv, Dk = active[ok], uv[active[ok]], D[:, :, ok]
+        new = _newton_step(Dk, r[ok], a_uv)
         moved = np.abs(new - a_uv).max(axis=1)
-        uv_prev[ai] = a_uv
-        f_prev[ai] = f[ok]
-        uv[ai] = new
-        halvings[ai] = 0
-        converged[ai[moved < tol]] = True
+        done = (moved < tol) | (moved * moved < tol * last_step[ai])
+        F[ai[done]], N[ai[done]] = _moved_to(Dk[:, :, done], new[done] - a_uv[done])
+        uv_prev[ai], f_prev[ai], uv[ai] = a_uv, f[ok], new
+        last_step[ai], halvings[ai] = moved, 0
+        converged[ai[done]] = settled[ai[done]] = True
         active = active[~converged[active]]
-    F, n = surface.points_and_normals(uv, chunk)
-    dist = np.linalg.norm(P - F, axis=1)
-    return FootPoints(uv=uv, points=F, normals=n, distance=dist, converged=converged, iterations=it_used)
+    rest = np.flatnonzero(~settled)  # gave up or out of iterations: evaluate where they stopped
+    if rest.size:
+        F[rest], N[rest] = surface.points_and_normals(uv[rest])
+    return converged, it_used

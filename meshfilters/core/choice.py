@@ -27,7 +27,7 @@ from functools import lru_cache
 import numpy as np
 
 from ..errors import FitError
-from .bspline import REFERENCE_POINTS, BSplineSurface, design_matrix
+from .bspline import REFERENCE_POINTS, BSplineSurface, Collocation
 
 #: Candidates (the issue's ranges): the paper's thin plate and the third
 #: derivative, which continues a curvature under a gap where the thin plate
@@ -199,13 +199,13 @@ def _candidate_errors(net, uv, P, normals, masks):
     from .background import shared_fitter
 
     fitter = shared_fitter(net, net, TENSION_CANDIDATES[0])
-    A = design_matrix(uv, fitter.knots_u, fitter.knots_v)
-    N_all, b_all = fitter.to_banded((A.T @ A).tocsr()), A.T @ P
+    A = Collocation(uv, fitter.knots_u, fitter.knots_v)
+    N_all, b_all = A.normal(), A.rhs(P)
     errors: dict = {}
     for held in masks:
-        Ah, Ph, nh = A[held], P[held], normals[held]
-        N = N_all - fitter.to_banded((Ah.T @ Ah).tocsr())
-        b = b_all - Ah.T @ Ph
+        Ah, Ph, nh = A.matrix[held], P[held], normals[held]
+        N = N_all - A.normal(held)
+        b = b_all - A.rhs(P, held)
         scale = float(P.shape[0] - held.sum()) / REFERENCE_POINTS
         for tension in TENSION_CANDIDATES:
             E = _banded_tension(net, tension)

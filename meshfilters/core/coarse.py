@@ -33,7 +33,7 @@ from scipy import ndimage
 
 from ..errors import FitError
 from .background import shared_fitter
-from .bspline import design_matrix
+from .bspline import Collocation
 from .neighbours import relief_length
 from .parametrisation import PlaneFrame, frame_all, graph_frame
 from .robust import robust_location_scale
@@ -336,27 +336,27 @@ class MongeFit:
     """Scalar Monge fits z(u, v) on one fixed point set (uv (m, 2), z (m,)):
     ``fit(n_ctrl, inlier)`` fits a cubic n_ctrl x n_ctrl B-spline to the
     inliers, ``fit.z(surface)`` evaluates one at every point.  The robust
-    rounds refit the same points dozens of times, so each net's design matrix
-    is built once and sliced (the basis evaluation was most of their time)."""
+    rounds refit the same points dozens of times, so each net's basis is
+    evaluated once (:class:`~meshfilters.core.bspline.Collocation`) and the
+    inliers weigh 1, the others 0."""
 
     def __init__(self, uv: np.ndarray, z: np.ndarray, gamma: float):
         self.uv, self.gamma = uv, gamma
         self.Z = np.column_stack([np.zeros((z.size, 2)), z])  # the 3-D fitter on (0, 0, z)
         self._design: dict = {}
 
-    def design(self, n_u: int, n_v: int):
+    def design(self, n_u: int, n_v: int) -> Collocation:
         if (n_u, n_v) not in self._design:
             f = shared_fitter(n_u, n_v)
-            self._design[(n_u, n_v)] = design_matrix(self.uv, f.knots_u, f.knots_v, f.degree)
+            self._design[(n_u, n_v)] = Collocation(self.uv, f.knots_u, f.knots_v, f.degree)
         return self._design[(n_u, n_v)]
 
     def __call__(self, n_ctrl: int, inlier: np.ndarray):
-        idx = np.flatnonzero(inlier)
-        return shared_fitter(n_ctrl, n_ctrl).fit(self.uv[idx], self.Z[idx], self.gamma,
-                                                 design=self.design(n_ctrl, n_ctrl)[idx])[0]
+        return shared_fitter(n_ctrl, n_ctrl).fit(self.uv, self.Z, self.gamma, weights=np.asarray(inlier, dtype=np.float64),
+                                                 design=self.design(n_ctrl, n_ctrl))[0]
 
     def z(self, surface) -> np.ndarray:
-        return self.design(*surface.shape) @ surface.control[..., 2].ravel()
+        return self.design(*surface.shape).matrix @ surface.control[..., 2].ravel()
 
 
 @dataclass(frozen=True)
