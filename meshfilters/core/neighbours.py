@@ -86,8 +86,11 @@ def near_mask(points: np.ndarray, mask: np.ndarray, radius: float) -> np.ndarray
     mask = np.asarray(mask, dtype=bool)
     if radius <= 0 or not mask.any():
         return mask.copy()
-    d, _ = cKDTree(points[mask]).query(points, k=1, distance_upper_bound=radius)
-    return np.isfinite(d)
+    rest = np.flatnonzero(~mask)
+    d, _ = cKDTree(points[mask]).query(points[rest], k=1, distance_upper_bound=radius, workers=-1)
+    out = mask.copy()
+    out[rest] = np.isfinite(d)
+    return out
 
 
 def local_linear(values: np.ndarray, points: np.ndarray, coords: np.ndarray, index: np.ndarray, radius: float,

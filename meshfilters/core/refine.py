@@ -148,6 +148,7 @@ class _Scan:
     radius: float
     refit_margin: float
     names: tuple[str, ...] = field(default=())
+    ball: object = None  # the ``hs`` smoothing's neighbourhoods (svm.ball_neighbours), built once
 
 
 def resolve_sign(sign: float, height: np.ndarray, region: np.ndarray) -> float:
@@ -195,16 +196,17 @@ def _prepare(points, faces, normals, uv0, patch, coarse, sign, height, options) 
         pl = (planarity_radius(points, normals, options.planarity_radius) if options.planarity_radius > 0
               else planarity(points, faces, normals, 2))
     min_gap, refit_margin = scan_lengths(points, tree, options)
+    radius = smoothing_radius(points, tree, options, min_gap)
+    ball = svm.ball_neighbours(points, radius, tree) if "hs" in names else None
     return _Scan(points, normals, uv0, patch, coarse, resolve_sign(sign, height, coarse & patch), A, tree,
-                 svm.distance_to_boundary(points, coarse, A), pl, smoothing_radius(points, tree, options, min_gap),
-                 refit_margin, names)
+                 svm.distance_to_boundary(points, coarse, A), pl, radius, refit_margin, names, ball)
 
 
 def _classify(scan: _Scan, height: np.ndarray, foot_uv: np.ndarray, options: RefineOptions):
     """One SVM round: (label (n,) bool, relief height, SVMResult)."""
     hsig = scan.sign * height
     H = svm.relief_height_estimate(hsig, scan.coarse & scan.patch)
-    hs = svm.smoothed(hsig, scan.points, scan.radius, scan.tree) if "hs" in scan.names else None
+    hs = svm.smoothed(hsig, scan.points, scan.radius, ball=scan.ball) if scan.ball is not None else None
     pl = None if scan.planarity is None else scan.sign * scan.planarity
     X = svm.build_features(scan.names, foot_uv, hsig, pl, hs, H, options.uv_weight)
     res = svm.train_and_classify(X, scan.coarse, scan.dist, options.strip_factor * H, scan.patch, options.C,

@@ -58,7 +58,7 @@ def distance_to_boundary(points: np.ndarray, mask: np.ndarray, adjacency) -> np.
     bnd = np.flatnonzero(other > 0)
     if bnd.size == 0:
         return np.full(points.shape[0], np.inf)
-    d, _ = cKDTree(points[bnd]).query(points, k=1)
+    d, _ = cKDTree(points[bnd]).query(points, k=1, workers=-1)
     return d
 
 
@@ -71,20 +71,33 @@ def relief_height_estimate(h_signed: np.ndarray, coarse: np.ndarray) -> float:
     return float(max(np.percentile(inside, 90), 1e-12))
 
 
-def smoothed(values: np.ndarray, points: np.ndarray, radius: float, tree: cKDTree | None = None) -> np.ndarray:
-    """Centre-weighted mean of ``values`` over the ball of ``radius`` around
-    each point: the point itself counts twice, each other point in the ball
-    once (the weighting every benchmark in the README was measured with).
-    values : (n,) -> (n,).  The neighbour pairs come from the KD-tree once; the
-    sums are bincounts (no sparse matrix is built)."""
+def ball_neighbours(points: np.ndarray, radius: float, tree: cKDTree | None = None):
+    """The ball of ``radius`` round every point, the point itself included, as
+    an (n, n) csr pattern (ones): built once from the KD-tree's neighbour pairs
+    and reused by every :func:`smoothed` of the same points."""
+    import scipy.sparse as sp
+
     tree = tree or cKDTree(points)
     S = tree.sparse_distance_matrix(tree, radius, output_type="coo_matrix")
     n = points.shape[0]
-    off = S.row != S.col  # the point itself is added (twice) below
-    row, col = S.row[off], S.col[off]
-    total = 2.0 * values + np.bincount(row, weights=values[col], minlength=n)
-    count = 2.0 + np.bincount(row, minlength=n)
-    return total / count
+    off = S.row != S.col  # the point itself is added once below, whether listed or not
+    rows = np.concatenate([S.row[off], np.arange(n)]).astype(np.int32)
+    cols = np.concatenate([S.col[off], np.arange(n)]).astype(np.int32)
+    return sp.csr_matrix((np.ones(rows.size), (rows, cols)), shape=(n, n))
+
+
+def smoothed(values: np.ndarray, points: np.ndarray, radius: float, tree: cKDTree | None = None,
+             ball=None) -> np.ndarray:
+    """Centre-weighted mean of ``values`` over the ball of ``radius`` around
+    each point: the point itself counts twice, each other point in the ball
+    once (the weighting every benchmark in the README was measured with).
+    values : (n,) -> (n,).  ``ball`` : :func:`ball_neighbours` of the points
+    and radius, when the caller has it (the SVM rounds smooth new heights over
+    the same balls)."""
+    ball = ball_neighbours(points, radius, tree) if ball is None else ball
+    values = np.asarray(values, dtype=np.float64)
+    count = np.asarray(ball.sum(axis=1)).ravel() + 1.0
+    return (ball @ values + values) / count
 
 
 def build_features(names: tuple[str, ...], uv: np.ndarray, h_signed: np.ndarray, planarity: np.ndarray | None,
