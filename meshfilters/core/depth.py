@@ -41,6 +41,11 @@ FIELD_NET = 8
 #: Most background points the low-order fit uses (a fixed-seed subset).
 FIELD_POINTS = 20_000
 
+#: Most vertices the decision reads (a fixed-seed subset): one factor for the
+#: whole scan, and every filter derives it again (1.2 s a filter on all of a
+#: 2M scan).
+DECISION_POINTS = 200_000
+
 #: The relief height is this percentile of the sign-corrected heights inside
 #: the coarse region (as the coarse stage's automatic margin reads it).
 HEIGHT_PERCENTILE = 99.5
@@ -136,11 +141,16 @@ def depth_scale(points: np.ndarray, normal_hint: np.ndarray, mask: np.ndarray, s
                 normals: np.ndarray | None = None) -> DepthScale:
     """The working copy of a scan with coarse region ``mask`` (n,) bool and
     relief sign ``sign`` (module notes): over the plane it is a height field
-    over (:func:`~meshfilters.core.parametrisation.graph_frame`)."""
+    over (:func:`~meshfilters.core.parametrisation.graph_frame`), read on at
+    most :data:`DECISION_POINTS` of the vertices."""
     from .coarse import data_size, default_pixel
     from .parametrisation import graph_frame
 
     P = np.asarray(points, dtype=np.float64)
+    mask = np.asarray(mask, dtype=bool)
+    if P.shape[0] > DECISION_POINTS:
+        sub = np.sort(np.random.default_rng(0).choice(P.shape[0], DECISION_POINTS, replace=False))
+        P, mask, normals = P[sub], mask[sub], (None if normals is None else np.asarray(normals)[sub])
     frame = graph_frame(P, normal_hint, normals)
     xy = frame.plane_coords(P)[:, :2]
     size = data_size(xy, default_pixel(xy, P.shape[0]))
