@@ -382,7 +382,9 @@ def _band(points, faces, coords, height, label, patch, radius, reach, seed, prof
     if not inside.any() or not outside.any():
         return "the patch has no boundary between relief and background"
     near_relief = near_mask(points, inside, reach)
-    band = patch & near_relief & near_mask(points, outside, reach)
+    # a relief vertex's background within reach is itself within reach of the
+    # relief: the search needs only that background, not all of it
+    band = patch & near_relief & (outside | near_mask(points, outside & near_relief, reach))
     ib = np.flatnonzero(band)
     if ib.size == 0:
         return "no vertex near the boundary"
