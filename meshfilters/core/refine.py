@@ -44,6 +44,11 @@ GAP_FRACTION = 0.6
 MIN_GAP_SHARE = 0.0097
 REFIT_MARGIN_SHARE = 0.0049
 
+#: The distances to the coarse boundary are searched this many strip widths
+#: of the first round out (beyond: inf); a later round whose relief height
+#: estimate widens the strips past them searches again.
+DISTANCE_STRIPS = 2.0
+
 
 @dataclass(frozen=True)
 class RefineOptions:
@@ -143,7 +148,8 @@ class _Scan:
     sign: float
     adjacency: object
     tree: cKDTree
-    dist: np.ndarray
+    dist: np.ndarray  # to the coarse boundary, inf beyond dist_limit
+    dist_limit: float
     planarity: np.ndarray | None
     radius: float
     refit_margin: float
@@ -198,8 +204,18 @@ def _prepare(points, faces, normals, uv0, patch, coarse, sign, height, options) 
     min_gap, refit_margin = scan_lengths(points, tree, options)
     radius = smoothing_radius(points, tree, options, min_gap)
     ball = svm.ball_neighbours(points, radius, tree) if "hs" in names else None
-    return _Scan(points, normals, uv0, patch, coarse, resolve_sign(sign, height, coarse & patch), A, tree,
-                 svm.distance_to_boundary(points, coarse, A), pl, radius, refit_margin, names, ball)
+    sign = resolve_sign(sign, height, coarse & patch)
+    limit = DISTANCE_STRIPS * options.strip_factor * svm.relief_height_estimate(sign * height, coarse & patch)
+    return _Scan(points, normals, uv0, patch, coarse, sign, A, tree, svm.distance_to_boundary(points, coarse, A, limit),
+                 limit, pl, radius, refit_margin, names, ball)
+
+
+def _distances(scan: _Scan, strip: float) -> np.ndarray:
+    """The distances to the coarse boundary, searched again if ``strip`` reaches past them."""
+    if strip > scan.dist_limit:
+        scan.dist_limit = DISTANCE_STRIPS * strip
+        scan.dist = svm.distance_to_boundary(scan.points, scan.coarse, scan.adjacency, scan.dist_limit)
+    return scan.dist
 
 
 def _classify(scan: _Scan, height: np.ndarray, foot_uv: np.ndarray, options: RefineOptions):
@@ -209,7 +225,8 @@ def _classify(scan: _Scan, height: np.ndarray, foot_uv: np.ndarray, options: Ref
     hs = svm.smoothed(hsig, scan.points, scan.radius, ball=scan.ball) if scan.ball is not None else None
     pl = None if scan.planarity is None else scan.sign * scan.planarity
     X = svm.build_features(scan.names, foot_uv, hsig, pl, hs, H, options.uv_weight)
-    res = svm.train_and_classify(X, scan.coarse, scan.dist, options.strip_factor * H, scan.patch, options.C,
+    strip = options.strip_factor * H
+    res = svm.train_and_classify(X, scan.coarse, _distances(scan, strip), strip, scan.patch, options.C,
                                  options.kernel_gamma, options.max_train, options.seed)
     label = res.label
     if options.outside_coarse == "drop":

@@ -45,9 +45,10 @@ class SVMResult:
     seconds_predict: float
 
 
-def distance_to_boundary(points: np.ndarray, mask: np.ndarray, adjacency) -> np.ndarray:
+def distance_to_boundary(points: np.ndarray, mask: np.ndarray, adjacency, limit: float = np.inf) -> np.ndarray:
     """Euclidean distance of every vertex to the nearest boundary vertex of ``mask``
-    (a vertex of the mask with a neighbour outside it, or vice versa).
+    (a vertex of the mask with a neighbour outside it, or vice versa); inf
+    beyond ``limit`` (the search stops there: the strips need only the near ones).
 
     points : (n, 3), mask : (n,) bool, adjacency : (n, n) sparse.  Returns (n,).
     """
@@ -58,7 +59,7 @@ def distance_to_boundary(points: np.ndarray, mask: np.ndarray, adjacency) -> np.
     bnd = np.flatnonzero(other > 0)
     if bnd.size == 0:
         return np.full(points.shape[0], np.inf)
-    d, _ = cKDTree(points[bnd]).query(points, k=1, workers=-1)
+    d, _ = cKDTree(points[bnd]).query(points, k=1, distance_upper_bound=limit, workers=-1)
     return d
 
 
@@ -71,23 +72,37 @@ def relief_height_estimate(h_signed: np.ndarray, coarse: np.ndarray) -> float:
     return float(max(np.percentile(inside, 90), 1e-12))
 
 
-def ball_neighbours(points: np.ndarray, radius: float, tree: cKDTree | None = None):
-    """The ball of ``radius`` round every point, the point itself included, as
-    an (n, n) csr pattern (ones): built once from the KD-tree's neighbour pairs
-    and reused by every :func:`smoothed` of the same points."""
-    import scipy.sparse as sp
+@dataclass(frozen=True)
+class Balls:
+    """The balls of one radius round every point: the neighbour pairs
+    ``i < j`` (int32) within the radius of each other and the number of
+    neighbours of each point (itself not counted)."""
 
+    i: np.ndarray
+    j: np.ndarray
+    count: np.ndarray
+
+    def sums(self, values: np.ndarray) -> np.ndarray:
+        """Sum of ``values`` (n,) over each point's neighbours."""
+        n = self.count.size
+        return (np.bincount(self.i, weights=values[self.j], minlength=n)
+                + np.bincount(self.j, weights=values[self.i], minlength=n))
+
+
+def ball_neighbours(points: np.ndarray, radius: float, tree: cKDTree | None = None) -> Balls:
+    """The :class:`Balls` of ``radius`` round the points (n, 3): found once by
+    the KD-tree (each pair once: 1.7 s for a 2M scan, where the symmetric
+    distance matrix took 4.3 s) and reused by every :func:`smoothed` of the
+    same points."""
     tree = tree or cKDTree(points)
-    S = tree.sparse_distance_matrix(tree, radius, output_type="coo_matrix")
+    pairs = tree.query_pairs(radius, output_type="ndarray").astype(np.int32, copy=False)
+    i, j = pairs[:, 0], pairs[:, 1]
     n = points.shape[0]
-    off = S.row != S.col  # the point itself is added once below, whether listed or not
-    rows = np.concatenate([S.row[off], np.arange(n)]).astype(np.int32)
-    cols = np.concatenate([S.col[off], np.arange(n)]).astype(np.int32)
-    return sp.csr_matrix((np.ones(rows.size), (rows, cols)), shape=(n, n))
+    return Balls(i, j, np.bincount(i, minlength=n) + np.bincount(j, minlength=n))
 
 
 def smoothed(values: np.ndarray, points: np.ndarray, radius: float, tree: cKDTree | None = None,
-             ball=None) -> np.ndarray:
+             ball: Balls | None = None) -> np.ndarray:
     """Centre-weighted mean of ``values`` over the ball of ``radius`` around
     each point: the point itself counts twice, each other point in the ball
     once (the weighting every benchmark in the README was measured with).
@@ -96,8 +111,7 @@ def smoothed(values: np.ndarray, points: np.ndarray, radius: float, tree: cKDTre
     the same balls)."""
     ball = ball_neighbours(points, radius, tree) if ball is None else ball
     values = np.asarray(values, dtype=np.float64)
-    count = np.asarray(ball.sum(axis=1)).ravel() + 1.0
-    return (ball @ values + values) / count
+    return (2.0 * values + ball.sums(values)) / (2.0 + ball.count)
 
 
 def build_features(names: tuple[str, ...], uv: np.ndarray, h_signed: np.ndarray, planarity: np.ndarray | None,
