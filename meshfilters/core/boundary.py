@@ -196,7 +196,7 @@ def contour_distance(F: np.ndarray, faces: np.ndarray, points: np.ndarray, index
     q = points[index]
     # candidate segments: those of the nearest samples; then exact point-to-segment distances
     kk = min(4, owner.size)
-    _, near = cKDTree(seg.reshape(-1, 3)).query(q, k=kk)
+    _, near = cKDTree(seg.reshape(-1, 3)).query(q, k=kk, workers=-1)
     near = near.reshape(index.size, kk)
     cand = owner[near]                                      # (m, kk)
     A, B = a[cand], b[cand]
@@ -373,9 +373,10 @@ class _Band:
     k: int
     hh: np.ndarray
     profiles: tuple = tuple(STEP_PROFILES)
+    adjacency: object = None  # the mesh's vertex adjacency, when the caller has it
 
 
-def _band(points, faces, coords, height, label, patch, radius, reach, seed, profiles):
+def _band(points, faces, coords, height, label, patch, radius, reach, seed, profiles, adjacency=None):
     """The :class:`_Band` of the boundary of ``label`` within ``patch``, or a
     reason string when there is nothing to refine."""
     inside, outside = label & patch, ~label & patch
@@ -398,7 +399,7 @@ def _band(points, faces, coords, height, label, patch, radius, reach, seed, prof
     hh = np.full(points.shape[0], np.nan)
     hh[i1] = local_linear(height, points, coords, i1, radius, tree, k, usable=patch)
     return _Band(points, faces, coords, height, patch, inside, outside, near_relief, ib, i1, radius, reach,
-                 scale, tree, k, hh, tuple(profiles))
+                 scale, tree, k, hh, tuple(profiles), adjacency)
 
 
 class _AmplitudeField:
@@ -419,7 +420,7 @@ class _AmplitudeField:
         self.anchors, self.cand, self.reach = anchors, cand, b.reach
         self.ctree = cKDTree(pts[cand])
         self.k_reach = int(min(cand.size, MAX_CANDIDATES))
-        _, a_nb = cKDTree(pts[anchors]).query(pts[i1], k=min(SPREAD_ANCHORS, anchors.size))
+        _, a_nb = cKDTree(pts[anchors]).query(pts[i1], k=min(SPREAD_ANCHORS, anchors.size), workers=-1)
         self.a_nb = a_nb.reshape(i1.size, -1)
         self.a_w = 1.0 / (np.linalg.norm(pts[i1][:, None, :] - pts[anchors][self.a_nb], axis=2) + 1e-3 * b.radius)
         self.points = pts
@@ -430,7 +431,7 @@ class _AmplitudeField:
         vals = np.empty(self.anchors.size)
         for lo in range(0, self.anchors.size, chunk):
             d, j = self.ctree.query(self.points[self.anchors[lo:lo + chunk]], k=self.k_reach,
-                                    distance_upper_bound=self.reach)
+                                    distance_upper_bound=self.reach, workers=-1)
             if d.ndim == 1:
                 d, j = d[:, None], j[:, None]
             ok = np.isfinite(d)
@@ -596,11 +597,11 @@ def _region_feet(b: _Band, fit: StepFit, decide: np.ndarray, sd, y, blur, check,
     regions = {}
     if not decide.size:
         return foot, regions
-    n_comp, comp = connected_components(b.inside, vertex_adjacency(b.faces, n))
+    n_comp, comp = connected_components(b.inside, vertex_adjacency(b.faces, n) if b.adjacency is None else b.adjacency)
     if n_comp <= 1:
         return foot, regions
     rel_idx = np.flatnonzero(b.inside)
-    _, j = cKDTree(b.points[rel_idx]).query(b.points[decide], k=1)
+    _, j = cKDTree(b.points[rel_idx]).query(b.points[decide], k=1, workers=-1)
     owner = comp[rel_idx[j]]
     counts = np.bincount(owner, minlength=n_comp)
     # the whole boundary's family first: a region keeps it unless another fits it clearly better
@@ -618,7 +619,7 @@ def refine_boundary(points: np.ndarray, faces: np.ndarray, coords: np.ndarray, h
                     label: np.ndarray, patch: np.ndarray, radius: float, reach: float, seed: int = 0,
                     min_segments: int = 20, min_width_spacings: float = 1.0,
                     min_step_samples: int = 200, per_region: bool = True,
-                    profiles: tuple[str, ...] = tuple(STEP_PROFILES)) -> BoundaryResult:
+                    profiles: tuple[str, ...] = tuple(STEP_PROFILES), adjacency=None) -> BoundaryResult:
     """Re-decide the vertices near the relief boundary: relief where they lie
     inside the foot of the fitted step (module notes).
 
@@ -641,6 +642,7 @@ def refine_boundary(points: np.ndarray, faces: np.ndarray, coords: np.ndarray, h
     vertices near its boundary gets its own step fit (e.g. a steep-walled
     groove beside a rounded one); the others use the fit of all of them.
     The fits are in ``extra['regions']``.
+    adjacency : the mesh's :func:`~meshfilters.core.topology.vertex_adjacency`, if the caller has it.
     """
     t0 = time.perf_counter()
     label, patch = np.asarray(label, dtype=bool), np.asarray(patch, dtype=bool)
@@ -653,7 +655,7 @@ def refine_boundary(points: np.ndarray, faces: np.ndarray, coords: np.ndarray, h
                               extra={"segments": 0, "pass1": None, "noise": float("nan"), "regions": {},
                                      "insignificant": weak})
 
-    b = _band(points, faces, coords, height, label, patch, radius, reach, seed, profiles)
+    b = _band(points, faces, coords, height, label, patch, radius, reach, seed, profiles, adjacency)
     if isinstance(b, str):
         return skipped(b, 0)
     weak = insignificant_relief(b, label, seed)
@@ -768,15 +770,16 @@ def place_boundary(points: np.ndarray, faces: np.ndarray, surface, foot_uv: np.n
     auto_reach = options.reach <= 0
     size = scan_size(q[idx], tree, options.seed)
     reach = max(2.0 * radius, capped_length(relief_height, size)) if auto_reach else options.reach
+    A = vertex_adjacency(faces, q.shape[0])
     res = refine_boundary(q, faces, foot_uv, height_signed, label, patch, radius, reach, options.seed,
-                              profiles=options.profiles)
+                          profiles=options.profiles, adjacency=A)
     for _ in range(REACH_DOUBLINGS):
         if not (auto_reach and res.width_at_limit):
             break
         reach *= 2.0
         res = refine_boundary(q, faces, foot_uv, height_signed, label, patch, radius, reach, options.seed,
-                              profiles=options.profiles)
-    share, rings = _hole_measures(faces, label, res.label, patch)
+                              profiles=options.profiles, adjacency=A)
+    share, rings = _hole_measures(faces, label, res.label, patch, A)
     why = ""
     if share > MAX_HOLE_SHARE:
         why = f"the fitted foot would take {share:.0%} of the relief's holes and pockets"
@@ -791,7 +794,7 @@ def place_boundary(points: np.ndarray, faces: np.ndarray, surface, foot_uv: np.n
     return res
 
 
-def _hole_measures(faces: np.ndarray, before: np.ndarray, after: np.ndarray, patch: np.ndarray):
+def _hole_measures(faces: np.ndarray, before: np.ndarray, after: np.ndarray, patch: np.ndarray, adjacency=None):
     """What the relief ``before`` gained in ``after`` of the background it
     encloses (every mesh-connected background component of the patch but the
     largest: holes, pockets), from one adjacency and one labelling of the
@@ -799,7 +802,7 @@ def _hole_measures(faces: np.ndarray, before: np.ndarray, after: np.ndarray, pat
     fewer than :data:`MIN_HOLE_VERTICES` of it; the rings of vertices gained
     outside and into the holes, :func:`band_rings`)."""
     before, after = np.asarray(before, bool), np.asarray(after, bool)
-    A = vertex_adjacency(faces, patch.shape[0])
+    A = vertex_adjacency(faces, patch.shape[0]) if adjacency is None else adjacency
     n_comp, comp = connected_components(~before & patch, A)
     if n_comp < 2:
         return 0.0, (0.0, 0.0)

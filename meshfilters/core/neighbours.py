@@ -123,7 +123,7 @@ def local_linear_at(values: np.ndarray, coords: np.ndarray, at_points: np.ndarra
     k = int(min(k, tree.n))
     for lo in range(0, m, chunk):
         q, qc = at_points[lo:lo + chunk], at_coords[lo:lo + chunk]
-        d, nb = tree.query(q, k=k, distance_upper_bound=1.5 * radius)
+        d, nb = tree.query(q, k=k, distance_upper_bound=1.5 * radius, workers=-1)
         if d.ndim == 1:
             d, nb = d[:, None], nb[:, None]
         ok = np.isfinite(d)
