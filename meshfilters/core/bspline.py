@@ -371,10 +371,17 @@ class BSplineSurface:
         p = self.degree
         out = np.zeros((order + 1, order + 1, m, 3))
         ar = np.arange(p + 1)
+        single = self.control.shape[:2] == (p + 1, p + 1)  # one polynomial piece (a base surface)
         for lo in range(0, m, chunk):
             hi = min(m, lo + chunk)
             su, Bu = basis(uv[lo:hi, 0], self.knots_u, p, order)
             sv, Bv = basis(uv[lo:hi, 1], self.knots_v, p, order)
+            if single:  # every point shares the control points: no gather, one matrix product a u-derivative
+                for a in range(order + 1):
+                    Cu = (Bu[a] @ self.control.reshape(p + 1, -1)).reshape(hi - lo, p + 1, 3)
+                    for b in range(order + 1 - a):
+                        out[a, b, lo:hi] = np.einsum("mb,mbk->mk", Bv[b], Cu)
+                continue
             nv = self.control.shape[1]
             flat = ((su[:, None] - p + ar)[:, :, None] * nv + (sv[:, None] - p + ar)[:, None, :]).reshape(-1)
             C = np.take(self.control.reshape(-1, 3), flat, axis=0).reshape(hi - lo, p + 1, p + 1, 3)
