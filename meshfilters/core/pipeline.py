@@ -41,7 +41,10 @@ from .unroll import Unrolled, unrolled_copy
 #: contour grown by a safety margin several vertex spacings wide - and the
 #: later stages set the labels on every vertex; its rasters and robust fits
 #: cost time in proportion to the vertices (38.6 s of a 2M scan's 146 s).
-COARSE_WORKING_VERTICES = 250_000
+#: 120k against 250k at 400k vertices (figure on the cylinder, lettering on
+#: the plane and the dome): IoU within 0.0005, the same eps_I, 1.2-1.6 s
+#: less; at 80k the figure's eps_I doubled.
+COARSE_WORKING_VERTICES = 120_000
 
 
 @dataclass(frozen=True)
