@@ -23,6 +23,12 @@ from .choice import FitChoice, choose_fit
 #: and the foot points of a 2M-vertex fit would cost seconds.
 MEASURE_POINTS = 200_000
 
+#: The background is fitted to at most this many of the points it may use (a
+#: fixed random subset): 500 to 2000 points a control point on the nets the
+#: choice tries, far more than the noise needs averaging over, where the
+#: whole background of a 2M-vertex scan cost 2 s a fit.
+FIT_POINTS = 500_000
+
 #: A fit misses its own data where its residuals survive averaging over a
 #: neighbourhood: over the ~16 neighbours of :func:`~meshfilters.core.neighbours.neighbourhood_scale`
 #: (the centre counted twice) pure noise keeps about a quarter of its typical
@@ -83,7 +89,8 @@ PAPER_FIT = FitOptions(16, 16, 1e-3, "thin_plate", adapt_net=False, mode="as_giv
 class FitSummary:
     """What a background fit reports: ``eps_B`` (mean closest-point distance of
     the fitted points, on at most :data:`MEASURE_POINTS` of them) and ``rms``,
-    the number of fitted points, control points with no data in their support
+    the number of points the surface was fitted to (at most
+    :data:`FIT_POINTS`), control points with no data in their support
     (``zero_weakness``), a reciprocal condition estimate and the times (the
     fit's including the choice); ``options`` the fit was made with (mode
     'as_given': what a refit reuses) and the automatic ``choice``, if one was made."""
@@ -183,17 +190,21 @@ def fit_background(points: np.ndarray, uv: np.ndarray, fit_mask: np.ndarray,
     fit_mask = np.asarray(fit_mask, dtype=bool)
     t_fit = time.perf_counter()
     options, choice = resolved(points, uv, fit_mask, options)
-    surf, rep = _fit_net(points[fit_mask], uv[fit_mask], options)
+    fitted = _at_most(np.flatnonzero(fit_mask), FIT_POINTS)
+    surf, rep = _fit_net(points[fitted], uv[fitted], options)
     t0 = time.perf_counter()
-    idx = np.flatnonzero(fit_mask)
-    if idx.size > MEASURE_POINTS:
-        idx = np.sort(np.random.default_rng(0).choice(idx, MEASURE_POINTS, replace=False))
+    idx = _at_most(np.flatnonzero(fit_mask), MEASURE_POINTS)
     fp = foot_points(surf, points[idx], uv[idx])
     summary = FitSummary(eps_B=float(fp.distance.mean()), rms=float(np.sqrt(np.mean(fp.distance ** 2))),
                          n_points=rep.n_points, zero_weakness=rep.zero_weakness, rcond=rep.rcond,
                          fit_seconds=t0 - t_fit, measure_seconds=time.perf_counter() - t0,
                          options=options, choice=choice)
     return surf, summary
+
+
+def _at_most(idx: np.ndarray, k: int) -> np.ndarray:
+    """``idx``, or a fixed-seed random subset of ``k`` of them (sorted)."""
+    return idx if idx.size <= k else np.sort(np.random.default_rng(0).choice(idx, k, replace=False))
 
 
 def resolved(points: np.ndarray, uv: np.ndarray, fit_mask: np.ndarray,
