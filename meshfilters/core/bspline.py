@@ -606,7 +606,9 @@ def _newton_step(D: np.ndarray, r: np.ndarray, uv: np.ndarray) -> np.ndarray:
     the surface derivatives ``D`` (order 2) and residuals ``r = S - p`` there:
     the exact Hessian ``J^T J + sum_k r_k Hess(S_k)`` where it is positive
     definite, the Gauss-Newton ``J^T J`` elsewhere; on the [0, 1]^2 border a
-    1-D step along the free coordinate.  Returns the new parameters, clamped."""
+    1-D step along the free coordinate.  Returns the new parameters, clamped,
+    and where the step was a full Newton step inside the square (where the
+    next step can be predicted from this one)."""
     Su, Sv = D[1, 0], D[0, 1]
     g0 = np.einsum("ij,ij->i", r, Su)
     g1 = np.einsum("ij,ij->i", r, Sv)
@@ -628,7 +630,9 @@ def _newton_step(D: np.ndarray, r: np.ndarray, uv: np.ndarray) -> np.ndarray:
     out_v = ((uv[:, 1] <= 0.0) & (dv < 0)) | ((uv[:, 1] >= 1.0) & (dv > 0))
     du, dv = (np.where(out_u, 0.0, np.where(out_v, -g0 / np.maximum(Auu, 1e-300), du)),
               np.where(out_v, 0.0, np.where(out_u, -g1 / np.maximum(Avv, 1e-300), dv)))
-    return np.clip(uv + np.column_stack([du, dv]), 0.0, 1.0)
+    raw = uv + np.column_stack([du, dv])
+    inside = np.all((raw > 0.0) & (raw < 1.0), axis=1) & ~out_u & ~out_v
+    return np.clip(raw, 0.0, 1.0), pd & inside
 
 
 def _moved_to(D: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -657,9 +661,11 @@ def foot_points(surface: BSplineSurface, points: np.ndarray, uv0: np.ndarray, ma
     Starting from ``uv0`` (e.g. the parametrisation), each iteration takes a
     Newton step (:func:`_newton_step`) and, where the distance grew, halves the
     last step instead of taking a new one.  A point has converged when its
-    step is below ``tol`` (in parameter units) or the next one is predicted to
-    be: ``step^2 / previous step`` bounds it for linear convergence and
-    overestimates it for Newton's quadratic one.  Its foot point and normal
+    step is below ``tol`` (in parameter units) or, after two full Newton steps
+    inside the square, the next one is predicted to be: ``step^2 / previous
+    step`` bounds it for linear convergence and overestimates it for Newton's
+    quadratic one (on the square's border, after a halved step or a
+    Gauss-Newton step only ``tol`` decides).  Its foot point and normal
     follow from the last evaluation by Taylor's formula (:func:`_moved_to`).
     Vectorised over ``chunk`` points at a time; only unconverged points are
     re-evaluated.
@@ -710,14 +716,15 @@ def _project(surface, P, uv, F, N, max_iter, tol) -> tuple[np.ndarray, int]:
         give_up = wi[halvings[wi] > 30]
         uv[give_up] = uv_prev[give_up]
         converged[give_up] = True
+        last_step[wi] = 0.0  # a halved step says nothing of the next one
         ok = ~worse
         ai, a_uv, Dk = active[ok], uv[active[ok]], D[:, :, ok]
-        new = _newton_step(Dk, r[ok], a_uv)
+        new, newton = _newton_step(Dk, r[ok], a_uv)
         moved = np.abs(new - a_uv).max(axis=1)
-        done = (moved < tol) | (moved * moved < tol * last_step[ai])
+        done = (moved < tol) | (newton & (moved * moved < tol * last_step[ai]))
         F[ai[done]], N[ai[done]] = _moved_to(Dk[:, :, done], new[done] - a_uv[done])
         uv_prev[ai], f_prev[ai], uv[ai] = a_uv, f[ok], new
-        last_step[ai], halvings[ai] = moved, 0
+        last_step[ai], halvings[ai] = np.where(newton, moved, 0.0), 0  # only a Newton step predicts the next
         converged[ai[done]] = settled[ai[done]] = True
         active = active[~converged[active]]
     rest = np.flatnonzero(~settled)  # gave up or out of iterations: evaluate where they stopped

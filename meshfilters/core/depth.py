@@ -141,20 +141,22 @@ def depth_scale(points: np.ndarray, normal_hint: np.ndarray, mask: np.ndarray, s
                 normals: np.ndarray | None = None) -> DepthScale:
     """The working copy of a scan with coarse region ``mask`` (n,) bool and
     relief sign ``sign`` (module notes): over the plane it is a height field
-    over (:func:`~meshfilters.core.parametrisation.graph_frame`), read on at
-    most :data:`DECISION_POINTS` of the vertices."""
+    over (:func:`~meshfilters.core.parametrisation.graph_frame`; its frame
+    and the relief's height read on at most :data:`DECISION_POINTS` of the
+    vertices, the scan's size on all)."""
     from .coarse import data_size, default_pixel
     from .parametrisation import graph_frame
 
     P = np.asarray(points, dtype=np.float64)
     mask = np.asarray(mask, dtype=bool)
+    sub = slice(None)
     if P.shape[0] > DECISION_POINTS:
         sub = np.sort(np.random.default_rng(0).choice(P.shape[0], DECISION_POINTS, replace=False))
-        P, mask, normals = P[sub], mask[sub], (None if normals is None else np.asarray(normals)[sub])
-    frame = graph_frame(P, normal_hint, normals)
+    frame = graph_frame(P[sub], normal_hint, None if normals is None else np.asarray(normals)[sub])
+    # the size on every vertex: a random subset fills fewer pixels at its own spacing (6-11 % smaller)
     xy = frame.plane_coords(P)[:, :2]
     size = data_size(xy, default_pixel(xy, P.shape[0]))
-    f = depth_factor(relief_height_over_field(P, frame, mask, sign), size)
+    f = depth_factor(relief_height_over_field(P[sub], frame, mask[sub], sign), size)
     if f == 1.0:
         return DepthScale()
     return DepthScale(float(f), np.asarray(frame.normal, dtype=np.float64), np.asarray(frame.origin, dtype=np.float64))

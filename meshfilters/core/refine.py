@@ -212,7 +212,7 @@ def _prepare(points, faces, normals, uv0, patch, coarse, sign, height, options) 
 
 def _distances(scan: _Scan, strip: float) -> np.ndarray:
     """The distances to the coarse boundary, searched again if ``strip`` reaches past them."""
-    if strip > scan.dist_limit:
+    if strip >= scan.dist_limit:  # (the search is strict: a distance equal to the limit is not found)
         scan.dist_limit = DISTANCE_STRIPS * strip
         scan.dist = svm.distance_to_boundary(scan.points, scan.coarse, scan.adjacency, scan.dist_limit)
     return scan.dist
