@@ -137,11 +137,14 @@ def _one(script: str, input_path: str, output_path: str, overrides: dict) -> Sca
 
     from .errors import MeshfiltersError
 
+    from .core.threads import batch_scan
+
     logging.getLogger("meshfilters").setLevel(logging.WARNING)
     t0 = time.perf_counter()
     res = ScanResult(input_path, output_path, "ok")
     try:
-        steps = run_file(script, input_path, output_path, overrides)
+        with batch_scan():  # the workers share the cores
+            steps = run_file(script, input_path, output_path, overrides)
     except (MeshfiltersError, pymeshlab.PyMeshLabException, OSError, MemoryError) as e:
         res.status, res.error = "failed", (str(e).strip().splitlines() or [type(e).__name__])[0]
     else:
@@ -152,16 +155,27 @@ def _one(script: str, input_path: str, output_path: str, overrides: dict) -> Sca
     return res
 
 
+def _start_worker(running) -> None:
+    """A local batch's worker: freed memory kept for reuse, BLAS on one
+    thread, and the count of running scans that decides its queries' threads
+    shared."""
+    from .core.threads import blas_on_one_thread, share_cores
+    from .resources import keep_freed_memory
+
+    keep_freed_memory()
+    blas_on_one_thread()
+    share_cores(running)
+
+
 def _local(jobs: int, tasks):
     """The results as the worker processes finish them.  Stopped early (Ctrl-C),
     the scans not started are dropped and the running ones finish their
     files: whole outputs or none, and no temporary file left."""
     import multiprocessing
 
-    from .resources import keep_freed_memory
-
-    pool = ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn"),
-                               initializer=keep_freed_memory)
+    ctx = multiprocessing.get_context("spawn")
+    running = ctx.Value("i", 0)
+    pool = ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_start_worker, initargs=(running,))
     pending = iter(tasks)
     try:
         # one scan per worker in flight: the pool queues whatever it is given

@@ -382,10 +382,12 @@ def cmd_study(a) -> int:
 def main(argv=None) -> int:
     import pymeshlab
 
+    from .core.threads import blas_on_one_thread
     from .errors import MeshfiltersError
     from .resources import keep_freed_memory
 
     keep_freed_memory()
+    blas_on_one_thread()
 
     try:
         a = _parser().parse_args(argv)

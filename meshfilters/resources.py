@@ -5,11 +5,11 @@ import os
 
 from .errors import InputError
 
-#: Peak memory of `meshfilters run relief`, measured with /usr/bin/time on the
-#: generator's scans (100k vertices: 374 MB; 400k: 835 MB; 2M: 3.4 GB): a fixed
-#: part (the interpreter, pymeshlab, scipy, scikit-learn) and a part per vertex.
-BASE_BYTES = 220e6
-BYTES_PER_VERTEX = 1.54e3
+#: Peak memory of `meshfilters run relief`, measured by benchmarks/bench_speed.py
+#: on the generator's scans (100k vertices: 0.38 GB; 400k: 0.72 GB; 2M: 2.38 GB):
+#: a fixed part (the interpreter, pymeshlab, scipy, scikit-learn) and a part per vertex.
+BASE_BYTES = 270e6
+BYTES_PER_VERTEX = 1.06e3
 #: The estimate is checked with this margin, for scans less regular than the generator's.
 SAFETY = 1.25
 

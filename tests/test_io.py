@@ -81,9 +81,9 @@ def test_the_command_prints_one_line_for_a_huge_header(plys, tmp_path):
 def test_a_scan_too_big_for_the_memory_is_refused_in_one_line(plys, tmp_path):
     from meshfilters.resources import check_memory, peak_bytes
 
-    assert 0.3e9 < peak_bytes(100_000) < 0.5e9 and 3e9 < peak_bytes(2_000_000) < 4e9   # measured 0.37 and 3.4 GB
+    assert 0.3e9 < peak_bytes(100_000) < 0.5e9 and 2.2e9 < peak_bytes(2_000_000) < 2.8e9   # measured 0.38 and 2.38 GB
     check_memory(100_000, "scan", available=8e9)
-    with pytest.raises(InputError, match=r"scan has 20000000 vertices; .* needs about 38\.8 GB .* 8\.0 GB are available"):
+    with pytest.raises(InputError, match=r"scan has 20000000 vertices; .* needs about 26\.8 GB .* 8\.0 GB are available"):
         check_memory(20_000_000, "scan", available=8e9)
 
 

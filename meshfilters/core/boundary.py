@@ -49,6 +49,7 @@ from ..errors import ParameterError
 from .neighbours import SCALE_NEIGHBOURS, capped_length, local_linear, near_mask, neighbourhood_scale, scan_size
 from .robust import robust_location_scale, robust_sigma
 from .svm import relief_height_estimate
+from .threads import query_workers
 from .topology import connected_components, vertex_adjacency
 
 __all__ = [
@@ -196,7 +197,7 @@ def contour_distance(F: np.ndarray, faces: np.ndarray, points: np.ndarray, index
     q = points[index]
     # candidate segments: those of the nearest samples; then exact point-to-segment distances
     kk = min(4, owner.size)
-    _, near = cKDTree(seg.reshape(-1, 3)).query(q, k=kk, workers=-1)
+    _, near = cKDTree(seg.reshape(-1, 3)).query(q, k=kk, workers=query_workers())
     near = near.reshape(index.size, kk)
     cand = owner[near]                                      # (m, kk)
     A, B = a[cand], b[cand]
@@ -420,7 +421,7 @@ class _AmplitudeField:
         self.anchors, self.cand, self.reach = anchors, cand, b.reach
         self.ctree = cKDTree(pts[cand])
         self.k_reach = int(min(cand.size, MAX_CANDIDATES))
-        _, a_nb = cKDTree(pts[anchors]).query(pts[i1], k=min(SPREAD_ANCHORS, anchors.size), workers=-1)
+        _, a_nb = cKDTree(pts[anchors]).query(pts[i1], k=min(SPREAD_ANCHORS, anchors.size), workers=query_workers())
         self.a_nb = a_nb.reshape(i1.size, -1)
         self.a_w = 1.0 / (np.linalg.norm(pts[i1][:, None, :] - pts[anchors][self.a_nb], axis=2) + 1e-3 * b.radius)
         self.points = pts
@@ -431,7 +432,7 @@ class _AmplitudeField:
         vals = np.empty(self.anchors.size)
         for lo in range(0, self.anchors.size, chunk):
             d, j = self.ctree.query(self.points[self.anchors[lo:lo + chunk]], k=self.k_reach,
-                                    distance_upper_bound=self.reach, workers=-1)
+                                    distance_upper_bound=self.reach, workers=query_workers())
             if d.ndim == 1:
                 d, j = d[:, None], j[:, None]
             ok = np.isfinite(d)
@@ -601,7 +602,7 @@ def _region_feet(b: _Band, fit: StepFit, decide: np.ndarray, sd, y, blur, check,
     if n_comp <= 1:
         return foot, regions
     rel_idx = np.flatnonzero(b.inside)
-    _, j = cKDTree(b.points[rel_idx]).query(b.points[decide], k=1, workers=-1)
+    _, j = cKDTree(b.points[rel_idx]).query(b.points[decide], k=1, workers=query_workers())
     owner = comp[rel_idx[j]]
     counts = np.bincount(owner, minlength=n_comp)
     # the whole boundary's family first: a region keeps it unless another fits it clearly better

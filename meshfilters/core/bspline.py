@@ -31,9 +31,9 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.linalg
 import scipy.sparse as sp
-from threadpoolctl import ThreadpoolController
 
 from ..errors import FitError
+from .threads import one_blas_thread
 
 TENSIONS = ("thin_plate", "membrane", "third")
 
@@ -273,19 +273,6 @@ class Collocation:
         """``A^T W values``; values (m, k)."""
         values = np.asarray(values, dtype=np.float64)
         return self.matrix.T @ (values if weights is None else values * np.asarray(weights)[:, None])
-
-
-_threads = None
-
-
-def one_blas_thread():
-    """A context with BLAS on one thread.  The controller that finds the BLAS
-    libraries is made once: ``threadpool_limits`` looks them up anew on every
-    call (5 ms each, over a hundred fits a scan)."""
-    global _threads
-    if _threads is None:
-        _threads = ThreadpoolController()
-    return _threads.limit(limits=1)
 
 
 # ----------------------------------------------------------------- tension

@@ -5,6 +5,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
+from .threads import query_workers
+
 #: Neighbours counted by :func:`neighbourhood_scale`: the ball holding ~15
 #: neighbours, enough to average the noise of a height by about 1/4.
 SCALE_NEIGHBOURS = 16
@@ -87,7 +89,7 @@ def near_mask(points: np.ndarray, mask: np.ndarray, radius: float) -> np.ndarray
     if radius <= 0 or not mask.any():
         return mask.copy()
     rest = np.flatnonzero(~mask)
-    d, _ = cKDTree(points[mask]).query(points[rest], k=1, distance_upper_bound=radius, workers=-1)
+    d, _ = cKDTree(points[mask]).query(points[rest], k=1, distance_upper_bound=radius, workers=query_workers())
     out = mask.copy()
     out[rest] = np.isfinite(d)
     return out
@@ -123,7 +125,7 @@ def local_linear_at(values: np.ndarray, coords: np.ndarray, at_points: np.ndarra
     k = int(min(k, tree.n))
     for lo in range(0, m, chunk):
         q, qc = at_points[lo:lo + chunk], at_coords[lo:lo + chunk]
-        d, nb = tree.query(q, k=k, distance_upper_bound=1.5 * radius, workers=-1)
+        d, nb = tree.query(q, k=k, distance_upper_bound=1.5 * radius, workers=query_workers())
         if d.ndim == 1:
             d, nb = d[:, None], nb[:, None]
         ok = np.isfinite(d)

@@ -31,6 +31,7 @@ from .coarse import SIGNS, CoarseResult, coarse_segmentation, region_sign
 from .depth import DepthScale, depth_scale
 from .parametrisation import Parametrisation, PatchOptions, parametrise_patch
 from .refine import RefineOptions, Refinement, refine_segmentation
+from .threads import query_workers
 from .topology import _check_faces, _check_float3, vertex_normals
 from .unroll import Unrolled, unrolled_copy
 
@@ -121,7 +122,7 @@ def _coarse_on_subset(points, normal_hint, options: CoarseOptions, normals) -> C
         return _coarse_on_working_copy(points, normal_hint, options, normals)
     sub = np.sort(np.random.default_rng(0).choice(n, k, replace=False))
     res = _coarse_on_working_copy(points[sub], normal_hint, options, None if normals is None else normals[sub])
-    _, near = cKDTree(points[sub]).query(points, workers=-1)
+    _, near = cKDTree(points[sub]).query(points, workers=query_workers())
     return replace(res, mask=res.mask[near], height=res.height[near])
 
 

@@ -21,6 +21,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ..errors import FitError
+from .threads import query_workers
 
 FEATURE_SETS = ("h", "h,l", "h,hs", "hs", "hs,l", "h,hs,l", "u,v,h,l", "u,v,h")
 
@@ -59,7 +60,7 @@ def distance_to_boundary(points: np.ndarray, mask: np.ndarray, adjacency, limit:
     bnd = np.flatnonzero(other > 0)
     if bnd.size == 0:
         return np.full(points.shape[0], np.inf)
-    d, _ = cKDTree(points[bnd]).query(points, k=1, distance_upper_bound=limit, workers=-1)
+    d, _ = cKDTree(points[bnd]).query(points, k=1, distance_upper_bound=limit, workers=query_workers())
     return d
 
 

@@ -1,0 +1,80 @@
+"""How many threads the core's parallel steps use.
+
+Nearest-neighbour queries: every core for one run; in a batch, every core
+only while a worker's scan is the only one running.  BLAS: one thread in our
+own processes (:func:`blas_on_one_thread`): its products here are small
+(16 x 16 blocks, 16k x 4 panels), and its idle threads spin, so two runs side
+by side on this 2-core machine took 22 s each against 9.4 s alone (10 s with
+one BLAS thread; alone it made no difference)."""
+from __future__ import annotations
+
+import contextlib
+
+from threadpoolctl import ThreadpoolController
+
+#: cKDTree's ``workers`` outside a batch (-1: every core).
+EVERY_CORE = -1
+
+_query_workers = EVERY_CORE
+_running = None  # a local batch's count of scans running (a shared multiprocessing.Value)
+_controller = None
+
+
+def query_workers() -> int:
+    """The ``workers`` argument of the core's KD-tree queries."""
+    if _running is not None:
+        return EVERY_CORE if _running.value <= 1 else 1
+    return _query_workers
+
+
+def share_cores(running) -> None:
+    """A local batch's worker process: ``running`` (multiprocessing.Value('i'))
+    counts the scans its workers are running (:func:`batch_scan`)."""
+    global _running
+    _running = running
+
+
+@contextlib.contextmanager
+def batch_scan():
+    """One scan of a batch worker: counted among the running ones in a local
+    batch; without a count (a dask worker, beside others on its machine) on
+    one thread.  The rounding of every result is the same either way."""
+    global _query_workers
+    if _running is None:
+        _query_workers = 1
+        blas_on_one_thread()
+        yield
+        return
+    with _running.get_lock():
+        _running.value += 1
+    try:
+        yield
+    finally:
+        with _running.get_lock():
+            _running.value -= 1
+
+
+def _threads() -> ThreadpoolController:
+    """The BLAS thread-pool controller, made once: finding the libraries costs
+    5 ms a call (over a hundred small solves a scan)."""
+    global _controller
+    if _controller is None:
+        _controller = ThreadpoolController()
+    return _controller
+
+
+def one_blas_thread():
+    """A context with BLAS on one thread (for tiny systems, where BLAS threads only contend)."""
+    return _threads().limit(limits=1)
+
+
+_process_limit = None
+
+
+def blas_on_one_thread() -> None:
+    """BLAS on one thread for the rest of this process.  For our own processes
+    (the command line, the batch workers), never on import: a host
+    application's thread pools are its own."""
+    global _process_limit
+    if _process_limit is None:
+        _process_limit = _threads().limit(limits=1)  # kept: the limit lasts while the limiter does
