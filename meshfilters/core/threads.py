@@ -38,12 +38,16 @@ def share_cores(running) -> None:
 def batch_scan():
     """One scan of a batch worker: counted among the running ones in a local
     batch; without a count (a dask worker, beside others on its machine) on
-    one thread.  The rounding of every result is the same either way."""
+    one thread, BLAS too, until the scan ends.  The rounding of every result
+    is the same either way."""
     global _query_workers
-    if _running is None:
-        _query_workers = 1
-        blas_on_one_thread()
-        yield
+    if _running is None:  # a host's process: its own limits are back after the scan
+        before, _query_workers = _query_workers, 1
+        try:
+            with _threads().limit(limits=1):
+                yield
+        finally:
+            _query_workers = before
         return
     with _running.get_lock():
         _running.value += 1
