@@ -17,6 +17,7 @@ import numpy as np
 from ..errors import FitError, ParameterError
 from .bspline import TENSIONS, BSplineFitter, BSplineSurface, foot_points
 from .choice import FitChoice, choose_fit
+from .neighbours import fixed_subset
 
 #: eps_B is measured on at most this many fitted points (a fixed random
 #: subset): its standard error is then negligible against any scanner noise,
@@ -147,7 +148,7 @@ def misfit(surface: BSplineSurface, points: np.ndarray, uv: np.ndarray) -> float
     from .svm import smoothed
 
     if points.shape[0] > MISFIT_POINTS:
-        keep = np.sort(np.random.default_rng(0).choice(points.shape[0], MISFIT_POINTS, replace=False))
+        keep = fixed_subset(points.shape[0], MISFIT_POINTS)
         points, uv = points[keep], uv[keep]
     S = surface.evaluate(uv)
     r = np.einsum("ij,ij->i", points - S, surface.normals(uv))
@@ -190,21 +191,16 @@ def fit_background(points: np.ndarray, uv: np.ndarray, fit_mask: np.ndarray,
     fit_mask = np.asarray(fit_mask, dtype=bool)
     t_fit = time.perf_counter()
     options, choice = resolved(points, uv, fit_mask, options)
-    fitted = _at_most(np.flatnonzero(fit_mask), FIT_POINTS)
+    fitted = fixed_subset(np.flatnonzero(fit_mask), FIT_POINTS)
     surf, rep = _fit_net(points[fitted], uv[fitted], options)
     t0 = time.perf_counter()
-    idx = _at_most(np.flatnonzero(fit_mask), MEASURE_POINTS)
+    idx = fixed_subset(np.flatnonzero(fit_mask), MEASURE_POINTS)
     fp = foot_points(surf, points[idx], uv[idx])
     summary = FitSummary(eps_B=float(fp.distance.mean()), rms=float(np.sqrt(np.mean(fp.distance ** 2))),
                          n_points=rep.n_points, zero_weakness=rep.zero_weakness, rcond=rep.rcond,
                          fit_seconds=t0 - t_fit, measure_seconds=time.perf_counter() - t0,
                          options=options, choice=choice)
     return surf, summary
-
-
-def _at_most(idx: np.ndarray, k: int) -> np.ndarray:
-    """``idx``, or a fixed-seed random subset of ``k`` of them (sorted)."""
-    return idx if idx.size <= k else np.sort(np.random.default_rng(0).choice(idx, k, replace=False))
 
 
 def resolved(points: np.ndarray, uv: np.ndarray, fit_mask: np.ndarray,

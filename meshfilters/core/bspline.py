@@ -192,25 +192,34 @@ def basis(x: np.ndarray, knots: np.ndarray, degree: int = 3, n_derivs: int = 0):
 
 
 # ------------------------------------------------------------ design matrix
+def _tensor_basis(uv: np.ndarray, knots_u: np.ndarray, knots_v: np.ndarray, degree: int):
+    """The nonzero tensor-product basis values of each point and their columns:
+    (span_u (m,), span_v (m,), values (m, (degree+1)^2), columns (m, (degree+1)^2)),
+    ``columns = j * n_v + k`` in increasing order along each row."""
+    uv = np.asarray(uv, dtype=np.float64)
+    nv = len(knots_v) - degree - 1
+    su, Bu = basis(uv[:, 0], knots_u, degree)
+    sv, Bv = basis(uv[:, 1], knots_v, degree)
+    m, p1 = uv.shape[0], degree + 1
+    ar = np.arange(p1)
+    cols = ((su[:, None] - degree + ar)[:, :, None] * nv + (sv[:, None] - degree + ar)[:, None, :]).reshape(m, -1)
+    values = (Bu[0][:, :, None] * Bv[0][:, None, :]).reshape(m, -1)
+    return su, sv, values, cols
+
+
 def design_matrix(uv: np.ndarray, knots_u: np.ndarray, knots_v: np.ndarray, degree: int = 3) -> sp.csr_matrix:
     """Sparse collocation matrix of the tensor-product basis.
 
     uv : (m, 2) float in [0, 1]^2
     Returns A : (m, n_u * n_v) csr, ``A[i, j * n_v + k] = N_j(u_i) N_k(v_i)``.
     """
-    uv = np.asarray(uv, dtype=np.float64)
-    nu = len(knots_u) - degree - 1
-    nv = len(knots_v) - degree - 1
-    su, Bu = basis(uv[:, 0], knots_u, degree)
-    sv, Bv = basis(uv[:, 1], knots_v, degree)
-    m = uv.shape[0]
-    p1 = degree + 1
-    ju = su[:, None] - degree + np.arange(p1)  # (m, p1)
-    kv = sv[:, None] - degree + np.arange(p1)
-    cols = (ju[:, :, None] * nv + kv[:, None, :]).reshape(m, -1)
-    data = (Bu[0][:, :, None] * Bv[0][:, None, :]).reshape(m, -1)
-    indptr = np.arange(0, m * p1 * p1 + 1, p1 * p1)
-    return sp.csr_matrix((data.ravel(), cols.ravel(), indptr), shape=(m, nu * nv))
+    _, _, values, cols = _tensor_basis(uv, knots_u, knots_v, degree)
+    return _csr(values, cols, (len(knots_u) - degree - 1) * (len(knots_v) - degree - 1))
+
+
+def _csr(values: np.ndarray, cols: np.ndarray, n: int) -> sp.csr_matrix:
+    m, q = values.shape
+    return sp.csr_matrix((values.ravel(), cols.ravel(), np.arange(0, m * q + 1, q)), shape=(m, n))
 
 
 class Collocation:
@@ -226,17 +235,12 @@ class Collocation:
     """
 
     def __init__(self, uv: np.ndarray, knots_u: np.ndarray, knots_v: np.ndarray, degree: int = 3):
-        uv = np.asarray(uv, dtype=np.float64)
         self.n_u, self.n_v = len(knots_u) - degree - 1, len(knots_v) - degree - 1
-        su, Bu = basis(uv[:, 0], knots_u, degree)
-        sv, Bv = basis(uv[:, 1], knots_v, degree)
-        m, p1 = uv.shape[0], degree + 1
+        su, sv, values, cols = _tensor_basis(uv, knots_u, knots_v, degree)
+        p1 = degree + 1
         q = p1 * p1
-        values = (Bu[0][:, :, None] * Bv[0][:, None, :]).reshape(m, q)
         ar = np.arange(p1)
-        cols = ((su[:, None] - degree + ar)[:, :, None] * self.n_v + (sv[:, None] - degree + ar)[:, None, :]).reshape(m, q)
-        self.matrix = sp.csr_matrix((values.ravel(), cols.ravel(), np.arange(0, m * q + 1, q)),
-                                    shape=(m, self.n_u * self.n_v))
+        self.matrix = _csr(values, cols, self.n_u * self.n_v)
         cells_v = self.n_v - degree
         cell = (su - degree) * cells_v + (sv - degree)
         self._order = np.argsort(cell, kind="stable")

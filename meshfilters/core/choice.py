@@ -28,6 +28,7 @@ import numpy as np
 
 from ..errors import FitError
 from .bspline import REFERENCE_POINTS, BSplineSurface, Collocation
+from .neighbours import fixed_subset
 
 #: Candidates (the issue's ranges): the paper's thin plate and the third
 #: derivative, which continues a curvature under a gap where the thin plate
@@ -230,9 +231,7 @@ def choose_fit(points: np.ndarray, uv: np.ndarray, fit_mask: np.ndarray, ignore:
     ignore area covering most of the patch): nothing can be held out.
     """
     t0 = time.perf_counter()
-    idx = np.flatnonzero(fit_mask)
-    if idx.size > CHOICE_POINTS:
-        idx = np.sort(np.random.default_rng(0).choice(idx, CHOICE_POINTS, replace=False))
+    idx = fixed_subset(np.flatnonzero(fit_mask), CHOICE_POINTS)
     uv_fit, P = np.asarray(uv[idx], dtype=np.float64), np.asarray(points[idx], dtype=np.float64)
     density = idx.size / max(int(np.count_nonzero(fit_mask)), 1)
     masks, _ = held_out_masks(uv_fit, np.asarray(uv[ignore], dtype=np.float64), density)

@@ -34,7 +34,7 @@ from scipy import ndimage
 from ..errors import FitError
 from .background import shared_fitter
 from .bspline import Collocation
-from .neighbours import relief_length
+from .neighbours import fixed_subset, relief_length
 from .parametrisation import PlaneFrame, frame_all, graph_frame
 from .robust import robust_location_scale
 
@@ -528,7 +528,7 @@ def robust_background_height(points: np.ndarray, frame: PlaneFrame, sign: str = 
     uv_all = np.clip(c[:, :2] / frame.size, 0.0, 1.0)
     z_all = c[:, 2]
     n = P.shape[0]
-    sub = np.arange(n) if n <= max_points else np.sort(np.random.default_rng(seed).choice(n, max_points, replace=False))
+    sub = fixed_subset(n, max_points, seed)
     uv, z, xy = uv_all[sub], z_all[sub], c[sub, :2]
     ras = Raster(xy, default_pixel(xy, sub.size))
 
@@ -536,9 +536,7 @@ def robust_background_height(points: np.ndarray, frame: PlaneFrame, sign: str = 
     noise = local_noise(xy, z, ras.pixel)
     signs = (1, -1) if sign == "auto" else ((1,) if sign == "raised" else (-1,))
     # the stiff models need few points
-    few = np.arange(sub.size)
-    if sub.size > STIFF_POINTS:
-        few = np.sort(np.random.default_rng(seed).choice(sub.size, STIFF_POINTS, replace=False))
+    few = fixed_subset(sub.size, STIFF_POINTS, seed)
     stiff = MongeFit(uv[few], z[few], gamma)
     fields = {t: stiff_field(stiff, z[few], t, k, noise) for t in signs}
     s = _choose_sign(fields, k) if sign == "auto" else signs[0]

@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import FitError
-from .neighbours import depth_factor
+from .neighbours import depth_factor, fixed_subset
 
 #: Control net of the stiff background the relief height is read over: it
 #: follows a tilt, a bowl and a tray's turned-up edge, not a relief.  One
@@ -126,9 +126,7 @@ def relief_height_over_field(points: np.ndarray, frame, mask: np.ndarray, sign: 
     c = frame.plane_coords(points)
     lo, span = c[:, :2].min(axis=0), np.ptp(c[:, :2], axis=0)
     uv = (c[:, :2] - lo) / np.where(span > 0, span, 1.0)
-    out = np.flatnonzero(~mask)
-    if out.size > FIELD_POINTS:
-        out = np.sort(np.random.default_rng(0).choice(out, FIELD_POINTS, replace=False))
+    out = fixed_subset(np.flatnonzero(~mask), FIELD_POINTS)
     try:
         surf, _ = shared_fitter(FIELD_NET, FIELD_NET).fit(uv[out], c[out], 1e-3)
     except FitError:
@@ -149,9 +147,7 @@ def depth_scale(points: np.ndarray, normal_hint: np.ndarray, mask: np.ndarray, s
 
     P = np.asarray(points, dtype=np.float64)
     mask = np.asarray(mask, dtype=bool)
-    sub = slice(None)
-    if P.shape[0] > DECISION_POINTS:
-        sub = np.sort(np.random.default_rng(0).choice(P.shape[0], DECISION_POINTS, replace=False))
+    sub = fixed_subset(P.shape[0], DECISION_POINTS)
     frame = graph_frame(P[sub], normal_hint, None if normals is None else np.asarray(normals)[sub])
     # the size on every vertex: a random subset fills fewer pixels at its own spacing (6-11 % smaller)
     xy = frame.plane_coords(P)[:, :2]

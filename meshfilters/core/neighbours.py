@@ -7,6 +7,16 @@ from scipy.spatial import cKDTree
 
 from .threads import query_workers
 
+def fixed_subset(population, k: int, seed: int = 0) -> np.ndarray:
+    """At most ``k`` of ``population`` (an index array, or n for 0..n-1): all
+    of them, or a fixed-seed random subset, sorted.  The stages that decide
+    something on a subset of a large scan draw it here."""
+    idx = np.arange(population) if np.ndim(population) == 0 else np.asarray(population)
+    if idx.size <= k:
+        return idx
+    return np.sort(np.random.default_rng(seed).choice(idx, k, replace=False))
+
+
 #: Neighbours counted by :func:`neighbourhood_scale`: the ball holding ~15
 #: neighbours, enough to average the noise of a height by about 1/4.
 SCALE_NEIGHBOURS = 16

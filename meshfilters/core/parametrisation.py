@@ -16,6 +16,7 @@ import numpy as np
 
 from ..errors import FitError, ParameterError
 from .bspline import BSplineFitter, foot_points
+from .neighbours import fixed_subset
 
 
 @dataclass(frozen=True)
@@ -204,9 +205,7 @@ def parametrise(points: np.ndarray, frame, fit_mask: np.ndarray | None = None, b
     if fm.sum() < base_ctrl * base_ctrl:
         raise FitError(f"only {int(fm.sum())} background points inside the rectangle; at least {base_ctrl * base_ctrl} are needed")
     uv = np.clip(uv, 0.0, 1.0)
-    sub = np.flatnonzero(fm)
-    if sub.size > max_fit_points:
-        sub = np.sort(np.random.default_rng(seed).choice(sub, max_fit_points, replace=False))
+    sub = fixed_subset(np.flatnonzero(fm), max_fit_points, seed)
     h = frame.plane_coords(P[sub])[:, 2]
     rms = [float(np.sqrt(np.mean((h - h.mean()) ** 2)))]
     fitter = BSplineFitter(base_ctrl, base_ctrl)

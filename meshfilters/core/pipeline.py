@@ -29,6 +29,7 @@ from .boundary import BoundaryOptions, BoundaryResult, place_boundary
 from .bspline import BSplineSurface
 from .coarse import SIGNS, CoarseResult, coarse_segmentation, region_sign
 from .depth import DepthScale, depth_scale
+from .neighbours import fixed_subset
 from .parametrisation import Parametrisation, PatchOptions, parametrise_patch
 from .refine import RefineOptions, Refinement, refine_segmentation
 from .threads import query_workers
@@ -120,7 +121,7 @@ def _coarse_on_subset(points, normal_hint, options: CoarseOptions, normals) -> C
     n, k = len(points), options.working_vertices
     if k == 0 or n <= k:
         return _coarse_on_working_copy(points, normal_hint, options, normals)
-    sub = np.sort(np.random.default_rng(0).choice(n, k, replace=False))
+    sub = fixed_subset(n, k)
     res = _coarse_on_working_copy(points[sub], normal_hint, options, None if normals is None else normals[sub])
     _, near = cKDTree(points[sub]).query(points, workers=query_workers())
     return replace(res, mask=res.mask[near], height=res.height[near])

@@ -31,6 +31,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .depth import DepthScale
+from .neighbours import fixed_subset
 
 #: A scan is considered for unrolling when at least this share of its
 #: vertices has a normal more than :data:`WRAP_ANGLE_DEG` from the mean normal:
@@ -177,7 +178,7 @@ def unrolling(points: np.ndarray, normals: np.ndarray) -> Unrolled | None:
     e2 = np.cross(axis, e1)
     P = np.asarray(points, dtype=np.float64)
     if P.shape[0] > FIT_POINTS:
-        P = P[np.sort(np.random.default_rng(0).choice(P.shape[0], FIT_POINTS, replace=False))]
+        P = P[fixed_subset(P.shape[0], FIT_POINTS)]
     xy = np.column_stack([P @ e1, P @ e2])
     c2, radius = _circle(xy)
     resid = np.linalg.norm(xy - c2, axis=1) - radius
