@@ -10,7 +10,9 @@ from meshfilters.core.boundary import (
     contour_distance,
     fit_best_step,
     fit_step_profile,
+    StepFit,
     band_rings,
+    foot_decision,
     holes_taken,
     local_linear,
     neighbourhood_scale,
@@ -129,6 +131,41 @@ def _disc_relief(noise=0.0, seed=0, n=181, size=12.0, radius=3.0, width=0.4, top
     h = top * smoothstep(q)
     h = h + np.random.default_rng(seed + 7).normal(0, noise, h.size) if noise else h
     return P, faces, h, r < radius, step
+
+
+def _profile_samples(profile, width, blur, noise, seed, n=40_000):
+    """Samples of a step of ``profile`` with its foot at 0: the true distances,
+    the measured ones (blurred), the heights over the amplitude (noisy)."""
+    rng = np.random.default_rng(seed)
+    t = rng.uniform(-1.0, 1.0, n)
+    y = STEP_PROFILES[profile](t / width) + rng.normal(0, noise, n)
+    return t, t + rng.normal(0, blur, n), y
+
+
+def test_a_steep_foot_is_decided_by_the_vertex_height_too():
+    """At a quarter round's vertical foot a vertex's height tells the sides
+    apart better than its distance, uncertain by the blur: the posterior makes
+    fewer errors than the distance rule, which it keeps far from the foot."""
+    width, blur, noise = 0.6, 0.05, 0.12
+    t, d, y = _profile_samples("quarter_round", width, blur, noise, seed=7)
+    fit = StepFit(offset=width / 2, width=width, blur=blur, amplitude=1.0, rms=0.0, samples=t.size,
+                  profile="quarter_round")
+    post = foot_decision(d, y, np.full(t.size, noise), fit)
+    by_distance = d > fit.foot
+    assert np.count_nonzero(post != (t > 0)) < 0.6 * np.count_nonzero(by_distance != (t > 0))
+    far = np.abs(d) > 5 * blur
+    np.testing.assert_array_equal(post[far], by_distance[far])
+
+
+@pytest.mark.parametrize("profile, width", [("smoothstep", 0.4), ("ramp", 1.2)])
+def test_a_gentle_foot_is_decided_by_the_distance_alone(profile, width):
+    """A fillet or a bevel rises less than the noise within a blur of its foot:
+    there a height carries little and the profile's misfit more, so the
+    distance decides, exactly as ``d > foot``."""
+    blur, noise = 0.05, 0.12
+    t, d, y = _profile_samples(profile, width, blur, noise, seed=8)
+    fit = StepFit(offset=width / 2, width=width, blur=blur, amplitude=1.0, rms=0.0, samples=t.size, profile=profile)
+    np.testing.assert_array_equal(foot_decision(d, y, np.full(t.size, noise), fit), d > fit.foot)
 
 
 def test_refine_boundary_moves_a_shrunken_label_to_the_foot():

@@ -25,7 +25,9 @@ actually leaves the background, from the data:
    contours) plus any extra blur the fit needs (tangential scanner noise), in
    each family of :data:`STEP_PROFILES` (:func:`fit_best_step` chooses);
 4. the foot: every vertex near the boundary with ``d > offset - w / 2`` is
-   relief, the others background.
+   relief, the others background; where the step rises steeply at its foot
+   (a quarter round) a vertex's own height joins its distance in the
+   decision (:func:`foot_decision`).
 
 Where no step can be placed (or its foot would eat the relief's holes), the
 SVM's labels are kept, less the relief vertices whose smoothed height does
@@ -66,6 +68,7 @@ __all__ = [
     "refine_boundary",
     "BoundaryOptions",
     "place_boundary",
+    "foot_decision",
 ]
 
 
@@ -588,19 +591,19 @@ def _why_not_a_step(b: _Band, fit: StepFit, where: np.ndarray, sd: np.ndarray, y
     return ""
 
 
-def _region_feet(b: _Band, fit: StepFit, decide: np.ndarray, sd, y, blur, check, min_samples: int):
-    """The foot of every vertex of ``decide``: its relief region's own fit where
+def _region_fits(b: _Band, fit: StepFit, decide: np.ndarray, sd, y, blur, check, min_samples: int):
+    """The step of every vertex of ``decide``: its relief region's own fit where
     the region (a mesh-connected component of the relief) has enough data near
     its boundary, else ``fit``'s.  The vertices near the boundary belong to the
-    region of their nearest relief vertex.  Returns (foot (n,), {region: fit})."""
-    n = b.points.shape[0]
-    foot = np.full(n, fit.foot)
-    regions = {}
+    region of their nearest relief vertex.  Returns (fits: [fit, region fits...],
+    which (decide.size,) index into fits, {region: fit})."""
+    fits, which, regions = [fit], np.zeros(decide.size, dtype=np.int64), {}
     if not decide.size:
-        return foot, regions
-    n_comp, comp = connected_components(b.inside, vertex_adjacency(b.faces, n) if b.adjacency is None else b.adjacency)
+        return fits, which, regions
+    n_comp, comp = connected_components(b.inside, vertex_adjacency(b.faces, b.points.shape[0])
+                                        if b.adjacency is None else b.adjacency)
     if n_comp <= 1:
-        return foot, regions
+        return fits, which, regions
     rel_idx = np.flatnonzero(b.inside)
     _, j = cKDTree(b.points[rel_idx]).query(b.points[decide], k=1, workers=query_workers())
     owner = comp[rel_idx[j]]
@@ -608,12 +611,68 @@ def _region_feet(b: _Band, fit: StepFit, decide: np.ndarray, sd, y, blur, check,
     # the whole boundary's family first: a region keeps it unless another fits it clearly better
     order = (fit.profile,) + tuple(p for p in b.profiles if p != fit.profile)
     for r in np.flatnonzero(counts >= REGION_SAMPLES_FACTOR * min_samples):
-        where = decide[owner == r]
+        mine = owner == r
+        where = decide[mine]
         fr = fit_best_step(sd[where], y[where], b.reach, *blur, profiles=order)
         if np.isfinite(fr.rms) and not check(fr, where):
-            foot[where] = fr.foot
+            which[mine] = len(fits)
+            fits.append(fr)
             regions[int(r)] = fr
-    return foot, regions
+    return fits, which, regions
+
+
+#: A vertex's own height takes part in its decision only where the fitted step
+#: rises steeply at its foot: one blur inside the foot it stands at least this
+#: many noise sigmas above the background.  Measured on the 32 flank cells of
+#: the robustness benchmark (100k vertices): a quarter round 2.6-3.9, a
+#: smoothstep 0.02-1.2, a bevel 0.17-0.66.  At a steep foot a single height
+#: tells the sides apart better than the distance to the contour, uncertain by
+#: the blur (every error of the distance rule on the quarter-round lettering
+#: lay within 0.1 mm of the truth, at a 0.3 mm spacing): IoU 0.965-0.970 ->
+#: 0.980-0.981.  At a gentle foot the height carries little, and the fitted
+#: profile's misfit (one width for glyphs of every height) more: used there,
+#: the posterior cost 0.002-0.006 IoU on the smoothstep and bevelled lettering.
+STEEP_FOOT_SIGMAS = 1.5
+#: The posterior's quadrature: the true distance at this many points over
+#: +-POSTERIOR_SIGMAS blurs about the measured one.
+POSTERIOR_NODES, POSTERIOR_SIGMAS = 81, 4.0
+#: Vertices decided at a time (nodes x chunk floats of work space).
+POSTERIOR_CHUNK = 50_000
+
+
+def _steep_foot(fit: StepFit, noise_y: float) -> bool:
+    """Whether ``fit`` rises by :data:`STEEP_FOOT_SIGMAS` noise sigmas
+    (``noise_y``, in units of the amplitude) within one blur of its foot."""
+    if fit.blur <= 0 or fit.width <= 0:
+        return False
+    rise = fit.amplitude * STEP_PROFILES[fit.profile](np.array([fit.blur / fit.width]))[0]
+    return bool(rise >= STEEP_FOOT_SIGMAS * noise_y)
+
+
+def foot_decision(d: np.ndarray, y: np.ndarray, noise_y: np.ndarray, fit: StepFit) -> np.ndarray:
+    """(m,) bool: relief where the vertex lies inside the foot of ``fit``.
+
+    d : signed distances to the mid-height contour; y : heights over the local
+    amplitude; noise_y : their noise (the scanner's over the amplitude).  On a
+    gentle step the distance decides (``d > foot``).  On a steep one
+    (:func:`_steep_foot`) the decision is the posterior's: the true distance
+    ``t ~ N(d, blur^2)``, the height ``y ~ N(a P((t - offset) / width + 1/2),
+    noise_y^2)``, relief where P(t > foot | d, y) > 1/2.  With an
+    uninformative height it reduces to the distance rule."""
+    d, y, noise_y = (np.asarray(x, dtype=np.float64) for x in (d, y, noise_y))
+    if not d.size or not _steep_foot(fit, float(np.median(noise_y))):
+        return d > fit.foot
+    z = np.linspace(-POSTERIOR_SIGMAS, POSTERIOR_SIGMAS, POSTERIOR_NODES)
+    shape = STEP_PROFILES[fit.profile]
+    out = np.empty(d.size, dtype=bool)
+    for lo in range(0, d.size, POSTERIOR_CHUNK):
+        sl = slice(lo, lo + POSTERIOR_CHUNK)
+        t = d[sl, None] + fit.blur * z[None, :]
+        mu = fit.amplitude * shape((t - fit.offset) / fit.width + 0.5)
+        loglik = -0.5 * z[None, :] ** 2 - 0.5 * ((y[sl, None] - mu) / noise_y[sl, None]) ** 2
+        w = np.exp(loglik - loglik.max(axis=1, keepdims=True))
+        out[sl] = (w * (t > fit.foot)).sum(axis=1) > 0.5 * w.sum(axis=1)
+    return out
 
 
 def refine_boundary(points: np.ndarray, faces: np.ndarray, coords: np.ndarray, height: np.ndarray,
@@ -682,10 +741,12 @@ def refine_boundary(points: np.ndarray, faces: np.ndarray, coords: np.ndarray, h
     if why:
         return skipped(why, b.ib.size, wobble, at_limit=why.startswith("no step found") and fit.width > 0)
     decide = b.ib[np.isfinite(sd[b.ib])]
-    foot, regions = (_region_feet(b, fit, decide, sd, y, blur, check, min_step_samples) if per_region
-                     else (np.full(points.shape[0], fit.foot), {}))
+    fits, which, regions = (_region_fits(b, fit, decide, sd, y, blur, check, min_step_samples) if per_region
+                            else ([fit], np.zeros(decide.size, dtype=np.int64), {}))
     new = label.copy()
-    new[decide] = sd[decide] > foot[decide]
+    for k, f in enumerate(fits):
+        at = decide[which == k]
+        new[at] = foot_decision(sd[at], y[at], noise / A[at], f)
     return BoundaryResult(new, int((new != label).sum()), int(decide.size), fit, radius, reach, wobble, "",
                           time.perf_counter() - t0,
                           extra={"segments": nseg, "pass1": fit1, "noise": noise, "regions": regions,
