@@ -192,6 +192,23 @@ def test_refine_boundary_moves_a_shrunken_label_to_the_foot():
     np.testing.assert_array_equal(res.label[far], label[far])
 
 
+def test_a_hole_keeps_its_size_under_the_smoothing():
+    """Smoothing the heights moves the mid-height contour of a curved step
+    towards its centre of curvature (kappa s^2 / 2): out into a hole, into a
+    convex outline.  The distances are corrected for it, so a 1.2 mm hole in a
+    ring relief keeps its radius under a 0.6 mm smoothing (uncorrected it came
+    out 1.166-1.169)."""
+    P, faces, _ = _grid(181, 12.0, seed=3)
+    r = np.hypot(P[:, 0], P[:, 1])
+    depth = np.minimum(r - 1.2, 3.5 - r)                    # inside the ring: its hole r < 1.2, outline r = 3.5
+    h = 0.6 * smoothstep(depth / 0.4) + np.random.default_rng(1).normal(0, 0.02, r.size)
+    res = refine_boundary(P, faces, P[:, :2], h, h > 0.3, np.ones(r.size, bool), radius=0.6, reach=1.2)
+    assert res.fit is not None and res.extra["curvature_corrected"], res.reason
+    cell = 144.0 / r.size                                   # area of a vertex's cell
+    hole = np.sqrt(np.count_nonzero(~res.label & (r < 2.0)) * cell / np.pi)
+    assert hole == pytest.approx(1.2, abs=0.015)
+
+
 def test_refine_boundary_is_deterministic():
     P, faces, h, _, _ = _disc_relief(noise=0.05, seed=4, n=121)
     r = np.hypot(P[:, 0], P[:, 1])

@@ -459,9 +459,56 @@ def _profile(b: _Band, A: np.ndarray, blur_min: float, blur_max: float | None = 
     F = np.where(np.isfinite(A), b.hh - 0.5 * A, np.nan)
     sd = np.full(b.points.shape[0], np.nan)
     sd[b.i1], nseg = contour_distance(F, b.faces, b.points, b.i1)
-    y = _relative_height(b, A)
+    return sd, nseg, _fit_profile(b, sd, _relative_height(b, A), blur_min, blur_max)
+
+
+def _fit_profile(b: _Band, sd: np.ndarray, y: np.ndarray, blur_min: float, blur_max: float | None = None) -> StepFit:
+    """The best step of the band's profile: heights ``y`` against distances ``sd``."""
     use = b.ib[np.isfinite(sd[b.ib]) & np.isfinite(y[b.ib])]
-    return sd, nseg, fit_best_step(sd[use], y[use], b.reach, blur_min, blur_max, b.profiles)
+    return fit_best_step(sd[use], y[use], b.reach, blur_min, blur_max, b.profiles)
+
+
+#: The curvature correction is smoothed over this many smoothing widths: the
+#: contour's own wobble lies at the smoothing's scale and would otherwise be
+#: doubled, the curvature of holes and outlines a few widths across is kept.
+#: Measured near the figure's holes and pockets (cylinder, 100k): distance
+#: error +0.031 +- 0.047 mm uncorrected, +0.014 +- 0.044 corrected unsmoothed,
+#: +0.007 +- 0.037 at 2 widths (+0.004 +- 0.038 at 1.5).
+CURVATURE_SMOOTHING = 2.0
+
+
+def _curvature_shift(b: _Band, sd: np.ndarray) -> np.ndarray:
+    """(n,) how far the smoothing of the heights moved the mid-height contour
+    into the relief, at the vertices the step is fitted on and decided (NaN
+    where unknown).
+
+    Smoothing a step whose contour curves moves its mid-height line towards
+    the contour's centre of curvature by ``kappa s^2 / 2`` (``s`` the
+    kernel's standard deviation): into a convex outline, out into a hole.  The
+    same smoother applied to the distances themselves measures exactly that:
+    for a distance field ``L[d] - d = s^2 Laplacian(d) / 2 = -kappa s^2 / 2``.
+    A vertex's distance to the contour the smoothing did not move is then
+    ``d + shift`` (to second order in ``s kappa``)."""
+    n = b.points.shape[0]
+    ok = np.isfinite(sd)
+    c = np.full(n, np.nan)
+    c[b.i1] = local_linear(np.where(ok, sd, 0.0), b.points, b.coords, b.i1, b.radius, b.tree, b.k,
+                           usable=b.patch & ok) - sd[b.i1]
+    known = np.isfinite(c)
+    wide = CURVATURE_SMOOTHING * b.radius
+    k = int(min(b.k * CURVATURE_SMOOTHING ** 2, b.tree.n))
+    out = np.full(n, np.nan)
+    out[b.ib] = -local_linear(np.where(known, c, 0.0), b.points, b.coords, b.ib, wide, b.tree, k,
+                              usable=b.patch & known)
+    return out
+
+
+def _without_curvature_bias(b: _Band, sd: np.ndarray, y: np.ndarray, blur: tuple[float, float]):
+    """The distances less the smoothing's curvature shift (:func:`_curvature_shift`)
+    and the step fitted to them."""
+    shift = _curvature_shift(b, sd)
+    sdc = sd + np.where(np.isfinite(shift), shift, 0.0)
+    return sdc, _fit_profile(b, sdc, y, *blur)
 
 
 def _relative_height(b: _Band, A: np.ndarray) -> np.ndarray:
@@ -594,31 +641,50 @@ def _why_not_a_step(b: _Band, fit: StepFit, where: np.ndarray, sd: np.ndarray, y
 def _region_fits(b: _Band, fit: StepFit, decide: np.ndarray, sd, y, blur, check, min_samples: int):
     """The step of every vertex of ``decide``: its relief region's own fit where
     the region (a mesh-connected component of the relief) has enough data near
-    its boundary, else ``fit``'s.  The vertices near the boundary belong to the
-    region of their nearest relief vertex.  Returns (fits: [fit, region fits...],
-    which (decide.size,) index into fits, {region: fit})."""
+    its boundary.  The regions too small for a fit of their own share one fit
+    of all their data when there are regions with fits of their own and the
+    small ones hold enough data together (a coin's glyphs beside its rim and
+    portrait, whose feet lie elsewhere); where that shared step is not usable
+    they keep their labels.  Else, and for a region whose own fit is not
+    usable, ``fit``'s.  The vertices near the boundary belong to the region of
+    their nearest relief vertex.  Returns (fits: [fit, fits...], which
+    (decide.size,) index into fits, -1 for labels kept, {region: fit}, the
+    small regions' shared fit or why it is not used, or None)."""
     fits, which, regions = [fit], np.zeros(decide.size, dtype=np.int64), {}
     if not decide.size:
-        return fits, which, regions
+        return fits, which, regions, None
     n_comp, comp = connected_components(b.inside, vertex_adjacency(b.faces, b.points.shape[0])
                                         if b.adjacency is None else b.adjacency)
     if n_comp <= 1:
-        return fits, which, regions
+        return fits, which, regions, None
     rel_idx = np.flatnonzero(b.inside)
     _, j = cKDTree(b.points[rel_idx]).query(b.points[decide], k=1, workers=query_workers())
     owner = comp[rel_idx[j]]
-    counts = np.bincount(owner, minlength=n_comp)
+    enough = REGION_SAMPLES_FACTOR * min_samples
+    big = np.bincount(owner, minlength=n_comp) >= enough
     # the whole boundary's family first: a region keeps it unless another fits it clearly better
     order = (fit.profile,) + tuple(p for p in b.profiles if p != fit.profile)
-    for r in np.flatnonzero(counts >= REGION_SAMPLES_FACTOR * min_samples):
-        mine = owner == r
+
+    def own_fit(mine):
         where = decide[mine]
-        fr = fit_best_step(sd[where], y[where], b.reach, *blur, profiles=order)
-        if np.isfinite(fr.rms) and not check(fr, where):
+        f = fit_best_step(sd[where], y[where], b.reach, *blur, profiles=order)
+        return f, (check(f, where) if np.isfinite(f.rms) else "no fit")
+
+    for r in np.flatnonzero(big):
+        mine = owner == r
+        fr, why = own_fit(mine)
+        if not why:
             which[mine] = len(fits)
             fits.append(fr)
             regions[int(r)] = fr
-    return fits, which, regions
+    small, shared = ~big[owner], None
+    if big.any() and np.count_nonzero(small) >= enough:
+        fs, why = own_fit(small)
+        which[small] = -1 if why else len(fits)
+        shared = why or fs
+        if not why:
+            fits.append(fs)
+    return fits, which, regions, shared
 
 
 #: A vertex's own height takes part in its decision only where the fitted step
@@ -643,8 +709,8 @@ POSTERIOR_CHUNK = 50_000
 def _steep_foot(fit: StepFit, noise_y: float) -> bool:
     """Whether ``fit`` rises by :data:`STEEP_FOOT_SIGMAS` noise sigmas
     (``noise_y``, in units of the amplitude) within one blur of its foot."""
-    if fit.blur <= 0 or fit.width <= 0:
-        return False
+    if fit.blur <= 0 or fit.width <= 0 or not noise_y > 0:
+        return False  # no blur: the distance is exact; no noise: nor is a height needed
     rise = fit.amplitude * STEP_PROFILES[fit.profile](np.array([fit.blur / fit.width]))[0]
     return bool(rise >= STEEP_FOOT_SIGMAS * noise_y)
 
@@ -700,8 +766,9 @@ def refine_boundary(points: np.ndarray, faces: np.ndarray, coords: np.ndarray, h
     profiles : the step families tried (:data:`STEP_PROFILES`); the best fit is used.
     per_region : a relief region with at least 4 x ``min_step_samples``
     vertices near its boundary gets its own step fit (e.g. a steep-walled
-    groove beside a rounded one); the others use the fit of all of them.
-    The fits are in ``extra['regions']``.
+    groove beside a rounded one); the smaller ones share a fit of their own
+    data beside such regions (:func:`_region_fits`), else use the fit of all
+    of them.  The fits are in ``extra['regions']`` and ``extra['small_regions']``.
     adjacency : the mesh's :func:`~meshfilters.core.topology.vertex_adjacency`, if the caller has it.
     """
     t0 = time.perf_counter()
@@ -713,7 +780,7 @@ def refine_boundary(points: np.ndarray, faces: np.ndarray, coords: np.ndarray, h
         return BoundaryResult(label & ~weak, int(weak.sum()), band, None, radius, reach, wobble, reason,
                               seconds=time.perf_counter() - t0, width_at_limit=at_limit,
                               extra={"segments": 0, "pass1": None, "noise": float("nan"), "regions": {},
-                                     "insignificant": weak})
+                                     "insignificant": weak, "curvature_corrected": False, "small_regions": None})
 
     b = _band(points, faces, coords, height, label, patch, radius, reach, seed, profiles, adjacency)
     if isinstance(b, str):
@@ -734,23 +801,32 @@ def refine_boundary(points: np.ndarray, faces: np.ndarray, coords: np.ndarray, h
         return skipped(f"the mid-height contour has only {nseg} segments", b.ib.size, wobble)
     y = _relative_height(b, A)
 
-    def check(f, where):
-        return _why_not_a_step(b, f, where, sd, y, min_width_spacings, min_step_samples)
+    def check(f, where, d=None):
+        return _why_not_a_step(b, f, where, sd if d is None else d, y, min_width_spacings, min_step_samples)
 
+    # the curvature correction holds to second order; where it breaks the step
+    # (strokes narrower than the smoothing, whose distances meet at a ridge) the
+    # distances stay as measured
+    sdc, fitc = _without_curvature_bias(b, sd, y, blur)
+    corrected = bool(np.isfinite(fitc.rms) and not check(fitc, b.ib, sdc))
+    if corrected:
+        sd, fit = sdc, fitc
     why = check(fit, b.ib)
     if why:
         return skipped(why, b.ib.size, wobble, at_limit=why.startswith("no step found") and fit.width > 0)
     decide = b.ib[np.isfinite(sd[b.ib])]
-    fits, which, regions = (_region_fits(b, fit, decide, sd, y, blur, check, min_step_samples) if per_region
-                            else ([fit], np.zeros(decide.size, dtype=np.int64), {}))
+    fits, which, regions, shared = (_region_fits(b, fit, decide, sd, y, blur, check, min_step_samples)
+                                    if per_region else ([fit], np.zeros(decide.size, dtype=np.int64), {}, None))
     new = label.copy()
     for k, f in enumerate(fits):
         at = decide[which == k]
         new[at] = foot_decision(sd[at], y[at], noise / A[at], f)
+    at = decide[which == -1]
+    new[at] = label[at] & ~weak[at]
     return BoundaryResult(new, int((new != label).sum()), int(decide.size), fit, radius, reach, wobble, "",
                           time.perf_counter() - t0,
                           extra={"segments": nseg, "pass1": fit1, "noise": noise, "regions": regions,
-                                 "insignificant": weak})
+                                 "insignificant": weak, "curvature_corrected": corrected, "small_regions": shared})
 
 
 #: The step stage may turn at most this share of the background the SVM found
