@@ -280,6 +280,42 @@ def test_each_relief_region_gets_its_own_step():
     assert (one.label & truth).sum() / (one.label | truth).sum() < iou
 
 
+def _discs_with_two_steps(seed=5):
+    """A disc of radius 3 with a 0.6 mm step beside nine discs of radius 0.4
+    with a 0.2 mm step, each with too few vertices near its boundary (within
+    a reach of 0.5) for a fit of its own.  Returns points, faces, heights,
+    true label."""
+    P, faces, _ = _grid(241, 16.0, seed=4)
+    x, y = P[:, 0], P[:, 1]
+    big = 3.0 - np.hypot(x + 3.5, y)
+    cx, cy = np.meshgrid([2.5, 4.5, 6.5], [-4.0, 0.0, 4.0])
+    small = (0.4 - np.hypot(x[:, None] - cx.ravel(), y[:, None] - cy.ravel())).max(axis=1)
+    h = np.maximum(0.6 * smoothstep(big / 0.6), 0.6 * smoothstep(small / 0.2))
+    h = h + np.random.default_rng(seed).normal(0, 0.02, h.size)
+    return P, faces, h, (big > 0) | (small > 0)
+
+
+def test_small_regions_share_a_fit_of_their_own_data():
+    """A coin's glyphs beside its rim: the fit of the whole boundary, which the
+    large region's wide step dominates, puts the small discs' foot too far
+    out; their own shared fit finds their narrow step."""
+    P, faces, h, truth = _discs_with_two_steps()
+    patch = np.ones(P.shape[0], bool)
+    radius = 1.1 * neighbourhood_scale(P)
+    res = refine_boundary(P, faces, P[:, :2], h, h > 0.3, patch, radius, reach=0.5)
+    assert res.fit is not None, res.reason
+    (own,) = res.extra["regions"].values()
+    shared = res.extra["small_regions"]
+    assert own.width == pytest.approx(0.6, abs=0.05)
+    assert isinstance(shared, StepFit) and shared.width == pytest.approx(0.2, abs=0.03)
+    one_fit = refine_boundary(P, faces, P[:, :2], h, h > 0.3, patch, radius, reach=0.5, per_region=False)
+
+    def iou(lab):
+        return np.count_nonzero(lab & truth) / np.count_nonzero(lab | truth)
+
+    assert iou(res.label) > 0.99 and iou(res.label) > iou(one_fit.label) + 0.01
+
+
 def test_holes_taken_counts_only_the_background_the_relief_encloses():
     P, faces, _ = _grid(61, 12.0, seed=1)
     r = np.hypot(P[:, 0], P[:, 1])

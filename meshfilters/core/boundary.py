@@ -48,7 +48,8 @@ from scipy.ndimage import gaussian_filter1d
 from scipy.spatial import cKDTree
 
 from ..errors import ParameterError
-from .neighbours import SCALE_NEIGHBOURS, capped_length, local_linear, near_mask, neighbourhood_scale, scan_size
+from .neighbours import (SCALE_NEIGHBOURS, capped_length, local_linear, local_linear_at, near_mask,
+                         neighbourhood_scale, scan_size)
 from .robust import robust_location_scale, robust_sigma
 from .svm import relief_height_estimate
 from .threads import query_workers
@@ -473,8 +474,12 @@ def _fit_profile(b: _Band, sd: np.ndarray, y: np.ndarray, blur_min: float, blur_
 #: doubled, the curvature of holes and outlines a few widths across is kept.
 #: Measured near the figure's holes and pockets (cylinder, 100k): distance
 #: error +0.031 +- 0.047 mm uncorrected, +0.014 +- 0.044 corrected unsmoothed,
-#: +0.007 +- 0.037 at 2 widths (+0.004 +- 0.038 at 1.5).
+#: +0.007 +- 0.037 at 2 widths (+0.004 +- 0.038 at 1.5); +0.005 +- 0.038 with
+#: the data within one width of the contour (:func:`_curvature_shift`).
 CURVATURE_SMOOTHING = 2.0
+#: Neighbour rows a local-linear smoothing holds at a time (its chunk times k:
+#: about 40 MB of work space).
+LOCAL_LINEAR_WORK = 400_000
 
 
 def _curvature_shift(b: _Band, sd: np.ndarray) -> np.ndarray:
@@ -485,21 +490,26 @@ def _curvature_shift(b: _Band, sd: np.ndarray) -> np.ndarray:
     Smoothing a step whose contour curves moves its mid-height line towards
     the contour's centre of curvature by ``kappa s^2 / 2`` (``s`` the
     kernel's standard deviation): into a convex outline, out into a hole.  The
-    same smoother applied to the distances themselves measures exactly that:
-    for a distance field ``L[d] - d = s^2 Laplacian(d) / 2 = -kappa s^2 / 2``.
+    same smoother applied to the distances near the contour measures that: for
+    a distance field ``L[d] - d = s^2 Laplacian(d) / 2 = -kappa s^2 / 2``.
     A vertex's distance to the contour the smoothing did not move is then
     ``d + shift`` (to second order in ``s kappa``)."""
-    n = b.points.shape[0]
+    # the data are the vertices within one smoothing width of the contour: farther
+    # in, the distances of a stroke or a gap meet at a ridge, whose kink the
+    # smoother would read as curvature
+    near = b.i1[np.abs(np.where(np.isfinite(sd[b.i1]), sd[b.i1], np.inf)) < b.radius]
+    out = np.full(b.points.shape[0], np.nan)
+    if near.size < 3:                                   # a local plane needs three
+        return out
     ok = np.isfinite(sd)
-    c = np.full(n, np.nan)
-    c[b.i1] = local_linear(np.where(ok, sd, 0.0), b.points, b.coords, b.i1, b.radius, b.tree, b.k,
-                           usable=b.patch & ok) - sd[b.i1]
+    c = local_linear(np.where(ok, sd, 0.0), b.points, b.coords, near, b.radius, b.tree, b.k, usable=b.patch & ok)
     known = np.isfinite(c)
-    wide = CURVATURE_SMOOTHING * b.radius
-    k = int(min(b.k * CURVATURE_SMOOTHING ** 2, b.tree.n))
-    out = np.full(n, np.nan)
-    out[b.ib] = -local_linear(np.where(known, c, 0.0), b.points, b.coords, b.ib, wide, b.tree, k,
-                              usable=b.patch & known)
+    near, c = near[known], c[known] - sd[near[known]]
+    if near.size < 3:
+        return out
+    k = int(min(CURVATURE_SMOOTHING ** 2 * b.k, near.size))
+    out[b.ib] = -local_linear_at(c, b.coords[near], b.points[b.ib], b.coords[b.ib], CURVATURE_SMOOTHING * b.radius,
+                                 cKDTree(b.points[near]), k, chunk=max(1000, LOCAL_LINEAR_WORK // k))
     return out
 
 
@@ -641,12 +651,13 @@ def _why_not_a_step(b: _Band, fit: StepFit, where: np.ndarray, sd: np.ndarray, y
 def _region_fits(b: _Band, fit: StepFit, decide: np.ndarray, sd, y, blur, check, min_samples: int):
     """The step of every vertex of ``decide``: its relief region's own fit where
     the region (a mesh-connected component of the relief) has enough data near
-    its boundary.  The regions too small for a fit of their own share one fit
-    of all their data when there are regions with fits of their own and the
-    small ones hold enough data together (a coin's glyphs beside its rim and
-    portrait, whose feet lie elsewhere); where that shared step is not usable
-    they keep their labels.  Else, and for a region whose own fit is not
-    usable, ``fit``'s.  The vertices near the boundary belong to the region of
+    its boundary and that fit is usable.  The regions too small for a fit of
+    their own share one fit of all their data when some region has a fit of
+    its own and the small ones hold enough data together (a coin's glyphs
+    beside its rim and portrait, whose feet lie elsewhere); where that shared
+    step is not usable they keep their labels.  Else, and for a region whose
+    own fit is not usable, ``fit``'s (pooling those too took the wide-flanked
+    lettering's failed glyphs back to the SVM's labels: IoU 0.95 -> 0.88).  The vertices near the boundary belong to the region of
     their nearest relief vertex.  Returns (fits: [fit, fits...], which
     (decide.size,) index into fits, -1 for labels kept, {region: fit}, the
     small regions' shared fit or why it is not used, or None)."""
@@ -677,10 +688,10 @@ def _region_fits(b: _Band, fit: StepFit, decide: np.ndarray, sd, y, blur, check,
             which[mine] = len(fits)
             fits.append(fr)
             regions[int(r)] = fr
-    small, shared = ~big[owner], None
-    if big.any() and np.count_nonzero(small) >= enough:
-        fs, why = own_fit(small)
-        which[small] = -1 if why else len(fits)
+    rest, shared = ~big[owner], None
+    if regions and np.count_nonzero(rest) >= enough:
+        fs, why = own_fit(rest)
+        which[rest] = -1 if why else len(fits)
         shared = why or fs
         if not why:
             fits.append(fs)
@@ -702,8 +713,9 @@ STEEP_FOOT_SIGMAS = 1.5
 #: The posterior's quadrature: the true distance at this many points over
 #: +-POSTERIOR_SIGMAS blurs about the measured one.
 POSTERIOR_NODES, POSTERIOR_SIGMAS = 81, 4.0
-#: Vertices decided at a time (nodes x chunk floats of work space).
-POSTERIOR_CHUNK = 50_000
+#: Vertices decided at a time (a few arrays of nodes x chunk floats: about
+#: 100 MB of work space).
+POSTERIOR_CHUNK = 20_000
 
 
 def _steep_foot(fit: StepFit, noise_y: float) -> bool:
@@ -724,20 +736,24 @@ def foot_decision(d: np.ndarray, y: np.ndarray, noise_y: np.ndarray, fit: StepFi
     (:func:`_steep_foot`) the decision is the posterior's: the true distance
     ``t ~ N(d, blur^2)``, the height ``y ~ N(a P((t - offset) / width + 1/2),
     noise_y^2)``, relief where P(t > foot | d, y) > 1/2.  With an
-    uninformative height it reduces to the distance rule."""
-    d, y, noise_y = (np.asarray(x, dtype=np.float64) for x in (d, y, noise_y))
-    if not d.size or not _steep_foot(fit, float(np.median(noise_y))):
-        return d > fit.foot
+    uninformative height it reduces to the distance rule, which also decides
+    the vertices whose height or noise is not finite and positive."""
+    d, y = np.asarray(d, dtype=np.float64), np.asarray(y, dtype=np.float64)
+    noise_y = np.broadcast_to(np.asarray(noise_y, dtype=np.float64), d.shape)
+    out = d > fit.foot
+    heard = np.isfinite(y) & np.isfinite(noise_y) & (noise_y > 0)   # else the distance alone
+    if not heard.any() or not _steep_foot(fit, float(np.median(noise_y[heard]))):
+        return out
     z = np.linspace(-POSTERIOR_SIGMAS, POSTERIOR_SIGMAS, POSTERIOR_NODES)
     shape = STEP_PROFILES[fit.profile]
-    out = np.empty(d.size, dtype=bool)
-    for lo in range(0, d.size, POSTERIOR_CHUNK):
-        sl = slice(lo, lo + POSTERIOR_CHUNK)
-        t = d[sl, None] + fit.blur * z[None, :]
+    idx = np.flatnonzero(heard)
+    for lo in range(0, idx.size, POSTERIOR_CHUNK):
+        i = idx[lo:lo + POSTERIOR_CHUNK]
+        t = d[i, None] + fit.blur * z[None, :]
         mu = fit.amplitude * shape((t - fit.offset) / fit.width + 0.5)
-        loglik = -0.5 * z[None, :] ** 2 - 0.5 * ((y[sl, None] - mu) / noise_y[sl, None]) ** 2
+        loglik = -0.5 * z[None, :] ** 2 - 0.5 * ((y[i, None] - mu) / noise_y[i, None]) ** 2
         w = np.exp(loglik - loglik.max(axis=1, keepdims=True))
-        out[sl] = (w * (t > fit.foot)).sum(axis=1) > 0.5 * w.sum(axis=1)
+        out[i] = (w * (t > fit.foot)).sum(axis=1) > 0.5 * w.sum(axis=1)
     return out
 
 
@@ -766,9 +782,9 @@ def refine_boundary(points: np.ndarray, faces: np.ndarray, coords: np.ndarray, h
     profiles : the step families tried (:data:`STEP_PROFILES`); the best fit is used.
     per_region : a relief region with at least 4 x ``min_step_samples``
     vertices near its boundary gets its own step fit (e.g. a steep-walled
-    groove beside a rounded one); the smaller ones share a fit of their own
-    data beside such regions (:func:`_region_fits`), else use the fit of all
-    of them.  The fits are in ``extra['regions']`` and ``extra['small_regions']``.
+    groove beside a rounded one); beside such regions the others share a fit
+    of their own data, or keep their labels where it is not usable
+    (:func:`_region_fits`); else they use the fit of all of them.  The fits are in ``extra['regions']`` and ``extra['small_regions']``.
     adjacency : the mesh's :func:`~meshfilters.core.topology.vertex_adjacency`, if the caller has it.
     """
     t0 = time.perf_counter()
