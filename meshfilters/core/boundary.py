@@ -477,9 +477,6 @@ def _fit_profile(b: _Band, sd: np.ndarray, y: np.ndarray, blur_min: float, blur_
 #: +0.007 +- 0.037 at 2 widths (+0.004 +- 0.038 at 1.5); +0.005 +- 0.038 with
 #: the data within one width of the contour (:func:`_curvature_shift`).
 CURVATURE_SMOOTHING = 2.0
-#: Neighbour rows a local-linear smoothing holds at a time (its chunk times k:
-#: about 40 MB of work space).
-LOCAL_LINEAR_WORK = 400_000
 
 
 def _curvature_shift(b: _Band, sd: np.ndarray) -> np.ndarray:
@@ -497,7 +494,7 @@ def _curvature_shift(b: _Band, sd: np.ndarray) -> np.ndarray:
     # the data are the vertices within one smoothing width of the contour: farther
     # in, the distances of a stroke or a gap meet at a ridge, whose kink the
     # smoother would read as curvature
-    near = b.i1[np.abs(np.where(np.isfinite(sd[b.i1]), sd[b.i1], np.inf)) < b.radius]
+    near = b.i1[np.abs(sd[b.i1]) < b.radius]             # NaN (no contour) compares False
     out = np.full(b.points.shape[0], np.nan)
     if near.size < 3:                                   # a local plane needs three
         return out
@@ -509,13 +506,13 @@ def _curvature_shift(b: _Band, sd: np.ndarray) -> np.ndarray:
         return out
     k = int(min(CURVATURE_SMOOTHING ** 2 * b.k, near.size))
     out[b.ib] = -local_linear_at(c, b.coords[near], b.points[b.ib], b.coords[b.ib], CURVATURE_SMOOTHING * b.radius,
-                                 cKDTree(b.points[near]), k, chunk=max(1000, LOCAL_LINEAR_WORK // k))
+                                 cKDTree(b.points[near]), k)
     return out
 
 
 def _without_curvature_bias(b: _Band, sd: np.ndarray, y: np.ndarray, blur: tuple[float, float]):
-    """The distances less the smoothing's curvature shift (:func:`_curvature_shift`)
-    and the step fitted to them."""
+    """The distances corrected for the smoothing's curvature shift
+    (:func:`_curvature_shift`; unknown shifts left at 0) and the step fitted to them."""
     shift = _curvature_shift(b, sd)
     sdc = sd + np.where(np.isfinite(shift), shift, 0.0)
     return sdc, _fit_profile(b, sdc, y, *blur)
@@ -657,8 +654,9 @@ def _region_fits(b: _Band, fit: StepFit, decide: np.ndarray, sd, y, blur, check,
     beside its rim and portrait, whose feet lie elsewhere); where that shared
     step is not usable they keep their labels.  Else, and for a region whose
     own fit is not usable, ``fit``'s (pooling those too took the wide-flanked
-    lettering's failed glyphs back to the SVM's labels: IoU 0.95 -> 0.88).  The vertices near the boundary belong to the region of
-    their nearest relief vertex.  Returns (fits: [fit, fits...], which
+    lettering's failed glyphs back to the SVM's labels: IoU 0.95 -> 0.88).
+    The vertices near the boundary belong to the region of their nearest
+    relief vertex.  Returns (fits: [fit, fits...], which
     (decide.size,) index into fits, -1 for labels kept, {region: fit}, the
     small regions' shared fit or why it is not used, or None)."""
     fits, which, regions = [fit], np.zeros(decide.size, dtype=np.int64), {}

@@ -113,9 +113,17 @@ def local_linear(values: np.ndarray, points: np.ndarray, coords: np.ndarray, ind
     return local_linear_at(values, coords, points[index], coords[index], radius, tree, k, usable)
 
 
+#: Queries a local-linear smoothing solves at a time, and the neighbour rows
+#: (queries x k) it holds at most: 20,000 x 200, the largest neighbourhood of
+#: the per-vertex smoothings, a few hundred MB of work space.  Wider
+#: neighbourhoods (the boundary's curvature correction) take fewer queries.
+LOCAL_LINEAR_CHUNK = 20_000
+LOCAL_LINEAR_WORK = 4_000_000
+
+
 def local_linear_at(values: np.ndarray, coords: np.ndarray, at_points: np.ndarray, at_coords: np.ndarray,
                     radius: float, tree: cKDTree, k: int, usable: np.ndarray | None = None,
-                    bounded: bool = False, chunk: int = 20_000) -> np.ndarray:
+                    bounded: bool = False) -> np.ndarray:
     """Local-linear smoothing of ``values`` (n,) evaluated at ``at_points``.
 
     ``tree`` is built on the n positions the neighbours and the Gaussian
@@ -133,6 +141,7 @@ def local_linear_at(values: np.ndarray, coords: np.ndarray, at_points: np.ndarra
     m = at_points.shape[0]
     out = np.full(m, np.nan)
     k = int(min(k, tree.n))
+    chunk = max(1, min(LOCAL_LINEAR_CHUNK, LOCAL_LINEAR_WORK // max(k, 1)))
     for lo in range(0, m, chunk):
         q, qc = at_points[lo:lo + chunk], at_coords[lo:lo + chunk]
         d, nb = tree.query(q, k=k, distance_upper_bound=1.5 * radius, workers=query_workers())
