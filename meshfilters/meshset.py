@@ -39,6 +39,7 @@ import pymeshlab
 
 from .core.background import BACKGROUND_RESOLUTION, FitOptions
 from .core.depth import depth_scale
+from .core.memo import LastResult, content_key
 from .core.unroll import Unrolled, WorkingCopy, unrolled_copy, unrolling
 from .core.bspline import BSplineSurface, grid_faces
 from .errors import FitError, InputError
@@ -156,14 +157,29 @@ def working_scan(ms) -> tuple[np.ndarray, np.ndarray, WorkingCopy]:
     depth map in other units (:mod:`meshfilters.core.depth`), as its coarse
     region tells (no ``relief_coarse`` yet: not depth-scaled).  Every filter
     derives the same copy from the same mesh, as
-    :func:`~meshfilters.core.extract_relief` does."""
-    V, N, roll = unrolled_scan(ms)
-    c = get_scalar(ms, COARSE)
+    :func:`~meshfilters.core.extract_relief` does, and a script's next filter
+    gets the last one's when the mesh and its coarse region are unchanged
+    (read-only arrays)."""
+    V, N, c = vertices(ms), normals(ms), get_scalar(ms, COARSE)
+    return _LAST_WORKING_COPY(content_key(V, N, c), lambda: _working_copy(V, N, c))
+
+
+#: The working copy of a script's scan, derived once for its filters (0.9 s a filter at 2M vertices).
+_LAST_WORKING_COPY = LastResult()
+
+
+def _working_copy(V: np.ndarray, N: np.ndarray, c: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, WorkingCopy]:
+    """:func:`working_scan` of the scan's vertices, normals and coarse scalar (or None)."""
+    V, N, roll = unrolled_copy(V, N)
     if c is None:
-        return V, N, WorkingCopy(unrolled=roll)
-    mask, sign = _region(c)
-    depth = depth_scale(V, N.mean(axis=0), mask, sign, N)
-    return depth.to_working(V), depth.normals_to_working(N), WorkingCopy(depth, roll)
+        out = V, N, WorkingCopy(unrolled=roll)
+    else:
+        mask, sign = _region(c)
+        depth = depth_scale(V, N.mean(axis=0), mask, sign, N)
+        out = depth.to_working(V), depth.normals_to_working(N), WorkingCopy(depth, roll)
+    for a in out[:2]:
+        a.flags.writeable = False
+    return out
 
 
 def set_coarse_region(ms, mask: np.ndarray, sign: int) -> None:

@@ -33,7 +33,7 @@ import scipy.linalg
 import scipy.sparse as sp
 
 from ..errors import FitError
-from .threads import one_blas_thread
+from .threads import each_chunk, one_blas_thread
 
 TENSIONS = ("thin_plate", "membrane", "third")
 
@@ -327,6 +327,11 @@ def tension_matrix(knots_u: np.ndarray, knots_v: np.ndarray, degree: int = 3, ki
 
 
 # ------------------------------------------------------------------ surface
+#: Points a surface evaluates together: their arrays stay in the cache (see
+#: :data:`FOOT_CHUNK`), and the chunks run on every core.
+EVAL_CHUNK = 16_384
+
+
 @dataclass
 class BSplineSurface:
     """A tensor-product B-spline surface on [0, 1]^2.
@@ -352,38 +357,41 @@ class BSplineSurface:
     def shape(self) -> tuple[int, int]:
         return self.control.shape[:2]
 
-    def derivatives(self, uv: np.ndarray, order: int = 0, chunk: int = 200_000) -> np.ndarray:
+    def derivatives(self, uv: np.ndarray, order: int = 0, chunk: int = EVAL_CHUNK) -> np.ndarray:
         """Partial derivatives up to total ``order``.
 
         uv : (m, 2) float
         Returns D : (order + 1, order + 1, m, 3); ``D[a, b]`` is
         d^(a+b) S / du^a dv^b (entries with a + b > order are zero).
+        ``chunk`` points are evaluated together, the chunks on every core
+        (:func:`~meshfilters.core.threads.each_chunk`).
         """
         uv = np.asarray(uv, dtype=np.float64).reshape(-1, 2)
         m = uv.shape[0]
-        p = self.degree
         out = np.zeros((order + 1, order + 1, m, 3))
-        ar = np.arange(p + 1)
-        single = self.control.shape[:2] == (p + 1, p + 1)  # one polynomial piece (a base surface)
-        for lo in range(0, m, chunk):
-            hi = min(m, lo + chunk)
-            su, Bu = basis(uv[lo:hi, 0], self.knots_u, p, order)
-            sv, Bv = basis(uv[lo:hi, 1], self.knots_v, p, order)
-            if single:  # every point shares the control points: no gather, one matrix product a u-derivative
-                for a in range(order + 1):
-                    Cu = (Bu[a] @ self.control.reshape(p + 1, -1)).reshape(hi - lo, p + 1, 3)
-                    for b in range(order + 1 - a):
-                        out[a, b, lo:hi] = np.einsum("mb,mbk->mk", Bv[b], Cu)
-                continue
-            nv = self.control.shape[1]
-            flat = ((su[:, None] - p + ar)[:, :, None] * nv + (sv[:, None] - p + ar)[:, None, :]).reshape(-1)
-            C = np.take(self.control.reshape(-1, 3), flat, axis=0).reshape(hi - lo, p + 1, p + 1, 3)
-            for a in range(order + 1):
-                # contract u first, reuse for every v-derivative
-                Cu = np.einsum("ma,mabk->mbk", Bu[a], C)
-                for b in range(order + 1 - a):
-                    out[a, b, lo:hi] = np.einsum("mb,mbk->mk", Bv[b], Cu)
+        each_chunk(lambda part: self._derivatives_into(out[:, :, part], uv[part], order), m, chunk)
         return out
+
+    def _derivatives_into(self, out: np.ndarray, uv: np.ndarray, order: int) -> None:
+        """:meth:`derivatives` of one chunk uv (k, 2), written into ``out`` (order + 1, order + 1, k, 3)."""
+        p = self.degree
+        su, Bu = basis(uv[:, 0], self.knots_u, p, order)
+        sv, Bv = basis(uv[:, 1], self.knots_v, p, order)
+        k = uv.shape[0]
+        if self.control.shape[:2] == (p + 1, p + 1):  # one polynomial piece (a base surface): no gather
+            for a in range(order + 1):
+                Cu = (Bu[a] @ self.control.reshape(p + 1, -1)).reshape(k, p + 1, 3)
+                for b in range(order + 1 - a):
+                    out[a, b] = np.einsum("mb,mbk->mk", Bv[b], Cu)
+            return
+        ar = np.arange(p + 1)
+        nv = self.control.shape[1]
+        flat = ((su[:, None] - p + ar)[:, :, None] * nv + (sv[:, None] - p + ar)[:, None, :]).reshape(-1)
+        C = np.take(self.control.reshape(-1, 3), flat, axis=0).reshape(k, p + 1, p + 1, 3)
+        for a in range(order + 1):
+            Cu = np.einsum("ma,mabk->mbk", Bu[a], C)  # contract u first, reuse for every v-derivative
+            for b in range(order + 1 - a):
+                out[a, b] = np.einsum("mb,mbk->mk", Bv[b], Cu)
 
     def evaluate(self, uv: np.ndarray) -> np.ndarray:
         """Surface points. uv : (m, 2) -> (m, 3)."""
@@ -393,9 +401,9 @@ class BSplineSurface:
         """Unit normals ``S_u x S_v / |S_u x S_v|``. uv : (m, 2) -> (m, 3)."""
         return self.points_and_normals(uv)[1]
 
-    def points_and_normals(self, uv: np.ndarray, chunk: int = 200_000) -> tuple[np.ndarray, np.ndarray]:
+    def points_and_normals(self, uv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Surface points and unit normals from one evaluation. uv : (m, 2) -> ((m, 3), (m, 3))."""
-        D = self.derivatives(uv, 1, chunk)
+        D = self.derivatives(uv, 1)
         n = np.cross(D[1, 0], D[0, 1])
         return D[0, 0], n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
 
@@ -660,8 +668,9 @@ def foot_points(surface: BSplineSurface, points: np.ndarray, uv0: np.ndarray, ma
     quadratic one (on the square's border, after a halved step or a
     Gauss-Newton step only ``tol`` decides).  Its foot point and normal
     follow from the last evaluation by Taylor's formula (:func:`_moved_to`).
-    Vectorised over ``chunk`` points at a time; only unconverged points are
-    re-evaluated.
+    Vectorised over ``chunk`` points at a time, the chunks on every core
+    (:func:`~meshfilters.core.threads.each_chunk`); only unconverged points
+    are re-evaluated.
 
     points : (m, 3) float, uv0 : (m, 2) float
     """
@@ -672,11 +681,12 @@ def foot_points(surface: BSplineSurface, points: np.ndarray, uv0: np.ndarray, ma
         raise FitError(f"uv0 must be ({m}, 2), got {uv.shape}")
     F, N = np.zeros((m, 3)), np.zeros((m, 3))
     converged = np.zeros(m, dtype=bool)
-    it_used = 0
-    for lo in range(0, m, chunk):
-        part = slice(lo, min(m, lo + chunk))
+
+    def project(part):
         converged[part], iterations = _project(surface, P[part], uv[part], F[part], N[part], max_iter, tol)
-        it_used = max(it_used, iterations)
+        return iterations
+
+    it_used = max(each_chunk(project, m, chunk), default=0)
     dist = np.linalg.norm(P - F, axis=1)
     return FootPoints(uv=uv, points=F, normals=N, distance=dist, converged=converged, iterations=it_used)
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .threads import query_workers
+from .threads import each_chunk, query_workers
 
 def fixed_subset(population, k: int, seed: int = 0) -> np.ndarray:
     """At most ``k`` of ``population`` (an index array, or n for 0..n-1): all
@@ -141,30 +141,37 @@ def local_linear_at(values: np.ndarray, coords: np.ndarray, at_points: np.ndarra
     m = at_points.shape[0]
     out = np.full(m, np.nan)
     k = int(min(k, tree.n))
-    chunk = max(1, min(LOCAL_LINEAR_CHUNK, LOCAL_LINEAR_WORK // max(k, 1)))
-    for lo in range(0, m, chunk):
-        q, qc = at_points[lo:lo + chunk], at_coords[lo:lo + chunk]
-        d, nb = tree.query(q, k=k, distance_upper_bound=1.5 * radius, workers=query_workers())
-        if d.ndim == 1:
-            d, nb = d[:, None], nb[:, None]
-        ok = np.isfinite(d)
-        nb = np.where(ok, nb, 0)
-        if usable is not None:
-            ok &= usable[nb]
-        w = np.where(ok, np.exp(-2.0 * (np.where(ok, d, 0.0) / radius) ** 2), 0.0)
-        P = coords[nb] - qc[:, None, :]
-        X = np.concatenate([np.ones(P.shape[:2] + (1,)), P], axis=-1)
-        A = np.einsum("nk,nki,nkj->nij", w, X, X)
-        b = np.einsum("nk,nki,nk->ni", w, X, values[nb])
-        # a tiny ridge on the slope keeps collinear neighbourhoods solvable
-        scale = np.einsum("nii->n", A[:, 1:, 1:])[:, None, None] + 1e-30
-        A[:, 1:, 1:] += 1e-9 * scale * np.eye(2)
-        good = ok.sum(axis=1) >= 3
-        sol = np.full((q.shape[0], 3), np.nan)
-        if good.any():
-            sol[good] = np.linalg.solve(A[good], b[good][..., None])[..., 0]
-        if bounded:
-            vals = values[nb]
-            sol[:, 0] = np.clip(sol[:, 0], np.where(ok, vals, np.inf).min(axis=1), np.where(ok, vals, -np.inf).max(axis=1))
-        out[lo:lo + chunk] = sol[:, 0]
+
+    def smooth(part):
+        out[part] = _local_linear_chunk(values, coords, at_points[part], at_coords[part], radius, tree, k,
+                                        usable, bounded)
+
+    each_chunk(smooth, m, max(1, min(LOCAL_LINEAR_CHUNK, LOCAL_LINEAR_WORK // max(k, 1))))
     return out
+
+
+def _local_linear_chunk(values, coords, q, qc, radius, tree, k, usable, bounded) -> np.ndarray:
+    """:func:`local_linear_at` of one chunk of queries q (c, d), qc (c, 2)."""
+    d, nb = tree.query(q, k=k, distance_upper_bound=1.5 * radius, workers=query_workers())
+    if d.ndim == 1:
+        d, nb = d[:, None], nb[:, None]
+    ok = np.isfinite(d)
+    nb = np.where(ok, nb, 0)
+    if usable is not None:
+        ok &= usable[nb]
+    w = np.where(ok, np.exp(-2.0 * (np.where(ok, d, 0.0) / radius) ** 2), 0.0)
+    P = coords[nb] - qc[:, None, :]
+    X = np.concatenate([np.ones(P.shape[:2] + (1,)), P], axis=-1)
+    A = np.einsum("nk,nki,nkj->nij", w, X, X)
+    b = np.einsum("nk,nki,nk->ni", w, X, values[nb])
+    # a tiny ridge on the slope keeps collinear neighbourhoods solvable
+    scale = np.einsum("nii->n", A[:, 1:, 1:])[:, None, None] + 1e-30
+    A[:, 1:, 1:] += 1e-9 * scale * np.eye(2)
+    good = ok.sum(axis=1) >= 3
+    sol = np.full((q.shape[0], 3), np.nan)
+    if good.any():
+        sol[good] = np.linalg.solve(A[good], b[good][..., None])[..., 0]
+    if bounded:
+        vals = values[nb]
+        sol[:, 0] = np.clip(sol[:, 0], np.where(ok, vals, np.inf).min(axis=1), np.where(ok, vals, -np.inf).max(axis=1))
+    return sol[:, 0]

@@ -1,7 +1,12 @@
 """How many threads the core's parallel steps use.
 
-Nearest-neighbour queries: every core for one run; in a batch, every core
-only while a worker's scan is the only one running.  BLAS: one thread in our
+Nearest-neighbour queries and the chunked numpy loops (:func:`each_chunk`:
+foot points, local-linear smoothing, surface evaluation): every core for one
+run; in a batch, every core only while a worker's scan is the only one
+running.  numpy releases the interpreter lock inside its array operations,
+so two threads on 16k-point chunks of the foot-point projection ran 1.8 x
+faster at 2M points on this 2-core machine, with the same bytes (each chunk
+writes only its own rows).  BLAS: one thread in our
 own processes (:func:`blas_on_one_thread`): its products here are small
 (16 x 16 blocks, 16k x 4 panels), and its idle threads spin, so two runs side
 by side on this 2-core machine took 22 s each against 9.4 s alone (10 s with
@@ -9,6 +14,9 @@ one BLAS thread; alone it made no difference)."""
 from __future__ import annotations
 
 import contextlib
+import os
+import threading
+from concurrent.futures import ThreadPoolExecutor
 
 from threadpoolctl import ThreadpoolController
 
@@ -21,10 +29,47 @@ _controller = None
 
 
 def query_workers() -> int:
-    """The ``workers`` argument of the core's KD-tree queries."""
+    """The ``workers`` argument of the core's KD-tree queries (1 inside a
+    chunk of :func:`each_chunk`: its threads already use the cores)."""
+    if getattr(_pool_thread, "inside", False):
+        return 1
     if _running is not None:
         return EVERY_CORE if _running.value <= 1 else 1
     return _query_workers
+
+
+_pool_thread = threading.local()
+
+
+def _cores() -> int:
+    """The cores this process may run on (its affinity mask, not the machine's count)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+def each_chunk(work, n: int, chunk: int) -> list:
+    """``work(slice)`` for the consecutive slices of ``range(n)`` of length
+    ``chunk`` (the last shorter); their results in order.  On every core
+    where :func:`query_workers` allows it, else (and nested in another
+    :func:`each_chunk`) one after another.  ``work`` must write only its
+    own slice of any shared output, so the result never depends on the
+    threads."""
+    parts = [slice(lo, min(n, lo + chunk)) for lo in range(0, n, max(1, int(chunk)))]
+    threads = min(len(parts), _cores() if query_workers() == EVERY_CORE else 1)
+    if threads <= 1:
+        return [work(s) for s in parts]
+
+    def inside(s):
+        _pool_thread.inside = True
+        try:
+            return work(s)
+        finally:
+            _pool_thread.inside = False
+
+    with ThreadPoolExecutor(threads) as pool:
+        return list(pool.map(inside, parts))
 
 
 def share_cores(running) -> None:

@@ -23,6 +23,7 @@ import scipy.sparse as sp
 from scipy.sparse import csgraph
 
 from ..errors import InputError, ParameterError
+from .memo import LastResult, content_key
 
 __all__ = [
     "vertex_adjacency",
@@ -170,10 +171,20 @@ def vertex_adjacency(faces, n_vertices):
     Notes
     -----
     Memory is about ``5 * nnz`` bytes for the result (``nnz`` ~ 6 n on a
-    closed triangle mesh) plus ~``30 f`` bytes of temporaries.
+    closed triangle mesh) plus ~``30 f`` bytes of temporaries; the last
+    result is kept (:mod:`~meshfilters.core.memo`) and a copy returned.
     """
     f = _check_faces(faces, n_vertices)
     n = int(n_vertices)
+    return _LAST_ADJACENCY(content_key(f, n), lambda: _adjacency(f, n)).copy()
+
+
+#: The SVM and the boundary stage ask for the same scan's adjacency (1.2 s at 2M vertices).
+_LAST_ADJACENCY = LastResult()
+
+
+def _adjacency(f: np.ndarray, n: int) -> sp.csr_matrix:
+    """:func:`vertex_adjacency` of checked faces."""
     i, j = _edges(f)
     keep = i != j
     idt = _index_dtype(n)

@@ -1,0 +1,57 @@
+"""The last result of an expensive pure function of arrays, kept by the
+arrays' content.
+
+A script's filters are separate calls on one MeshSet, and several of them
+derive the same thing from the same mesh: the working copy of the scan
+(unrolled, depth-scaled: 0.9 s a filter at 2M vertices) and the mesh
+adjacency (1.2 s at 2M, in the SVM and the boundary stage).  Keyed by a
+SHA-256 digest of the inputs' bytes (0.06 s for 96 MB), the second call
+returns the first's result; any change to the mesh is a new key.  One entry
+per function: a scan's run asks for the same thing again, never for an older
+one.
+"""
+from __future__ import annotations
+
+import hashlib
+import threading
+
+import numpy as np
+
+
+def content_key(*parts) -> bytes:
+    """A digest of ``parts``: arrays (their dtype, shape and bytes) and plain
+    values (their ``repr``)."""
+    h = hashlib.sha256()
+    for p in parts:
+        if isinstance(p, np.ndarray):
+            a = np.ascontiguousarray(p)
+            h.update(f"{a.dtype.str}{a.shape}".encode())
+            h.update(a.data if a.size else b"")
+        else:
+            h.update(repr(p).encode())
+        h.update(b"|")
+    return h.digest()
+
+
+class LastResult:
+    """``memo(key, compute)``: ``compute()``'s result, or the last one when
+    ``key`` is the last call's.  Callers must not modify what it returns
+    (return copies of mutable results, or read-only arrays)."""
+
+    def __init__(self):
+        self._entry = (None, None)
+        self._lock = threading.Lock()
+
+    def __call__(self, key: bytes, compute):
+        with self._lock:
+            last_key, value = self._entry
+        if last_key == key:
+            return value
+        value = compute()
+        with self._lock:
+            self._entry = (key, value)
+        return value
+
+    def clear(self) -> None:
+        with self._lock:
+            self._entry = (None, None)
