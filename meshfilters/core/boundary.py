@@ -230,15 +230,27 @@ def _binned(d, y, reach, bin_width):
     return c[m], mean, cnt[m], spread
 
 
-def _profile_losses(c, ym, cw, offsets, width, blur, grid, amp_range, shape=smoothstep):
-    """Weighted SSE of the blurred step against the binned profile, for every offset."""
+def _interp_rows(x: np.ndarray, grid: np.ndarray, prof: np.ndarray) -> np.ndarray:
+    """``np.interp(x, grid, row)`` for every row of ``prof`` (k, g) at once:
+    (k,) + x.shape, the same numbers (numpy's slope formula, its ends held)."""
+    j = np.clip(np.searchsorted(grid, x, side="right") - 1, 0, grid.size - 2)
+    slope = (prof[:, 1:] - prof[:, :-1]) / (grid[1:] - grid[:-1])
+    out = slope[:, j] * (x - grid[j]) + prof[:, j]
+    ends = (-1,) + (1,) * x.ndim
+    out = np.where(x >= grid[-1], prof[:, -1].reshape(ends), out)
+    return np.where(x < grid[0], prof[:, 0].reshape(ends), out)
+
+
+def _profile_losses(c, ym, cw, offsets, widths, blur, grid, amp_range, shape=smoothstep):
+    """Weighted SSE of the blurred step against the binned profile, and the
+    step's amplitude, for every width and offset: (widths, offsets) each."""
     step = grid[1] - grid[0]
-    prof = shape(grid / width + 0.5)
+    prof = shape(grid[None, :] / widths[:, None] + 0.5)
     if blur > 0:
-        prof = gaussian_filter1d(prof, blur / step, mode="nearest")
-    M = np.interp(c[None, :] - offsets[:, None], grid, prof)
-    a = np.clip((M * ym * cw).sum(1) / np.maximum((M * M * cw).sum(1), 1e-30), *amp_range)
-    loss = (((a[:, None] * M - ym[None, :]) ** 2) * cw[None, :]).sum(1)
+        prof = gaussian_filter1d(prof, blur / step, axis=-1, mode="nearest")
+    M = _interp_rows(c[None, :] - offsets[:, None], grid, prof)  # (widths, offsets, bins)
+    a = np.clip((M * ym * cw).sum(-1) / np.maximum((M * M * cw).sum(-1), 1e-30), *amp_range)
+    loss = (((a[..., None] * M - ym) ** 2) * cw).sum(-1)
     return loss, a
 
 
@@ -265,12 +277,11 @@ def fit_step_profile(d: np.ndarray, y: np.ndarray, reach: float, blur_min: float
 
     def search(offsets, widths, blurs):
         best = (np.inf, 0.0, 0.0, 0.0, 1.0)
-        for s in blurs:
-            for w in widths:
-                loss, a = _profile_losses(c, ym, cw, offsets, w, s, grid, amp_range, shape)
-                i = int(np.argmin(loss))
-                if loss[i] < best[0]:
-                    best = (float(loss[i]), float(offsets[i]), float(w), float(s), float(a[i]))
+        for s in blurs:  # the first of equal losses wins: blur, then width, then offset
+            loss, a = _profile_losses(c, ym, cw, offsets, widths, s, grid, amp_range, shape)
+            wi, oi = np.unravel_index(int(np.argmin(loss)), loss.shape)
+            if loss[wi, oi] < best[0]:
+                best = (float(loss[wi, oi]), float(offsets[oi]), float(widths[wi]), float(s), float(a[wi, oi]))
         return best
 
     coarse = 4.0 * bin_width
