@@ -27,3 +27,65 @@ def test_a_scan_without_a_count_runs_on_one_thread_and_restores_the_setting():
     with threads.batch_scan():
         assert threads.query_workers() == 1
     assert threads.query_workers() == threads.EVERY_CORE
+
+
+def test_each_chunk_returns_every_chunks_result_in_order_on_any_number_of_threads():
+    import numpy as np
+
+    out = np.zeros(1003)
+
+    def work(part):
+        out[part] = np.arange(part.start, part.stop) ** 2  # each chunk writes only its own rows
+        return part.start
+
+    assert threads.each_chunk(work, 1003, 100) == list(range(0, 1003, 100))
+    assert np.array_equal(out, np.arange(1003.0) ** 2)
+    with threads.batch_scan():  # one thread: the same results
+        out[:] = 0
+        assert threads.each_chunk(work, 1003, 100) == list(range(0, 1003, 100))
+    assert np.array_equal(out, np.arange(1003.0) ** 2)
+    assert threads.each_chunk(work, 0, 100) == []
+
+
+def test_each_chunk_nested_runs_serially_and_queries_on_one_thread():
+    seen = []
+
+    def inner(part):
+        seen.append(threads.query_workers())
+        return part.stop - part.start
+
+    def outer(part):
+        return sum(threads.each_chunk(inner, part.stop - part.start, 3))
+
+    assert sum(threads.each_chunk(outer, 40, 10)) == 40
+    assert set(seen) == {1}  # inside a pool's chunk the cores are taken already
+
+
+def test_each_chunk_raises_a_chunks_error():
+    import pytest
+
+    def work(part):
+        if part.start == 20:
+            raise ValueError("chunk 20")
+        return part.start
+
+    with pytest.raises(ValueError, match="chunk 20"):
+        threads.each_chunk(work, 50, 10)
+
+
+def test_foot_points_are_the_same_bytes_on_one_thread_and_on_every_core():
+    import numpy as np
+    from meshfilters.core.bspline import BSplineSurface, foot_points
+
+    rng = np.random.default_rng(3)
+    ctrl = np.zeros((8, 8, 3))
+    ctrl[..., 0], ctrl[..., 1] = np.meshgrid(np.linspace(0, 10, 8), np.linspace(0, 10, 8), indexing="ij")
+    ctrl[..., 2] = rng.normal(0, 0.5, (8, 8))
+    surf = BSplineSurface(ctrl)
+    uv = rng.uniform(0, 1, (5000, 2))
+    P = surf.evaluate(uv) + rng.normal(0, 0.1, (5000, 3))
+    many = foot_points(surf, P, uv, chunk=512)
+    with threads.batch_scan():
+        one = foot_points(surf, P, uv, chunk=512)
+    assert np.array_equal(many.uv, one.uv) and np.array_equal(many.points, one.points)
+    assert np.array_equal(many.normals, one.normals) and many.iterations == one.iterations

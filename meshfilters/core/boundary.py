@@ -49,7 +49,7 @@ from scipy.spatial import cKDTree
 
 from ..errors import ParameterError
 from .neighbours import (SCALE_NEIGHBOURS, capped_length, local_linear, local_linear_at, near_mask,
-                         neighbourhood_scale, scan_size)
+                         neighbourhood_scale, point_tree, scan_size)
 from .robust import robust_location_scale, robust_sigma
 from .svm import relief_height_estimate
 from .threads import query_workers
@@ -410,7 +410,7 @@ def _band(points, faces, coords, height, label, patch, radius, reach, seed, prof
     scale = neighbourhood_scale(points[near], seed=seed)
     if scale <= 0:
         return "degenerate neighbourhoods"
-    tree = cKDTree(points)
+    tree = point_tree(points)
     k = int(np.clip(SMOOTH_NEIGHBOURS_PER_SCALE * (1.5 * radius / scale) ** 2, *SMOOTH_NEIGHBOURS_RANGE))
     hh = np.full(points.shape[0], np.nan)
     hh[i1] = local_linear(height, points, coords, i1, radius, tree, k, usable=patch)

@@ -24,8 +24,10 @@ def content_key(*parts) -> bytes:
     h = hashlib.sha256()
     for p in parts:
         if isinstance(p, np.ndarray):
-            a = np.ascontiguousarray(p)
-            h.update(f"{a.dtype.str}{a.shape}".encode())
+            # pymeshlab's matrices are column-major: their bytes as they lie, with the order in the key
+            order = "F" if p.flags.f_contiguous and not p.flags.c_contiguous else "C"
+            a = p.T if order == "F" else np.ascontiguousarray(p)
+            h.update(f"{p.dtype.str}{p.shape}{order}".encode())
             h.update(a.data if a.size else b"")
         else:
             h.update(repr(p).encode())

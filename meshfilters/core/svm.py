@@ -14,6 +14,9 @@ Features (the swappable piece, chosen by name):
 """
 from __future__ import annotations
 
+import importlib
+import sys
+import threading
 import time
 from dataclasses import dataclass
 
@@ -29,6 +32,24 @@ FEATURE_SETS = ("h", "h,l", "h,hs", "hs", "hs,l", "h,hs,l", "u,v,h,l", "u,v,h")
 #: LIBSVM's training time grows about quadratically, and the README's
 #: ablation saw no gain above a few thousand.
 MAX_TRAIN = 4000
+
+
+def start_import() -> None:
+    """Start importing scikit-learn (0.6-0.7 s, most of it scipy.stats) on a
+    background thread, unless it is imported already.  The SVM stage calls
+    this before its KD-tree and sparse work, which runs in C without the
+    interpreter lock: the import then costs 0.2 s of the stage instead of
+    0.7 s.  (Earlier, beside numpy-heavy Python, it only moved the time.)
+    :func:`train_and_classify`'s own import waits for it, or raises its error."""
+    if "sklearn.svm" not in sys.modules:
+        threading.Thread(target=_import_sklearn, name="import sklearn", daemon=True).start()
+
+
+def _import_sklearn() -> None:
+    try:
+        importlib.import_module("sklearn.svm")
+    except Exception:  # the main thread's own import reports it
+        pass
 
 
 @dataclass
