@@ -18,6 +18,7 @@ from meshfilters.core.boundary import (
     neighbourhood_scale,
     refine_boundary,
     smoothstep,
+    _steep_foot,
 )
 
 
@@ -224,7 +225,8 @@ def test_refine_boundary_without_a_step_places_none_and_keeps_only_significant_r
     """Flat noise with an arbitrary label: no step is placed, and no vertex of
     the label stands above the noise, so (but for a chance few) none stays
     relief; a real low relief
-    (a fifth of a step, 4 noise sigmas) under the same label stays."""
+    (a fifth of a step, 4 noise sigmas) under the same label stays (a wall
+    exactly at the label's edge: a few vertices beside it go by their noise)."""
     P, faces, _ = _grid(81, 8.0)
     h = np.random.default_rng(0).normal(0, 0.05, P.shape[0])
     label = np.hypot(P[:, 0], P[:, 1]) < 2
@@ -233,7 +235,8 @@ def test_refine_boundary_without_a_step_places_none_and_keeps_only_significant_r
     assert res.label.sum() < 0.01 * label.sum() and not (res.label & ~label).any()
     assert res.changed == label.sum() - res.label.sum()
     low = refine_boundary(P, faces, P[:, :2], h + 0.2 * label, label, np.ones(P.shape[0], bool), 0.3, 1.0)
-    assert low.label[np.hypot(P[:, 0], P[:, 1]) < 1.5].all() and not (low.label & ~label).any()
+    assert low.label[np.hypot(P[:, 0], P[:, 1]) < 1.5].all()
+    assert (low.label != label).sum() <= 0.01 * label.sum()
 
 
 def test_refine_boundary_with_no_relief_is_a_no_op():
@@ -243,16 +246,23 @@ def test_refine_boundary_with_no_relief_is_a_no_op():
     assert res.fit is None and res.changed == 0
 
 
-def test_refine_boundary_keeps_labels_when_the_step_is_not_resolved():
+def test_a_step_narrower_than_the_sampling_is_placed_by_the_vertex_heights():
     """Vertex spacing (0.6) wider than the step (0.4): the fitted 'step' is the
-    sampling's blur, and a foot placed from it would eat small holes."""
-    P, faces, h, truth, step = _disc_relief(noise=0.03, seed=2, n=21, size=12.0)
-    assert step > 0.5
-    r = np.hypot(P[:, 0], P[:, 1])
-    label = r < 2.85
-    res = refine_boundary(P, faces, P[:, :2], h, label, np.ones(P.shape[0], bool), 1.1 * neighbourhood_scale(P), 2.0)
-    assert res.fit is None and "not resolved by the sampling" in res.reason
-    np.testing.assert_array_equal(res.label, label)
+    sampling's blur, and a foot placed by distance alone would eat small
+    holes.  Such a step is steep against the noise, so each vertex's own
+    height decides (the posterior of foot_decision): better than the labels
+    it was given on every seed.  A gentle one is refused."""
+    for seed in range(4):
+        P, faces, h, truth, step = _disc_relief(noise=0.03, seed=seed, n=21, size=12.0)
+        assert step > 0.5
+        label = np.hypot(P[:, 0], P[:, 1]) < 2.85
+        res = refine_boundary(P, faces, P[:, :2], h, label, np.ones(P.shape[0], bool),
+                              1.1 * neighbourhood_scale(P), 2.0)
+        assert res.fit is not None and res.fit.width < step, res.reason
+        iou = (res.label & truth).sum() / (res.label | truth).sum()
+        assert iou > (label & truth).sum() / (label | truth).sum() + 0.01
+    gentle = StepFit(offset=0.0, width=0.3, blur=0.01, amplitude=1.0, rms=0.0, samples=100, profile="smoothstep")
+    assert not _steep_foot(gentle, noise_y=0.2)  # rises 0.3 % in a blur: the distance decides, so it is refused
 
 
 def test_each_relief_region_gets_its_own_step():
@@ -350,8 +360,8 @@ def test_band_rings_compares_the_growth_into_holes_with_the_growth_outside():
 
 
 def test_kept_labels_lose_relief_specks_that_do_not_stand_above_the_noise():
-    """Where the stage keeps the SVM's labels (here: the step is declared
-    unresolved), relief vertices whose smoothed height is background noise --
+    """Where the stage keeps the SVM's labels (here: the contour is declared
+    too short), relief vertices whose smoothed height is background noise --
     specks in the relief's hole or out on the field, each at its own boundary
     -- become background; the relief itself is kept."""
     P, faces, step = _grid(121, 12.0, seed=2)
@@ -364,8 +374,8 @@ def test_kept_labels_lose_relief_specks_that_do_not_stand_above_the_noise():
     label = disc | specks | far
     patch = np.ones(r.size, bool)
     res = refine_boundary(P, faces, P[:, :2], height, label, patch, radius=2 * step, reach=1.0,
-                          min_step_samples=10 ** 9)
-    assert res.fit is None and "not resolved" in res.reason
+                          min_segments=10 ** 9)
+    assert res.fit is None and "segments" in res.reason
     assert not res.label[specks].any()
     assert not res.label[far].any() and res.label[disc & (np.abs(r - 2.0) < 0.5)].all()
     assert res.extra["insignificant"].sum() == res.changed

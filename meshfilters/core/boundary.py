@@ -640,8 +640,12 @@ def _smoothing_gain(b: _Band, seed: int) -> float:
 
 
 def _why_not_a_step(b: _Band, fit: StepFit, where: np.ndarray, sd: np.ndarray, y: np.ndarray,
-                    min_width_spacings: float, min_step_samples: int) -> str:
-    """Why ``fit`` (of the vertices ``where``) is not a usable step, or ''."""
+                    min_width_spacings: float, min_step_samples: int, noise_y: float = float("nan")) -> str:
+    """Why ``fit`` (of the vertices ``where``, heights ``y`` with noise
+    ``noise_y`` over the amplitude) is not a usable step, or ''.  A step
+    narrower than the sampling is usable when it is steep (:func:`_steep_foot`):
+    each vertex's own height then places it (:func:`foot_decision`), and a
+    hole's vertices keep their background heights; a gentle one is not."""
     if fit.width >= WIDTH_LIMIT_REACH * b.reach - 1e-9 or fit.width <= 0:
         return (f"no step found in the profile (fitted width {fit.width:.3g} at the search limit "
                 f"{WIDTH_LIMIT_REACH:g} x reach {b.reach:.3g})")
@@ -650,7 +654,7 @@ def _why_not_a_step(b: _Band, fit: StepFit, where: np.ndarray, sd: np.ndarray, y
     rise = int(np.count_nonzero((np.abs(sd[where] - fit.offset) < 0.5 * fit.width)
                                 & (y[where] > RISE_RANGE[0]) & (y[where] < RISE_RANGE[1])))
     spacing = SPACING_PER_SCALE * b.scale
-    if fit.width < min_width_spacings * spacing or rise < min_step_samples:
+    if (fit.width < min_width_spacings * spacing or rise < min_step_samples) and not _steep_foot(fit, noise_y):
         return (f"the step is not resolved by the sampling (width {fit.width:.3g} against a vertex spacing "
                 f"of {spacing:.3g}, {rise} vertices on its rise)")
     return ""
@@ -827,7 +831,10 @@ def refine_boundary(points: np.ndarray, faces: np.ndarray, coords: np.ndarray, h
     y = _relative_height(b, A)
 
     def check(f, where, d=None):
-        return _why_not_a_step(b, f, where, sd if d is None else d, y, min_width_spacings, min_step_samples)
+        a = A[where]
+        a = a[np.isfinite(a) & (a > 0)]
+        noise_y = float(np.median(noise / a)) if a.size else np.nan  # as foot_decision reads it
+        return _why_not_a_step(b, f, where, sd if d is None else d, y, min_width_spacings, min_step_samples, noise_y)
 
     # the curvature correction holds to second order; where it breaks the step
     # (strokes narrower than the smoothing, whose distances meet at a ridge) the
