@@ -98,6 +98,7 @@ def run_file(script: str, input_path: str, output_path: str, overrides: dict, pr
     import pymeshlab
 
     from . import meshset as mds
+    from .core.memo import clear_all
     from .io import save_output
     from .resources import check_memory, check_memory_from_header
     from .script import run_script
@@ -110,7 +111,10 @@ def run_file(script: str, input_path: str, output_path: str, overrides: dict, pr
         progress(f"load {os.path.basename(input_path)} ({ms.current_mesh().vertex_number()} vertices)",
                  time.perf_counter() - t0)
     check_memory(ms.current_mesh().vertex_number(), f"input file '{input_path}'")
-    results = run_script(ms, script, overrides=overrides, progress=progress)
+    try:
+        results = run_script(ms, script, overrides=overrides, progress=progress)
+    finally:
+        clear_all()  # what the filters shared (core.memo) is this scan's only
     t0 = time.perf_counter()
     save_output(ms, output_path, overwrite=True)
     if progress:

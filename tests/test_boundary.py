@@ -379,3 +379,31 @@ def test_kept_labels_lose_relief_specks_that_do_not_stand_above_the_noise():
     assert not res.label[specks].any()
     assert not res.label[far].any() and res.label[disc & (np.abs(r - 2.0) < 0.5)].all()
     assert res.extra["insignificant"].sum() == res.changed
+
+
+def test_the_profile_losses_of_all_widths_are_each_widths_own_numbers():
+    """The search evaluates every width of a blur at once; its losses and
+    amplitudes are, bit for bit, those of one width at a time through
+    np.interp (the fits, and the families' comparison by loss, then do not
+    depend on how the search is batched)."""
+    from scipy.ndimage import gaussian_filter1d
+    from meshfilters.core.boundary import AMPLITUDE_RANGE, _profile_losses
+
+    rng = np.random.default_rng(11)
+    for profile, shape in STEP_PROFILES.items():
+        reach, bw = 1.0, 0.01
+        c = np.arange(-reach, reach, bw) + 0.5 * bw
+        ym = shape(c / 0.4 + 0.5) + rng.normal(0, 0.05, c.size)
+        cw = rng.integers(1, 30, c.size).astype(float)
+        grid = np.arange(-2.5 * reach, 2.5 * reach, bw / 4.0)
+        offsets, widths = np.arange(-0.6, 0.6, 0.04), np.arange(0.02, 1.2, 0.04)
+        for blur in (0.0, 0.07):
+            loss, amp = _profile_losses(c, ym, cw, offsets, widths, blur, grid, AMPLITUDE_RANGE, shape)
+            for i, w in enumerate(widths):
+                prof = shape(grid / w + 0.5)
+                if blur > 0:
+                    prof = gaussian_filter1d(prof, blur / (grid[1] - grid[0]), mode="nearest")
+                M = np.interp(c[None, :] - offsets[:, None], grid, prof)
+                a = np.clip((M * ym * cw).sum(1) / np.maximum((M * M * cw).sum(1), 1e-30), *AMPLITUDE_RANGE)
+                ref = (((a[:, None] * M - ym[None, :]) ** 2) * cw[None, :]).sum(1)
+                assert np.array_equal(loss[i], ref) and np.array_equal(amp[i], a), (profile, blur, w)

@@ -73,3 +73,14 @@ def test_point_tree_is_shared_for_the_same_points_and_safe_from_their_changes():
     P[:] = 0.0  # the caller changes its points: the shared tree keeps its own copy
     assert np.array_equal(t1.query(np.asarray(t1.data)[:5], k=3)[1], before)
     assert point_tree(P) is not t1
+
+
+def test_clear_all_drops_what_every_memo_keeps():
+    from meshfilters.core import memo
+
+    calls = []
+    m = LastResult()
+    m(b"k", lambda: calls.append(1))
+    memo.clear_all()
+    m(b"k", lambda: calls.append(2))
+    assert calls == [1, 2]

@@ -1,5 +1,8 @@
 """How many threads the core's KD-tree queries use (meshfilters.core.threads)."""
 import multiprocessing
+import threading
+
+import pytest
 
 from meshfilters.core import threads
 
@@ -29,7 +32,13 @@ def test_a_scan_without_a_count_runs_on_one_thread_and_restores_the_setting():
     assert threads.query_workers() == threads.EVERY_CORE
 
 
-def test_each_chunk_returns_every_chunks_result_in_order_on_any_number_of_threads():
+@pytest.fixture
+def four_cores(monkeypatch):
+    """each_chunk on four threads whatever this machine has (on one core it would run serially)."""
+    monkeypatch.setattr(threads, "_cores", lambda: 4)
+
+
+def test_each_chunk_returns_every_chunks_result_in_order_on_any_number_of_threads(four_cores):
     import numpy as np
 
     out = np.zeros(1003)
@@ -47,23 +56,29 @@ def test_each_chunk_returns_every_chunks_result_in_order_on_any_number_of_thread
     assert threads.each_chunk(work, 0, 100) == []
 
 
-def test_each_chunk_nested_runs_serially_and_queries_on_one_thread():
-    seen = []
+def test_each_chunk_nested_runs_serially_and_queries_on_one_thread(four_cores):
+    import threading
+
+    seen, outer_threads = [], set()
 
     def inner(part):
-        seen.append(threads.query_workers())
+        seen.append((threads.query_workers(), threading.get_ident()))
         return part.stop - part.start
 
     def outer(part):
-        return sum(threads.each_chunk(inner, part.stop - part.start, 3))
+        me = threading.get_ident()
+        outer_threads.add(me)
+        n = sum(threads.each_chunk(inner, part.stop - part.start, 3))
+        assert threads.chunk_threads() == 1
+        return n
 
     assert sum(threads.each_chunk(outer, 40, 10)) == 40
-    assert set(seen) == {1}  # inside a pool's chunk the cores are taken already
+    assert {w for w, _ in seen} == {1}  # inside a pool's chunk the cores are taken already
+    assert {t for _, t in seen} <= outer_threads  # the inner chunks ran on their outer chunk's thread
+    assert threading.get_ident() not in outer_threads
 
 
-def test_each_chunk_raises_a_chunks_error():
-    import pytest
-
+def test_each_chunk_raises_a_chunks_error(four_cores):
     def work(part):
         if part.start == 20:
             raise ValueError("chunk 20")
@@ -73,7 +88,7 @@ def test_each_chunk_raises_a_chunks_error():
         threads.each_chunk(work, 50, 10)
 
 
-def test_foot_points_are_the_same_bytes_on_one_thread_and_on_every_core():
+def test_foot_points_are_the_same_bytes_on_one_thread_and_on_every_core(four_cores):
     import numpy as np
     from meshfilters.core.bspline import BSplineSurface, foot_points
 
@@ -89,3 +104,38 @@ def test_foot_points_are_the_same_bytes_on_one_thread_and_on_every_core():
         one = foot_points(surf, P, uv, chunk=512)
     assert np.array_equal(many.uv, one.uv) and np.array_equal(many.points, one.points)
     assert np.array_equal(many.normals, one.normals) and many.iterations == one.iterations
+
+
+def test_a_scan_without_a_count_is_on_one_thread_only_on_its_own_thread():
+    """A dask worker may run scans on several threads: one scan's setting is its thread's own."""
+    inside, release, seen = threading.Event(), threading.Event(), {}
+
+    def scan():
+        with threads.batch_scan():
+            seen["scan"] = threads.query_workers()
+            inside.set()
+            release.wait(5)
+
+    th = threading.Thread(target=scan)
+    th.start()
+    inside.wait(5)
+    seen["other"] = threads.query_workers()  # another thread, while the scan runs
+    release.set()
+    th.join()
+    assert seen == {"scan": 1, "other": threads.EVERY_CORE}
+
+
+def test_overlapping_blas_limits_lift_only_when_the_last_one_ends():
+    from threadpoolctl import threadpool_info
+
+    def blas_threads():
+        return [p["num_threads"] for p in threadpool_info() if p["user_api"] == "blas"]
+
+    before = blas_threads()
+    a, b = threads.one_blas_thread(), threads.one_blas_thread()
+    a.__enter__()
+    b.__enter__()
+    a.__exit__(None, None, None)  # the first one out: the other still needs its limit
+    assert all(n == 1 for n in blas_threads()) and threads._blas_users == 1
+    b.__exit__(None, None, None)
+    assert blas_threads() == before and threads._blas_users == 0

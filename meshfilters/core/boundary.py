@@ -248,7 +248,8 @@ def _profile_losses(c, ym, cw, offsets, widths, blur, grid, amp_range, shape=smo
     prof = shape(grid[None, :] / widths[:, None] + 0.5)
     if blur > 0:
         prof = gaussian_filter1d(prof, blur / step, axis=-1, mode="nearest")
-    M = _interp_rows(c[None, :] - offsets[:, None], grid, prof)  # (widths, offsets, bins)
+    # (widths, offsets, bins), contiguous: the sums over the bins then add in a single width's order
+    M = np.ascontiguousarray(_interp_rows(c[None, :] - offsets[:, None], grid, prof))
     a = np.clip((M * ym * cw).sum(-1) / np.maximum((M * M * cw).sum(-1), 1e-30), *amp_range)
     loss = (((a[..., None] * M - ym) ** 2) * cw).sum(-1)
     return loss, a
@@ -279,6 +280,7 @@ def fit_step_profile(d: np.ndarray, y: np.ndarray, reach: float, blur_min: float
         best = (np.inf, 0.0, 0.0, 0.0, 1.0)
         for s in blurs:  # the first of equal losses wins: blur, then width, then offset
             loss, a = _profile_losses(c, ym, cw, offsets, widths, s, grid, amp_range, shape)
+            loss = np.where(np.isnan(loss), np.inf, loss)  # an undefined loss is never the best
             wi, oi = np.unravel_index(int(np.argmin(loss)), loss.shape)
             if loss[wi, oi] < best[0]:
                 best = (float(loss[wi, oi]), float(offsets[oi]), float(widths[wi]), float(s), float(a[wi, oi]))

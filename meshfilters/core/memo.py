@@ -8,7 +8,9 @@ adjacency (1.2 s at 2M, in the SVM and the boundary stage).  Keyed by a
 SHA-256 digest of the inputs' bytes (0.06 s for 96 MB), the second call
 returns the first's result; any change to the mesh is a new key.  One entry
 per function: a scan's run asks for the same thing again, never for an older
-one.
+one.  The entries outlive the run (about 250 MB at 2M vertices): a host that
+is done with a scan calls :func:`clear_all`, as ``meshfilters run`` and the
+batch workers do after each file.
 """
 from __future__ import annotations
 
@@ -35,6 +37,15 @@ def content_key(*parts) -> bytes:
     return h.digest()
 
 
+_ALL: list = []  # every LastResult, for clear_all
+
+
+def clear_all() -> None:
+    """Drop every kept result (the memory of the last scan)."""
+    for memo in _ALL:
+        memo.clear()
+
+
 class LastResult:
     """``memo(key, compute)``: ``compute()``'s result, or the last one when
     ``key`` is the last call's.  Callers must not modify what it returns
@@ -43,10 +54,13 @@ class LastResult:
     def __init__(self):
         self._entry = (None, None)
         self._lock = threading.Lock()
+        _ALL.append(self)
 
     def __call__(self, key: bytes, compute):
         with self._lock:
             last_key, value = self._entry
+            if last_key != key:
+                self._entry = (None, None)  # the old result is not held while the new one is computed
         if last_key == key:
             return value
         value = compute()

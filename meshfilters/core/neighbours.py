@@ -6,7 +6,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .memo import LastResult, content_key
-from .threads import each_chunk, query_workers
+from .threads import chunk_threads, each_chunk, query_workers
 
 #: The KD-tree of a scan's working copy, built once for the SVM and the
 #: boundary stage (1.5 s at 2M vertices).
@@ -128,8 +128,9 @@ def local_linear(values: np.ndarray, points: np.ndarray, coords: np.ndarray, ind
 
 
 #: Queries a local-linear smoothing solves at a time, and the neighbour rows
-#: (queries x k) it holds at most: 20,000 x 200, the largest neighbourhood of
-#: the per-vertex smoothings, a few hundred MB of work space.  Wider
+#: (queries x k) it holds at most, over all its threads: 20,000 x 200, the
+#: largest neighbourhood of the per-vertex smoothings, a few hundred MB of
+#: work space.  Wider
 #: neighbourhoods (the boundary's curvature correction) take fewer queries.
 LOCAL_LINEAR_CHUNK = 20_000
 LOCAL_LINEAR_WORK = 4_000_000
@@ -160,7 +161,8 @@ def local_linear_at(values: np.ndarray, coords: np.ndarray, at_points: np.ndarra
         out[part] = _local_linear_chunk(values, coords, at_points[part], at_coords[part], radius, tree, k,
                                         usable, bounded)
 
-    each_chunk(smooth, m, max(1, min(LOCAL_LINEAR_CHUNK, LOCAL_LINEAR_WORK // max(k, 1))))
+    # the work space is shared by the threads (the results do not depend on the chunks)
+    each_chunk(smooth, m, max(1, min(LOCAL_LINEAR_CHUNK, LOCAL_LINEAR_WORK // (max(k, 1) * chunk_threads()))))
     return out
 
 

@@ -23,22 +23,21 @@ from threadpoolctl import ThreadpoolController
 #: cKDTree's ``workers`` outside a batch (-1: every core).
 EVERY_CORE = -1
 
-_query_workers = EVERY_CORE
 _running = None  # a local batch's count of scans running (a shared multiprocessing.Value)
 _controller = None
+_pool_thread = threading.local()  # .inside: a chunk of each_chunk runs on this thread
+_scan_thread = threading.local()  # .alone: a scan without a count (a dask worker's) runs on this thread
 
 
 def query_workers() -> int:
     """The ``workers`` argument of the core's KD-tree queries (1 inside a
-    chunk of :func:`each_chunk`: its threads already use the cores)."""
-    if getattr(_pool_thread, "inside", False):
+    chunk of :func:`each_chunk`, whose threads already use the cores, and in
+    a scan of :func:`batch_scan` without a count)."""
+    if getattr(_pool_thread, "inside", False) or getattr(_scan_thread, "alone", False):
         return 1
     if _running is not None:
         return EVERY_CORE if _running.value <= 1 else 1
-    return _query_workers
-
-
-_pool_thread = threading.local()
+    return EVERY_CORE
 
 
 def _cores() -> int:
@@ -49,15 +48,20 @@ def _cores() -> int:
         return os.cpu_count() or 1
 
 
+def chunk_threads() -> int:
+    """The threads :func:`each_chunk` runs its chunks on now (callers size
+    their chunks' work space by it: the memory stays that of one thread)."""
+    return _cores() if query_workers() == EVERY_CORE else 1
+
+
 def each_chunk(work, n: int, chunk: int) -> list:
     """``work(slice)`` for the consecutive slices of ``range(n)`` of length
-    ``chunk`` (the last shorter); their results in order.  On every core
-    where :func:`query_workers` allows it, else (and nested in another
-    :func:`each_chunk`) one after another.  ``work`` must write only its
-    own slice of any shared output, so the result never depends on the
-    threads."""
+    ``chunk`` (the last shorter); their results in order.  On
+    :func:`chunk_threads` threads, or (nested in another :func:`each_chunk`)
+    one after another.  ``work`` must write only its own slice of any shared
+    output, so the result never depends on the threads."""
     parts = [slice(lo, min(n, lo + chunk)) for lo in range(0, n, max(1, int(chunk)))]
-    threads = min(len(parts), _cores() if query_workers() == EVERY_CORE else 1)
+    threads = min(len(parts), chunk_threads())
     if threads <= 1:
         return [work(s) for s in parts]
 
@@ -83,16 +87,16 @@ def share_cores(running) -> None:
 def batch_scan():
     """One scan of a batch worker: counted among the running ones in a local
     batch; without a count (a dask worker, beside others on its machine) on
-    one thread, BLAS too, until the scan ends.  The rounding of every result
-    is the same either way."""
-    global _query_workers
+    one thread, BLAS too, until the scan ends (per thread: a dask worker may
+    run scans on several threads at once).  The rounding of every result is
+    the same either way."""
     if _running is None:  # a host's process: its own limits are back after the scan
-        before, _query_workers = _query_workers, 1
+        _scan_thread.alone = True
         try:
-            with _threads().limit(limits=1):
+            with one_blas_thread():
                 yield
         finally:
-            _query_workers = before
+            _scan_thread.alone = False
         return
     with _running.get_lock():
         _running.value += 1
@@ -112,9 +116,30 @@ def _threads() -> ThreadpoolController:
     return _controller
 
 
+_blas_lock = threading.Lock()
+_blas_users = 0
+_blas_limiter = None
+
+
+@contextlib.contextmanager
 def one_blas_thread():
-    """A context with BLAS on one thread (for tiny systems, where BLAS threads only contend)."""
-    return _threads().limit(limits=1)
+    """A context with BLAS on one thread (for tiny systems, where BLAS threads
+    only contend).  Counted: contexts that overlap on several threads share
+    one limit, which the last one out lifts (each restoring what it found
+    would leave the limit of whichever started second)."""
+    global _blas_users, _blas_limiter
+    with _blas_lock:
+        _blas_users += 1
+        if _blas_users == 1:
+            _blas_limiter = _threads().limit(limits=1)
+    try:
+        yield
+    finally:
+        with _blas_lock:
+            _blas_users -= 1
+            if _blas_users == 0:
+                _blas_limiter.restore_original_limits()
+                _blas_limiter = None
 
 
 _process_limit = None
