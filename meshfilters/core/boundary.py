@@ -789,10 +789,12 @@ def refine_boundary(points: np.ndarray, faces: np.ndarray, coords: np.ndarray, h
     amplitude is looked for in.  Vertices farther than ``reach`` from the
     current boundary keep their label.  Deterministic for a given ``seed``.
 
-    The step must be resolved by the sampling, or the labels are kept: its
-    fitted width at least ``min_width_spacings`` mean vertex spacings, and at
-    least ``min_step_samples`` vertices on its rise.  A coarser scan blurs the
-    step into the sampling, and a foot placed from it eats small holes.
+    The step must be resolved by the sampling -- its fitted width at least
+    ``min_width_spacings`` mean vertex spacings, and at least
+    ``min_step_samples`` vertices on its rise -- or steep against the noise
+    (:func:`_steep_foot`), or the labels are kept.  A coarser scan blurs the
+    step into the sampling, and a foot placed from it by distance alone eats
+    small holes; a steep one is placed by each vertex's height.
 
     profiles : the step families tried (:data:`STEP_PROFILES`); the best fit is used.
     per_region : a relief region with at least 4 x ``min_step_samples``
