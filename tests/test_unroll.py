@@ -41,6 +41,20 @@ def test_the_bottle_is_unrolled_round_its_own_axis(bottle):
     assert np.ptp(W[:, 0]) == pytest.approx(30.0 * np.radians(280.0), rel=0.01)  # arc length round the axis
 
 
+def test_a_dense_bottle_is_unrolled_whatever_its_vertex_normals_noise():
+    """Under the same scanner noise a denser scan has noisier vertex normals:
+    at 250k vertices the bottle's own normals spread off the plane across the
+    axis by more than a cylinder's may (and it was not unrolled, IoU 0.00 at
+    400k); the tests read the surface's normals at a fixed sampling instead."""
+    from meshfilters.core.unroll import AXIS_SPREAD
+
+    s = synthetic.make_scan("bottle", "figure", 250_000, 0.08, 0)
+    N = vertex_normals(s.vertices, s.faces)
+    assert np.linalg.eigvalsh(N.T @ N / N.shape[0])[0] > AXIS_SPREAD  # the vertices' own normals would refuse it
+    roll = unrolling(s.vertices, N)
+    assert roll is not None and roll.radius == pytest.approx(30.0, abs=0.05)
+
+
 @pytest.mark.parametrize("background", ["plane", "cylinder", "dome", "turned_up"])
 def test_backgrounds_a_plane_sees_whole_are_not_unrolled(background):
     s = synthetic.make_scan(background, "figure", 20_000, 0.08, 0)

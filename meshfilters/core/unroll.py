@@ -29,6 +29,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from .depth import DepthScale
 from .neighbours import fixed_subset
@@ -48,6 +49,16 @@ WRAP_ANGLE_DEG = 75.0
 #: RMS at most RADIAL_SPREAD of the radius; a relief 1 mm high on R 30 is 1-3 %).
 AXIS_SPREAD = 0.03
 RADIAL_SPREAD = 0.06
+
+#: The normals those tests read are the surface's at a fixed sampling, not
+#: the vertices' own: the planes of each point's AXIS_NEIGHBOURS nearest
+#: among a fixed random subset of AXIS_POINTS (oriented as the vertex
+#: normals).  A vertex normal's noise grows as the spacing shrinks under the
+#: same scanner noise: on the generator's bottle the axis spread was 0.020 at
+#: 100k vertices, 0.035 at 200k and 0.060 at 400k, so denser scans of it were
+#: not unrolled (IoU 0.00 at 400k).
+AXIS_POINTS = 20_000
+AXIS_NEIGHBOURS = 16
 
 #: The circle is fitted again to the points within this many times the
 #: median radial offset of the first fit: the background, not a relief a third
@@ -160,7 +171,7 @@ def _widest_gap(theta: np.ndarray) -> tuple[float, float]:
 def unrolling(points: np.ndarray, normals: np.ndarray) -> Unrolled | None:
     """The unrolled copy of a scan that wraps round an axis (module notes), or
     None for a scan the plane parametrisation sees whole (points, normals (n, 3))."""
-    N = np.asarray(normals, dtype=np.float64)
+    N = _sampled_normals(np.asarray(points, dtype=np.float64), np.asarray(normals, dtype=np.float64))
     mean = N.mean(axis=0)
     if not np.linalg.norm(mean) > 0:
         return None
@@ -193,6 +204,22 @@ def unrolling(points: np.ndarray, normals: np.ndarray) -> Unrolled | None:
     if not MIN_GAP_DEG <= gap <= 360.0 - MIN_ARC_DEG:
         return None
     return Unrolled(axis, centre, radius, e1, middle)
+
+
+def _sampled_normals(points: np.ndarray, normals: np.ndarray) -> np.ndarray:
+    """(m, 3) unit normals of the surface at :data:`AXIS_POINTS` of the points
+    (a fixed subset): each the direction of least spread of its
+    :data:`AXIS_NEIGHBOURS` nearest in the subset, turned to the side of the
+    point's own normal (``normals`` (n, 3))."""
+    sub = fixed_subset(points.shape[0], AXIS_POINTS)
+    P, k = points[sub], min(AXIS_NEIGHBOURS, sub.size)
+    if k < 3:
+        return normals[sub]
+    _, nb = cKDTree(P).query(P, k=k)
+    Q = P[nb] - P[nb].mean(axis=1, keepdims=True)
+    _, vecs = np.linalg.eigh(np.einsum("mki,mkj->mij", Q, Q))
+    n = vecs[:, :, 0]  # eigh sorts ascending: the least spread
+    return np.where(np.einsum("ij,ij->i", n, normals[sub])[:, None] < 0, -n, n)
 
 
 def unrolled_copy(points: np.ndarray, normals: np.ndarray) -> tuple[np.ndarray, np.ndarray, Unrolled | None]:
