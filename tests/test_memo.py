@@ -63,18 +63,6 @@ def test_a_scripts_filters_share_one_working_copy_until_the_mesh_changes():
     assert V3 is not V1 and np.array_equal(V3, V1)
 
 
-def test_point_tree_is_shared_for_the_same_points_and_safe_from_their_changes():
-    from meshfilters.core.neighbours import point_tree
-
-    P = np.random.default_rng(1).uniform(0, 1, (500, 3))
-    t1 = point_tree(P)
-    assert point_tree(P.copy()) is t1
-    before = t1.query(P[:5], k=3)[1]
-    P[:] = 0.0  # the caller changes its points: the shared tree keeps its own copy
-    assert np.array_equal(t1.query(np.asarray(t1.data)[:5], k=3)[1], before)
-    assert point_tree(P) is not t1
-
-
 def test_clear_all_drops_what_every_memo_keeps():
     from meshfilters.core import memo
 

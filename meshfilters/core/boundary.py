@@ -49,7 +49,7 @@ from scipy.spatial import cKDTree
 
 from ..errors import ParameterError
 from .neighbours import (SCALE_NEIGHBOURS, capped_length, local_linear, local_linear_at, near_mask,
-                         neighbourhood_scale, point_tree, scan_size)
+                         neighbourhood_scale, scan_size)
 from .robust import robust_location_scale, robust_sigma
 from .svm import relief_height_estimate
 from .threads import query_workers
@@ -394,7 +394,7 @@ class _Band:
     adjacency: object = None  # the mesh's vertex adjacency, when the caller has it
 
 
-def _band(points, faces, coords, height, label, patch, radius, reach, seed, profiles, adjacency=None):
+def _band(points, faces, coords, height, label, patch, radius, reach, seed, profiles, adjacency=None, tree=None):
     """The :class:`_Band` of the boundary of ``label`` within ``patch``, or a
     reason string when there is nothing to refine."""
     inside, outside = label & patch, ~label & patch
@@ -412,7 +412,7 @@ def _band(points, faces, coords, height, label, patch, radius, reach, seed, prof
     scale = neighbourhood_scale(points[near], seed=seed)
     if scale <= 0:
         return "degenerate neighbourhoods"
-    tree = point_tree(points)
+    tree = cKDTree(points) if tree is None else tree
     k = int(np.clip(SMOOTH_NEIGHBOURS_PER_SCALE * (1.5 * radius / scale) ** 2, *SMOOTH_NEIGHBOURS_RANGE))
     hh = np.full(points.shape[0], np.nan)
     hh[i1] = local_linear(height, points, coords, i1, radius, tree, k, usable=patch)
@@ -642,7 +642,7 @@ def _smoothing_gain(b: _Band, seed: int) -> float:
 
 
 def _why_not_a_step(b: _Band, fit: StepFit, where: np.ndarray, sd: np.ndarray, y: np.ndarray,
-                    min_width_spacings: float, min_step_samples: int, noise_y: float = float("nan")) -> str:
+                    min_width_spacings: float, min_step_samples: int, noise_y=np.nan) -> str:
     """Why ``fit`` (of the vertices ``where``, heights ``y`` with noise
     ``noise_y`` over the amplitude) is not a usable step, or ''.  A step
     narrower than the sampling is usable when it is steep (:func:`_steep_foot`):
@@ -733,9 +733,13 @@ POSTERIOR_NODES, POSTERIOR_SIGMAS = 81, 4.0
 POSTERIOR_CHUNK = 20_000
 
 
-def _steep_foot(fit: StepFit, noise_y: float) -> bool:
-    """Whether ``fit`` rises by :data:`STEEP_FOOT_SIGMAS` noise sigmas
-    (``noise_y``, in units of the amplitude) within one blur of its foot."""
+def _steep_foot(fit: StepFit, noise_y) -> bool:
+    """Whether ``fit`` rises by :data:`STEEP_FOOT_SIGMAS` noise sigmas within
+    one blur of its foot; ``noise_y``: the vertices' noise in units of the
+    amplitude (their median over the finite, positive ones, or one value)."""
+    n = np.asarray(noise_y, dtype=np.float64).ravel()
+    n = n[np.isfinite(n) & (n > 0)]
+    noise_y = float(np.median(n)) if n.size else np.nan
     if fit.blur <= 0 or fit.width <= 0 or not noise_y > 0:
         return False  # no blur: the distance is exact; no noise: nor is a height needed
     rise = fit.amplitude * STEP_PROFILES[fit.profile](np.array([fit.blur / fit.width]))[0]
@@ -757,7 +761,7 @@ def foot_decision(d: np.ndarray, y: np.ndarray, noise_y: np.ndarray, fit: StepFi
     noise_y = np.broadcast_to(np.asarray(noise_y, dtype=np.float64), d.shape)
     out = d > fit.foot
     heard = np.isfinite(y) & np.isfinite(noise_y) & (noise_y > 0)   # else the distance alone
-    if not heard.any() or not _steep_foot(fit, float(np.median(noise_y[heard]))):
+    if not heard.any() or not _steep_foot(fit, noise_y[heard]):
         return out
     z = np.linspace(-POSTERIOR_SIGMAS, POSTERIOR_SIGMAS, POSTERIOR_NODES)
     shape = STEP_PROFILES[fit.profile]
@@ -776,7 +780,8 @@ def refine_boundary(points: np.ndarray, faces: np.ndarray, coords: np.ndarray, h
                     label: np.ndarray, patch: np.ndarray, radius: float, reach: float, seed: int = 0,
                     min_segments: int = 20, min_width_spacings: float = 1.0,
                     min_step_samples: int = 200, per_region: bool = True,
-                    profiles: tuple[str, ...] = tuple(STEP_PROFILES), adjacency=None) -> BoundaryResult:
+                    profiles: tuple[str, ...] = tuple(STEP_PROFILES), adjacency=None,
+                    tree: cKDTree | None = None) -> BoundaryResult:
     """Re-decide the vertices near the relief boundary: relief where they lie
     inside the foot of the fitted step (module notes).
 
@@ -803,6 +808,7 @@ def refine_boundary(points: np.ndarray, faces: np.ndarray, coords: np.ndarray, h
     of their own data, or keep their labels where it is not usable
     (:func:`_region_fits`); else they use the fit of all of them.  The fits are in ``extra['regions']`` and ``extra['small_regions']``.
     adjacency : the mesh's :func:`~meshfilters.core.topology.vertex_adjacency`, if the caller has it.
+    tree : the KD-tree of ``points``, if the caller has it.
     """
     t0 = time.perf_counter()
     label, patch = np.asarray(label, dtype=bool), np.asarray(patch, dtype=bool)
@@ -815,7 +821,7 @@ def refine_boundary(points: np.ndarray, faces: np.ndarray, coords: np.ndarray, h
                               extra={"segments": 0, "pass1": None, "noise": float("nan"), "regions": {},
                                      "insignificant": weak, "curvature_corrected": False, "small_regions": None})
 
-    b = _band(points, faces, coords, height, label, patch, radius, reach, seed, profiles, adjacency)
+    b = _band(points, faces, coords, height, label, patch, radius, reach, seed, profiles, adjacency, tree)
     if isinstance(b, str):
         return skipped(b, 0)
     weak = insignificant_relief(b, label, seed)
@@ -835,9 +841,8 @@ def refine_boundary(points: np.ndarray, faces: np.ndarray, coords: np.ndarray, h
     y = _relative_height(b, A)
 
     def check(f, where, d=None):
-        a = A[where]
-        a = a[np.isfinite(a) & (a > 0)]
-        noise_y = float(np.median(noise / a)) if a.size else np.nan  # as foot_decision reads it
+        with np.errstate(divide="ignore", invalid="ignore"):  # no amplitude: not counted (_steep_foot)
+            noise_y = noise / A[where]
         return _why_not_a_step(b, f, where, sd if d is None else d, y, min_width_spacings, min_step_samples, noise_y)
 
     # the curvature correction holds to second order; where it breaks the step
@@ -944,15 +949,15 @@ def place_boundary(points: np.ndarray, faces: np.ndarray, surface, foot_uv: np.n
     auto_reach = options.reach <= 0
     size = scan_size(q[idx], tree, options.seed)
     reach = max(2.0 * radius, capped_length(relief_height, size)) if auto_reach else options.reach
-    A = vertex_adjacency(faces, q.shape[0])
+    A, tree_q = vertex_adjacency(faces, q.shape[0]), cKDTree(q)  # once for every reach tried
     res = refine_boundary(q, faces, foot_uv, height_signed, label, patch, radius, reach, options.seed,
-                          profiles=options.profiles, adjacency=A)
+                          profiles=options.profiles, adjacency=A, tree=tree_q)
     for _ in range(REACH_DOUBLINGS):
         if not (auto_reach and res.width_at_limit):
             break
         reach *= 2.0
         res = refine_boundary(q, faces, foot_uv, height_signed, label, patch, radius, reach, options.seed,
-                              profiles=options.profiles, adjacency=A)
+                              profiles=options.profiles, adjacency=A, tree=tree_q)
     share, rings = _hole_measures(faces, label, res.label, patch, A)
     why = ""
     if share > MAX_HOLE_SHARE:

@@ -5,20 +5,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .memo import LastResult, content_key
 from .threads import chunk_threads, each_chunk, query_workers
-
-#: The KD-tree of a scan's working copy, built once for the SVM and the
-#: boundary stage (1.5 s at 2M vertices).
-_LAST_TREE = LastResult()
-
-
-def point_tree(points: np.ndarray) -> cKDTree:
-    """The KD-tree of ``points`` (n, 3), shared with the last caller that had
-    the same points (:mod:`~meshfilters.core.memo`; a tree is never modified,
-    and it holds its own copy of the points)."""
-    points = np.asarray(points, dtype=np.float64)
-    return _LAST_TREE(content_key(points), lambda: cKDTree(points, copy_data=True))
 
 
 def fixed_subset(population, k: int, seed: int = 0) -> np.ndarray:

@@ -24,7 +24,7 @@ from ..errors import FitError, ParameterError
 from . import svm
 from .background import FitOptions, fit_background, patch_heights
 from .bspline import BSplineSurface
-from .neighbours import near_mask, neighbourhood_scale, point_tree, scan_size
+from .neighbours import near_mask, neighbourhood_scale, scan_size
 from .planarity import planarity, planarity_radius
 from .topology import connected_components, vertex_adjacency
 
@@ -196,7 +196,7 @@ def components_touching(label: np.ndarray, region: np.ndarray, adjacency) -> np.
 def _prepare(points, faces, normals, uv0, patch, coarse, sign, height, options) -> _Scan:
     svm.start_import()  # beside the C work below
     names = tuple(options.features.split(","))
-    tree = point_tree(points)
+    tree = cKDTree(points)
     A = vertex_adjacency(faces, points.shape[0])
     pl = None
     if "l" in names:
