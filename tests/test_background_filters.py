@@ -192,8 +192,8 @@ def turned_up_automatic(turned_up_scan, meshset_from):
 def test_freeform_background_accuracy_in_ignore_area(case, request):
     r = request.getfixturevalue(case)
     outer = r.scan.truth["outer"]
-    assert r.ignore[outer].mean() >= 0.99  # the ignore area covers the relief's outer region
-    assert r.patch[outer].all()  # and the automatic rectangle holds it
+    assert r.ignore[r.scan.truth["label"] == 1].mean() >= 0.99  # the ignore area covers the relief
+    assert r.patch[outer].all()  # and the automatic rectangle holds its outer region
     assert r.truth_converged[r.patch].all()
     assert r.eps_I <= 0.03
 
@@ -421,7 +421,7 @@ def test_automatic_coarse_covers_the_outer_region(scan_fixture, request, meshset
     mask = mds.coarse_region(ms, "test")[0]
     np.testing.assert_array_equal(mds.get_selection(ms), mask)
     outer = scan.truth["outer"]
-    assert mask[outer].mean() >= 0.99
+    assert mask[scan.truth["label"] == 1].mean() >= 0.99  # the relief, not its wide holes' field
     assert mask[~outer].mean() < 0.10
     assert rep["sign"] == 1  # a raised relief
     assert rep["noise"] == pytest.approx(0.08, rel=0.25)  # the scanner's sigma

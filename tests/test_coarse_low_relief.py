@@ -67,4 +67,4 @@ def test_default_height_keeps_the_per_vertex_segmentation():
     ms = _meshset(scan)
     res = coarse_segmentation(mds.vertices(ms), mds.normals(ms).mean(axis=0))
     assert res.averaging == "vertex"
-    assert res.mask[scan.truth["outer"]].mean() >= 0.99
+    assert res.mask[scan.truth["label"] == 1].mean() >= 0.99

@@ -232,18 +232,22 @@ def test_coarse_segmentation_default_margin_is_the_relief_height(depth):
     assert not res.mask[d >= res.margin + 0.8].any()
 
 
-def test_coarse_segmentation_fills_an_internal_hole():
-    """A ring: the box with a 6 x 6 mm hole at background level.  Growing by the
-    2 mm margin from its rim leaves the centre of the hole; the outer contour
-    holds it all."""
-    hole = (17.0, 23.0)
+def test_coarse_segmentation_grows_into_an_internal_hole_by_the_margin_only():
+    """A ring: the box with a 6 x 6 mm hole at background level.  The region
+    grows into the hole by the 1.5 mm margin from its rim and leaves the hole's
+    centre as background, the field the first fit needs (an outer contour
+    would hold it all)."""
+    hole, margin, slack = (17.0, 23.0), 1.5, 0.8  # slack: the raster's pixel and the jitter
     P, relief, _ = scan(hole=hole)
-    res = coarse_segmentation(P, UP, margin=2.0)
+    res = coarse_segmentation(P, UP, margin=margin)
     assert res.sign == 1
     in_hole = box_distance(P, *hole) == 0
-    assert in_hole.sum() > 150 and res.mask[in_hole].all()
+    to_rim = np.min(np.column_stack([P[:, :2] - hole[0], hole[1] - P[:, :2]]), axis=1)
+    assert res.mask[in_hole & (to_rim <= margin - slack)].all()
+    centre = in_hole & (to_rim >= margin + slack)
+    assert centre.sum() > 5 and not res.mask[centre].any()
     assert res.mask[relief].all()
-    assert not res.mask[box_distance(P) >= 2.8].any()
+    assert not res.mask[box_distance(P) >= margin + slack].any()
 
 
 # ------------------------------------------------------------------ mask_with_margin / polygon_mask

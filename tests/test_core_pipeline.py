@@ -258,23 +258,26 @@ def test_given_region_takes_the_sign_from_the_options():
 
 
 # ------------------------------------------------------ robustness (issue 9)
-def test_a_ring_of_relief_round_the_scan_does_not_swallow_its_field():
-    """A coin's rim encloses the field with no data outside it: the field is
-    not a hole to fill, while the relief's own small holes still are."""
-    from meshfilters.core.coarse import fill_holes_keeping_exterior
+def test_the_coarse_region_keeps_a_wide_holes_field_and_covers_a_narrow_one():
+    """A coin's rim round the scan and a letter's wide counter keep their field
+    beyond the margin as background (the first fit's data); a hole no wider
+    than twice the margin is covered by it, as an outer contour would be."""
+    from meshfilters.core.coarse import _regions_from_heights
 
-    yy, xx = np.mgrid[:101, :101]
-    r = np.hypot(xx - 50, yy - 50)
-    occupied = r <= 48
-    rim = occupied & (r > 44)
-    letter = (np.abs(xx - 50) < 8) & (np.abs(yy - 50) < 8) & ~((np.abs(xx - 50) < 2) & (np.abs(yy - 50) < 2))
-    filled = fill_holes_keeping_exterior(rim | letter, occupied)
-    field = occupied & (r < 40) & ~((np.abs(xx - 50) < 9) & (np.abs(yy - 50) < 9))
-    assert not filled[field].any()                        # the field stays background
-    assert filled[48:53, 48:53].all()                     # the letter's counter is filled
-    # a relief that does not enclose the scan: its holes fill as binary_fill_holes does
-    from scipy import ndimage
-    np.testing.assert_array_equal(fill_holes_keeping_exterior(letter, occupied), ndimage.binary_fill_holes(letter))
+    g = np.arange(0.0, 100.0, 0.5)
+    xy = np.stack(np.meshgrid(g, g, indexing="ij"), axis=-1).reshape(-1, 2)
+    x, y = xy[:, 0] - 50.0, xy[:, 1] - 50.0
+    r, box = np.hypot(x, y), np.maximum(np.abs(x), np.abs(y))
+    data = r <= 48
+    relief = (r > 44) | ((box < 16) & (box > 10)) | ((np.hypot(x - 30, y) < 5) & (np.hypot(x - 30, y) > 1.5))
+    hs = np.where(relief, 1.0, 0.0)[data]
+    mask, _ = _regions_from_heights(xy[data], hs, 0.5, 0.5, 2.0, 0.0, 0.5)
+    at = dict(zip(map(tuple, xy[data]), mask))
+    assert not at[(50.0, 50.0)] and not at[(50.0, 57.0)]  # the counter's field, 6-7 mm from the letter
+    assert at[(50.0, 59.5)]                               # within the margin of the letter
+    assert not at[(50.0, 80.0)] and not at[(20.0, 50.0)]  # the field the rim encloses
+    assert at[(80.0, 50.0)]                               # the 3 mm hole is covered by the 2 mm margin
+    assert mask[relief[data]].all()
 
 
 def test_no_background_found_is_a_clear_error_not_a_hand_on(scan):

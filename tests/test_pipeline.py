@@ -51,8 +51,11 @@ def test_relief_script_segments_figure_on_cylinder(figure_run):
     # measured 0.984 / 0.973 (seed 3)
     assert svm["iou"] >= 0.97
     assert svm["hidden_recall"] >= 0.95
-    assert crs["hidden_recall"] < 0.05  # the coarse outer contour misses holes and pockets ...
+    # the coarse region holds the pockets and most of the holes (their field
+    # beyond the margin is left out) ...
+    assert crs["hidden_recall"] < 0.7
     assert svm["iou"] > crs["iou"] + 0.1  # ... and the SVM finds them
+    assert svm["hidden_recall"] > crs["hidden_recall"] + 0.3
     np.testing.assert_array_equal(mds.get_selection(ms), label)
 
 

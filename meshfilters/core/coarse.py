@@ -1,6 +1,6 @@
-"""Coarse relief segmentation: what the paper's snake provides -- an outer
-contour of the relief with a safety margin, blind to internal holes and to
-pockets behind narrow mouths -- found automatically.
+"""Coarse relief segmentation: what the paper's snake provides -- the
+relief's outline with a safety margin, blind to pockets behind narrow mouths
+-- found automatically (and blind to holes no wider than twice the margin).
 
 1. a robust first background: a Monge patch ``h = f(x, y)`` over the
    least-squares plane, a low-order B-spline refitted with the relief points
@@ -12,8 +12,18 @@ pockets behind narrow mouths -- found automatically.
    sparse scan) survives;
 3. narrow concavities closed (morphological closing with a disc), the main
    regions kept (judged after the closing, which joins the fragments of one
-   relief), holes filled, then grown by the safety margin;
+   relief), then grown by the safety margin;
 4. looked up back per vertex.
+
+Holes are not filled, as the paper's outer contour fills them.  A hole no
+wider than twice the margin (a figure's 2.5-3.5 mm holes, a coin's glyph
+counters) is covered by the margin anyway; a wider one (a letter's counter,
+as wide as the letter; the field a coin's rim encloses) keeps its field
+beyond the margin as background.  A filled counter left the first background
+to the fit's tension across it: under an 'O' (bas-relief lettering on the
+tray, 100k vertices, 0.08 mm noise) it erred by up to 0.064 mm, the SVM took
+a third of the counter for relief, and the refits, left with the rest of it,
+made the error 0.15 mm (hidden-background recall 0.879; 0.994 unfilled).
 
 A relief whose height is comparable to the scanner noise (e.g. tops of
 0.2-0.5 mm over sigma 0.08 mm) escapes per-vertex tests: the ``k`` sigma
@@ -48,11 +58,6 @@ AVERAGING = ("auto", "vertex", "local")
 #: Gaussian sigma (raster pixels, ~ vertex spacings) of the local means: ~50
 #: vertices under the kernel, the noise of a mean ~1/7 of a vertex's.
 LOCAL_SIGMA_PX = 2.0
-
-#: A hole of the relief region holding this share of the scan's data is
-#: field, not an inside to fill (:func:`fill_holes_keeping_exterior`): a
-#: figure's holes and a plaque's hold 1-5 %, a coin's field 30-50 %.
-FIELD_SHARE = 0.1
 
 #: The automatic closing radius over the square root of the data's area: mouths
 #: up to 2 x 1.7 % of the scan's size are closed (3 mm on a 100 x 80 mm scan).
@@ -96,6 +101,8 @@ class CoarseResult:
     engraved;  height : (n,) robust first height estimate;  noise : robust
     noise sigma of the background;  threshold : height threshold used;
     regions : number of relief regions kept;  margin : the safety margin used;
+    field_share : the share of the vertices in the largest connected piece of
+    background (:func:`largest_field_share`);
     averaging : 'vertex' (per-vertex heights thresholded) or 'local' (local means
     thresholded: ``threshold`` then applies to the local-mean heights, ``noise``
     stays the per-vertex sigma)."""
@@ -108,6 +115,7 @@ class CoarseResult:
     regions: int
     margin: float = 0.0
     averaging: str = "vertex"
+    field_share: float = 1.0
 
 
 class Raster:
@@ -579,37 +587,16 @@ def _drop_specks(ras: Raster, img: np.ndarray, min_vertices: int) -> np.ndarray:
     return ok[lab]
 
 
-def fill_holes_keeping_exterior(img: np.ndarray, occupied: np.ndarray) -> np.ndarray:
-    """``img`` with its holes filled, as an outer contour is -- except holes that
-    hold at least as much scan data as ``img`` itself, or :data:`FIELD_SHARE`
-    of all of it.
-
-    A component of the complement (4-connected) is a hole when it does not
-    touch the raster's border.  A relief's own holes and counters are small; a
-    "hole" holding that much data is the field a relief ring encloses (a
-    coin's rim round the scan's own edge, with no data outside it, or a
-    wreath's centre): it is background, not an inside to fill.
-    occupied : the raster's pixels that hold vertices (the data)."""
-    bg, n = ndimage.label(~img)
-    if n == 0:
-        return img.copy()
-    data = np.bincount(bg.ravel(), weights=occupied.ravel().astype(float), minlength=n + 1)
-    keep = data >= min(np.count_nonzero(img & occupied), FIELD_SHARE * np.count_nonzero(occupied))
-    keep[np.unique(np.concatenate([bg[0], bg[-1], bg[:, 0], bg[:, -1]]))] = True
-    keep[0] = False
-    return ~keep[bg]
-
-
 def _regions_from_heights(xy: np.ndarray, hs: np.ndarray, t: float, closing: float, margin: float,
                           min_region: float, px: float, within: np.ndarray | None = None):
     """Hysteresis threshold of the sign-corrected heights ``hs`` on a raster
     (regions above t/2 that reach above t with at least ``MIN_SEED_VERTICES``
     vertices; the low set limited to ``within`` if given), narrow concavities
     closed, main regions kept (judged after the closing: ``min_region`` x the
-    largest), holes filled, grown by ``margin``.  Returns (mask, number of
+    largest), grown by ``margin`` (holes not filled).  Returns (mask, number of
     hysteresis regions kept)."""
     ras = Raster(xy, px)
-    high, occupied = ras.rasterise(hs > t)
+    high, _ = ras.rasterise(hs > t)
     low, _ = ras.rasterise(hs > 0.5 * t if within is None else (hs > 0.5 * t) & within)
     # Specks are told by their size in vertices, not by their width: the pixel
     # is about the vertex spacing, so an opening (the former speck removal, a disc
@@ -642,9 +629,8 @@ def _regions_from_heights(xy: np.ndarray, hs: np.ndarray, t: float, closing: flo
     keep = keep[keep > 0]
     kept = np.isin(lab2, keep)
     regions = np.unique(lab[kept & img]).size  # hysteresis regions kept
-    img = fill_holes_keeping_exterior(kept, occupied)
-    img = ras.grow(img, margin)
-    return ras.lookup(img), int(regions)
+    # holes are not filled, as an outer contour would fill them (module notes)
+    return ras.lookup(ras.grow(kept, margin)), int(regions)
 
 
 def relief_left_outside(xy: np.ndarray, hs: np.ndarray, mask: np.ndarray, px: float,
@@ -794,7 +780,22 @@ def _segment(P, normal_hint, frame, xy, px, sign, threshold, closing, margin, mi
             mask = new
             if not grew:
                 break
-    return CoarseResult(mask, s, h, sigma, t, regions, margin, "local" if local else "vertex"), fitted
+    return CoarseResult(mask, s, h, sigma, t, regions, margin, "local" if local else "vertex",
+                        largest_field_share(xy, px, mask)), fitted
+
+
+def largest_field_share(xy: np.ndarray, px: float, mask: np.ndarray) -> float:
+    """The share of the vertices in the largest 8-connected piece of the
+    background ``~mask`` on a raster of ``px``: a field to fit is one piece (the
+    field round a relief, the field a coin's rim encloses), not the specks a
+    threshold at the noise leaves between its regions."""
+    ras = Raster(xy, px)
+    img, occ = ras.rasterise(~np.asarray(mask, dtype=bool))
+    lab, n = ndimage.label(img & occ, structure=np.ones((3, 3)))
+    if n == 0:
+        return 0.0
+    per = np.bincount(ras.lookup(lab), minlength=n + 1)
+    return float(per[1:].max()) / xy.shape[0]
 
 
 def given_region_margin(xy: np.ndarray, px: float) -> float:

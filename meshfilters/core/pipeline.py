@@ -79,8 +79,9 @@ MIN_WORKING_VERTICES = 20_000
 
 
 #: The automatic coarse region must leave at least this share of the scan as
-#: background: a 16 x 16 background fit on less is a guess, and a region that
-#: swallowed (nearly) the whole scan means the field was not found.
+#: background, in one piece: a 16 x 16 background fit on less is a guess, and a
+#: region that swallowed (nearly) the whole scan, or left only specks between
+#: its regions, means the field was not found.
 MIN_BACKGROUND_SHARE = 0.02
 
 
@@ -97,9 +98,10 @@ def segment_coarse(points: np.ndarray, normal_hint: np.ndarray,
                        f"{res.threshold:.3g} (robust noise {res.noise:.3g}); if the scan has a relief, give the "
                        "coarse region yourself or a lower threshold")
     left = int(np.count_nonzero(~res.mask))
-    if left < MIN_BACKGROUND_SHARE * res.mask.size:
+    if left < MIN_BACKGROUND_SHARE * res.mask.size or res.field_share < MIN_BACKGROUND_SHARE:
         raise FitError(f"the automatic coarse segmentation found relief over {res.mask.mean():.1%} of the scan and "
-                       f"left {left} background vertices, too few to fit the background; give the coarse region "
+                       f"left {left} background vertices ({res.field_share:.1%} of the scan in its largest piece), "
+                       "too few to fit the background; give the coarse region "
                        "yourself: select the relief (source='selection'), mark it with vertex quality > 0.5 "
                        "(the relief_from_quality script) or pick its contour (source='polygon')")
     return res

@@ -39,9 +39,10 @@ def _given_region(ms, m, source, quality_threshold, pp_file, V, hint, roll=None)
     name=NAME,
     display_name="Relief: Coarse Segmentation",
     description=(
-        "Coarse relief region: an outer contour of the relief grown by a safety margin, the ignore area "
+        "Coarse relief region: the relief's outline grown by a safety margin, the ignore area "
         "of the background fit. 'automatic' thresholds heights over a robust low-order background, keeps "
-        "the main regions, closes narrow concavities and fills holes as an outer contour would. Or taken "
+        "the main regions, closes narrow concavities and grows them by the margin; a hole wider than twice "
+        "the margin (a letter's counter) keeps its field beyond the margin as background. Or taken "
         "from the current vertex selection, from vertex quality > quality_threshold, or from a closed "
         "contour of points picked in MeshLab (.pp file). On a scan of over "
         f"{COARSE_WORKING_VERTICES:,} vertices the automatic region is found on a fixed random subset of that "
