@@ -322,6 +322,21 @@ def test_the_boundary_follows_flanks_other_than_the_generators_default(flank, fa
     assert step["hidden_recall"] >= 0.95
 
 
+@pytest.mark.parametrize("background, seed", [("cylinder", 0), ("plane", 3)])
+def test_lettering_narrower_than_its_wide_flanks_is_still_a_step(background, seed):
+    """2 mm strokes under a 1.2 mm smoothstep never reach their top, so the
+    fitted plateau sits above the amplitude read on the rise (1.41 here).  With
+    the old 1.3 bound these were refused as no step and kept the SVM's labels
+    (IoU 0.790 / 0.796 at 60k); placed at the foot: 0.930 / 0.956."""
+    scan = synthetic.make_scan(background, "lettering", 60_000, 0.08, seed, flank="smoothstep_wide")
+    res = extract_relief(scan.vertices, scan.faces)
+    t = scan.truth
+    step = segmentation_scores(res.label, t["label"] == 1, t["hidden"])
+    svm = segmentation_scores(res.refinement.label, t["label"] == 1, t["hidden"])
+    assert res.boundary.fit is not None and res.boundary.fit.profile == "smoothstep"
+    assert step["iou"] >= max(svm["iou"] + 0.08, 0.92) and step["hidden_recall"] >= 0.95
+
+
 def test_a_gentle_bas_relief_keeps_the_svms_boundary_rather_than_eat_its_holes():
     """A bas-relief with no plateau on a dome (100k) fits a wide step whose foot
     would swallow two thirds of the holes and pockets (IoU 0.900, hidden recall
