@@ -7,7 +7,7 @@ speck removal used to be a morphological opening with a 3 x 3-pixel disc, which
 erased every structure narrower than ~3 vertex spacings -- whole letters, not
 only noise specks.  The coarse region then held 1-15 % of the relief and the
 pipeline failed (IoU 0.02-0.04).  Every letter is a separate region and the
-coarse region (the paper's outer contour) must hold them all."""
+coarse region must hold them all."""
 from __future__ import annotations
 
 import numpy as np

@@ -250,6 +250,37 @@ def test_coarse_segmentation_grows_into_an_internal_hole_by_the_margin_only():
     assert not res.mask[box_distance(P) >= margin + slack].any()
 
 
+def test_a_wide_flat_plateau_is_not_read_as_a_hole():
+    """A 30 mm disc 1 mm high on an 80 x 60 mm plane: the first pass's one-span
+    background bulges up under it and its centre reads below the threshold.
+    Filled in the first pass, it is relief over the second pass's fine
+    background; unfilled, the centre was left as background (coverage 0)."""
+    rng = np.random.default_rng(3)
+    g = np.stack(np.meshgrid(np.arange(0.0, 80.0, 0.3), np.arange(0.0, 60.0, 0.3), indexing="ij"), -1).reshape(-1, 2)
+    xy = g + rng.uniform(-0.09, 0.09, g.shape)
+    d = np.hypot(xy[:, 0] - 40.0, xy[:, 1] - 30.0)
+    z = np.where(d < 15.0, 1.0, 0.0) + 0.002 * xy[:, 0] + rng.normal(0.0, 0.08, d.size)
+    res = coarse_segmentation(np.column_stack([xy, z]), UP)
+    assert res.sign == 1
+    assert res.mask[d < 14.0].all()
+    assert res.mask[d > 19.0].mean() < 0.02
+
+
+def test_the_field_is_one_piece_on_a_grid_coarser_than_the_pixel_one_way():
+    """A 0.15 x 0.4 mm grid leaves whole rows of raster pixels empty, and a thin
+    field ring is a pixel or two wide: the field is still one piece."""
+    from meshfilters.core.coarse import default_pixel, largest_field_share
+
+    g = np.stack(np.meshgrid(np.arange(0.0, 80.0, 0.15), np.arange(0.0, 60.0, 0.4), indexing="ij"), -1).reshape(-1, 2)
+    disc = np.hypot(g[:, 0] - 40.0, g[:, 1] - 30.0) < 15.0
+    px = default_pixel(g, g.shape[0])
+    assert largest_field_share(g, px, disc) == pytest.approx((~disc).mean(), abs=0.01)
+    ring = (np.abs(g[:, 0] - 40.0) < 39.0) & (np.abs(g[:, 1] - 30.0) < 29.0)  # a 1 mm field ring
+    assert largest_field_share(g, px, ring) == pytest.approx((~ring).mean(), abs=0.01)
+    speckled = np.random.default_rng(0).random(g.shape[0]) < 0.97
+    assert largest_field_share(g, px, speckled) < 0.02
+
+
 # ------------------------------------------------------------------ mask_with_margin / polygon_mask
 def tilted(xy: np.ndarray) -> np.ndarray:
     """Vertices on the plane z = 0.3 x - 0.2 y + 1 (an isometry of the plane

@@ -259,9 +259,10 @@ def test_given_region_takes_the_sign_from_the_options():
 
 # ------------------------------------------------------ robustness (issue 9)
 def test_the_coarse_region_keeps_a_wide_holes_field_and_covers_a_narrow_one():
-    """A coin's rim round the scan and a letter's wide counter keep their field
-    beyond the margin as background (the first fit's data); a hole no wider
-    than twice the margin is covered by it, as an outer contour would be."""
+    """In the final region a coin's rim round the scan and a letter's wide
+    counter keep their field beyond the margin as background (the first fit's
+    data); a hole no wider than twice the margin is covered by it.  The first
+    pass fills the counter and still keeps the field the rim encloses."""
     from meshfilters.core.coarse import _regions_from_heights
 
     g = np.arange(0.0, 100.0, 0.5)
@@ -271,13 +272,17 @@ def test_the_coarse_region_keeps_a_wide_holes_field_and_covers_a_narrow_one():
     data = r <= 48
     relief = (r > 44) | ((box < 16) & (box > 10)) | ((np.hypot(x - 30, y) < 5) & (np.hypot(x - 30, y) > 1.5))
     hs = np.where(relief, 1.0, 0.0)[data]
-    mask, _ = _regions_from_heights(xy[data], hs, 0.5, 0.5, 2.0, 0.0, 0.5)
+    mask, _ = _regions_from_heights(xy[data], hs, 0.5, 0.5, 2.0, 0.0, 0.5, fill=False)  # the final region
     at = dict(zip(map(tuple, xy[data]), mask))
     assert not at[(50.0, 50.0)] and not at[(50.0, 57.0)]  # the counter's field, 6-7 mm from the letter
     assert at[(50.0, 59.5)]                               # within the margin of the letter
     assert not at[(50.0, 80.0)] and not at[(20.0, 50.0)]  # the field the rim encloses
     assert at[(80.0, 50.0)]                               # the 3 mm hole is covered by the 2 mm margin
     assert mask[relief[data]].all()
+    # the first pass fills the counter, but not the field the rim encloses
+    filled, _ = _regions_from_heights(xy[data], hs, 0.5, 0.5, 2.0, 0.0, 0.5)
+    at = dict(zip(map(tuple, xy[data]), filled))
+    assert at[(50.0, 50.0)] and not at[(50.0, 80.0)] and not at[(20.0, 50.0)]
 
 
 def test_no_background_found_is_a_clear_error_not_a_hand_on(scan):

@@ -51,8 +51,8 @@ def test_relief_script_segments_figure_on_cylinder(figure_run):
     # measured 0.984 / 0.973 (seed 3)
     assert svm["iou"] >= 0.97
     assert svm["hidden_recall"] >= 0.95
-    # the coarse region holds the pockets and most of the holes (their field
-    # beyond the margin is left out) ...
+    # the coarse region holds the holes and pockets within its margin (their
+    # field beyond it is left out: about half of it here) ...
     assert crs["hidden_recall"] < 0.7
     assert svm["iou"] > crs["iou"] + 0.1  # ... and the SVM finds them
     assert svm["hidden_recall"] > crs["hidden_recall"] + 0.3

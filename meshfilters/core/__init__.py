@@ -4,7 +4,7 @@ The whole method is :func:`extract_relief` (:mod:`meshfilters.core.pipeline`);
 each stage is a function of its own module:
 
 =====================  ====================================================
-``coarse``             coarse segmentation (outer contour + safety margin)
+``coarse``             coarse segmentation (relief outline + safety margin)
 ``parametrisation``    plane frame, rectangle, base surface, closest points
 ``background``         the B-spline fit with an ignore area; signed heights
 ``choice``             tension, gamma and net chosen by held-out background

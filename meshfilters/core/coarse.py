@@ -1,6 +1,5 @@
-"""Coarse relief segmentation: what the paper's snake provides -- the
-relief's outline with a safety margin, blind to pockets behind narrow mouths
--- found automatically (and blind to holes no wider than twice the margin).
+"""Coarse relief segmentation: what the paper's snake provides -- an outline
+of the relief with a safety margin -- found automatically.
 
 1. a robust first background: a Monge patch ``h = f(x, y)`` over the
    least-squares plane, a low-order B-spline refitted with the relief points
@@ -15,15 +14,19 @@ relief's outline with a safety margin, blind to pockets behind narrow mouths
    relief), then grown by the safety margin;
 4. looked up back per vertex.
 
-Holes are not filled, as the paper's outer contour fills them.  A hole no
-wider than twice the margin (a figure's 2.5-3.5 mm holes, a coin's glyph
-counters) is covered by the margin anyway; a wider one (a letter's counter,
-as wide as the letter; the field a coin's rim encloses) keeps its field
-beyond the margin as background.  A filled counter left the first background
-to the fit's tension across it: under an 'O' (bas-relief lettering on the
-tray, 100k vertices, 0.08 mm noise) it erred by up to 0.064 mm, the SVM took
-a third of the counter for relief, and the refits, left with the rest of it,
-made the error 0.15 mm (hidden-background recall 0.879; 0.994 unfilled).
+The first pass fills the region's holes (its one-span background bulges up
+under a wide plateau, whose centre then reads as a hole), and so does the
+ignore area of the second pass.  The final region, thresholded over the
+second pass's fine background, is not filled: a hole, or a pocket whose
+mouth the closing closed, keeps its field farther than the margin from the
+relief as background, the data the first background fit needs there.  A
+gap no wider than about twice the margin is covered by it (or by the
+closing: a figure's 2.5 mm hole at a 0.8 mm margin).  A filled counter left
+the first background to the fit's tension across it: under an 'O'
+(bas-relief lettering on the tray, 100k vertices, 0.08 mm noise) it erred
+by up to 0.064 mm, the SVM took a third of the counter for relief, and the
+refits, left with the rest of it, made the error 0.15 mm (hidden-background
+recall 0.879; 0.994 unfilled).
 
 A relief whose height is comparable to the scanner noise (e.g. tops of
 0.2-0.5 mm over sigma 0.08 mm) escapes per-vertex tests: the ``k`` sigma
@@ -58,6 +61,11 @@ AVERAGING = ("auto", "vertex", "local")
 #: Gaussian sigma (raster pixels, ~ vertex spacings) of the local means: ~50
 #: vertices under the kernel, the noise of a mean ~1/7 of a vertex's.
 LOCAL_SIGMA_PX = 2.0
+
+#: A hole of the relief region holding this share of the scan's data is
+#: field, not an inside to fill (:func:`fill_holes_keeping_exterior`): a
+#: figure's holes and a plaque's hold 1-5 %, a coin's field 30-50 %.
+FIELD_SHARE = 0.1
 
 #: The automatic closing radius over the square root of the data's area: mouths
 #: up to 2 x 1.7 % of the scan's size are closed (3 mm on a 100 x 80 mm scan).
@@ -587,16 +595,37 @@ def _drop_specks(ras: Raster, img: np.ndarray, min_vertices: int) -> np.ndarray:
     return ok[lab]
 
 
+def fill_holes_keeping_exterior(img: np.ndarray, occupied: np.ndarray) -> np.ndarray:
+    """``img`` with its holes filled, as an outer contour is -- except holes that
+    hold at least as much scan data as ``img`` itself, or :data:`FIELD_SHARE`
+    of all of it.
+
+    A component of the complement (4-connected) is a hole when it does not
+    touch the raster's border.  A relief's own holes and counters are small; a
+    "hole" holding that much data is the field a relief ring encloses (a
+    coin's rim round the scan's own edge, with no data outside it, or a
+    wreath's centre): it is background, not an inside to fill.
+    occupied : the raster's pixels that hold vertices (the data)."""
+    bg, n = ndimage.label(~img)
+    if n == 0:
+        return img.copy()
+    data = np.bincount(bg.ravel(), weights=occupied.ravel().astype(float), minlength=n + 1)
+    keep = data >= min(np.count_nonzero(img & occupied), FIELD_SHARE * np.count_nonzero(occupied))
+    keep[np.unique(np.concatenate([bg[0], bg[-1], bg[:, 0], bg[:, -1]]))] = True
+    keep[0] = False
+    return ~keep[bg]
+
+
 def _regions_from_heights(xy: np.ndarray, hs: np.ndarray, t: float, closing: float, margin: float,
-                          min_region: float, px: float, within: np.ndarray | None = None):
+                          min_region: float, px: float, within: np.ndarray | None = None, fill: bool = True):
     """Hysteresis threshold of the sign-corrected heights ``hs`` on a raster
     (regions above t/2 that reach above t with at least ``MIN_SEED_VERTICES``
     vertices; the low set limited to ``within`` if given), narrow concavities
     closed, main regions kept (judged after the closing: ``min_region`` x the
-    largest), grown by ``margin`` (holes not filled).  Returns (mask, number of
-    hysteresis regions kept)."""
+    largest), holes filled (``fill``; :func:`fill_holes_keeping_exterior`),
+    grown by ``margin``.  Returns (mask, number of hysteresis regions kept)."""
     ras = Raster(xy, px)
-    high, _ = ras.rasterise(hs > t)
+    high, occupied = ras.rasterise(hs > t)
     low, _ = ras.rasterise(hs > 0.5 * t if within is None else (hs > 0.5 * t) & within)
     # Specks are told by their size in vertices, not by their width: the pixel
     # is about the vertex spacing, so an opening (the former speck removal, a disc
@@ -629,8 +658,8 @@ def _regions_from_heights(xy: np.ndarray, hs: np.ndarray, t: float, closing: flo
     keep = keep[keep > 0]
     kept = np.isin(lab2, keep)
     regions = np.unique(lab[kept & img]).size  # hysteresis regions kept
-    # holes are not filled, as an outer contour would fill them (module notes)
-    return ras.lookup(ras.grow(kept, margin)), int(regions)
+    img = fill_holes_keeping_exterior(kept, occupied) if fill else kept
+    return ras.lookup(ras.grow(img, margin)), int(regions)
 
 
 def relief_left_outside(xy: np.ndarray, hs: np.ndarray, mask: np.ndarray, px: float,
@@ -672,7 +701,7 @@ def coarse_segmentation(points: np.ndarray, normal_hint: np.ndarray, sign: str =
                         closing: float = -1.0, margin: float = -1.0, min_region: float = 0.02,
                         pixel: float = 0.0, refine: bool = True, averaging: str = "auto",
                         normals: np.ndarray | None = None) -> CoarseResult:
-    """Automatic coarse segmentation (outer contour + safety margin).
+    """Automatic coarse segmentation (the relief's outline + safety margin; module notes).
 
     Pass 1 thresholds heights over a robust low-order Monge patch; pass 2
     (``refine``) refits the background as the pipeline does -- plane
@@ -775,13 +804,20 @@ def _segment(P, normal_hint, frame, xy, px, sign, threshold, closing, margin, mi
             else:
                 hd, t_sigma = s * h, sigma
             t = threshold if threshold > 0 else auto_threshold(hd, t_sigma)
-            new, regions = _regions_from_heights(xy, hd, t, closing, margin, min_region, px, within)
+            new, regions = _regions_from_heights(xy, hd, t, closing, margin, min_region, px, within, fill=False)
             grew = (new & ~mask).sum() > 0.01 * max(mask.sum(), 1)
             mask = new
             if not grew:
                 break
     return CoarseResult(mask, s, h, sigma, t, regions, margin, "local" if local else "vertex",
                         largest_field_share(xy, px, mask)), fitted
+
+
+#: Pixels this far (in pixels) from one holding a vertex still join the
+#: background's pieces: a sampling coarser than the pixel along one direction
+#: (a 0.15 x 0.4 mm grid) leaves whole rows of pixels empty, and a thin field
+#: ring a pixel or two wide.
+FIELD_JOIN_PX = 2
 
 
 def largest_field_share(xy: np.ndarray, px: float, mask: np.ndarray) -> float:
@@ -791,7 +827,8 @@ def largest_field_share(xy: np.ndarray, px: float, mask: np.ndarray) -> float:
     threshold at the noise leaves between its regions."""
     ras = Raster(xy, px)
     img, occ = ras.rasterise(~np.asarray(mask, dtype=bool))
-    lab, n = ndimage.label(img & occ, structure=np.ones((3, 3)))
+    near_data = ndimage.binary_dilation(occ, structure=np.ones((3, 3)), iterations=FIELD_JOIN_PX)
+    lab, n = ndimage.label(img & near_data, structure=np.ones((3, 3)))
     if n == 0:
         return 0.0
     per = np.bincount(ras.lookup(lab), minlength=n + 1)

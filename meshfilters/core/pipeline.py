@@ -39,8 +39,8 @@ from .unroll import Unrolled, unrolled_copy
 
 #: The automatic coarse segmentation runs on at most this many vertices (a
 #: fixed-seed random subset; every vertex then takes its nearest subset
-#: vertex's region and height).  The region is coarse by design - an outer
-#: contour grown by a safety margin several vertex spacings wide - and the
+#: vertex's region and height).  The region is coarse by design - an outline
+#: grown by a safety margin several vertex spacings wide - and the
 #: later stages set the labels on every vertex; its rasters and robust fits
 #: cost time in proportion to the vertices (38.6 s of a 2M scan's 146 s).
 #: 120k against 250k at 400k vertices (figure on the cylinder, lettering on
@@ -87,11 +87,12 @@ MIN_BACKGROUND_SHARE = 0.02
 
 def segment_coarse(points: np.ndarray, normal_hint: np.ndarray,
                    options: CoarseOptions = CoarseOptions(), normals: np.ndarray | None = None) -> CoarseResult:
-    """The automatic coarse region (outer contour + safety margin) and the relief's sign.
+    """The automatic coarse region (the relief's outline + safety margin) and the relief's sign.
 
     Raises FitError, saying what was found and what to do, when it finds no
     relief, or when the region leaves less than :data:`MIN_BACKGROUND_SHARE`
-    of the scan as background."""
+    of the scan as background, or none of that size in one piece
+    (:func:`~meshfilters.core.coarse.largest_field_share`)."""
     res = _coarse_on_subset(points, normal_hint, options, normals)
     if not res.mask.any():
         raise FitError(f"the automatic coarse segmentation found no relief above the height threshold "
@@ -100,8 +101,8 @@ def segment_coarse(points: np.ndarray, normal_hint: np.ndarray,
     left = int(np.count_nonzero(~res.mask))
     if left < MIN_BACKGROUND_SHARE * res.mask.size or res.field_share < MIN_BACKGROUND_SHARE:
         raise FitError(f"the automatic coarse segmentation found relief over {res.mask.mean():.1%} of the scan and "
-                       f"left {left} background vertices ({res.field_share:.1%} of the scan in its largest piece), "
-                       "too few to fit the background; give the coarse region "
+                       f"left {left} background vertices, {res.field_share:.1%} of the scan in its largest piece: "
+                       "too little in one piece to fit the background; give the coarse region "
                        "yourself: select the relief (source='selection'), mark it with vertex quality > 0.5 "
                        "(the relief_from_quality script) or pick its contour (source='polygon')")
     return res

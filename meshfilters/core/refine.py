@@ -237,8 +237,8 @@ def _classify(scan: _Scan, height: np.ndarray, foot_uv: np.ndarray, options: Ref
 
 def _refit(scan: _Scan, label: np.ndarray, foot_uv: np.ndarray, fit: FitOptions, options: RefineOptions):
     """Refit the background with the relief grown by the refit margin ignored,
-    but only inside the coarse region: a refit gains the holes and pockets as
-    data and never drops data outside the old ignore area (at a weakly
+    but only inside the coarse region: a refit gains the holes and pockets
+    (their part within the coarse region) as data and never drops data outside the old ignore area (at a weakly
     supported border, such as a rim, that fed false relief back into the fit).
     Returns (surface, eps_B, height (n,), foot_uv (n, 2))."""
     keep = scan.patch & ~(scan.coarse & near_mask(scan.points, label, scan.refit_margin))
