@@ -150,13 +150,16 @@ STEP_PROFILES = {"smoothstep": smoothstep, "ramp": ramp, "quarter_round": quarte
 #: 0.55 reach for the widest step searched.
 OFFSET_RANGE = {"smoothstep": (-0.25, 0.25), "ramp": (-0.25, 0.25), "quarter_round": (-0.25, 0.6)}
 #: The plateau fitted (of the local amplitude) must lie in this range, or the
-#: profile is not a step.  A stroke narrower than its two flanks never reaches
-#: its top (2 mm letters under a 1.2 mm smoothstep: 0.93 of it), and the
-#: amplitude read just inside the fitted top lies on the rise: their fitted
-#: plateaus are 1.34-1.37.  With 1.3 as the bound the wide-smoothstep
-#: lettering was a step or not by chance (IoU 0.95 or 0.84 with the seed, at
-#: plateaus within 0.001 of the bound); bas reliefs are refused for other
-#: reasons (no step above the noise, holes taken) and did not move.
+#: profile is not a step; the fit's plateau is also clipped to it.  A stroke
+#: narrower than its two flanks never reaches its top (2 mm letters under a
+#: 1.2 mm smoothstep: 0.93 of it), and the amplitude read just inside the
+#: fitted top lies on the rise: their fitted plateaus are 1.34-1.45 (100k and
+#: 40k), and with the wider clip some fits land lower (1.15-1.30 at 40k).
+#: With 1.3 as the bound the wide-smoothstep lettering was a step or not by
+#: chance (IoU 0.95 or 0.84 with the seed at 100k, at plateaus pinned at the
+#: bound); bas reliefs are refused for other reasons (no step above the noise,
+#: holes taken) and did not move.  At 40k the accepted steps cost hidden
+#: recall on two cells (0.983 -> 0.962, 0.994 -> 0.980) for IoU +0.03-0.18.
 AMPLITUDE_RANGE = (0.7, 1.6)
 
 #: Standard deviations by which a step family must fit worse than the best to

@@ -16,8 +16,8 @@ of the relief with a safety margin -- found automatically.
 
 The first pass fills the region's holes (its one-span background bulges up
 under a wide plateau, whose centre then reads as a hole), and so does the
-ignore area of the second pass.  The final region, thresholded over the
-second pass's fine background, is not filled: a hole, or a pocket whose
+ignore area of the second pass.  The region thresholded over the second
+pass's fine background is not filled: a hole, or a pocket whose
 mouth the closing closed, keeps its field farther than the margin from the
 relief as background, the data the first background fit needs there.  A
 gap no wider than about twice the margin is covered by it (or by the
@@ -26,7 +26,10 @@ the first background to the fit's tension across it: under an 'O'
 (bas-relief lettering on the tray, 100k vertices, 0.08 mm noise) it erred
 by up to 0.064 mm, the SVM took a third of the counter for relief, and the
 refits, left with the rest of it, made the error 0.15 mm (hidden-background
-recall 0.879; 0.994 unfilled).
+recall 0.879; 0.994 unfilled).  Where the second pass is skipped (its ignore
+area over 60 % of the scan, as on the coins) or its fit fails, the first
+pass's filled region is the result: only holes holding a tenth of the data
+(a coin's field) stay open there.
 
 A relief whose height is comparable to the scanner noise (e.g. tops of
 0.2-0.5 mm over sigma 0.08 mm) escapes per-vertex tests: the ``k`` sigma
@@ -705,9 +708,10 @@ def coarse_segmentation(points: np.ndarray, normal_hint: np.ndarray, sign: str =
 
     Pass 1 thresholds heights over a robust low-order Monge patch; pass 2
     (``refine``) refits the background as the pipeline does -- plane
-    parametrisation, 4x4 base reparametrisation, a 16x16 B-spline with the pass-1
-    region (grown by 2 x margin) as ignore area -- and thresholds again, which
-    matters where the background turns up steeply.
+    parametrisation, 4x4 base reparametrisation, a 16x16 B-spline with pass 1's
+    region (holes filled, grown by 2 x margin + closing) as ignore area -- and
+    thresholds again, which matters where the background turns up steeply; that
+    last region's holes are left open (module notes).
 
     Parameters
     ----------
