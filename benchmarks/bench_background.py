@@ -37,16 +37,11 @@ from meshfilters.core.parametrisation import parametrise_patch  # noqa: E402
 from meshfilters.core.pipeline import ReliefOptions, extract_relief  # noqa: E402
 from meshfilters.core.topology import vertex_normals  # noqa: E402
 from meshfilters.core.unroll import unrolling  # noqa: E402
-from meshfilters.evaluate import background_scores, segmentation_scores  # noqa: E402
+from meshfilters.evaluate import background_scores, segmentation_scores, working_truth  # noqa: E402
 
 CASES = [(bg, relief) for bg in ("plane", "cylinder", "dome", "turned_up") for relief in ("figure", "lettering")] + [
     ("bottle", "figure"), ("bottle", "lettering"), ("bottle", "label")]
 SEED_GROWTH = 1.0  # mm: the issue's seeded coarse region, the true relief grown by 1 mm
-
-
-def unrolled_truth(truth, roll):
-    """The truth with its background points on the unrolled copy (where the surface is fitted)."""
-    return dict(truth, background_point=roll.to_working(truth["background_point"]))
 
 
 def seeded(scan):
@@ -55,7 +50,7 @@ def seeded(scan):
     N = vertex_normals(V, scan.faces)
     roll = unrolling(V, N)
     if roll is not None:  # the bottle: fitted on the unrolled copy, as extract_relief does
-        V, N, t = roll.to_working(V), roll.normals_to_working(V, N), unrolled_truth(t, roll)
+        V, N, t = roll.to_working(V), roll.normals_to_working(V, N), working_truth(t, roll)
     d, _ = cKDTree(V[t["label"] == 1]).query(V, distance_upper_bound=SEED_GROWTH)
     mask = np.isfinite(d)
     _, par = parametrise_patch(V, N.mean(axis=0), mask)
@@ -76,7 +71,7 @@ def automatic(scan):
     rows = []
     for options in (PAPER_FIT, FitOptions()):
         res = extract_relief(scan.vertices, scan.faces, options=ReliefOptions(fit=options))
-        tw = t if res.unrolled is None else unrolled_truth(t, res.unrolled)
+        tw = working_truth(t, res.unrolled)
         sc = background_scores(res.surface, res.foot_uv, tw, res.coarse, res.patch)
         seg = segmentation_scores(res.label, t["label"] == 1, t["hidden"])
         rows.append((sc["eps_I"], sc["eps_B"], seg["iou"], seg["hidden_recall"]))

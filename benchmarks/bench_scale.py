@@ -28,7 +28,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 from meshfilters import synthetic  # noqa: E402
 from meshfilters.core import ReliefOptions, extract_relief  # noqa: E402
 from meshfilters.core.pipeline import COARSE_WORKING_VERTICES, CoarseOptions  # noqa: E402
-from meshfilters.evaluate import background_scores, height_scores, segmentation_scores  # noqa: E402
+from meshfilters.evaluate import background_scores, height_scores, segmentation_scores, working_truth  # noqa: E402
 
 
 #: The families of ``--cases all``: the figure on the paper's cylinder, other
@@ -53,11 +53,9 @@ def measure(scan, working: int) -> dict:
     res = extract_relief(scan.vertices, scan.faces, options=ReliefOptions(coarse=CoarseOptions(working_vertices=working)))
     total = time.perf_counter() - t0
     seg = segmentation_scores(res.label, t["label"] == 1, t["hidden"])
-    tw = t
-    if res.unrolled is not None:  # the surface lives on the unrolled copy
-        tw = dict(t, background_point=res.unrolled.to_working(t["background_point"]))
-    if res.depth.identity:
-        eps = background_scores(res.surface, res.foot_uv, tw, res.coarse, res.patch)["eps_I"]
+    if res.depth.identity:  # (the surface lives on the unrolled copy of a wrapped scan)
+        eps = background_scores(res.surface, res.foot_uv, working_truth(t, res.unrolled), res.coarse,
+                                res.patch)["eps_I"]
         mae = height_scores(res.height, scan.vertices, t, res.patch)["height_mae"]
     else:  # a depth map in other units: no length to compare
         eps = mae = float("nan")

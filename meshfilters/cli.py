@@ -254,7 +254,7 @@ def evaluate_output(ms, truth: dict) -> dict:
     """Accuracy of the results on ``ms`` (current mesh) against a synthetic truth."""
     from . import meshset as mds
     from .core.unroll import WorkingCopy
-    from .evaluate import background_scores, height_scores, segmentation_scores
+    from .evaluate import background_scores, height_scores, segmentation_scores, working_truth
 
     idx = mds.get_scalar(ms, mds.INPUT_INDEX)
     idx = np.arange(ms.current_mesh().vertex_number()) if idx is None else idx.astype(np.int64)
@@ -268,8 +268,7 @@ def evaluate_output(ms, truth: dict) -> dict:
     surf, _ = mds.read_background(ms, "demo", WorkingCopy(unrolled=roll))
     out = {"svm": segmentation_scores(label, t["label"] == 1, t["hidden"]),
            "coarse": segmentation_scores(coarse, t["label"] == 1, t["hidden"])}
-    tb = t if roll is None else dict(t, background_point=roll.to_working(t["background_point"]))
-    out.update(background_scores(surf, uv, tb, coarse, patch))
+    out.update(background_scores(surf, uv, working_truth(t, roll), coarse, patch))
     out.update(height_scores(mds.get_quality(ms), mds.vertices(ms), t, patch))
     return out
 

@@ -18,6 +18,15 @@ import numpy as np
 from .core.bspline import BSplineSurface, foot_points
 
 
+def working_truth(truth: dict, unrolled) -> dict:
+    """``truth`` with its background points on the working copy the background
+    was fitted on: unrolled when the scan wraps round an axis (``unrolled``,
+    an :class:`~meshfilters.core.unroll.Unrolled`; None: as it is)."""
+    if unrolled is None:
+        return truth
+    return dict(truth, background_point=unrolled.to_working(truth["background_point"]))
+
+
 def segmentation_scores(pred: np.ndarray, truth_label: np.ndarray, hidden: np.ndarray) -> dict:
     """pred, truth_label, hidden : (n,) -> {'iou', 'hidden_recall', 'false_pos', 'false_neg'}."""
     p = np.asarray(pred, dtype=bool)
