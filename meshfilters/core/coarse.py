@@ -587,13 +587,20 @@ def auto_threshold(hs: np.ndarray, sigma: float) -> float:
     return float(max(4.0 * sigma, 0.15 * np.percentile(hs, 99.5)))
 
 
+def _pieces(ras: Raster, img: np.ndarray):
+    """The 8-connected components of ``img`` (labels, 0 outside) and the number
+    of the raster's points in each (index 0: outside them)."""
+    lab, nlab = ndimage.label(img, structure=np.ones((3, 3)))
+    return lab, np.bincount(ras.lookup(lab), minlength=nlab + 1)
+
+
 def _drop_specks(ras: Raster, img: np.ndarray, min_vertices: int) -> np.ndarray:
     """``img`` without its 8-connected components holding fewer than
     ``min_vertices`` of the raster's points."""
-    lab, nlab = ndimage.label(img, structure=np.ones((3, 3)))
-    if nlab == 0:
+    lab, count = _pieces(ras, img)
+    if count.size == 1:
         return img
-    ok = np.bincount(ras.lookup(lab), minlength=nlab + 1) >= min_vertices
+    ok = count >= min_vertices
     ok[0] = False
     return ok[lab]
 
@@ -832,11 +839,8 @@ def largest_field_share(xy: np.ndarray, px: float, mask: np.ndarray) -> float:
     ras = Raster(xy, px)
     img, occ = ras.rasterise(~np.asarray(mask, dtype=bool))
     near_data = ndimage.binary_dilation(occ, structure=np.ones((3, 3)), iterations=FIELD_JOIN_PX)
-    lab, n = ndimage.label(img & near_data, structure=np.ones((3, 3)))
-    if n == 0:
-        return 0.0
-    per = np.bincount(ras.lookup(lab), minlength=n + 1)
-    return float(per[1:].max()) / xy.shape[0]
+    _, count = _pieces(ras, img & near_data)
+    return float(count[1:].max()) / xy.shape[0] if count.size > 1 else 0.0
 
 
 def given_region_margin(xy: np.ndarray, px: float) -> float:
