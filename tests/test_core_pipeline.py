@@ -18,7 +18,7 @@ from meshfilters.core import (BoundaryOptions, FitOptions, RefineOptions, Relief
 from meshfilters.core.background import fit_background, outward_orientation, patch_heights, shared_fitter
 from meshfilters.core.coarse import region_sign
 from meshfilters.core.neighbours import near_mask, neighbourhood_scale
-from meshfilters.core.refine import components_touching
+from meshfilters.core.topology import components_touching
 from meshfilters.core.robust import robust_location_scale, robust_sigma
 from meshfilters.core.topology import vertex_adjacency
 from meshfilters.errors import FitError, InputError, ParameterError

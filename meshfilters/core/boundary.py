@@ -53,7 +53,7 @@ from .neighbours import (SCALE_NEIGHBOURS, capped_length, local_linear, local_li
 from .robust import robust_location_scale, robust_sigma
 from .svm import relief_height_estimate
 from .threads import query_workers
-from .topology import connected_components, vertex_adjacency
+from .topology import components_touching, connected_components, vertex_adjacency
 
 __all__ = [
     "StepFit",
@@ -612,27 +612,43 @@ def _background_noise(b: _Band) -> float:
 #: the floor (IoU 0.790 -> 0.845, 0.741 -> 0.856; 3 sigmas: recall 0.943 /
 #: 0.921).  Where a step is placed, its fitted foot decides instead.
 SIGNIFICANCE_SIGMAS = 4.0
+#: ... and a relief vertex connected to such a vertex through relief vertices
+#: that stand this many sigmas above the background stays too (a hysteresis,
+#: as the coarse threshold's): a bas-relief's tails run on from its body
+#: between these heights, where the floor alone cut them, while a counter's
+#: specks rarely reach 4 sigmas and stay cut.  On the bas-relief lettering
+#: (plane, dome, cylinder; seeds 0-2, 100k) the SVM's labels gave IoU
+#: 0.781-0.836 (hidden recall 0.853-0.969) and the floor alone 0.810-0.852
+#: (0.987-0.997); a connection at 3.5 sigmas 0.838-0.873 (0.975-0.993), at
+#: 3 sigmas 0.848-0.878 (0.958-0.986), at 2.5 (0.929-0.980) and below the
+#: tails bridge into the counters.  3.5 keeps the worst recall off 0.95.
+CONTINUITY_SIGMAS = 3.5
 
 
 def insignificant_relief(b: _Band, label: np.ndarray, seed: int = 0) -> np.ndarray:
     """(n,) bool: the relief vertices of the band's neighbourhood whose
     smoothed height does not stand :data:`SIGNIFICANCE_SIGMAS` above the
-    background's.  The noise of a smoothed height is the raw heights' noise
-    (of the background beyond reach of the relief) through the smoother
-    (:func:`_smoothing_gain`), not the spread of the smoothed background
-    itself, which a background fit's slow misfit inflates (2 x on the
-    turned-up tray, where the floor then cut its faint lettering)."""
-    out = np.zeros(label.shape, dtype=bool)
+    background's, nor :data:`CONTINUITY_SIGMAS` on a mesh path of relief
+    vertices from one that does.  The noise of a smoothed height is the raw
+    heights' noise (of the background beyond reach of the relief) through the
+    smoother (:func:`_smoothing_gain`), not the spread of the smoothed
+    background itself, which a background fit's slow misfit inflates (2 x on
+    the turned-up tray, where the floor then cut its faint lettering)."""
+    label = np.asarray(label, dtype=bool)
     i1 = b.i1[np.isfinite(b.hh[b.i1])]
     far = b.outside[i1] & ~b.near_relief[i1]
     if far.sum() < MIN_BACKGROUND_SAMPLES:
         far = b.outside[i1]
     if not far.any():
-        return out
+        return np.zeros(label.shape, dtype=bool)
     level = float(np.median(b.hh[i1][far]))
     noise = robust_sigma(b.height[i1][far]) * _smoothing_gain(b, seed)
-    out[i1] = label[i1] & (b.hh[i1] <= level + SIGNIFICANCE_SIGMAS * noise)
-    return out
+    z = np.full(label.shape, np.inf)  # beyond the neighbourhood: not judged
+    with np.errstate(divide="ignore", invalid="ignore"):  # noiseless: any rise is significant
+        z[i1] = (b.hh[i1] - level) / noise
+    A = vertex_adjacency(b.faces, label.size) if b.adjacency is None else b.adjacency
+    kept = components_touching(label & (z > CONTINUITY_SIGMAS), z > SIGNIFICANCE_SIGMAS, A)
+    return label & ~kept
 
 
 #: Vertices the smoother's noise gain is measured at (a fixed-seed subset).

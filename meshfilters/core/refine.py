@@ -26,7 +26,7 @@ from .background import FitOptions, fit_background, patch_heights
 from .bspline import BSplineSurface
 from .neighbours import near_mask, neighbourhood_scale, scan_size
 from .planarity import planarity, planarity_radius
-from .topology import connected_components, vertex_adjacency
+from .topology import components_touching, vertex_adjacency
 
 log = logging.getLogger("meshfilters")
 
@@ -181,16 +181,6 @@ def smoothing_radius(points: np.ndarray, tree: cKDTree, options: RefineOptions, 
         return options.smooth_radius
     scale = neighbourhood_scale(points, seed=options.seed, tree=tree)
     return min(scale, GAP_FRACTION * min_gap)
-
-
-def components_touching(label: np.ndarray, region: np.ndarray, adjacency) -> np.ndarray:
-    """The mesh-connected components of ``label`` that share a vertex with ``region``."""
-    n_comp, comp = connected_components(label, adjacency)
-    if n_comp == 0:
-        return label.copy()
-    hit = np.zeros(n_comp, dtype=bool)
-    hit[np.unique(comp[label & region])] = True
-    return label & (comp >= 0) & hit[np.maximum(comp, 0)]
 
 
 def _prepare(points, faces, normals, uv0, patch, coarse, sign, height, options) -> _Scan:

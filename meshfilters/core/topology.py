@@ -278,6 +278,16 @@ def connected_components(mask, adjacency):
     return int(n_comp), labels
 
 
+def components_touching(label: np.ndarray, region: np.ndarray, adjacency) -> np.ndarray:
+    """The mesh-connected components of ``label`` that share a vertex with ``region``."""
+    n_comp, comp = connected_components(label, adjacency)
+    if n_comp == 0:
+        return label.copy()
+    hit = np.zeros(n_comp, dtype=bool)
+    hit[np.unique(comp[label & region])] = True
+    return label & (comp >= 0) & hit[np.maximum(comp, 0)]
+
+
 def boundary_vertices(faces, n_vertices):
     """Vertices on open boundary edges (edges used by exactly one face).
 
