@@ -381,6 +381,37 @@ def test_kept_labels_lose_relief_specks_that_do_not_stand_above_the_noise():
     assert res.extra["insignificant"].sum() == res.changed
 
 
+def test_kept_labels_keep_a_faint_tail_joined_to_the_relief_but_not_faint_specks():
+    """Where the labels are kept, a relief vertex under the significance floor
+    stays relief when a path of relief vertices above the continuity level
+    joins it to a significant one (a bas-relief's tail running on from its
+    body); vertices as faint in the relief's hole, apart from it, are cut, and
+    so is a tail fainter than the continuity level."""
+    import dataclasses
+
+    from meshfilters.core.boundary import (CONTINUITY_SIGMAS, SIGNIFICANCE_SIGMAS, _band, _significance_scale,
+                                           insignificant_relief)
+
+    P, faces, step = _grid(121, 12.0, seed=4)
+    r = np.hypot(P[:, 0], P[:, 1])
+    rng = np.random.default_rng(5)
+    disc = (r > 1.0) & (r < 3.0)
+    tail, fainter, specks = (r >= 3.0) & (r < 3.3), (r >= 3.3) & (r < 3.6), r < 0.5
+    label = disc | tail | fainter | specks
+    height = np.where(disc, 1.0, 0.0) + 0.05 * rng.standard_normal(r.size)
+    b = _band(P, faces, P[:, :2], height, label, np.ones(r.size, bool), 2 * step, 1.0, 0, tuple(STEP_PROFILES))
+    assert np.isfinite(b.hh[label]).all()
+    level, noise = _significance_scale(b)
+    hh = b.hh.copy()
+    faint = 0.5 * (CONTINUITY_SIGMAS + SIGNIFICANCE_SIGMAS)  # under the floor, over the continuity level
+    hh[disc], hh[tail | specks] = level + 10.0 * noise, level + faint * noise
+    hh[fainter] = level + (CONTINUITY_SIGMAS - 0.5) * noise
+    weak = insignificant_relief(dataclasses.replace(b, hh=hh), label)
+    assert not weak[disc | tail].any()
+    assert weak[specks].all() and weak[fainter].all()
+    assert not weak[~label].any()
+
+
 def test_the_profile_losses_of_all_widths_are_each_widths_own_numbers():
     """The search evaluates every width of a blur at once; its losses and
     amplitudes are, bit for bit, those of one width at a time through

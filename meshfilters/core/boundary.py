@@ -629,26 +629,35 @@ def insignificant_relief(b: _Band, label: np.ndarray, seed: int = 0) -> np.ndarr
     """(n,) bool: the relief vertices of the band's neighbourhood whose
     smoothed height does not stand :data:`SIGNIFICANCE_SIGMAS` above the
     background's, nor :data:`CONTINUITY_SIGMAS` on a mesh path of relief
-    vertices from one that does.  The noise of a smoothed height is the raw
-    heights' noise (of the background beyond reach of the relief) through the
-    smoother (:func:`_smoothing_gain`), not the spread of the smoothed
-    background itself, which a background fit's slow misfit inflates (2 x on
-    the turned-up tray, where the floor then cut its faint lettering)."""
+    vertices from one that does (:func:`_significance_scale`)."""
     label = np.asarray(label, dtype=bool)
-    i1 = b.i1[np.isfinite(b.hh[b.i1])]
-    far = b.outside[i1] & ~b.near_relief[i1]
-    if far.sum() < MIN_BACKGROUND_SAMPLES:
-        far = b.outside[i1]
-    if not far.any():
+    scale = _significance_scale(b, seed)
+    if scale is None:
         return np.zeros(label.shape, dtype=bool)
-    level = float(np.median(b.hh[i1][far]))
-    noise = robust_sigma(b.height[i1][far]) * _smoothing_gain(b, seed)
+    level, noise = scale
+    i1 = b.i1[np.isfinite(b.hh[b.i1])]
     z = np.full(label.shape, np.inf)  # beyond the neighbourhood: not judged
     with np.errstate(divide="ignore", invalid="ignore"):  # noiseless: any rise is significant
         z[i1] = (b.hh[i1] - level) / noise
     A = vertex_adjacency(b.faces, label.size) if b.adjacency is None else b.adjacency
     kept = components_touching(label & (z > CONTINUITY_SIGMAS), z > SIGNIFICANCE_SIGMAS, A)
     return label & ~kept
+
+
+def _significance_scale(b: _Band, seed: int = 0) -> tuple[float, float] | None:
+    """(level, noise) of a smoothed height on the background beyond reach of
+    the relief (None without such background): its median, and the raw
+    heights' noise there through the smoother (:func:`_smoothing_gain`), not
+    the spread of the smoothed background itself, which a background fit's
+    slow misfit inflates (2 x on the turned-up tray, where the floor then cut
+    its faint lettering)."""
+    i1 = b.i1[np.isfinite(b.hh[b.i1])]
+    far = b.outside[i1] & ~b.near_relief[i1]
+    if far.sum() < MIN_BACKGROUND_SAMPLES:
+        far = b.outside[i1]
+    if not far.any():
+        return None
+    return float(np.median(b.hh[i1][far])), robust_sigma(b.height[i1][far]) * _smoothing_gain(b, seed)
 
 
 #: Vertices the smoother's noise gain is measured at (a fixed-seed subset).
