@@ -14,6 +14,7 @@ from scipy.interpolate import BSpline
 from meshfilters.core.bspline import (
     BSplineFitter,
     BSplineSurface,
+    Collocation,
     basis,
     basis_recursive,
     design_matrix,
@@ -303,6 +304,23 @@ def test_grid_faces_follow_the_surface_normal():
 def test_surface_rejects_bad_control_shape():
     with pytest.raises(FitError, match=r"control must be \(n_u, n_v, 3\)"):
         BSplineSurface(np.zeros((4, 4, 2)))
+
+
+def test_collocation_normal_is_the_band_of_the_weighted_normal_matrix(rng):
+    """``A^T W A`` in band storage, knot cell by knot cell, equals the sparse
+    product for no weights, positive weights and 0/1 weights that leave whole
+    knot cells without weight (a held-out copy: those cells are skipped)."""
+    fitter = BSplineFitter(9, 7, 3)
+    uv = rng.uniform(0, 1, (3000, 2))
+    colloc = Collocation(uv, fitter.knots_u, fitter.knots_v)
+    A = design_matrix(uv, fitter.knots_u, fitter.knots_v)
+    corner = ((uv[:, 0] < 0.3) & (uv[:, 1] < 0.4)).astype(float)
+    corner[np.argmax(uv.sum(axis=1))] = 1.0  # and one point alone in its cell
+    for w in (None, rng.uniform(0.1, 2.0, uv.shape[0]), corner):
+        W = np.ones(uv.shape[0]) if w is None else w
+        expected = fitter.to_banded((A.T @ A.multiply(W[:, None])).tocsr())
+        np.testing.assert_allclose(colloc.normal(w), expected, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(colloc.rhs(uv, w), A.T @ (uv * W[:, None]), rtol=1e-12, atol=1e-12)
 
 
 # --------------------------------------------------------------------- fit

@@ -263,12 +263,15 @@ class Collocation:
     def normal(self, weights: np.ndarray | None = None) -> np.ndarray:
         """``A^T W A`` in upper band storage (``ab[bw + i - j, j]``, see
         :meth:`BSplineFitter.to_banded`); weights (m,) >= 0, default all 1."""
-        R = self._sorted
+        R, cells = self._sorted, self._cells
         if weights is not None:  # sqrt(W) A: each block is then R^T R, a symmetric product (2-3 x faster)
-            R = R * np.sqrt(np.asarray(weights, dtype=np.float64))[self._order][:, None]
+            w = np.asarray(weights, dtype=np.float64)[self._order]
+            R = R * np.sqrt(w)[:, None]
+            cum = np.concatenate([[0], np.cumsum(w > 0)])
+            cells = [(c, a, z) for c, a, z in cells if cum[z] > cum[a]]  # a cell of zero weights adds zeros
         q = R.shape[1]
         blocks = np.zeros((self._n_cells, q, q))
-        for c, a, z in self._cells:
+        for c, a, z in cells:
             Rc = R[a:z]
             blocks[c] = Rc.T @ Rc
         n = self.n_u * self.n_v

@@ -194,30 +194,36 @@ def _banded_tension(net: int, tension: str) -> np.ndarray:
     return fitter.to_banded(fitter.E)
 
 
-def _candidate_errors(net, uv, P, normals, masks):
+def _candidate_errors(net, A, P, normals, masks):
     """{(tension, gamma): mean over the held-out copies of the mean absolute
-    normal residual of the hidden points} on one square net."""
+    normal residual of the hidden points} on one square net (``A`` the
+    :class:`Collocation` of the fitted points on it)."""
     from .background import shared_fitter
 
     fitter = shared_fitter(net, net, TENSION_CANDIDATES[0])
-    A = Collocation(uv, fitter.knots_u, fitter.knots_v)
     N_all, b_all = A.normal(), A.rhs(P)
-    errors: dict = {}
+    keys = [(tension, gamma) for tension in TENSION_CANDIDATES for gamma in GAMMA_CANDIDATES]
+    errors = dict.fromkeys(keys, 0.0)
     for held in masks:
         Ah, Ph, nh = A.matrix[held], P[held], normals[held]
         N = N_all - A.normal(held)
-        b = b_all - A.rhs(P, held)
+        b = b_all - Ah.T @ Ph  # the same sums as A.rhs(P, held), over the held points only
         scale = float(P.shape[0] - held.sum()) / REFERENCE_POINTS
-        for tension in TENSION_CANDIDATES:
-            E = _banded_tension(net, tension)
-            for gamma in GAMMA_CANDIDATES:
-                try:
-                    control, _ = fitter.solve_banded(N + gamma * scale * E, b)
-                except FitError:
-                    errors[(tension, gamma)] = np.inf
-                    continue
-                r = np.einsum("ij,ij->i", Ph - Ah @ control.reshape(-1, 3), nh)
-                errors[(tension, gamma)] = errors.get((tension, gamma), 0.0) + float(np.mean(np.abs(r)))
+        controls, solved = [], []
+        for tension, gamma in keys:
+            try:
+                control, _ = fitter.solve_banded(N + gamma * scale * _banded_tension(net, tension), b)
+            except FitError:
+                errors[(tension, gamma)] = np.inf
+                continue
+            controls.append(control.reshape(-1, 3))
+            solved.append((tension, gamma))
+        if not solved:
+            continue
+        S = (Ah @ np.hstack(controls)).reshape(Ph.shape[0], len(solved), 3)  # every candidate's surface at once
+        r = np.abs(np.einsum("ik,ijk->ij", nh, Ph[:, None, :] - S)).mean(axis=0)
+        for key, err in zip(solved, r):
+            errors[key] += float(err)
     return {k: v / len(masks) for k, v in errors.items()}
 
 
@@ -237,8 +243,18 @@ def choose_fit(points: np.ndarray, uv: np.ndarray, fit_mask: np.ndarray, ignore:
     masks, _ = held_out_masks(uv_fit, np.asarray(uv[ignore], dtype=np.float64), density)
     if not masks:
         return None
+    from .background import PAPER_FIT, shared_fitter
+
+    designs = {}  # each net's Collocation of the fitted points, built once
+
+    def design(net):
+        if net not in designs:
+            fitter = shared_fitter(net, net, TENSION_CANDIDATES[0])
+            designs[net] = Collocation(uv_fit, fitter.knots_u, fitter.knots_v)
+        return designs[net]
+
     try:
-        normals = _reference_normals(uv_fit, P)
+        normals = _reference_normals(uv_fit, P, design(PAPER_FIT.n_u))
     except FitError:
         return None
     left = P.shape[0] - max(int(h.sum()) for h in masks)
@@ -246,22 +262,25 @@ def choose_fit(points: np.ndarray, uv: np.ndarray, fit_mask: np.ndarray, ignore:
     for net in NET_CANDIDATES:
         if 3 * net * net > left:
             continue  # far more control points than data to spare: not a candidate
-        for (tension, gamma), err in _candidate_errors(net, uv_fit, P, normals, masks).items():
+        for (tension, gamma), err in _candidate_errors(net, design(net), P, normals, masks).items():
             if np.isfinite(err):
                 table.append((tension, gamma, net, float(err)))
     if not table:
         return None
     best = min(table, key=lambda row: row[3])
-    paper = next((row[3] for row in table if row[:3] == ("thin_plate", 1e-3, 16)), float("nan"))
+    paper_row = (PAPER_FIT.tension, PAPER_FIT.gamma, PAPER_FIT.n_u)
+    paper = next((row[3] for row in table if row[:3] == paper_row), float("nan"))
     return FitChoice(best[0], best[1], best[2], best[3], paper, len(masks), int(P.shape[0]),
                      time.perf_counter() - t0, tuple(table))
 
 
-def _reference_normals(uv: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """(m, 3) normals of the paper's default fit of these points: the direction
-    every candidate's residuals are measured along (the candidates' own normals
-    differ from it by far less than a degree)."""
-    from .background import shared_fitter
+def _reference_normals(uv: np.ndarray, points: np.ndarray, design: Collocation) -> np.ndarray:
+    """(m, 3) normals of the paper's default fit of these points (``design``
+    their :class:`Collocation` on its net): the direction every candidate's
+    residuals are measured along (the candidates' own normals differ from it
+    by far less than a degree)."""
+    from .background import PAPER_FIT, shared_fitter
 
-    surface: BSplineSurface = shared_fitter(16, 16, "thin_plate").fit(uv, points, 1e-3)[0]
+    o = PAPER_FIT
+    surface: BSplineSurface = shared_fitter(o.n_u, o.n_v, o.tension).fit(uv, points, o.gamma, design=design)[0]
     return surface.normals(uv)
