@@ -404,8 +404,11 @@ def test_kept_labels_keep_a_faint_tail_joined_to_the_relief_but_not_faint_specks
     level, noise = _significance_scale(b)
     hh = b.hh.copy()
     faint = 0.5 * (CONTINUITY_SIGMAS + SIGNIFICANCE_SIGMAS)  # under the floor, over the continuity level
-    hh[disc], hh[tail | specks] = level + 10.0 * noise, level + faint * noise
+    hh[tail | specks] = level + faint * noise
     hh[fainter] = level + (CONTINUITY_SIGMAS - 0.5) * noise
+    unjudged = disc & (P[:, 0] > 2.5)  # no smoothed height (beyond the neighbourhood): kept, and an anchor
+    hh[unjudged] = np.nan
+    hh[disc & ~unjudged] = level + faint * noise  # the rest of the disc is faint now, held by them
     weak = insignificant_relief(dataclasses.replace(b, hh=hh), label)
     assert not weak[disc | tail].any()
     assert weak[specks].all() and weak[fainter].all()

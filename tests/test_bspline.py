@@ -315,7 +315,9 @@ def test_collocation_normal_is_the_band_of_the_weighted_normal_matrix(rng):
     colloc = Collocation(uv, fitter.knots_u, fitter.knots_v)
     A = design_matrix(uv, fitter.knots_u, fitter.knots_v)
     corner = ((uv[:, 0] < 0.3) & (uv[:, 1] < 0.4)).astype(float)
-    corner[np.argmax(uv.sum(axis=1))] = 1.0  # and one point alone in its cell
+    cell = np.floor(uv * [6, 4]).astype(int)  # the knot cells (6 x 4 spans)
+    corner[np.flatnonzero((cell == [5, 3]).all(axis=1))[0]] = 1.0  # alone in its cell, first of it
+    corner[np.flatnonzero((cell == [5, 0]).all(axis=1))[-1]] = 1.0  # alone in its cell, last of it
     for w in (None, rng.uniform(0.1, 2.0, uv.shape[0]), corner):
         W = np.ones(uv.shape[0]) if w is None else w
         expected = fitter.to_banded((A.T @ A.multiply(W[:, None])).tocsr())

@@ -31,7 +31,8 @@ actually leaves the background, from the data:
 
 Where no step can be placed (or its foot would eat the relief's holes), the
 SVM's labels are kept, less the relief vertices whose smoothed height does
-not stand above the background's noise (:func:`insignificant_relief`).
+not stand above the background's noise and is not joined to one that does
+through faint relief (:func:`insignificant_relief`).
 
 The step families (a smoothstep ``3q^2 - 2q^3``: fillets at the foot and the
 top; a ramp; a quarter round) are the swappable piece: :data:`STEP_PROFILES`.
@@ -602,7 +603,7 @@ def _background_noise(b: _Band) -> float:
 
 
 #: Where the step stage keeps the SVM's labels, a relief vertex near the
-#: boundary stays relief only where its smoothed height stands this many
+#: boundary stays relief where its smoothed height stands this many
 #: noise sigmas of a smoothed height (:func:`insignificant_relief`) above the
 #: background beyond reach of the relief: the 4 sigmas the coarse threshold
 #: and a placed step (:data:`MIN_STEP_SNR`) stand on.  On a bas-relief with no
@@ -615,8 +616,11 @@ SIGNIFICANCE_SIGMAS = 4.0
 #: ... and a relief vertex connected to such a vertex through relief vertices
 #: that stand this many sigmas above the background stays too (a hysteresis,
 #: as the coarse threshold's): a bas-relief's tails run on from its body
-#: between these heights, where the floor alone cut them, while a counter's
-#: specks rarely reach 4 sigmas and stay cut.  On the bas-relief lettering
+#: between these heights, where the floor alone cut them, while specks apart
+#: from the relief (in a counter, out on the field) are cut unless one of
+#: them reaches 4 sigmas; a faint fringe joined to a glyph's edge is kept,
+#: in a counter too (at 40k the vertices so kept were 39-64 % relief: IoU
+#: -0.0003 to +0.004, hidden recall -0.003 to -0.004).  On the bas-relief lettering
 #: (plane, dome, cylinder; seeds 0-2, 100k) the SVM's labels gave IoU
 #: 0.781-0.836 (hidden recall 0.853-0.969) and the floor alone 0.810-0.852
 #: (0.987-0.997); a connection at 3.5 sigmas 0.838-0.873 (0.975-0.993), at
@@ -629,7 +633,9 @@ def insignificant_relief(b: _Band, label: np.ndarray, seed: int = 0) -> np.ndarr
     """(n,) bool: the relief vertices of the band's neighbourhood whose
     smoothed height does not stand :data:`SIGNIFICANCE_SIGMAS` above the
     background's, nor :data:`CONTINUITY_SIGMAS` on a mesh path of relief
-    vertices from one that does (:func:`_significance_scale`)."""
+    vertices from one that does (:func:`_significance_scale`).  A vertex
+    with no smoothed height (beyond the neighbourhood) is not judged: it
+    stays, and anchors the faint relief joined to it."""
     label = np.asarray(label, dtype=bool)
     scale = _significance_scale(b, seed)
     if scale is None:
