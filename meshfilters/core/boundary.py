@@ -620,12 +620,13 @@ SIGNIFICANCE_SIGMAS = 4.0
 #: from the relief (in a counter, out on the field) are cut unless one of
 #: them reaches 4 sigmas; a faint fringe joined to a glyph's edge is kept,
 #: in a counter too (at 40k the vertices so kept were 39-64 % relief: IoU
-#: -0.0003 to +0.004, hidden recall -0.003 to -0.004).  On the bas-relief lettering
-#: (plane, dome, cylinder; seeds 0-2, 100k) the SVM's labels gave IoU
-#: 0.781-0.836 (hidden recall 0.853-0.969) and the floor alone 0.810-0.852
-#: (0.987-0.997); a connection at 3.5 sigmas 0.838-0.873 (0.975-0.993), at
-#: 3 sigmas 0.848-0.878 (0.958-0.986), at 2.5 (0.929-0.980) and below the
-#: tails bridge into the counters.  3.5 keeps the worst recall off 0.95.
+#: -0.0003 to +0.004, hidden recall -0.003 to -0.004).  On the bas-relief
+#: lettering (plane, dome, tray, cylinder; seeds 0-2, 100k) the SVM's labels
+#: gave IoU 0.781-0.847 (hidden recall 0.853-0.981) and the floor alone
+#: 0.810-0.852 (0.987-0.997); a connection at 3.5 sigmas 0.836-0.873
+#: (0.975-0.994), at 3 sigmas 0.839-0.878 (0.958-0.988); at 2.5 (4 cells:
+#: 0.929-0.980) and below the tails bridge into the counters.  3.5 keeps the
+#: worst recall off 0.95.
 CONTINUITY_SIGMAS = 3.5
 
 
