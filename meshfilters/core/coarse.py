@@ -494,14 +494,17 @@ def majority_field(fit, z, sign, schedule, k, lmean=None):
     return surf, med, sigma, s
 
 
-def refine_field(fit, z, s, inlier, schedule, k, noise, ras, size):
+def refine_field(fit, z, s, inlier, schedule, k, noise, ras, size, lmean=None):
     """The field refined coarse to fine along ``schedule`` from the stiff
     field's ``inlier``, each net no finer than the widest area then left
     without inliers allows (:func:`net_for_gap`), so that it follows the
     background's own shape (a rim that turns up) and not the relief.  A round
     keeps the points within ``k`` sigma (the relief side) and ``2 k`` sigma
     (the other side), sigma the inliers' robust spread but at most
-    :data:`NOISE_SLACK` x the noise.  Returns (surface, offset, sigma)."""
+    :data:`NOISE_SLACK` x the noise; with local means (``lmean``) a point is
+    also rejected where the local mean of the residuals around it stands
+    beyond ``k`` robust sigmas of those means on the relief side, as in
+    :func:`majority_field`.  Returns (surface, offset, sigma)."""
     for it, n_ctrl in enumerate(schedule):
         n_ctrl = min(n_ctrl, net_for_gap(n_ctrl, size, widest_gap(ras, inlier)))
         if inlier.sum() < n_ctrl * n_ctrl:
@@ -511,6 +514,10 @@ def refine_field(fit, z, s, inlier, schedule, k, noise, ras, size):
         med, sigma = _robust_sigma(r[inlier])
         x, xs = r - med, min(sigma, NOISE_SLACK * noise)
         new = (s * x <= k * xs) & (s * x >= -2 * k * xs)
+        if lmean is not None:
+            rm = lmean.mean(x)
+            rm_med, rm_sigma = _robust_sigma(rm[inlier])
+            new &= s * (rm - rm_med) <= k * rm_sigma
         settled = np.count_nonzero(new != inlier) < 1e-4 * z.size
         inlier = new
         if it >= 3 and settled:
@@ -567,7 +574,7 @@ def robust_background_height(points: np.ndarray, frame: PlaneFrame, sign: str = 
         if few.size < sub.size:
             inlier = np.abs(z - fit.z(f.surface) - f.level) <= k * f.scale
         surf, med, sigma = refine_field(fit, z, s, inlier, schedule, k, noise, ras,
-                                        float(max(frame.size)))
+                                        float(max(frame.size)), lmean)
     r_all = z_all - surf.evaluate(uv_all)[:, 2] - med
     lim = k * sigma
     inlier_all = (s * r_all <= lim) & (s * r_all >= -2 * lim)
