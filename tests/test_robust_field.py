@@ -74,6 +74,20 @@ def test_a_sunk_square_of_a_fifth_of_the_plate_is_engraved():
     assert s == -1 and inlier[~inside].mean() > 0.98 and not inlier[inside].any()
 
 
+def test_a_noisier_coin_keeps_its_bust_out_of_the_field():
+    """At 0.02 mm noise a coin's bust (tops 0.07-0.18 mm, no plateau) lies
+    largely within 3 sigmas of a single vertex, and a field refined per vertex
+    followed it (the coarse region held 26 % of the relief).  In the
+    local-means pass the refined field also rejects what stands out of the
+    local means of its residuals: the region holds the relief (0.976) and
+    leaves most of the field (0.864)."""
+    scan = synthetic.make_coin(60_000, noise=0.02, seed=0, tilt_deg=6.0, bowl=0.5)
+    truth = scan.truth["label"] == 1
+    res = coarse_segmentation(scan.vertices, UP)
+    assert res.averaging == "local" and res.sign == 1
+    assert res.mask[truth].mean() > 0.95 and (~res.mask[~truth]).mean() > 0.8
+
+
 @pytest.fixture(scope="module")
 def coins():
     return {units: synthetic.make_coin(40_000, seed=1, units=units, tilt_deg=6.0, bowl=0.5)

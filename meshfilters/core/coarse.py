@@ -504,7 +504,12 @@ def refine_field(fit, z, s, inlier, schedule, k, noise, ras, size, lmean=None):
     :data:`NOISE_SLACK` x the noise; with local means (``lmean``) a point is
     also rejected where the local mean of the residuals around it stands
     beyond ``k`` robust sigmas of those means on the relief side, as in
-    :func:`majority_field`.  Returns (surface, offset, sigma)."""
+    :func:`majority_field`, that sigma too at most :data:`NOISE_SLACK` x a
+    vertex's noise through the Gaussian (a stiff field that took in a low
+    relief's edges, as on a 40k-60k coin at 0.02 mm noise, spreads them).
+    Returns (surface, offset, sigma)."""
+    if lmean is not None:  # the noise of a local mean: a vertex's through the Gaussian
+        gain = _robust_sigma(lmean.mean(np.random.default_rng(0).standard_normal(z.size)))[1]
     for it, n_ctrl in enumerate(schedule):
         n_ctrl = min(n_ctrl, net_for_gap(n_ctrl, size, widest_gap(ras, inlier)))
         if inlier.sum() < n_ctrl * n_ctrl:
@@ -517,7 +522,7 @@ def refine_field(fit, z, s, inlier, schedule, k, noise, ras, size, lmean=None):
         if lmean is not None:
             rm = lmean.mean(x)
             rm_med, rm_sigma = _robust_sigma(rm[inlier])
-            new &= s * (rm - rm_med) <= k * rm_sigma
+            new &= s * (rm - rm_med) <= k * min(rm_sigma, NOISE_SLACK * noise * gain)
         settled = np.count_nonzero(new != inlier) < 1e-4 * z.size
         inlier = new
         if it >= 3 and settled:
