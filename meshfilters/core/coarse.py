@@ -545,10 +545,11 @@ def robust_background_height(points: np.ndarray, frame: PlaneFrame, sign: str = 
     points are evaluated once on the final surface.
 
     ``local`` > 0 (a Gaussian sigma in raster pixels of about the vertex
-    spacing; :func:`majority_field` only, which a given sign also uses then:
-    the stiff fields judge single vertices): a point is also rejected when the
-    local mean of the residuals around it is beyond ``k`` robust sigmas of
-    those local means, and the sign is taken from the local means.  This keeps
+    spacing; in :func:`majority_field`, which a given sign also uses then, and
+    :func:`refine_field`: the stiff fields judge single vertices): a point is
+    also rejected when the local mean of the residuals around it is beyond
+    ``k`` robust sigmas of those local means, and :func:`majority_field` takes
+    the sign from the local means.  This keeps
     a relief out of the background fit even where it is lower than ``k``
     sigmas of the noise of a single vertex.
 
