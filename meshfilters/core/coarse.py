@@ -213,6 +213,12 @@ class LocalMean:
         """(n,) the local mean at each point's pixel."""
         return self.ras.lookup(self.pixels(values))
 
+    def noise_gain(self, seed: int = 0) -> float:
+        """The robust sigma of the local means of unit white noise on the
+        raster's points (fixed seed): how much of a vertex's noise a local
+        mean keeps."""
+        return _robust_sigma(self.mean(np.random.default_rng(seed).standard_normal(self.ras.flat.size)))[1]
+
 
 def _robust_sigma(x: np.ndarray):
     """(median, robust sigma + NOISE_FLOOR)."""
@@ -508,8 +514,7 @@ def refine_field(fit, z, s, inlier, schedule, k, noise, ras, size, lmean=None):
     vertex's noise through the Gaussian (a stiff field that took in a low
     relief's edges, as on a 40k-60k coin at 0.02 mm noise, spreads them).
     Returns (surface, offset, sigma)."""
-    if lmean is not None:  # the noise of a local mean: a vertex's through the Gaussian
-        gain = _robust_sigma(lmean.mean(np.random.default_rng(0).standard_normal(z.size)))[1]
+    gain = lmean.noise_gain() if lmean is not None else None
     for it, n_ctrl in enumerate(schedule):
         n_ctrl = min(n_ctrl, net_for_gap(n_ctrl, size, widest_gap(ras, inlier)))
         if inlier.sum() < n_ctrl * n_ctrl:
