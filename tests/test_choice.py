@@ -7,8 +7,8 @@ import pytest
 from scipy.ndimage import binary_dilation
 
 from meshfilters.core.background import PAPER_FIT, FitOptions, fit_background
-from meshfilters.core.choice import (CHOICE_POINTS, FOOTPRINT_CELLS, GAMMA_CANDIDATES, NET_CANDIDATES,
-                                     OVERLAP_SHARE, TENSION_CANDIDATES, _occupied, choose_fit, held_out_masks)
+from meshfilters.core.choice import (CANDIDATES, CHOICE_POINTS, FOOTPRINT_CELLS, NET_CANDIDATES, OVERLAP_SHARE,
+                                     _occupied, choose_fit, held_out_masks)
 
 RADIUS, HALF_ANGLE, LENGTH = 50.0, np.radians(45.0), 80.0
 
@@ -55,8 +55,8 @@ def test_the_choice_continues_a_cylinder_the_thin_plate_flattens(gap):
     ch = choose_fit(P, uv, ~ignore, ignore)
     assert ch.tension == "third"
     assert ch.held_out_error < ch.paper_error
-    assert ch.net in NET_CANDIDATES and ch.gamma in GAMMA_CANDIDATES
-    assert len(ch.table) == len(NET_CANDIDATES) * len(GAMMA_CANDIDATES) * len(TENSION_CANDIDATES)
+    assert ch.net in NET_CANDIDATES and (ch.tension, ch.gamma) in CANDIDATES
+    assert len(ch.table) == len(NET_CANDIDATES) * len(CANDIDATES)
 
     def eps_I(options):
         surf, summary = fit_background(P, uv, ~ignore, options)
@@ -112,3 +112,30 @@ def test_values_the_automatic_mode_would_ignore_are_refused():
     with pytest.raises(ParameterError, match=r"n_u=24, tension='third' would be ignored in mode 'paper'"):
         FitOptions(24, tension="third", mode="paper")
     assert FitOptions(24, 24, 1e-4, "third", mode="as_given").gamma == 1e-4
+
+
+def test_the_choice_bridges_a_trays_flat_floor_between_its_turned_up_edges():
+    """A figure on a tray's flat floor, the background rising 6 mm within 15 mm
+    of every edge: the copies of the ignore area reach onto those edges, and
+    there the thin plate at 1e-4 predicted best of the old candidates, though
+    under the real gap it bent the floor (eps_I 0.019 mm against the paper's
+    0.017).  The third derivative at 1e-6 bridges the floor itself."""
+    from scipy.spatial import cKDTree
+
+    from meshfilters import synthetic
+    from meshfilters.core.parametrisation import parametrise_patch
+    from meshfilters.core.topology import vertex_normals
+    from meshfilters.evaluate import background_scores
+
+    scan = synthetic.make_scan("turned_up", "figure", 60_000, 0.08, 1)
+    V, truth = scan.vertices, scan.truth
+    d, _ = cKDTree(V[truth["label"] == 1]).query(V, distance_upper_bound=1.0)
+    ignore = np.isfinite(d)  # the true relief grown by 1 mm, as relief_from_quality with a marked relief
+    _, par = parametrise_patch(V, vertex_normals(V, scan.faces).mean(axis=0), ignore)
+    eps_I = {}
+    for name, options in (("auto", FitOptions()), ("paper", PAPER_FIT)):
+        surf, summary = fit_background(V, par.uv, par.patch & ~ignore, options)
+        eps_I[name] = background_scores(surf, par.uv, truth, ignore, par.patch)["eps_I"]
+        if name == "auto":
+            assert (summary.options.tension, summary.options.gamma) == ("third", 1e-6)
+    assert eps_I["auto"] <= 0.5 * eps_I["paper"]

@@ -32,10 +32,19 @@ from .neighbours import fixed_subset
 
 #: Candidates (the issue's ranges): the paper's thin plate and the third
 #: derivative, which continues a curvature under a gap where the thin plate
-#: flattens it; gamma over five decades; square nets from 8 to 32.
+#: flattens it; gamma over six decades; square nets from 8 to 32.
 TENSION_CANDIDATES = ("thin_plate", "third")
-GAMMA_CANDIDATES = (1e-5, 1e-4, 1e-3, 1e-2, 1e-1)
+GAMMA_CANDIDATES = (1e-6, 1e-5, 1e-4, 1e-3, 1e-2, 1e-1)
 NET_CANDIDATES = (16, 24, 32)
+
+#: The (tension, gamma) pairs tried on each net.  The thin plate stops at
+#: 1e-2: at 1e-1 it pulls every curved field flat (eps_B 0.009-0.15 mm on the
+#: benchmark's cylinder, dome and tray, where the noise is 0.08), and on a
+#: flat one the third derivative's 1e-1 bridges with less error.  The third
+#: derivative starts at 1e-6: a tray's flat floor between turned-up edges is
+#: bridged best there (a 50 mm figure's eps_I 0.0132 -> 0.0080 mm), and
+#: the held-out copies find it.
+CANDIDATES = tuple([("thin_plate", g) for g in GAMMA_CANDIDATES[1:-1]] + [("third", g) for g in GAMMA_CANDIDATES])
 
 #: The ignore area is drawn on a grid of this many cells per direction of the
 #: (u, v) square (1.5 mm cells on a 100 mm patch), grown by one cell so that
@@ -202,7 +211,7 @@ def _candidate_errors(net, A, P, normals, masks):
 
     fitter = shared_fitter(net, net, TENSION_CANDIDATES[0])
     N_all, b_all = A.normal(), A.rhs(P)
-    keys = [(tension, gamma) for tension in TENSION_CANDIDATES for gamma in GAMMA_CANDIDATES]
+    keys = list(CANDIDATES)
     errors = dict.fromkeys(keys, 0.0)
     for held in masks:
         Ah, Ph, nh = A.matrix[held], P[held], normals[held]
