@@ -682,6 +682,20 @@ def _smoothing_gain(b: _Band, seed: int) -> float:
     return robust_sigma(g) if g.size else 1.0
 
 
+#: How :func:`_why_not_a_step` begins when the sampling does not resolve a step.
+UNRESOLVED = "the step is not resolved by the sampling"
+
+#: A region's own step that the sampling does not resolve is still the one
+#: its boundary gets where the whole boundary's fit is more than this many
+#: times wider or narrower: a different step.  A coin's glyphs at 250k
+#: vertices fit 0.06-0.07 mm each (their flank: 0.06) beside a rim and a bust
+#: that make the whole fit 0.135 mm; that fit put their foot a flank's width
+#: too far out, into the counters (hidden recall 0.80, with their own 0.97).
+#: Within the factor it is the same step fitted on less data, and the whole
+#: fit is used: the glyphs of one 0.4 mm flank on the cylinder fit 0.37-0.50.
+OTHER_STEP = 1.5
+
+
 def _why_not_a_step(b: _Band, fit: StepFit, where: np.ndarray, sd: np.ndarray, y: np.ndarray,
                     min_width_spacings: float, min_step_samples: int, noise_y=np.nan) -> str:
     """Why ``fit`` (of the vertices ``where``, heights ``y`` with noise
@@ -698,7 +712,7 @@ def _why_not_a_step(b: _Band, fit: StepFit, where: np.ndarray, sd: np.ndarray, y
                                 & (y[where] > RISE_RANGE[0]) & (y[where] < RISE_RANGE[1])))
     spacing = SPACING_PER_SCALE * b.scale
     if (fit.width < min_width_spacings * spacing or rise < min_step_samples) and not _steep_foot(fit, noise_y):
-        return (f"the step is not resolved by the sampling (width {fit.width:.3g} against a vertex spacing "
+        return (f"{UNRESOLVED} (width {fit.width:.3g} against a vertex spacing "
                 f"of {spacing:.3g}, {rise} vertices on its rise)")
     return ""
 
@@ -710,9 +724,11 @@ def _region_fits(b: _Band, fit: StepFit, decide: np.ndarray, sd, y, blur, check,
     their own share one fit of all their data when some region has a fit of
     its own and the small ones hold enough data together (a coin's glyphs
     beside its rim and portrait, whose feet lie elsewhere); where that shared
-    step is not usable they keep their labels.  Else, and for a region whose
-    own fit is not usable, ``fit``'s (pooling those too took the wide-flanked
-    lettering's failed glyphs back to the SVM's labels: IoU 0.95 -> 0.88).
+    step is not usable they keep their labels.  A region's own fit that only
+    the sampling fails to resolve is used where it is another step than
+    ``fit`` (:data:`OTHER_STEP`).  Else, and for a region whose own fit is not
+    usable, ``fit``'s (pooling those too took the wide-flanked lettering's
+    failed glyphs back to the SVM's labels: IoU 0.95 -> 0.88).
     The vertices near the boundary belong to the region of their nearest
     relief vertex.  Returns (fits: [fit, fits...], which
     (decide.size,) index into fits, -1 for labels kept, {region: fit}, the
@@ -740,7 +756,8 @@ def _region_fits(b: _Band, fit: StepFit, decide: np.ndarray, sd, y, blur, check,
     for r in np.flatnonzero(big):
         mine = owner == r
         fr, why = own_fit(mine)
-        if not why:
+        other = max(fr.width, fit.width) > OTHER_STEP * min(fr.width, fit.width)
+        if not why or (why.startswith(UNRESOLVED) and other):
             which[mine] = len(fits)
             fits.append(fr)
             regions[int(r)] = fr
