@@ -19,7 +19,7 @@ import meshfilters
 from meshfilters import meshset as mds
 from meshfilters import synthetic
 from meshfilters.core.bspline import BSplineFitter, foot_points
-from meshfilters.core.choice import GAMMA_CANDIDATES, NET_CANDIDATES
+from meshfilters.core.choice import CANDIDATES, NET_CANDIDATES
 from meshfilters.errors import FitError, InputError
 from meshfilters.filters.background import FIT_NAME, HEIGHT_NAME, PARAM_NAME
 from meshfilters.filters.coarse import NAME as COARSE_NAME
@@ -108,7 +108,7 @@ def test_cylinder_background_accuracy(case, request):
     if case.endswith("paper"):
         assert (r.meta.n_u, r.meta.n_v, r.meta.gamma, r.meta.tension) == (16, 16, 1e-3, "thin_plate")
     else:
-        assert r.meta.n_u in NET_CANDIDATES and r.meta.gamma in GAMMA_CANDIDATES
+        assert r.meta.n_u in NET_CANDIDATES and (r.meta.tension, r.meta.gamma) in CANDIDATES
     assert r.truth_converged.all()
     assert r.eps_I <= 0.02
     assert r.eps_B <= 0.01

@@ -326,13 +326,13 @@ def test_small_regions_share_a_fit_of_their_own_data():
     assert iou(res.label) > 0.99 and iou(res.label) > iou(one_fit.label) + 0.01
 
 
-def test_a_region_whose_step_is_narrower_than_the_sampling_keeps_its_own_fit():
+def test_a_region_with_too_few_vertices_on_its_rise_keeps_its_own_narrower_step():
     """A coin's glyphs beside its rim at high density: each glyph has data
-    enough for a fit of its own, and its step (0.08 wide) is narrower than two
-    vertex spacings (0.067).  Its own foot is still nearer than the foot of the
-    whole boundary's fit, which the 0.6 mm step dominates: with the whole
-    boundary's fit the rings came out at IoU 0.947 (their hole kept)."""
-    P, faces, step = _grid(241, 16.0, seed=4)
+    enough for a fit of its own, but fewer vertices on its 0.08 wide rise than
+    a step needs to count as resolved.  Its own foot is still nearer than the
+    foot of the whole boundary's fit, which the 0.6 mm step makes over 1.5 x
+    wider: with that fit the rings came out at IoU 0.947 (their holes kept)."""
+    P, faces, _ = _grid(241, 16.0, seed=4)
     x, y = P[:, 0], P[:, 1]
     big = 3.0 - np.hypot(x + 3.5, y)
     r = np.hypot(x[:, None] - 4.0, y[:, None] - np.array([-4.5, -1.5, 1.5, 4.5]))
@@ -343,8 +343,8 @@ def test_a_region_whose_step_is_narrower_than_the_sampling_keeps_its_own_fit():
     res = refine_boundary(P, faces, P[:, :2], h, clean > 0.3, np.ones(P.shape[0], bool),
                           1.1 * neighbourhood_scale(P), reach=0.5)
     assert res.fit is not None, res.reason
-    narrow = [f.width for f in res.extra["regions"].values() if f.width < 2 * step]
-    assert narrow and max(narrow) < 0.12
+    narrow = [f.width for f in res.extra["regions"].values() if f.width < 0.2]
+    assert len(narrow) == 4 and max(narrow) < 0.12 and res.fit.width > 1.5 * max(narrow)
     iou = np.count_nonzero(res.label & truth & near) / np.count_nonzero((res.label | truth) & near)
     assert iou > 0.97
     assert not res.label[(r < 0.3).any(axis=1)].any()  # the holes stay open

@@ -682,17 +682,22 @@ def _smoothing_gain(b: _Band, seed: int) -> float:
     return robust_sigma(g) if g.size else 1.0
 
 
-#: How :func:`_why_not_a_step` begins when the sampling does not resolve a step.
+#: How :func:`_why_not_a_step` begins when the sampling does not resolve a
+#: step: narrower than a vertex spacing, or fewer vertices on its rise than
+#: asked for, and gentle against the noise.
 UNRESOLVED = "the step is not resolved by the sampling"
 
-#: A region's own step that the sampling does not resolve is still the one
-#: its boundary gets where the whole boundary's fit is more than this many
-#: times wider or narrower: a different step.  A coin's glyphs at 250k
-#: vertices fit 0.06-0.07 mm each (their flank: 0.06) beside a rim and a bust
-#: that make the whole fit 0.135 mm; that fit put their foot a flank's width
-#: too far out, into the counters (hidden recall 0.80, with their own 0.97).
-#: Within the factor it is the same step fitted on less data, and the whole
-#: fit is used: the glyphs of one 0.4 mm flank on the cylinder fit 0.37-0.50.
+#: A region's own fit refused only as :data:`UNRESOLVED` is still the one its
+#: boundary gets where the whole boundary's fit is more than this many times
+#: wider: another step, whose foot lies farther out.  A coin's glyphs at 250k
+#: vertices fit 0.061-0.071 mm each (their flank: 0.06; refused for 121-179
+#: vertices on the rise, of 200) beside a rim and a bust that make the whole
+#: fit 0.135 mm; that fit put their foot a flank's width too far out, into
+#: the counters (hidden recall 0.80, with their own fits 0.97).  Within the
+#: factor it is the same step fitted on less data, and the whole fit is used:
+#: the glyphs of one 0.4 mm flank on the cylinder fit 0.37-0.50, and their
+#: own fits cost that cell 0.007 IoU.  An own fit wider than the whole one is
+#: not used: on so few vertices its foot would be the one that takes holes.
 OTHER_STEP = 1.5
 
 
@@ -725,8 +730,8 @@ def _region_fits(b: _Band, fit: StepFit, decide: np.ndarray, sd, y, blur, check,
     its own and the small ones hold enough data together (a coin's glyphs
     beside its rim and portrait, whose feet lie elsewhere); where that shared
     step is not usable they keep their labels.  A region's own fit that only
-    the sampling fails to resolve is used where it is another step than
-    ``fit`` (:data:`OTHER_STEP`).  Else, and for a region whose own fit is not
+    the sampling fails to resolve is used where it is another, narrower step
+    than ``fit`` (:data:`OTHER_STEP`).  Else, and for a region whose own fit is not
     usable, ``fit``'s (pooling those too took the wide-flanked lettering's
     failed glyphs back to the SVM's labels: IoU 0.95 -> 0.88).
     The vertices near the boundary belong to the region of their nearest
@@ -756,8 +761,7 @@ def _region_fits(b: _Band, fit: StepFit, decide: np.ndarray, sd, y, blur, check,
     for r in np.flatnonzero(big):
         mine = owner == r
         fr, why = own_fit(mine)
-        other = max(fr.width, fit.width) > OTHER_STEP * min(fr.width, fit.width)
-        if not why or (why.startswith(UNRESOLVED) and other):
+        if not why or (why.startswith(UNRESOLVED) and OTHER_STEP * fr.width < fit.width):
             which[mine] = len(fits)
             fits.append(fr)
             regions[int(r)] = fr

@@ -30,9 +30,10 @@ from ..errors import FitError
 from .bspline import REFERENCE_POINTS, BSplineSurface, Collocation
 from .neighbours import fixed_subset
 
-#: Candidates (the issue's ranges): the paper's thin plate and the third
-#: derivative, which continues a curvature under a gap where the thin plate
-#: flattens it; gamma over six decades; square nets from 8 to 32.
+#: Candidates: the paper's thin plate and the third derivative, which
+#: continues a curvature under a gap where the thin plate flattens it; gamma
+#: over six decades (the issue's 1e-5 to 1e-1, and 1e-6: :data:`CANDIDATES`);
+#: square nets of 16 to 32 (why not 8 or 12: the README).
 TENSION_CANDIDATES = ("thin_plate", "third")
 GAMMA_CANDIDATES = (1e-6, 1e-5, 1e-4, 1e-3, 1e-2, 1e-1)
 NET_CANDIDATES = (16, 24, 32)
