@@ -27,12 +27,12 @@ import sys
 import time
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from meshfilters import synthetic  # noqa: E402
 from meshfilters.core.background import PAPER_FIT, FitOptions, fit_background  # noqa: E402
+from meshfilters.core.neighbours import near_mask  # noqa: E402
 from meshfilters.core.parametrisation import parametrise_patch  # noqa: E402
 from meshfilters.core.pipeline import ReliefOptions, extract_relief  # noqa: E402
 from meshfilters.core.topology import vertex_normals  # noqa: E402
@@ -51,8 +51,7 @@ def seeded(scan):
     roll = unrolling(V, N)
     if roll is not None:  # the bottle: fitted on the unrolled copy, as extract_relief does
         V, N, t = roll.to_working(V), roll.normals_to_working(V, N), working_truth(t, roll)
-    d, _ = cKDTree(V[t["label"] == 1]).query(V, distance_upper_bound=SEED_GROWTH)
-    mask = np.isfinite(d)
+    mask = near_mask(V, t["label"] == 1, SEED_GROWTH)
     _, par = parametrise_patch(V, N.mean(axis=0), mask)
     fit = par.patch & ~mask
     out = []

@@ -120,17 +120,15 @@ def test_the_choice_bridges_a_trays_flat_floor_between_its_turned_up_edges():
     there the thin plate at 1e-4 predicted best of the old candidates, though
     under the real gap it bent the floor (eps_I 0.019 mm against the paper's
     0.017).  The third derivative at 1e-6 bridges the floor itself."""
-    from scipy.spatial import cKDTree
-
     from meshfilters import synthetic
+    from meshfilters.core.neighbours import near_mask
     from meshfilters.core.parametrisation import parametrise_patch
     from meshfilters.core.topology import vertex_normals
     from meshfilters.evaluate import background_scores
 
     scan = synthetic.make_scan("turned_up", "figure", 60_000, 0.08, 1)
     V, truth = scan.vertices, scan.truth
-    d, _ = cKDTree(V[truth["label"] == 1]).query(V, distance_upper_bound=1.0)
-    ignore = np.isfinite(d)  # the true relief grown by 1 mm, as relief_from_quality with a marked relief
+    ignore = near_mask(V, truth["label"] == 1, 1.0)  # the true relief grown by 1 mm, as relief_from_quality
     _, par = parametrise_patch(V, vertex_normals(V, scan.faces).mean(axis=0), ignore)
     eps_I = {}
     for name, options in (("auto", FitOptions()), ("paper", PAPER_FIT)):

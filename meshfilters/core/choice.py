@@ -31,21 +31,21 @@ from .bspline import REFERENCE_POINTS, BSplineSurface, Collocation
 from .neighbours import fixed_subset
 
 #: Candidates: the paper's thin plate and the third derivative, which
-#: continues a curvature under a gap where the thin plate flattens it; gamma
-#: over six decades (the issue's 1e-5 to 1e-1, and 1e-6: :data:`CANDIDATES`);
-#: square nets of 16 to 32 (why not 8 or 12: the README).
-TENSION_CANDIDATES = ("thin_plate", "third")
-GAMMA_CANDIDATES = (1e-6, 1e-5, 1e-4, 1e-3, 1e-2, 1e-1)
-NET_CANDIDATES = (16, 24, 32)
-
-#: The (tension, gamma) pairs tried on each net.  The thin plate stops at
+#: continues a curvature under a gap where the thin plate flattens it, each
+#: over its own decades of gamma (the issue's 1e-5 to 1e-1, and 1e-6); square
+#: nets of 16 to 32 (why not 8 or 12: the README).  The thin plate stops at
 #: 1e-2: at 1e-1 it pulls every curved field flat (eps_B 0.009-0.15 mm on the
 #: benchmark's cylinder, dome and tray, where the noise is 0.08), and on a
 #: flat one the third derivative's 1e-1 bridges with less error.  The third
 #: derivative starts at 1e-6: a tray's flat floor between turned-up edges is
-#: bridged best there (a 50 mm figure's eps_I 0.0132 -> 0.0080 mm), and
-#: the held-out copies find it.
-CANDIDATES = tuple([("thin_plate", g) for g in GAMMA_CANDIDATES[1:-1]] + [("third", g) for g in GAMMA_CANDIDATES])
+#: bridged best there (a 50 mm figure's eps_I 0.0132 -> 0.0080 mm), and the
+#: held-out copies find it.
+GAMMA_CANDIDATES = {"thin_plate": (1e-5, 1e-4, 1e-3, 1e-2), "third": (1e-6, 1e-5, 1e-4, 1e-3, 1e-2, 1e-1)}
+TENSION_CANDIDATES = tuple(GAMMA_CANDIDATES)
+NET_CANDIDATES = (16, 24, 32)
+
+#: The (tension, gamma) pairs tried on each net, in :data:`GAMMA_CANDIDATES`' order.
+CANDIDATES = tuple((tension, gamma) for tension, gammas in GAMMA_CANDIDATES.items() for gamma in gammas)
 
 #: The ignore area is drawn on a grid of this many cells per direction of the
 #: (u, v) square (1.5 mm cells on a 100 mm patch), grown by one cell so that
