@@ -4,11 +4,10 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from scipy.ndimage import binary_dilation
 
 from meshfilters.core.background import PAPER_FIT, FitOptions, fit_background
-from meshfilters.core.choice import (CANDIDATES, CHOICE_POINTS, FOOTPRINT_CELLS, NET_CANDIDATES, OVERLAP_SHARE,
-                                     _occupied, choose_fit, held_out_masks)
+from meshfilters.core.choice import (CANDIDATES, CHOICE_POINTS, FOOTPRINT_CELLS, MIN_HELD_SHARE, NET_CANDIDATES,
+                                     choose_fit, held_out_masks)
 
 RADIUS, HALF_ANGLE, LENGTH = 50.0, np.radians(45.0), 80.0
 
@@ -27,26 +26,34 @@ def _cylinder(n=40_000, noise=0.08, seed=0, gap=0.2):
     return uv, points, true, ignore
 
 
-def test_copies_have_the_ignore_areas_size_and_lie_apart_from_it_on_data():
-    uv, _, _, ignore = _cylinder(gap=0.12)
-    masks, apart = held_out_masks(uv[~ignore], uv[ignore])
-    assert apart and len(masks) >= 2
-    near = binary_dilation(_occupied(uv[ignore], grow=True))
-    cells = np.clip((uv[~ignore] * FOOTPRINT_CELLS).astype(int), 0, FOOTPRINT_CELLS - 1)
+@pytest.mark.parametrize("gap", [0.12, 0.2])
+def test_copies_hide_the_background_beside_the_ignore_area(gap):
+    """Each copy is the footprint moved by half its extent, one to each side:
+    it hides fitted points right beside the real gap and none farther than
+    that move, at least MIN_HELD_SHARE of the ignore area's count."""
+    uv, _, _, ignore = _cylinder(gap=gap)
+    masks = held_out_masks(uv[~ignore], uv[ignore])
+    assert len(masks) == 4
+    dist = np.hypot(uv[~ignore, 0] - 0.5, uv[~ignore, 1] - 0.5)
+    cell = 1.0 / FOOTPRINT_CELLS
     for held in masks:
-        assert 0.8 < held.sum() / ignore.sum() < 1.6  # the footprint's points, grown by a cell
-        assert near[cells[held, 0], cells[held, 1]].mean() <= 2 * OVERLAP_SHARE  # a gap of its own, not a wider one
+        assert held.sum() >= MIN_HELD_SHARE * ignore.sum()
+        assert dist[held].min() < gap + 2 * cell and dist[held].max() < 2 * gap + 4 * cell
+    centres = np.array([uv[~ignore][h].mean(axis=0) - 0.5 for h in masks])
+    assert (np.abs(centres).max(axis=1) > 0.5 * gap).all() and np.ptp(centres, axis=0).min() > gap  # four sides
 
 
-def test_an_ignore_area_too_large_for_a_copy_falls_back_to_shifted_copies():
+def test_copies_pushed_off_the_patch_are_dropped():
+    """An ignore area on the patch's border: a copy moved off the data hides
+    too few points to judge bridging by and is not used."""
     uv, _, _, _ = _cylinder()
-    ignore = np.all(np.abs(uv - 0.5) < 0.35, axis=1)
-    masks, apart = held_out_masks(uv[~ignore], uv[ignore])
-    assert not apart and masks
-    assert all(m.sum() >= 0.25 * ignore.sum() for m in masks)
+    ignore = np.hypot(uv[:, 0], uv[:, 1] - 0.5) < 0.2  # a half disc on the u = 0 border
+    masks = held_out_masks(uv[~ignore], uv[ignore])
+    assert 0 < len(masks) < 4
+    assert all(m.sum() >= MIN_HELD_SHARE * ignore.sum() for m in masks)
 
 
-@pytest.mark.parametrize("gap", [0.12, 0.2])  # copies apart from the ignore area, and the fallback
+@pytest.mark.parametrize("gap", [0.12, 0.2])
 def test_the_choice_continues_a_cylinder_the_thin_plate_flattens(gap):
     """Under a gap the thin plate bends as little as it can; a cylinder has to
     bend, and the third-derivative tension continues it.  The choice finds that
@@ -82,10 +89,10 @@ def test_nothing_to_hold_out_falls_back_to_the_papers_setting():
     assert summary.choice is None and summary.options == replace(PAPER_FIT, adapt_net=True)
 
 
-def test_shifted_copies_are_judged_at_the_density_they_are_counted_at():
+def test_copies_are_judged_at_the_density_they_are_counted_at():
     """Above CHOICE_POINTS fitted points the choice runs on a subset; a large
-    ignore area's shifted copies must still hide enough of it (they were
-    counted against the full density and never qualified above ~120k points)."""
+    ignore area's copies must still hide enough of it (they were counted
+    against the full density and never qualified above ~120k points)."""
     uv, P, _, _ = _cylinder(250_000)
     ignore = np.all(np.abs(uv - 0.5) < 0.35, axis=1)
     assert (~ignore).sum() > 2 * CHOICE_POINTS
@@ -114,19 +121,21 @@ def test_values_the_automatic_mode_would_ignore_are_refused():
     assert FitOptions(24, 24, 1e-4, "third", mode="as_given").gamma == 1e-4
 
 
-def test_the_choice_bridges_a_trays_flat_floor_between_its_turned_up_edges():
-    """A figure on a tray's flat floor, the background rising 6 mm within 15 mm
-    of every edge: the copies of the ignore area reach onto those edges, and
-    there the thin plate at 1e-4 predicted best of the old candidates, though
-    under the real gap it bent the floor (eps_I 0.019 mm against the paper's
-    0.017).  The third derivative at 1e-6 bridges the floor itself."""
+@pytest.mark.parametrize("relief, seed", [("figure", 1), ("lettering", 0)])
+def test_the_choice_bridges_a_trays_flat_floor_between_its_turned_up_edges(relief, seed):
+    """A relief on a tray's flat floor, the background rising 6 mm within 15 mm
+    of every edge.  The third derivative at 1e-6 bridges the floor; the thin
+    plate at 1e-4 bends it (the figure: eps_I 0.019 mm against the paper's
+    0.017).  Copies of a lettering band laid apart from it, where there was
+    room, lay on the turned-up edges and chose the thin plate (eps_I 0.0114
+    against 0.0072 mm); copies beside the band lie on the floor."""
     from meshfilters import synthetic
     from meshfilters.core.neighbours import near_mask
     from meshfilters.core.parametrisation import parametrise_patch
     from meshfilters.core.topology import vertex_normals
     from meshfilters.evaluate import background_scores
 
-    scan = synthetic.make_scan("turned_up", "figure", 60_000, 0.08, 1)
+    scan = synthetic.make_scan("turned_up", relief, 60_000, 0.08, seed)
     V, truth = scan.vertices, scan.truth
     ignore = near_mask(V, truth["label"] == 1, 1.0)  # the true relief grown by 1 mm, as relief_from_quality
     _, par = parametrise_patch(V, vertex_normals(V, scan.faces).mean(axis=0), ignore)

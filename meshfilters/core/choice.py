@@ -4,11 +4,11 @@ by how well each candidate predicts background it was not given.
 The paper chose gamma and the net by hand from ground-truth tests (its Fig. 3:
 eps_I, the error under a known ignore area, over gamma and nets).  No scan
 comes with that truth, but every scan has background outside the relief:
-hide some of it in a copy of the ignore area laid on background
-(:func:`copy_offsets`; else moved by :data:`SHIFT_SHARE` of its extent), fit
-each candidate to the rest, and measure the hidden points' mean absolute
-residual along the surface normal.  What predicts held-out background best
-under a gap of the ignore area's shape and size is what is kept.  Every
+hide the background beside the ignore area in copies of it moved by
+:data:`SHIFT_SHARE` of its extent, fit each candidate to the rest, and
+measure the hidden points' mean absolute residual along the surface normal.
+What predicts held-out background best, under a gap of the ignore area's
+shape on the same part of the surface, is what is kept.  Every
 candidate is scored on the same hidden points and so the same noise; a bias b
 raises the mean |noise + b| by about b^2 / (2 sigma) sqrt(2 / pi) while it is
 small against the noise sigma and by about |b| beyond, so the ranking follows
@@ -52,30 +52,17 @@ CANDIDATES = tuple((tension, gamma) for tension, gammas in GAMMA_CANDIDATES.item
 #: its samples make one area.
 FOOTPRINT_CELLS = 64
 
-#: A held-out copy is the ignore area's footprint moved to where it lies on
-#: background: at most OVERLAP_SHARE of it on (or next to) the ignore area
-#: itself, so the gap a candidate is judged under has the ignore area's shape
-#: and size (a copy that overlaps it makes one wider gap, which favours
-#: stiffer fits than the real gap needs), and at least COVER_SHARE of its
-#: cells holding fitted points.
-OVERLAP_SHARE = 0.05
-COVER_SHARE = 0.95
-
-#: ... and it is surrounded by data as the real gap is: the copy grown by
-#: this many cells (3 mm on a 100 mm patch) lies on cells with fitted points
-#: (COVER_SHARE of them).  A copy at the patch's border would judge the
-#: candidates on extrapolation, where stiffer fits win, not on bridging.
-SURROUND_CELLS = 2
-
-#: Held-out copies per scan: the best-covered positions, each at least half
-#: the footprint's extent from the others.
-MAX_COPIES = 4
-
-#: Where no position qualifies (an ignore area too large for a copy to fit on
-#: the background beside it), copies moved by this share of its extent along
-#: +-u and +-v are used instead, each hiding at least MIN_HELD_SHARE of the
-#: ignore area's point count (and MIN_HELD_OUT points): the gaps are then
-#: about 1.5 x wider than the real one.
+#: A held-out copy is the ignore area's footprint moved by SHIFT_SHARE of its
+#: extent along +u, -u, +v and -v.  It hides the background beside the real
+#: gap, on the same part of the surface (its curvature, its distance from the
+#: patch's border), and with the ignore area makes a gap about 1.5 x wider.
+#: Copies laid apart from the ignore area at its exact size (the earlier rule)
+#: had to go where there was room: beside a tray's lettering band that is the
+#: turned-up rims, where the thin plate at 1e-4 predicted best, though the real
+#: gap on the flat floor needed the third derivative at 1e-6 (eps_I 0.0091
+#: against 0.0057 mm).  A copy is kept where it hides at least MIN_HELD_SHARE
+#: of the ignore area's point count and MIN_HELD_OUT points (one pushed off
+#: the patch judges extrapolation, not bridging), and fewer than it leaves.
 SHIFT_SHARE = 0.5
 MIN_HELD_SHARE = 0.25
 MIN_HELD_OUT = 200
@@ -110,14 +97,14 @@ def _cells(uv: np.ndarray) -> np.ndarray:
     return np.clip((uv * FOOTPRINT_CELLS).astype(np.int64), 0, FOOTPRINT_CELLS - 1)
 
 
-def _occupied(uv: np.ndarray, grow: bool) -> np.ndarray:
-    """(G, G) bool: the cells holding these parameters (grown by one cell)."""
+def _footprint(uv: np.ndarray) -> np.ndarray:
+    """(G, G) bool: the cells holding these parameters, grown by one cell."""
     from scipy.ndimage import binary_dilation
 
     occ = np.zeros((FOOTPRINT_CELLS, FOOTPRINT_CELLS), dtype=bool)
     ij = _cells(uv)
     occ[ij[:, 0], ij[:, 1]] = True
-    return binary_dilation(occ) if grow else occ
+    return binary_dilation(occ)
 
 
 def _moved(occ: np.ndarray, du: int, dv: int) -> np.ndarray:
@@ -129,71 +116,26 @@ def _moved(occ: np.ndarray, du: int, dv: int) -> np.ndarray:
     return out
 
 
-def _moved_sums(f: np.ndarray, k: np.ndarray) -> np.ndarray:
-    """(2G - 1, 2G - 1): entry (G - 1 + du, G - 1 + dv) is the sum of the (G, G)
-    grid ``f`` over the cells of ``k`` moved by (du, dv) (a correlation by FFT,
-    zero-padded so that nothing wraps round)."""
-    G, s = f.shape[0], 2 * f.shape[0]
-    c = np.fft.irfft2(np.fft.rfft2(f.astype(float), (s, s)) * np.conj(np.fft.rfft2(k.astype(float), (s, s))), (s, s))
-    idx = np.arange(-(G - 1), G) % s
-    return c[np.ix_(idx, idx)]
-
-
-def copy_offsets(occ: np.ndarray, data: np.ndarray) -> list[tuple[int, int]]:
-    """Offsets (in cells) that move the footprint ``occ`` onto background:
-    onto at most :data:`OVERLAP_SHARE` of ``occ`` grown by one more cell, and
-    with :data:`COVER_SHARE` of its cells on ``data`` (cells with fitted
-    points); the nearest first (their gaps lie where the real one does, as
-    far from the patch's border), at most :data:`MAX_COPIES`, each half the
-    footprint's extent from the others."""
-    from scipy.ndimage import binary_dilation
-
-    G, area = occ.shape[0], float(occ.sum())
-    overlap = _moved_sums(binary_dilation(occ), occ)
-    ring = binary_dilation(occ, iterations=SURROUND_CELLS)
-    cover = _moved_sums(data, ring)
-    ok = (overlap <= OVERLAP_SHARE * area + 0.5) & (cover >= COVER_SHARE * ring.sum() - 0.5)
-    rows, cols = np.nonzero(occ)
-    apart = (max(1, (np.ptp(rows) + 1) // 2), max(1, (np.ptp(cols) + 1) // 2))
-    du_all, dv_all = (np.nonzero(ok)[0] - (G - 1)), (np.nonzero(ok)[1] - (G - 1))
-    picked: list[tuple[int, int]] = []
-    for k in np.argsort(du_all ** 2 + dv_all ** 2, kind="stable"):
-        du, dv = int(du_all[k]), int(dv_all[k])
-        if all(abs(du - a) >= apart[0] or abs(dv - b) >= apart[1] for a, b in picked):
-            picked.append((du, dv))
-        if len(picked) == MAX_COPIES:
-            break
-    return picked
-
-
 def _shifted_offsets(occ: np.ndarray) -> list[tuple[int, int]]:
-    """The fallback copies: moved by :data:`SHIFT_SHARE` of the extent along +-u, +-v."""
+    """Offsets (in cells) of the copies: :data:`SHIFT_SHARE` of the footprint's extent along +-u, +-v."""
     rows, cols = np.nonzero(occ)
     su = max(1, int(round(SHIFT_SHARE * (np.ptp(rows) + 1))))
     sv = max(1, int(round(SHIFT_SHARE * (np.ptp(cols) + 1))))
     return [(su, 0), (-su, 0), (0, sv), (0, -sv)]
 
 
-def held_out_masks(uv_fit: np.ndarray, uv_ignore: np.ndarray, density: float = 1.0) -> tuple[list[np.ndarray], bool]:
+def held_out_masks(uv_fit: np.ndarray, uv_ignore: np.ndarray, density: float = 1.0) -> list[np.ndarray]:
     """Held-out copies of the ignore area (parameters ``uv_ignore`` (k, 2))
     among the fitted points (``uv_fit`` (m, 2), a share ``density`` of the
-    fitted points kept): a list of (m,) bool masks and whether they are apart
-    from the ignore area (:func:`copy_offsets`) or the wider-gap fallback
-    (:data:`SHIFT_SHARE`, used too when no copy apart hides enough points)."""
+    fitted points kept): a list of (m,) bool masks, the footprint moved along
+    +-u and +-v (:data:`SHIFT_SHARE`), each hiding enough points to judge by."""
     if uv_ignore.shape[0] == 0 or uv_fit.shape[0] == 0:
-        return [], True
-    occ = _occupied(uv_ignore, grow=True)
+        return []
+    occ = _footprint(uv_ignore)
     ij = _cells(uv_fit)
-
-    def masks_of(offsets, need):
-        held = [_moved(occ, du, dv)[ij[:, 0], ij[:, 1]] for du, dv in offsets]
-        return [h for h in held if h.sum() >= need and (~h).sum() > h.sum()]
-
-    masks = masks_of(copy_offsets(occ, _occupied(uv_fit, grow=False)), MIN_HELD_OUT)
-    if masks:
-        return masks, True
     need = max(MIN_HELD_OUT, int(MIN_HELD_SHARE * uv_ignore.shape[0] * density))
-    return masks_of(_shifted_offsets(occ), need), False
+    held = [_moved(occ, du, dv)[ij[:, 0], ij[:, 1]] for du, dv in _shifted_offsets(occ)]
+    return [h for h in held if h.sum() >= need and (~h).sum() > h.sum()]
 
 
 @lru_cache(maxsize=2 * len(NET_CANDIDATES))
@@ -250,7 +192,7 @@ def choose_fit(points: np.ndarray, uv: np.ndarray, fit_mask: np.ndarray, ignore:
     idx = fixed_subset(np.flatnonzero(fit_mask), CHOICE_POINTS)
     uv_fit, P = np.asarray(uv[idx], dtype=np.float64), np.asarray(points[idx], dtype=np.float64)
     density = idx.size / max(int(np.count_nonzero(fit_mask)), 1)
-    masks, _ = held_out_masks(uv_fit, np.asarray(uv[ignore], dtype=np.float64), density)
+    masks = held_out_masks(uv_fit, np.asarray(uv[ignore], dtype=np.float64), density)
     if not masks:
         return None
     from .background import PAPER_FIT, shared_fitter
