@@ -487,12 +487,14 @@ class BSplineFitter:
         scaled to unit diagonal.  Raises FitError when M is (numerically) singular."""
         bw = self.bandwidth
         d = np.sqrt(np.maximum(ab[bw], 1e-300))
-        rows = np.clip(np.arange(ab.shape[1])[None, :] - bw + np.arange(bw + 1)[:, None], 0, None)
-        scaled = ab / (d[rows] * d[None, :])
+        # d of each entry's row i = j - bw + k, as a view (row k of the window is d from k - bw);
+        # the entries above the band's first rows are zeros, and stay so whatever they meet
+        d_row = np.lib.stride_tricks.sliding_window_view(np.concatenate([np.ones(bw), d]), ab.shape[1])
+        scaled = ab / (d_row * d[None, :])
         try:
             # a tiny banded system: BLAS threads only contend (seen: 1.6 s vs 0.1 ms)
             with one_blas_thread():
-                cb = scipy.linalg.cholesky_banded(scaled, lower=False)
+                cb = scipy.linalg.cholesky_banded(scaled, lower=False, check_finite=False)  # a NaN: rcond below
         except np.linalg.LinAlgError:
             raise FitError("the fitting system is singular (not positive definite): too few points for the control net or gamma too small over a hole") from None
         diag = cb[-1]
@@ -501,7 +503,7 @@ class BSplineFitter:
             raise FitError(f"the fitting system is numerically singular (reciprocal condition {rcond:.1e}): "
                            "increase gamma or reduce the control net")
         with one_blas_thread():
-            c = scipy.linalg.cho_solve_banded((cb, False), rhs / d[:, None]) / d[:, None]
+            c = scipy.linalg.cho_solve_banded((cb, False), rhs / d[:, None], check_finite=False) / d[:, None]
         return c.reshape(self.n_u, self.n_v, 3), rcond
 
     def fit(self, uv: np.ndarray, points: np.ndarray, gamma: float = 1e-3, weights: np.ndarray | None = None,

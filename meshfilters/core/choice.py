@@ -29,6 +29,7 @@ import numpy as np
 from ..errors import FitError
 from .bspline import REFERENCE_POINTS, BSplineSurface, Collocation
 from .neighbours import fixed_subset
+from .threads import one_blas_thread
 
 #: Candidates: the paper's thin plate and the third derivative, which
 #: continues a curvature under a gap where the thin plate flattens it, each
@@ -211,12 +212,13 @@ def choose_fit(points: np.ndarray, uv: np.ndarray, fit_mask: np.ndarray, ignore:
         return None
     left = P.shape[0] - max(int(h.sum()) for h in masks)
     table = []
-    for net in NET_CANDIDATES:
-        if 3 * net * net > left:
-            continue  # far more control points than data to spare: not a candidate
-        for (tension, gamma), err in _candidate_errors(net, design(net), P, normals, masks).items():
-            if np.isfinite(err):
-                table.append((tension, gamma, net, float(err)))
+    with one_blas_thread():  # one limit for all the candidates' small solves, not two a solve
+        for net in NET_CANDIDATES:
+            if 3 * net * net > left:
+                continue  # far more control points than data to spare: not a candidate
+            for (tension, gamma), err in _candidate_errors(net, design(net), P, normals, masks).items():
+                if np.isfinite(err):
+                    table.append((tension, gamma, net, float(err)))
     if not table:
         return None
     best = min(table, key=lambda row: row[3])
