@@ -577,3 +577,22 @@ def test_foot_points_rejects_mismatched_start(cylinder_surface):
     surf, _ = cylinder_surface
     with pytest.raises(FitError, match=r"uv0 must be \(3, 2\)"):
         foot_points(surf, np.zeros((3, 3)), np.zeros((2, 2)))
+
+
+@pytest.mark.parametrize("where", ["diagonal", "off_diagonal", "rhs"])
+def test_solve_banded_refuses_values_that_are_not_finite(where, rng):
+    """The banded solve skips scipy's finiteness scans; a NaN anywhere in the
+    system or the right-hand side still ends in a FitError, not in NaN
+    control points handed on."""
+    fitter = BSplineFitter(8, 8)
+    uv = rng.uniform(0, 1, (2000, 2))
+    colloc = Collocation(uv, fitter.knots_u, fitter.knots_v)
+    ab = colloc.normal() + 1e-3 * fitter.to_banded(fitter.E)
+    rhs = colloc.rhs(np.column_stack([uv, uv[:, 0] * uv[:, 1]]))
+    fitter.solve_banded(ab, rhs)  # finite: solved
+    if where == "rhs":
+        rhs[5, 1] = np.nan
+    else:
+        ab[fitter.bandwidth if where == "diagonal" else fitter.bandwidth - 1, 20] = np.nan
+    with pytest.raises(FitError, match="NaN or infinite|not finite"):
+        fitter.solve_banded(ab, rhs)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from meshfilters.core.background import PAPER_FIT, FitOptions, fit_background
-from meshfilters.core.choice import (CANDIDATES, CHOICE_POINTS, FOOTPRINT_CELLS, MIN_HELD_SHARE, NET_CANDIDATES,
+from meshfilters.core.choice import (CANDIDATES, CHOICE_POINTS, FOOTPRINT_CELLS, NET_CANDIDATES,
                                      choose_fit, held_out_masks)
 
 RADIUS, HALF_ANGLE, LENGTH = 50.0, np.radians(45.0), 80.0
@@ -30,14 +30,13 @@ def _cylinder(n=40_000, noise=0.08, seed=0, gap=0.2):
 def test_copies_hide_the_background_beside_the_ignore_area(gap):
     """Each copy is the footprint moved by half its extent, one to each side:
     it hides fitted points right beside the real gap and none farther than
-    that move, at least MIN_HELD_SHARE of the ignore area's count."""
+    that move."""
     uv, _, _, ignore = _cylinder(gap=gap)
     masks = held_out_masks(uv[~ignore], uv[ignore])
     assert len(masks) == 4
     dist = np.hypot(uv[~ignore, 0] - 0.5, uv[~ignore, 1] - 0.5)
     cell = 1.0 / FOOTPRINT_CELLS
     for held in masks:
-        assert held.sum() >= MIN_HELD_SHARE * ignore.sum()
         assert dist[held].min() < gap + 2 * cell and dist[held].max() < 2 * gap + 4 * cell
     centres = np.array([uv[~ignore][h].mean(axis=0) - 0.5 for h in masks])
     assert (np.abs(centres).max(axis=1) > 0.5 * gap).all() and np.ptp(centres, axis=0).min() > gap  # four sides
@@ -49,8 +48,9 @@ def test_copies_pushed_off_the_patch_are_dropped():
     uv, _, _, _ = _cylinder()
     ignore = np.hypot(uv[:, 0], uv[:, 1] - 0.5) < 0.2  # a half disc on the u = 0 border
     masks = held_out_masks(uv[~ignore], uv[ignore])
-    assert 0 < len(masks) < 4
-    assert all(m.sum() >= MIN_HELD_SHARE * ignore.sum() for m in masks)
+    assert len(masks) == 3  # -u is off the patch; +u, +v and -v lie on it
+    centres = np.array([uv[~ignore][h].mean(axis=0) for h in masks])
+    assert (centres[:, 0] > 0.05).all() and np.sort(np.abs(centres[:, 1] - 0.5))[-2] > 0.15
 
 
 @pytest.mark.parametrize("gap", [0.12, 0.2])

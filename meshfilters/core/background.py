@@ -209,8 +209,8 @@ def resolved(points: np.ndarray, uv: np.ndarray, fit_mask: np.ndarray,
     behind them if one was made.  The ignore area the automatic choice holds
     copies of is every point strictly inside the (u, v) square that is not
     fitted (a point beyond the patch has its parameters clamped onto the
-    square's border); where no copy fits on the background
-    (:func:`~meshfilters.core.choice.choose_fit` returns None) the paper's
+    square's border); where no copy hides enough background or nothing can
+    be solved (:func:`~meshfilters.core.choice.choose_fit` returns None) the paper's
     setting is used, its net refined where it misses its data (``options.adapt_net``)."""
     if options.mode == "as_given":
         return options, None

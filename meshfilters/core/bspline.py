@@ -488,7 +488,8 @@ class BSplineFitter:
         bw = self.bandwidth
         d = np.sqrt(np.maximum(ab[bw], 1e-300))
         # d of each entry's row i = j - bw + k, as a view (row k of the window is d from k - bw);
-        # the entries above the band's first rows are zeros, and stay so whatever they meet
+        # entries with i < 0 lie outside M (to_banded and normal leave them 0, LAPACK never
+        # reads them) and are divided by 1
         d_row = np.lib.stride_tricks.sliding_window_view(np.concatenate([np.ones(bw), d]), ab.shape[1])
         scaled = ab / (d_row * d[None, :])
         try:
@@ -499,11 +500,15 @@ class BSplineFitter:
             raise FitError("the fitting system is singular (not positive definite): too few points for the control net or gamma too small over a hole") from None
         diag = cb[-1]
         rcond = float((diag.min() / diag.max()) ** 2)
+        if np.isnan(rcond):
+            raise FitError("the fitting system holds NaN or infinite values: check the points, weights and gamma")
         if not np.isfinite(rcond) or rcond < 1e-13:
             raise FitError(f"the fitting system is numerically singular (reciprocal condition {rcond:.1e}): "
                            "increase gamma or reduce the control net")
         with one_blas_thread():
             c = scipy.linalg.cho_solve_banded((cb, False), rhs / d[:, None], check_finite=False) / d[:, None]
+        if not np.isfinite(c).all():
+            raise FitError("the fitted control points are not finite: check the points for NaN or infinite values")
         return c.reshape(self.n_u, self.n_v, 3), rcond
 
     def fit(self, uv: np.ndarray, points: np.ndarray, gamma: float = 1e-3, weights: np.ndarray | None = None,

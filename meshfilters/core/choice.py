@@ -56,14 +56,23 @@ FOOTPRINT_CELLS = 64
 #: A held-out copy is the ignore area's footprint moved by SHIFT_SHARE of its
 #: extent along +u, -u, +v and -v.  It hides the background beside the real
 #: gap, on the same part of the surface (its curvature, its distance from the
-#: patch's border), and with the ignore area makes a gap about 1.5 x wider.
+#: patch's border); with the ignore area it makes a gap about 1.5 x as wide
+#: (plus the footprint's one-cell growth: 1.75 x for a band 8 cells wide).
 #: Copies laid apart from the ignore area at its exact size (the earlier rule)
 #: had to go where there was room: beside a tray's lettering band that is the
 #: turned-up rims, where the thin plate at 1e-4 predicted best, though the real
-#: gap on the flat floor needed the third derivative at 1e-6 (eps_I 0.0091
-#: against 0.0057 mm).  A copy is kept where it hides at least MIN_HELD_SHARE
-#: of the ignore area's point count and MIN_HELD_OUT points (one pushed off
-#: the patch judges extrapolation, not bridging), and fewer than it leaves.
+#: gap on the flat floor needed the third derivative at 1e-6 (seeded, 100k
+#: vertices: eps_I 0.0091 against 0.0057 mm).  Shifts of 0.35 and 0.75 chose
+#: worse on that tray (0.0133 and 0.0108 mm on some seeds).  The footprint
+#: moves as one: of an ignore area in parts far apart (two reliefs) a copy may
+#: fall on the other part or off the patch, and then hides less.
+#:
+#: A copy is kept where it hides at least MIN_HELD_SHARE of the ignore area's
+#: point count (a copy wholly on data hides about half of it, so: at least
+#: half the copy on data; one pushed off the patch judges extrapolation, not
+#: bridging), at least MIN_HELD_OUT points (a mean over fewer is noise-bound:
+#: 200 points of sigma noise give the mean |residual| to about 5 %), and fewer
+#: points than it leaves.
 SHIFT_SHARE = 0.5
 MIN_HELD_SHARE = 0.25
 MIN_HELD_OUT = 200
@@ -186,8 +195,9 @@ def choose_fit(points: np.ndarray, uv: np.ndarray, fit_mask: np.ndarray, ignore:
     points : (n, 3);  uv : (n, 2) in [0, 1]^2;  fit_mask : (n,) bool, the
     points the background is fitted to;  ignore : (n,) bool, the ignore area
     inside the patch (the gap the fit must bridge).
-    Returns None when no copy of the ignore area fits on the background (an
-    ignore area covering most of the patch): nothing can be held out.
+    Returns None when no copy of the ignore area hides enough background (an
+    ignore area covering most of the patch: nothing can be held out), or when
+    no candidate can be solved.
     """
     t0 = time.perf_counter()
     idx = fixed_subset(np.flatnonzero(fit_mask), CHOICE_POINTS)
