@@ -88,6 +88,20 @@ def test_a_noisier_coin_keeps_its_bust_out_of_the_field():
     assert res.mask[truth].mean() > 0.95 and (~res.mask[~truth]).mean() > 0.8
 
 
+def test_a_coin_under_more_noise_than_its_relief_keeps_its_sign():
+    """At 0.02 mm on 40k vertices the bust and the legend (0.07-0.18 mm) lie
+    within the stiff models' 3-sigma band of a single vertex: both readings
+    found one field, and the local pass's majority field, with the relief
+    over half the face, read the coin as engraved and found no relief.  The
+    local pass's stiff fields judge the local means, whose noise is several
+    times lower: the field is one level and the relief another."""
+    scan = synthetic.make_coin(40_000, noise=0.02, seed=0)
+    truth = scan.truth["label"] == 1
+    res = coarse_segmentation(scan.vertices, UP)
+    assert res.averaging == "local" and res.sign == 1
+    assert res.mask[truth].mean() > 0.95 and (~res.mask[~truth]).mean() > 0.75
+
+
 @pytest.fixture(scope="module")
 def coins():
     return {units: synthetic.make_coin(40_000, seed=1, units=units, tilt_deg=6.0, bowl=0.5)

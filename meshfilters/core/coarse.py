@@ -551,7 +551,8 @@ def robust_background_height(points: np.ndarray, frame: PlaneFrame, sign: str = 
 
     ``local`` > 0 (a Gaussian sigma in raster pixels of about the vertex
     spacing; in :func:`majority_field`, which a given sign also uses then, and
-    :func:`refine_field`: the stiff fields judge single vertices): a point is
+    :func:`refine_field`; the stiff fields then judge the local means of the
+    heights, at the local means' noise): a point is
     also rejected when the local mean of the residuals around it is beyond
     ``k`` robust sigmas of those local means, and :func:`majority_field` takes
     the sign from the local means.  This keeps
@@ -574,16 +575,23 @@ def robust_background_height(points: np.ndarray, frame: PlaneFrame, sign: str = 
     signs = (1, -1) if sign == "auto" else ((1,) if sign == "raised" else (-1,))
     # the stiff models need few points
     few = fixed_subset(sub.size, STIFF_POINTS, seed)
-    stiff = MongeFit(uv[few], z[few], gamma)
-    fields = {t: stiff_field(stiff, z[few], t, k, noise) for t in signs}
+    # with local means the stiff fields judge them too (their noise is the
+    # vertices' times noise_gain): a coin's bust and legend within 3 sigmas of
+    # one vertex's noise (40k at 0.02 mm, 100k at 0.03) put both readings on
+    # one field, and the majority field of a relief over half the face read
+    # it as engraved
+    zs = z if lmean is None else lmean.mean(z)
+    noise_s = noise if lmean is None else noise * lmean.noise_gain()
+    stiff = MongeFit(uv[few], zs[few], gamma)
+    fields = {t: stiff_field(stiff, zs[few], t, k, noise_s) for t in signs}
     s = _choose_sign(fields, k) if sign == "auto" else signs[0]
     if s == 0 or (lmean is not None and sign != "auto"):
         surf, med, sigma, s = majority_field(MongeFit(uv, z, gamma), z, sign, schedule, k, lmean)
     else:
         f, fit = fields[s], MongeFit(uv, z, gamma)
         inlier = f.inlier
-        if few.size < sub.size:
-            inlier = np.abs(z - fit.z(f.surface) - f.level) <= k * f.scale
+        if few.size < sub.size or lmean is not None:
+            inlier = np.abs(zs - fit.z(f.surface) - f.level) <= k * f.scale
         surf, med, sigma = refine_field(fit, z, s, inlier, schedule, k, noise, ras,
                                         float(max(frame.size)), lmean)
     r_all = z_all - surf.evaluate(uv_all)[:, 2] - med
