@@ -575,11 +575,12 @@ def robust_background_height(points: np.ndarray, frame: PlaneFrame, sign: str = 
     signs = (1, -1) if sign == "auto" else ((1,) if sign == "raised" else (-1,))
     # the stiff models need few points
     few = fixed_subset(sub.size, STIFF_POINTS, seed)
-    # with local means the stiff fields judge them too (their noise is the
-    # vertices' times noise_gain): a coin's bust and legend within 3 sigmas of
-    # one vertex's noise (40k at 0.02 mm, 100k at 0.03) put both readings on
-    # one field, and the majority field of a relief over half the face read
-    # it as engraved
+    # with local means the stiff fields judge them too (the band's noise floor
+    # the vertices' times noise_gain, for white noise): a coin's bust and
+    # legend within 3 sigmas of one vertex's noise (40k at 0.02 mm, 100k at
+    # 0.03) put both readings on one field, and the majority field of a relief
+    # over half the face read it as engraved.  Not guarded: a one-sided local
+    # mean at the data's border, biased on a curved field
     zs = z if lmean is None else lmean.mean(z)
     noise_s = noise if lmean is None else noise * lmean.noise_gain()
     stiff = MongeFit(uv[few], zs[few], gamma)
