@@ -42,6 +42,8 @@ about 7x lower) -- in the background's rejection and in the threshold.
 """
 from __future__ import annotations
 
+import functools
+
 from dataclasses import dataclass
 
 import numpy as np
@@ -213,11 +215,12 @@ class LocalMean:
         """(n,) the local mean at each point's pixel."""
         return self.ras.lookup(self.pixels(values))
 
-    def noise_gain(self, seed: int = 0) -> float:
+    @functools.cached_property
+    def noise_gain(self) -> float:
         """The robust sigma of the local means of unit white noise on the
         raster's points (fixed seed): how much of a vertex's noise a local
-        mean keeps."""
-        return _robust_sigma(self.mean(np.random.default_rng(seed).standard_normal(self.ras.flat.size)))[1]
+        mean keeps.  Made once (the stiff fields and the refinement both use it)."""
+        return _robust_sigma(self.mean(np.random.default_rng(0).standard_normal(self.ras.flat.size)))[1]
 
 
 def _robust_sigma(x: np.ndarray):
@@ -514,7 +517,7 @@ def refine_field(fit, z, s, inlier, schedule, k, noise, ras, size, lmean=None):
     vertex's noise through the Gaussian (a stiff field that took in a low
     relief's edges, as on a 40k-60k coin at 0.02 mm noise, spreads them).
     Returns (surface, offset, sigma)."""
-    gain = lmean.noise_gain() if lmean is not None else None
+    gain = lmean.noise_gain if lmean is not None else None
     for it, n_ctrl in enumerate(schedule):
         n_ctrl = min(n_ctrl, net_for_gap(n_ctrl, size, widest_gap(ras, inlier)))
         if inlier.sum() < n_ctrl * n_ctrl:
@@ -572,6 +575,9 @@ def robust_background_height(points: np.ndarray, frame: PlaneFrame, sign: str = 
 
     lmean = LocalMean(ras, local) if local > 0 else None
     noise = local_noise(xy, z, ras.pixel)
+    if lmean is not None and sign != "auto":  # a given sign with local means: the majority field
+        surf, med, sigma, s = majority_field(MongeFit(uv, z, gamma), z, sign, schedule, k, lmean)
+        return _heights_of_all(surf, med, sigma, s, c, uv_all, z_all, k, local)
     signs = (1, -1) if sign == "auto" else ((1,) if sign == "raised" else (-1,))
     # the stiff models need few points
     few = fixed_subset(sub.size, STIFF_POINTS, seed)
@@ -582,25 +588,31 @@ def robust_background_height(points: np.ndarray, frame: PlaneFrame, sign: str = 
     # over half the face read it as engraved.  Not guarded: a one-sided local
     # mean at the data's border, biased on a curved field
     zs = z if lmean is None else lmean.mean(z)
-    noise_s = noise if lmean is None else noise * lmean.noise_gain()
+    noise_s = noise if lmean is None else noise * lmean.noise_gain
     stiff = MongeFit(uv[few], zs[few], gamma)
     fields = {t: stiff_field(stiff, zs[few], t, k, noise_s) for t in signs}
     s = _choose_sign(fields, k) if sign == "auto" else signs[0]
-    if s == 0 or (lmean is not None and sign != "auto"):
+    if s == 0:
         surf, med, sigma, s = majority_field(MongeFit(uv, z, gamma), z, sign, schedule, k, lmean)
     else:
         f, fit = fields[s], MongeFit(uv, z, gamma)
         inlier = f.inlier
-        if few.size < sub.size or lmean is not None:
+        if few.size < sub.size:
             inlier = np.abs(zs - fit.z(f.surface) - f.level) <= k * f.scale
         surf, med, sigma = refine_field(fit, z, s, inlier, schedule, k, noise, ras,
                                         float(max(frame.size)), lmean)
+    return _heights_of_all(surf, med, sigma, s, c, uv_all, z_all, k, local)
+
+
+def _heights_of_all(surf, med, sigma, s, c, uv_all, z_all, k, local):
+    """:func:`robust_background_height`'s result on every point (plane
+    coordinates ``c``) from the field ``surf`` found on the subset."""
     r_all = z_all - surf.evaluate(uv_all)[:, 2] - med
     lim = k * sigma
     inlier_all = (s * r_all <= lim) & (s * r_all >= -2 * lim)
     if local > 0:
         xy = c[:, :2]
-        rm_all = LocalMean(Raster(xy, default_pixel(xy, n)), local).mean(r_all)
+        rm_all = LocalMean(Raster(xy, default_pixel(xy, xy.shape[0])), local).mean(r_all)
         rm_med, rm_sigma = _robust_sigma(rm_all[inlier_all])
         inlier_all &= s * (rm_all - rm_med) <= k * rm_sigma
     return r_all, inlier_all, float(sigma), s
