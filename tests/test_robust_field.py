@@ -102,6 +102,38 @@ def test_a_coin_under_more_noise_than_its_relief_keeps_its_sign():
     assert res.mask[truth].mean() > 0.95 and (~res.mask[~truth]).mean() > 0.75
 
 
+def test_a_coin_whose_bust_the_vertex_fits_took_in_is_redone_on_local_means():
+    """At 0.015 mm on 40k vertices (seed 1) the per-vertex fits climbed the
+    bust (its field held 88 % of the face, against 48 % of field) and left
+    a relief outside the region of 48 pixels beyond 4 sigmas of the local
+    means, under the 50 the test asked: the run went on silently with the
+    rim alone (coarse region 25 % of the relief, IoU 0.26).  Beyond 3.5
+    sigmas the blob has 65 pixels, and the local-means pass finds the bust."""
+    scan = synthetic.make_coin(40_000, noise=0.015, seed=1)
+    truth = scan.truth["label"] == 1
+    res = coarse_segmentation(scan.vertices, UP)
+    assert res.averaging == "local" and res.sign == 1
+    assert res.mask[truth].mean() > 0.95 and (~res.mask[~truth]).mean() > 0.75  # measured 0.974, 0.84
+
+
+def test_a_local_pass_that_loses_the_vertex_region_is_not_taken(monkeypatch):
+    """On a figure on a tray with steep flanks (100k, seed 0) the local-means
+    pass, forced, reads the turned-up rims as the relief and none of the
+    figure (its fields stay on the flat floor).  A false alarm of the test
+    for relief left outside must not hand that on: the per-vertex region,
+    which holds the figure, is kept."""
+    import meshfilters.core.coarse as coarse
+
+    scan = synthetic.make_scan("turned_up", "figure", 100_000, 0.08, 0)
+    truth = scan.truth["label"] == 1
+    N = vertex_normals(scan.vertices, scan.faces)
+    forced = coarse_segmentation(scan.vertices, N.mean(axis=0), averaging="local", normals=N)
+    assert forced.mask[truth].mean() < 0.1  # the failure the guard is for (measured 0.000)
+    monkeypatch.setattr(coarse, "relief_left_outside", lambda *a, **k: True)
+    res = coarse_segmentation(scan.vertices, N.mean(axis=0), normals=N)
+    assert res.averaging == "vertex" and res.mask[truth].mean() > 0.99
+
+
 @pytest.fixture(scope="module")
 def coins():
     return {units: synthetic.make_coin(40_000, seed=1, units=units, tilt_deg=6.0, bowl=0.5)

@@ -712,7 +712,7 @@ def _regions_from_heights(xy: np.ndarray, hs: np.ndarray, t: float, closing: flo
 
 
 def relief_left_outside(xy: np.ndarray, hs: np.ndarray, mask: np.ndarray, px: float,
-                        valid: np.ndarray | None = None, sigma_px: float = LOCAL_SIGMA_PX, k: float = 4.0) -> bool:
+                        valid: np.ndarray | None = None, sigma_px: float = LOCAL_SIGMA_PX, k: float = 3.5) -> bool:
     """Whether the heights outside ``mask`` still hold a relief.
 
     The heights of the ``valid`` points outside the mask are averaged locally
@@ -723,10 +723,16 @@ def relief_left_outside(xy: np.ndarray, hs: np.ndarray, mask: np.ndarray, px: fl
     kernel's footprint (4 pi sigma_px^2 pixels, ~50 vertices): more than a noise
     blob.  Only pixels well covered by outside points count (at least half the
     typical kernel weight), so the edges of the data and of the mask add no noise.
-    ``k`` = 4: a low relief the pass-2 refit has half absorbed (bas-relief
+    ``k`` = 3.5: a low relief the pass-2 refit has half absorbed (bas-relief
     lettering on a tray, 4 noise sigmas high) left blobs of 85 pixels beyond
-    4 sigmas and of 32 beyond 5; noise alone leaves a 50-pixel blob beyond 4
-    sigmas of its local means about never.
+    4 sigmas and of 32 beyond 5; a coin whose bust the per-vertex fits took
+    in nearly whole (40k vertices at 0.015 mm noise, seed 1) leaves 65
+    pixels beyond 3.5 sigmas and 48 beyond 4.  Where there is no such relief
+    (the 100k flank matrix, seeds 0 and 1) the largest blob beyond 3.5 sigmas
+    has 4-16 pixels on planes, domes and cylinders and 20-40 on trays (their
+    rims' last millimetre, where the pass-2 plate flattens).  A false alarm
+    costs a second pass, and :func:`coarse_segmentation` keeps the first
+    when the second loses what the first found.
 
     xy : (n, 2) plane coordinates;  hs : (n,) sign-corrected heights;  mask : (n,) bool.
     """
@@ -778,7 +784,8 @@ def coarse_segmentation(points: np.ndarray, normal_hint: np.ndarray, sign: str =
         the threshold; 'local' -- local means over ``LOCAL_SIGMA_PX`` pixels in
         both (for a relief as low as a few noise sigmas; the threshold then applies
         to the local means); 'auto' -- per vertex, redone with local means when
-        the heights outside the region still hold a relief (:func:`relief_left_outside`).
+        the heights outside the region still hold a relief (:func:`relief_left_outside`),
+        unless that region loses the per-vertex one (:data:`LOCAL_KEEPS_SHARE`).
     normals : (n, 3) vertex normals, optional: with them the Monge patch is
         over the plane the scan is a height field over (:func:`graph_frame`).
     """
@@ -793,8 +800,28 @@ def coarse_segmentation(points: np.ndarray, normal_hint: np.ndarray, sign: str =
     args = (P, normal_hint, frame, xy, px, sign, threshold, closing, margin, min_region, refine, size)
     res, fitted = _segment(*args, local=averaging == "local")
     if averaging == "auto" and relief_left_outside(xy, res.sign * res.height, res.mask, px, fitted):
-        res, _ = _segment(*args, local=True)
+        loc, _ = _segment(*args, local=True)
+        if _keeps(loc.mask, res.mask):
+            res = loc
     return res
+
+
+#: The local-means pass replaces the per-vertex one only if its region holds
+#: at least this share of the per-vertex region: what single vertices read as
+#: relief, several noise sigmas high, is relief whatever the local means
+#: missed.  Where the local means found what the vertices missed (a coin's
+#: bust, bas-relief lettering) they hold 0.90-1.00 of it; on a figure on a
+#: tray with steep flanks (100k, seed 0) the local-means fields stayed on the
+#: flat floor, the region was the turned-up rims and held none of the
+#: figure (IoU 0.99 -> 0.00 when the pass is forced).
+LOCAL_KEEPS_SHARE = 0.5
+
+
+def _keeps(local: np.ndarray, vertex: np.ndarray) -> bool:
+    """Whether the local-means region ``local`` holds at least
+    :data:`LOCAL_KEEPS_SHARE` of the per-vertex region ``vertex`` (or that is empty)."""
+    n = np.count_nonzero(vertex)
+    return n == 0 or np.count_nonzero(local & vertex) >= LOCAL_KEEPS_SHARE * n
 
 
 def _local_heights(ras: Raster, sigma_px: float, hs: np.ndarray, weight: np.ndarray | None = None):
