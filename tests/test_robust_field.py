@@ -134,6 +134,45 @@ def test_a_local_pass_that_loses_the_vertex_region_is_not_taken(monkeypatch):
     assert res.averaging == "vertex" and res.mask[truth].mean() > 0.99
 
 
+def test_a_few_spikes_do_not_keep_the_local_pass_from_a_low_relief():
+    """Thirty spikes (pairs of vertices 0.8 mm high, 0.1 % of the scan) beside
+    a lettering 0.3 mm high under 0.08 mm noise: the per-vertex pass's only
+    region is a spike, which the local means average away.  Losing it is not
+    losing a relief: the local pass, which finds the lettering, is taken
+    (with the spikes' region kept the run stopped: 9 background points)."""
+    from scipy.spatial import cKDTree
+
+    scan = synthetic.make_scan("plane", "lettering", 60_000, 0.08, 0, relief_height=0.3)
+    V = scan.vertices.copy()
+    rng = np.random.default_rng(5)
+    picks = rng.choice(np.flatnonzero(~scan.truth["outer"]), 30, replace=False)
+    _, pairs = cKDTree(V[:, :2]).query(V[picks, :2], k=2)
+    V[pairs.ravel(), 2] += 0.8
+    res = coarse_segmentation(V, UP)
+    assert res.averaging == "local" and res.sign == 1
+    assert res.mask[scan.truth["label"] == 1].mean() > 0.99  # measured 0.999
+
+
+@pytest.mark.parametrize("case", ["coin", "plaque"])
+def test_an_engraved_relief_over_half_the_scan_is_read_engraved(case):
+    """An engraved coin whose field is a bowl (1 mm at the rim, 60k vertices,
+    seed 3): the local means' stiff field of the right reading is one level
+    (spread 0.72 noise sigmas), the other a mix (1.22), under the 1.3 that
+    used to be asked of a mix: the coin was read raised (coarse region 89 %
+    of the face, IoU 0.19 at 100k).  A ratio of 1.4 between the two spreads
+    now decides too.  An engraved plaque on the dome: the per-vertex pass
+    reads it raised, the local means engraved, and a region of the other
+    sign is not held against the local pass."""
+    if case == "coin":
+        scan = synthetic.make_coin(60_000, seed=3, engraved=True, bowl=1.0, tilt_deg=6.0)
+    else:
+        scan = synthetic.make_scan("dome", "plaque", 60_000, 0.08, 3, engraved=True)
+    N = vertex_normals(scan.vertices, scan.faces)
+    res = coarse_segmentation(scan.vertices, N.mean(axis=0), normals=N)
+    assert res.sign == -1
+    assert res.mask[scan.truth["label"] == 1].mean() > 0.95
+
+
 @pytest.fixture(scope="module")
 def coins():
     return {units: synthetic.make_coin(40_000, seed=1, units=units, tilt_deg=6.0, bowl=0.5)

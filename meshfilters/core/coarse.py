@@ -38,7 +38,9 @@ background follows it and the threshold finds little or nothing.  Such a
 relief shows up as a spatially coherent elevation of the smoothed heights
 left outside the region (:func:`relief_left_outside`); the segmentation is
 then redone on local means (a Gaussian of ``LOCAL_SIGMA_PX`` pixels, noise
-about 7x lower) -- in the background's rejection and in the threshold.
+about 7x lower) -- in the background's rejection and in the threshold --
+unless that pass, reading the same sign, loses what the per-vertex one
+found (:func:`_keeps`).
 """
 from __future__ import annotations
 
@@ -279,6 +281,14 @@ MAX_SPREAD = 1.3
 #: MAX_SPREAD by chance.
 SPREAD_RATIO = 1.2
 
+#: ... or, whatever the larger spread, by this factor: one reading a level,
+#: the other a mix of levels.  The mix of a coin's field with its low
+#: portrait and legend can stay under MAX_SPREAD (1.22-1.30 against the
+#: field's 0.72-0.85 on 60k coins at 0.01 mm, engraved or with a bowl, one
+#: of them read the wrong way), while two readings that are each one level
+#: (a plaque and its ring, the same field twice) stay within 1.1 x.
+CLEAR_SPREAD_RATIO = 1.4
+
 #: The stiff fields of both signs are one field if their inliers differ on at
 #: most this share of the points.  On a plane or a dome they agree exactly; a
 #: strongly curved background (the R 50 cylinder), which one cubic span cannot
@@ -444,7 +454,8 @@ def _choose_sign(fields: dict, k: float) -> int:
        a relief over nearly all of it);
     2. the field on one level, if the other's inliers are a mix of levels
        (spread over :data:`MAX_SPREAD` and :data:`SPREAD_RATIO` times the
-       first's): a coin's field, not its rim and portrait;
+       first's, or :data:`CLEAR_SPREAD_RATIO` times it whatever its size): a
+       coin's field, not its rim and portrait;
     3. one field for both (the same inliers but for :data:`SAME_FIELD` of the
        points): 0, undecided -- the field is the majority of the scan and
        :func:`majority_field` finds it and the sign (a stiff model of a curved
@@ -457,7 +468,7 @@ def _choose_sign(fields: dict, k: float) -> int:
     if dn.inlier.mean() >= ENGRAVED_RATIO * up.inlier.mean():
         return -1
     lo, hi = sorted((up.spread, dn.spread))
-    if hi > MAX_SPREAD and hi >= SPREAD_RATIO * lo:
+    if hi >= SPREAD_RATIO * lo and (hi > MAX_SPREAD or hi >= CLEAR_SPREAD_RATIO * lo):
         return 1 if dn.spread > up.spread else -1
     if np.mean(up.inlier != dn.inlier) <= SAME_FIELD:
         return 0
@@ -711,8 +722,24 @@ def _regions_from_heights(xy: np.ndarray, hs: np.ndarray, t: float, closing: flo
     return ras.lookup(ras.grow(img, margin)), int(regions)
 
 
+#: :func:`relief_left_outside`'s local-mean sigmas.  A low relief the pass-2
+#: refit has half absorbed (bas-relief lettering on a tray, 4 noise sigmas
+#: high) left blobs of 85 pixels beyond 4 sigmas and of 32 beyond 5; a coin
+#: whose bust the per-vertex fits took in nearly whole (40k vertices at 0.015
+#: mm noise, seed 1) leaves 65 pixels beyond 3.5 sigmas and 48 beyond 4.
+#: Where there is no such relief the largest blob beyond 3.5 sigmas has 4-16
+#: pixels on planes, domes and cylinders at 100k (the flank matrix, seeds 0
+#: and 1), 20-43 on trays (the rims' last millimetre, where the pass-2 plate
+#: flattens), and 48-55 on a tray figure's 120k working subset (a 150k scan):
+#: there the test calls.  A false alarm costs a second pass (about 3 s
+#: there), and :func:`coarse_segmentation` keeps the first when the second
+#: loses what the first found (:func:`_keeps`).
+LEFT_OUTSIDE_SIGMAS = 3.5
+
+
 def relief_left_outside(xy: np.ndarray, hs: np.ndarray, mask: np.ndarray, px: float,
-                        valid: np.ndarray | None = None, sigma_px: float = LOCAL_SIGMA_PX, k: float = 3.5) -> bool:
+                        valid: np.ndarray | None = None, sigma_px: float = LOCAL_SIGMA_PX,
+                        k: float = LEFT_OUTSIDE_SIGMAS) -> bool:
     """Whether the heights outside ``mask`` still hold a relief.
 
     The heights of the ``valid`` points outside the mask are averaged locally
@@ -723,16 +750,7 @@ def relief_left_outside(xy: np.ndarray, hs: np.ndarray, mask: np.ndarray, px: fl
     kernel's footprint (4 pi sigma_px^2 pixels, ~50 vertices): more than a noise
     blob.  Only pixels well covered by outside points count (at least half the
     typical kernel weight), so the edges of the data and of the mask add no noise.
-    ``k`` = 3.5: a low relief the pass-2 refit has half absorbed (bas-relief
-    lettering on a tray, 4 noise sigmas high) left blobs of 85 pixels beyond
-    4 sigmas and of 32 beyond 5; a coin whose bust the per-vertex fits took
-    in nearly whole (40k vertices at 0.015 mm noise, seed 1) leaves 65
-    pixels beyond 3.5 sigmas and 48 beyond 4.  Where there is no such relief
-    (the 100k flank matrix, seeds 0 and 1) the largest blob beyond 3.5 sigmas
-    has 4-16 pixels on planes, domes and cylinders and 20-40 on trays (their
-    rims' last millimetre, where the pass-2 plate flattens).  A false alarm
-    costs a second pass, and :func:`coarse_segmentation` keeps the first
-    when the second loses what the first found.
+    ``k``: :data:`LEFT_OUTSIDE_SIGMAS`.
 
     xy : (n, 2) plane coordinates;  hs : (n,) sign-corrected heights;  mask : (n,) bool.
     """
@@ -801,27 +819,38 @@ def coarse_segmentation(points: np.ndarray, normal_hint: np.ndarray, sign: str =
     res, fitted = _segment(*args, local=averaging == "local")
     if averaging == "auto" and relief_left_outside(xy, res.sign * res.height, res.mask, px, fitted):
         loc, _ = _segment(*args, local=True)
-        if _keeps(loc.mask, res.mask):
+        if loc.sign != res.sign or _keeps(loc.mask, res.mask):
             res = loc
     return res
 
 
-#: The local-means pass replaces the per-vertex one only if its region holds
-#: at least this share of the per-vertex region: what single vertices read as
-#: relief, several noise sigmas high, is relief whatever the local means
-#: missed.  Where the local means found what the vertices missed (a coin's
-#: bust, bas-relief lettering) they hold 0.90-1.00 of it; on a figure on a
-#: tray with steep flanks (100k, seed 0) the local-means fields stayed on the
-#: flat floor, the region was the turned-up rims and held none of the
-#: figure (IoU 0.99 -> 0.00 when the pass is forced).
+#: The local-means pass replaces the per-vertex one unless it loses this
+#: share of the per-vertex region: what single vertices read as relief,
+#: several noise sigmas high, is relief whatever the local means missed.
+#: Where the local means found what the vertices missed (a coin's bust,
+#: bas-relief lettering) they hold 0.79-1.00 of it; on a figure on a tray
+#: with steep flanks (100k, seed 0) the local-means fields stayed on the flat
+#: floor, the region was the turned-up rims and held none of the figure
+#: (IoU 0.99 -> 0.00 when the pass is forced).
 LOCAL_KEEPS_SHARE = 0.5
+
+#: ... and that lost part is at least this share of the scan's vertices: a
+#: relief's, not a few spikes' (a scanner's outliers, pairs of vertices a
+#: relief height high, are a per-vertex region that the local means average
+#: away; 30 of them on a 60k low-relief lettering scan were its only region).
+LOCAL_LOST_SHARE = 0.005
 
 
 def _keeps(local: np.ndarray, vertex: np.ndarray) -> bool:
-    """Whether the local-means region ``local`` holds at least
-    :data:`LOCAL_KEEPS_SHARE` of the per-vertex region ``vertex`` (or that is empty)."""
-    n = np.count_nonzero(vertex)
-    return n == 0 or np.count_nonzero(local & vertex) >= LOCAL_KEEPS_SHARE * n
+    """Whether the local-means region ``local`` keeps the per-vertex region
+    ``vertex``: it loses less than :data:`LOCAL_KEEPS_SHARE` of it, or less
+    than :data:`LOCAL_LOST_SHARE` of the scan.  Asked only when both passes
+    read the same sign: a region of the other sign is not the relief's, and
+    the local means read the sign from heights several times less noisy (an
+    engraved plaque on a dome, 60k vertices: the per-vertex pass read it
+    raised, the local one engraved)."""
+    lost = np.count_nonzero(vertex & ~local)
+    return lost < LOCAL_KEEPS_SHARE * np.count_nonzero(vertex) or lost < LOCAL_LOST_SHARE * vertex.size
 
 
 def _local_heights(ras: Raster, sigma_px: float, hs: np.ndarray, weight: np.ndarray | None = None):
