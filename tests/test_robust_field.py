@@ -60,7 +60,7 @@ def _plate(raised_share, depth=1.0, n=120, seed=1):
 @pytest.mark.parametrize("share", [0.5, 0.7])
 def test_a_raised_panel_over_most_of_the_plate_leaves_the_ring_as_field(share):
     P, inside = _plate(share)
-    h, inlier, noise, s = robust_background_height(P, frame_all(P, UP))
+    h, inlier, noise, s, _ = robust_background_height(P, frame_all(P, UP))
     assert s == 1
     assert inlier[~inside].mean() > 0.98 and inlier[inside].mean() < 0.02
     assert np.median(h[inside]) == pytest.approx(1.0, abs=3 * SIGMA)
@@ -70,7 +70,7 @@ def test_a_sunk_square_of_a_fifth_of_the_plate_is_engraved():
     """The engraved reading's field (the plate) is over 3 x the raised one's
     (the floor of the square): engraved."""
     P, inside = _plate(0.2, depth=-1.0)
-    h, inlier, noise, s = robust_background_height(P, frame_all(P, UP))
+    h, inlier, noise, s, _ = robust_background_height(P, frame_all(P, UP))
     assert s == -1 and inlier[~inside].mean() > 0.98 and not inlier[inside].any()
 
 
@@ -114,6 +114,28 @@ def test_a_coin_whose_bust_the_vertex_fits_took_in_is_redone_on_local_means():
     res = coarse_segmentation(scan.vertices, UP)
     assert res.averaging == "local" and res.sign == 1
     assert res.mask[truth].mean() > 0.95 and (~res.mask[~truth]).mean() > 0.75  # measured 0.974, 0.84
+
+
+@pytest.mark.parametrize("units", ["mm", "pixel"])
+def test_a_coin_whose_relief_hides_in_one_vertexs_noise_is_read_on_local_means(units):
+    """30k vertices at 0.03 mm (seed 82) in mm, 0.02 mm (seed 4, bowl 0.5) in
+    pixels: the bust and legend lie within the stiff readings' band of a
+    single vertex, both find one field, and the majority field climbs the
+    bust whole (99 % of the face its inliers): nothing is left outside the
+    region to call the local pass, and the run went on with a few specks or
+    the rim (IoU 0.004 and 0.27).  The local means' readings part on 0.76 of
+    the points, which now calls it; and the depth map's working copy is
+    segmented with the averaging its first pass found (in pixels that pass
+    found the bust on local means, the copy's per-vertex one lost it)."""
+    if units == "mm":
+        scan = synthetic.make_coin(30_000, noise=0.03, seed=82, tilt_deg=3.0)
+    else:
+        scan = synthetic.make_coin(30_000, noise=0.02, seed=4, tilt_deg=7.0, bowl=0.5, units="pixel")
+    truth = scan.truth["label"] == 1
+    N = vertex_normals(scan.vertices, scan.faces)
+    res = segment_coarse(scan.vertices, N.mean(axis=0), normals=N)
+    assert res.averaging == "local" and res.sign == 1
+    assert res.mask[truth].mean() > 0.95 and (~res.mask[~truth]).mean() > 0.75  # measured 0.97, 0.84
 
 
 def test_a_local_pass_that_loses_the_vertex_region_is_not_taken(monkeypatch):

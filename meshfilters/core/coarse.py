@@ -45,6 +45,7 @@ found (:func:`_keeps`).
 from __future__ import annotations
 
 import functools
+from typing import NamedTuple
 
 from dataclasses import dataclass
 
@@ -475,6 +476,28 @@ def _choose_sign(fields: dict, k: float) -> int:
     return 1
 
 
+#: The per-vertex stiff readings found one field (:func:`_choose_sign` 0) and
+#: the local means' two readings part on more than this share of the points:
+#: the relief is within a vertex's noise and over much of the scan.  On the
+#: noisy coins where the majority field then climbed the bust (30k-100k at
+#: 0.02-0.03 mm) they part on 0.72-0.76; where one field is right they part
+#: on at most 0.23 (a cylinder's misfit to one cubic span, the 100k flank
+#: matrix) and mostly on none.
+LOCAL_APART = 0.5
+
+
+def _noise_hides_relief(ras: Raster, uv, z, few, gamma, k, noise) -> bool:
+    """Whether the local means' stiff readings (:func:`stiff_field` on the
+    ``few`` points) decide a sign and part on more than :data:`LOCAL_APART`
+    of the points: where the per-vertex readings found one field, the relief
+    hides in a vertex's noise."""
+    lm = LocalMean(ras, LOCAL_SIGMA_PX)
+    zs = lm.mean(z)[few]
+    fit = MongeFit(uv[few], zs, gamma)
+    fields = {t: stiff_field(fit, zs, t, k, noise * lm.noise_gain) for t in (1, -1)}
+    return _choose_sign(fields, k) != 0 and np.mean(fields[1].inlier != fields[-1].inlier) > LOCAL_APART
+
+
 def heavier_tail(r: np.ndarray, lim: float) -> int:
     """+1 if the residuals ``r`` reach further above ``lim`` than below ``-lim``
     (summed excess), else -1: the side the relief is on."""
@@ -549,6 +572,19 @@ def refine_field(fit, z, s, inlier, schedule, k, noise, ras, size, lmean=None):
     return surf, med, sigma
 
 
+class FieldHeights(NamedTuple):
+    """:func:`robust_background_height`'s result: signed heights (n,), inlier
+    (n,) bool, noise sigma, sign +-1, and whether the local means read a
+    relief that the per-vertex stiff readings took for field
+    (:func:`_noise_hides_relief`; asked per vertex with sign 'auto' only)."""
+
+    height: np.ndarray
+    inlier: np.ndarray
+    noise: float
+    sign: int
+    noise_hides_relief: bool = False
+
+
 def robust_background_height(points: np.ndarray, frame: PlaneFrame, sign: str = "auto",
                              schedule: tuple = (6, 8) + (12,) * 12, gamma: float = 1e-5, k: float = 3.0,
                              max_points: int = 200_000, seed: int = 0, local: float = 0.0):
@@ -573,7 +609,7 @@ def robust_background_height(points: np.ndarray, frame: PlaneFrame, sign: str = 
     a relief out of the background fit even where it is lower than ``k``
     sigmas of the noise of a single vertex.
 
-    Returns (height (n,), inlier (n,) bool, noise sigma, sign +-1).
+    Returns :class:`FieldHeights`.
     """
     P = np.asarray(points, dtype=np.float64)
     c = frame.plane_coords(P)
@@ -588,7 +624,7 @@ def robust_background_height(points: np.ndarray, frame: PlaneFrame, sign: str = 
     noise = local_noise(xy, z, ras.pixel)
     if lmean is not None and sign != "auto":  # a given sign with local means: the majority field
         surf, med, sigma, s = majority_field(MongeFit(uv, z, gamma), z, sign, schedule, k, lmean)
-        return _heights_of_all(surf, med, sigma, s, c, uv_all, z_all, k, local)
+        return FieldHeights(*_heights_of_all(surf, med, sigma, s, c, uv_all, z_all, k, local))
     signs = (1, -1) if sign == "auto" else ((1,) if sign == "raised" else (-1,))
     # the stiff models need few points
     few = fixed_subset(sub.size, STIFF_POINTS, seed)
@@ -603,6 +639,7 @@ def robust_background_height(points: np.ndarray, frame: PlaneFrame, sign: str = 
     stiff = MongeFit(uv[few], zs[few], gamma)
     fields = {t: stiff_field(stiff, zs[few], t, k, noise_s) for t in signs}
     s = _choose_sign(fields, k) if sign == "auto" else signs[0]
+    hidden = s == 0 and lmean is None and sign == "auto" and _noise_hides_relief(ras, uv, z, few, gamma, k, noise)
     if s == 0:
         surf, med, sigma, s = majority_field(MongeFit(uv, z, gamma), z, sign, schedule, k, lmean)
     else:
@@ -612,7 +649,7 @@ def robust_background_height(points: np.ndarray, frame: PlaneFrame, sign: str = 
             inlier = np.abs(zs - fit.z(f.surface) - f.level) <= k * f.scale
         surf, med, sigma = refine_field(fit, z, s, inlier, schedule, k, noise, ras,
                                         float(max(frame.size)), lmean)
-    return _heights_of_all(surf, med, sigma, s, c, uv_all, z_all, k, local)
+    return FieldHeights(*_heights_of_all(surf, med, sigma, s, c, uv_all, z_all, k, local), hidden)
 
 
 def _heights_of_all(surf, med, sigma, s, c, uv_all, z_all, k, local):
@@ -802,8 +839,10 @@ def coarse_segmentation(points: np.ndarray, normal_hint: np.ndarray, sign: str =
         the threshold; 'local' -- local means over ``LOCAL_SIGMA_PX`` pixels in
         both (for a relief as low as a few noise sigmas; the threshold then applies
         to the local means); 'auto' -- per vertex, redone with local means when
-        the heights outside the region still hold a relief (:func:`relief_left_outside`),
-        unless that region loses the per-vertex one (:data:`LOCAL_KEEPS_SHARE`).
+        the heights outside the region still hold a relief (:func:`relief_left_outside`)
+        or the local means read one where single vertices read one field
+        (:func:`_noise_hides_relief`), unless that region loses the per-vertex
+        one (:func:`_keeps`).
     normals : (n, 3) vertex normals, optional: with them the Monge patch is
         over the plane the scan is a height field over (:func:`graph_frame`).
     """
@@ -816,9 +855,9 @@ def coarse_segmentation(points: np.ndarray, normal_hint: np.ndarray, sign: str =
     size = data_size(xy, px)
     closing = closing if closing >= 0 else CLOSING_SHARE * size
     args = (P, normal_hint, frame, xy, px, sign, threshold, closing, margin, min_region, refine, size)
-    res, fitted = _segment(*args, local=averaging == "local")
-    if averaging == "auto" and relief_left_outside(xy, res.sign * res.height, res.mask, px, fitted):
-        loc, _ = _segment(*args, local=True)
+    res, fitted, hidden = _segment(*args, local=averaging == "local")
+    if averaging == "auto" and (hidden or relief_left_outside(xy, res.sign * res.height, res.mask, px, fitted)):
+        loc, _, _ = _segment(*args, local=True)
         if loc.sign != res.sign or _keeps(loc.mask, res.mask):
             res = loc
     return res
@@ -869,13 +908,14 @@ def _segment(P, normal_hint, frame, xy, px, sign, threshold, closing, margin, mi
     """The two passes of :func:`coarse_segmentation` with per-vertex (``local``
     False) or local-mean heights.  Returns (CoarseResult, fitted (n,) bool: the
     points the last background was fitted to, whose heights are residuals --
-    the pass-2 patch outside its ignore area, or all points after pass 1)."""
+    the pass-2 patch outside its ignore area, or all points after pass 1;
+    :attr:`FieldHeights.noise_hides_relief` of its first background)."""
     from .background import signed_heights
     from .parametrisation import parametrise
 
     sl = LOCAL_SIGMA_PX if local else 0.0
     ras = Raster(xy, px) if local else None
-    h, inlier, sigma, s = robust_background_height(P, frame, sign, local=sl)
+    h, inlier, sigma, s, hidden = robust_background_height(P, frame, sign, local=sl)
     fitted = np.ones(P.shape[0], dtype=bool)
     # detection heights: per vertex, or local means (with their own noise level)
     if local:
@@ -916,7 +956,7 @@ def _segment(P, normal_hint, frame, xy, px, sign, threshold, closing, margin, mi
             if not grew:
                 break
     return CoarseResult(mask, s, h, sigma, t, regions, margin, "local" if local else "vertex",
-                        largest_field_share(xy, px, mask)), fitted
+                        largest_field_share(xy, px, mask)), fitted, hidden
 
 
 #: Pixels this far (in pixels) from one holding a vertex still join the
