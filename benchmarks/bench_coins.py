@@ -1,0 +1,76 @@
+"""A sweep of random coins (issue 9): the whole pipeline, no parameters, against the truth.
+
+    python benchmarks/bench_coins.py [--seed 19] [--count 40]
+
+Each coin is ``meshfilters.synthetic.make_coin`` with its size, noise, units,
+tilt, bowl and sign drawn from a fixed-seed generator (the same ``--seed``
+gives the same coins), so that a stage tuned to the benchmark's six coin cases
+meets the ones around them.  One line per coin: its parameters, IoU of the
+relief, hidden-background recall, the sign read, the coarse stage's averaging
+and region share, or the one-line error a stage stopped with; then the
+lowest IoUs.  A silent failure is a low IoU with no error.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+import numpy as np
+
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
+
+from meshfilters import synthetic  # noqa: E402
+from meshfilters.core import extract_relief  # noqa: E402
+from meshfilters.errors import MeshfiltersError  # noqa: E402
+from meshfilters.evaluate import segmentation_scores  # noqa: E402
+
+VERTICES = (30_000, 50_000, 80_000, 150_000)
+NOISE_MM = (0.005, 0.01, 0.015, 0.02, 0.03)
+TILT_DEG = (0, 3, 7, 10)
+BOWL_MM = (-1.0, 0.0, 0.5, 1.5)
+ENGRAVED_SHARE = 0.2
+
+
+def draw(rng: np.random.Generator) -> dict:
+    """One coin's ``make_coin`` keywords."""
+    return dict(n_vertices=int(rng.choice(VERTICES)), noise=float(rng.choice(NOISE_MM)),
+                seed=int(rng.integers(0, 100)), units=str(rng.choice(["mm", "pixel"])),
+                tilt_deg=float(rng.choice(TILT_DEG)), bowl=float(rng.choice(BOWL_MM)),
+                engraved=bool(rng.random() < ENGRAVED_SHARE))
+
+
+def run(kw: dict) -> tuple[str, float]:
+    """(the coin's line, its IoU; 0 when a stage stopped)."""
+    scan = synthetic.make_coin(**kw)
+    t0 = time.perf_counter()
+    try:
+        res = extract_relief(scan.vertices, scan.faces)
+    except MeshfiltersError as e:
+        return f"{kw} stops: {str(e)[:150]}", 0.0
+    s = segmentation_scores(res.label, scan.truth["label"] == 1, scan.truth["hidden"])
+    line = (f"{kw} IoU {s['iou']:.4f} recall {s['hidden_recall']:.3f} sign {res.sign:+d} "
+            f"{res.coarse_report.averaging} coarse {res.coarse.mean():.3f} {time.perf_counter() - t0:.1f} s")
+    return line, s["iou"]
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seed", type=int, default=19)
+    ap.add_argument("--count", type=int, default=40)
+    a = ap.parse_args(argv)
+    print(f"# {' '.join(sys.argv)}  (nproc {os.cpu_count()})")
+    rng = np.random.default_rng(a.seed)
+    ious = []
+    for _ in range(a.count):
+        line, iou = run(draw(rng))
+        ious.append(iou)
+        print(line, flush=True)
+    print(f"IoU: median {np.median(ious):.4f}, lowest {', '.join(f'{x:.3f}' for x in sorted(ious)[:5])}; "
+          f"{sum(x < 0.9 for x in ious)} of {len(ious)} under 0.9")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
