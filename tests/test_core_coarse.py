@@ -183,7 +183,7 @@ def box_distance(P, lo=BOX[0], hi=BOX[1]):
 @pytest.mark.parametrize("depth", [1.0, -1.0])
 def test_robust_background_height_of_a_raised_or_engraved_box(depth):
     P, relief, bg = scan(depth)
-    h, inlier, noise, s, _ = robust_background_height(P, frame_all(P, UP))
+    h, inlier, noise, s = robust_background_height(P, frame_all(P, UP))[:4]
     assert s == (1 if depth > 0 else -1)
     assert noise == pytest.approx(SIGMA, rel=0.2)
     # background heights are the noise: centred, within a few sigma

@@ -60,7 +60,7 @@ def _plate(raised_share, depth=1.0, n=120, seed=1):
 @pytest.mark.parametrize("share", [0.5, 0.7])
 def test_a_raised_panel_over_most_of_the_plate_leaves_the_ring_as_field(share):
     P, inside = _plate(share)
-    h, inlier, noise, s, _ = robust_background_height(P, frame_all(P, UP))
+    h, inlier, noise, s = robust_background_height(P, frame_all(P, UP))[:4]
     assert s == 1
     assert inlier[~inside].mean() > 0.98 and inlier[inside].mean() < 0.02
     assert np.median(h[inside]) == pytest.approx(1.0, abs=3 * SIGMA)
@@ -70,7 +70,7 @@ def test_a_sunk_square_of_a_fifth_of_the_plate_is_engraved():
     """The engraved reading's field (the plate) is over 3 x the raised one's
     (the floor of the square): engraved."""
     P, inside = _plate(0.2, depth=-1.0)
-    h, inlier, noise, s, _ = robust_background_height(P, frame_all(P, UP))
+    h, inlier, noise, s = robust_background_height(P, frame_all(P, UP))[:4]
     assert s == -1 and inlier[~inside].mean() > 0.98 and not inlier[inside].any()
 
 
@@ -136,6 +136,46 @@ def test_a_coin_whose_relief_hides_in_one_vertexs_noise_is_read_on_local_means(u
     res = segment_coarse(scan.vertices, N.mean(axis=0), normals=N)
     assert res.averaging == "local" and res.sign == 1
     assert res.mask[truth].mean() > 0.95 and (~res.mask[~truth]).mean() > 0.75  # measured 0.97, 0.84
+
+
+def test_a_rough_field_round_a_smooth_raised_panel_keeps_the_panel_raised():
+    """A panel 0.5 mm high over 30 % of a tilted plate (0.01 mm noise) whose
+    field alone carries a texture of 0.02 mm (a stippled ring): the field's
+    stiff reading spreads 0.49 noise sigmas, the panel top's 0.33.  Both are
+    one level, under a vertex's noise; a 1.4-fold ratio between them is no
+    sign of a mix (a review read it engraved, IoU 0.02)."""
+    g = np.linspace(0.0, 60.0, 200)
+    x, y = (a.ravel() for a in np.meshgrid(g, g, indexing="ij"))
+    half = 30.0 * np.sqrt(0.3)
+    inside = (np.abs(x - 30.0) < half) & (np.abs(y - 30.0) < half)
+    texture = 0.02 * np.sin(2 * np.pi * x / 3.0) * np.sin(2 * np.pi * y / 3.0)
+    z = (0.05 * x + 0.02 * y + 0.5 * inside + np.where(inside, 0.0, texture)
+         + 0.01 * np.random.default_rng(1).standard_normal(x.size))
+    res = coarse_segmentation(np.column_stack([x, y, z]), UP)
+    assert res.sign == 1 and res.mask[inside].mean() > 0.99
+
+
+def test_a_local_pass_of_the_other_sign_by_default_does_not_replace_evidence():
+    """A 30k engraved pixel coin (0.01 mm, tilt 6, bowl 1 mm): on its working
+    copy the per-vertex readings' spreads (0.82 against 1.43) read it
+    engraved; the local means' (0.99 against 1.29) decide nothing and the
+    sign falls to raised by default.  Taking that pass gave IoU 0.16; the
+    per-vertex reading stands (0.91 over the whole run)."""
+    scan = synthetic.make_coin(30_000, noise=0.01, seed=3, units="pixel", tilt_deg=6.0, bowl=1.0, engraved=True)
+    N = vertex_normals(scan.vertices, scan.faces)
+    res = segment_coarse(scan.vertices, N.mean(axis=0), normals=N)
+    assert res.sign == -1 and res.mask[scan.truth["label"] == 1].mean() > 0.9
+
+
+@pytest.mark.parametrize("background", ["plane", "cylinder", "turned_up"])
+def test_the_local_readings_part_on_nothing_without_a_relief(background):
+    """Noise alone on a plane, the R 50 cylinder and the tray (30k vertices):
+    the local means' stiff readings do not part, so nothing calls the local
+    pass for a relief hidden in the noise."""
+    scan = synthetic.make_scan(background, "none", 30_000, 0.08, 2)
+    N = vertex_normals(scan.vertices, scan.faces)
+    fh = robust_background_height(scan.vertices, graph_frame(scan.vertices, N.mean(axis=0), N), check_hidden=True)
+    assert not fh.noise_hides_relief
 
 
 def test_a_local_pass_that_loses_the_vertex_region_is_not_taken(monkeypatch):

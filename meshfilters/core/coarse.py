@@ -39,8 +39,8 @@ relief shows up as a spatially coherent elevation of the smoothed heights
 left outside the region (:func:`relief_left_outside`); the segmentation is
 then redone on local means (a Gaussian of ``LOCAL_SIGMA_PX`` pixels, noise
 about 7x lower) -- in the background's rejection and in the threshold --
-unless that pass, reading the same sign, loses what the per-vertex one
-found (:func:`_keeps`).
+unless that pass loses what the per-vertex one found or reads the other
+sign for want of evidence (:func:`_local_replaces`).
 """
 from __future__ import annotations
 
@@ -121,7 +121,8 @@ class CoarseResult:
     background (:func:`largest_field_share`);
     averaging : 'vertex' (per-vertex heights thresholded) or 'local' (local means
     thresholded: ``threshold`` then applies to the local-mean heights, ``noise``
-    stays the per-vertex sigma)."""
+    stays the per-vertex sigma);  sign_by_default : the sign was read raised
+    for want of evidence (:func:`_choose_sign`'s rule 4)."""
 
     mask: np.ndarray
     sign: int
@@ -132,6 +133,7 @@ class CoarseResult:
     margin: float = 0.0
     averaging: str = "vertex"
     field_share: float = 1.0
+    sign_by_default: bool = False
 
 
 class Raster:
@@ -282,13 +284,19 @@ MAX_SPREAD = 1.3
 #: MAX_SPREAD by chance.
 SPREAD_RATIO = 1.2
 
-#: ... or, whatever the larger spread, by this factor: one reading a level,
-#: the other a mix of levels.  The mix of a coin's field with its low
-#: portrait and legend can stay under MAX_SPREAD (1.22-1.30 against the
-#: field's 0.72-0.85 on 60k coins at 0.01 mm, engraved or with a bowl, one
-#: of them read the wrong way), while two readings that are each one level
-#: (a plaque and its ring, the same field twice) stay within 1.1 x.
+#: ... or by this factor, the larger at least :data:`CLEAR_MIN_SPREAD`: one
+#: reading a level, the other a mix of levels.  The mix of a coin's field
+#: with its low portrait and legend can stay under MAX_SPREAD (1.22-1.30
+#: against the field's 0.72-0.85 on 60k coins at 0.01 mm, engraved or with a
+#: bowl, one of them read the wrong way).
 CLEAR_SPREAD_RATIO = 1.4
+
+#: ... the spread of a mix at least that of one vertex's noise.  One level
+#: alone spreads much less where the band is wider than the noise (the
+#: levels' histogram at low noise: 0.24-0.50 on a plate at 0.01 mm), and
+#: there a field rougher than the relief's top (a stippled ring round a
+#: smooth raised panel: 0.49 against 0.33, a review) is no mix.
+CLEAR_MIN_SPREAD = 1.0
 
 #: The stiff fields of both signs are one field if their inliers differ on at
 #: most this share of the points.  On a plane or a dome they agree exactly; a
@@ -446,7 +454,7 @@ def stiff_field(fit, z, s, k, noise) -> _Field:
                key=lambda f: f.spread)
 
 
-def _choose_sign(fields: dict, k: float) -> int:
+def _choose_sign(fields: dict, k: float) -> tuple[int, bool]:
     """+1 or -1 from the stiff fields of both signs (the one that found a
     field, if the other did not), in this order:
 
@@ -455,25 +463,27 @@ def _choose_sign(fields: dict, k: float) -> int:
        a relief over nearly all of it);
     2. the field on one level, if the other's inliers are a mix of levels
        (spread over :data:`MAX_SPREAD` and :data:`SPREAD_RATIO` times the
-       first's, or :data:`CLEAR_SPREAD_RATIO` times it whatever its size): a
-       coin's field, not its rim and portrait;
+       first's, or :data:`CLEAR_SPREAD_RATIO` times it and over
+       :data:`CLEAR_MIN_SPREAD`): a coin's field, not its rim and portrait;
     3. one field for both (the same inliers but for :data:`SAME_FIELD` of the
        points): 0, undecided -- the field is the majority of the scan and
        :func:`majority_field` finds it and the sign (a stiff model of a curved
        background, such as a cylinder, leaves too much in its residuals to
        tell the relief's tail from them);
-    4. raised (a plaque on a thin ring of field)."""
+    4. raised (a plaque on a thin ring of field), for want of evidence.
+
+    Returns (sign, whether rule 4 gave it)."""
     up, dn = fields[1], fields[-1]
     if not (np.isfinite(up.spread) and np.isfinite(dn.spread)):  # a reading without a field
-        return 0 if up.spread == dn.spread else (1 if np.isfinite(up.spread) else -1)
+        return (0 if up.spread == dn.spread else (1 if np.isfinite(up.spread) else -1)), False
     if dn.inlier.mean() >= ENGRAVED_RATIO * up.inlier.mean():
-        return -1
+        return -1, False
     lo, hi = sorted((up.spread, dn.spread))
-    if hi >= SPREAD_RATIO * lo and (hi > MAX_SPREAD or hi >= CLEAR_SPREAD_RATIO * lo):
-        return 1 if dn.spread > up.spread else -1
+    if hi >= SPREAD_RATIO * lo and (hi > MAX_SPREAD or (hi >= CLEAR_SPREAD_RATIO * lo and hi >= CLEAR_MIN_SPREAD)):
+        return (1 if dn.spread > up.spread else -1), False
     if np.mean(up.inlier != dn.inlier) <= SAME_FIELD:
-        return 0
-    return 1
+        return 0, False
+    return 1, True
 
 
 #: The per-vertex stiff readings found one field (:func:`_choose_sign` 0) and
@@ -490,12 +500,16 @@ def _noise_hides_relief(ras: Raster, uv, z, few, gamma, k, noise) -> bool:
     """Whether the local means' stiff readings (:func:`stiff_field` on the
     ``few`` points) decide a sign and part on more than :data:`LOCAL_APART`
     of the points: where the per-vertex readings found one field, the relief
-    hides in a vertex's noise."""
+    hides in a vertex's noise.  Asked only on :data:`STIFF_POINTS` points
+    or more: on a few hundred (a 600-vertex tray with no relief) the local
+    means of a curved field part too."""
     lm = LocalMean(ras, LOCAL_SIGMA_PX)
     zs = lm.mean(z)[few]
     fit = MongeFit(uv[few], zs, gamma)
     fields = {t: stiff_field(fit, zs, t, k, noise * lm.noise_gain) for t in (1, -1)}
-    return _choose_sign(fields, k) != 0 and np.mean(fields[1].inlier != fields[-1].inlier) > LOCAL_APART
+    if not all(np.isfinite(f.spread) for f in fields.values()):  # a reading without a field parts on nothing
+        return False
+    return _choose_sign(fields, k)[0] != 0 and bool(np.mean(fields[1].inlier != fields[-1].inlier) > LOCAL_APART)
 
 
 def heavier_tail(r: np.ndarray, lim: float) -> int:
@@ -576,18 +590,22 @@ class FieldHeights(NamedTuple):
     """:func:`robust_background_height`'s result: signed heights (n,), inlier
     (n,) bool, noise sigma, sign +-1, and whether the local means read a
     relief that the per-vertex stiff readings took for field
-    (:func:`_noise_hides_relief`; asked per vertex with sign 'auto' only)."""
+    (:func:`_noise_hides_relief`; asked only with ``check_hidden``), and
+    whether the sign was raised for want of evidence (:func:`_choose_sign`'s
+    rule 4)."""
 
     height: np.ndarray
     inlier: np.ndarray
     noise: float
     sign: int
     noise_hides_relief: bool = False
+    sign_by_default: bool = False
 
 
 def robust_background_height(points: np.ndarray, frame: PlaneFrame, sign: str = "auto",
                              schedule: tuple = (6, 8) + (12,) * 12, gamma: float = 1e-5, k: float = 3.0,
-                             max_points: int = 200_000, seed: int = 0, local: float = 0.0):
+                             max_points: int = 200_000, seed: int = 0, local: float = 0.0,
+                             check_hidden: bool = False):
     """Signed heights over a robust background (Monge patch on ``frame``).
 
     The field is found by stiff models (:func:`stiff_field`; for
@@ -608,6 +626,9 @@ def robust_background_height(points: np.ndarray, frame: PlaneFrame, sign: str = 
     the sign from the local means.  This keeps
     a relief out of the background fit even where it is lower than ``k``
     sigmas of the noise of a single vertex.
+
+    ``check_hidden`` (per vertex, sign 'auto'): where the stiff readings find
+    one field, ask :func:`_noise_hides_relief`.
 
     Returns :class:`FieldHeights`.
     """
@@ -638,8 +659,9 @@ def robust_background_height(points: np.ndarray, frame: PlaneFrame, sign: str = 
     noise_s = noise if lmean is None else noise * lmean.noise_gain
     stiff = MongeFit(uv[few], zs[few], gamma)
     fields = {t: stiff_field(stiff, zs[few], t, k, noise_s) for t in signs}
-    s = _choose_sign(fields, k) if sign == "auto" else signs[0]
-    hidden = s == 0 and lmean is None and sign == "auto" and _noise_hides_relief(ras, uv, z, few, gamma, k, noise)
+    s, by_default = _choose_sign(fields, k) if sign == "auto" else (signs[0], False)
+    hidden = (check_hidden and s == 0 and lmean is None and sign == "auto" and sub.size >= STIFF_POINTS
+              and _noise_hides_relief(ras, uv, z, few, gamma, k, noise))
     if s == 0:
         surf, med, sigma, s = majority_field(MongeFit(uv, z, gamma), z, sign, schedule, k, lmean)
     else:
@@ -649,7 +671,7 @@ def robust_background_height(points: np.ndarray, frame: PlaneFrame, sign: str = 
             inlier = np.abs(zs - fit.z(f.surface) - f.level) <= k * f.scale
         surf, med, sigma = refine_field(fit, z, s, inlier, schedule, k, noise, ras,
                                         float(max(frame.size)), lmean)
-    return FieldHeights(*_heights_of_all(surf, med, sigma, s, c, uv_all, z_all, k, local), hidden)
+    return FieldHeights(*_heights_of_all(surf, med, sigma, s, c, uv_all, z_all, k, local), hidden, by_default)
 
 
 def _heights_of_all(surf, med, sigma, s, c, uv_all, z_all, k, local):
@@ -810,7 +832,7 @@ def relief_left_outside(xy: np.ndarray, hs: np.ndarray, mask: np.ndarray, px: fl
 def coarse_segmentation(points: np.ndarray, normal_hint: np.ndarray, sign: str = "auto", threshold: float = 0.0,
                         closing: float = -1.0, margin: float = -1.0, min_region: float = 0.02,
                         pixel: float = 0.0, refine: bool = True, averaging: str = "auto",
-                        normals: np.ndarray | None = None) -> CoarseResult:
+                        normals: np.ndarray | None = None, local_first: bool = False) -> CoarseResult:
     """Automatic coarse segmentation (the relief's outline + safety margin; module notes).
 
     Pass 1 thresholds heights over a robust low-order Monge patch; pass 2
@@ -841,8 +863,11 @@ def coarse_segmentation(points: np.ndarray, normal_hint: np.ndarray, sign: str =
         to the local means); 'auto' -- per vertex, redone with local means when
         the heights outside the region still hold a relief (:func:`relief_left_outside`)
         or the local means read one where single vertices read one field
-        (:func:`_noise_hides_relief`), unless that region loses the per-vertex
-        one (:func:`_keeps`).
+        (:func:`_noise_hides_relief`), unless that pass loses the per-vertex
+        one or reads the other sign for want of evidence (:func:`_local_replaces`).
+    local_first : the relief was read on local means before (a depth map's
+        first pass, in other z units): with 'auto' the local pass runs too,
+        guarded as when it is called (:func:`_local_replaces`).
     normals : (n, 3) vertex normals, optional: with them the Monge patch is
         over the plane the scan is a height field over (:func:`graph_frame`).
     """
@@ -855,12 +880,31 @@ def coarse_segmentation(points: np.ndarray, normal_hint: np.ndarray, sign: str =
     size = data_size(xy, px)
     closing = closing if closing >= 0 else CLOSING_SHARE * size
     args = (P, normal_hint, frame, xy, px, sign, threshold, closing, margin, min_region, refine, size)
-    res, fitted, hidden = _segment(*args, local=averaging == "local")
-    if averaging == "auto" and (hidden or relief_left_outside(xy, res.sign * res.height, res.mask, px, fitted)):
+    res, fitted, hidden = _segment(*args, local=averaging == "local", check_hidden=averaging == "auto")
+    if averaging == "auto" and (local_first or hidden
+                                or relief_left_outside(xy, res.sign * res.height, res.mask, px, fitted)):
         loc, _, _ = _segment(*args, local=True)
-        if loc.sign != res.sign or _keeps(loc.mask, res.mask):
+        if _local_replaces(loc, res):
             res = loc
     return res
+
+
+def _local_replaces(local: CoarseResult, vertex: CoarseResult) -> bool:
+    """Whether the local-means pass's result replaces the per-vertex one: it
+    found a region, and either reads the same sign and keeps the per-vertex
+    region (:func:`_keeps`), or reads the other sign and not for want of
+    evidence where the per-vertex pass had some (:attr:`CoarseResult.sign_by_default`).
+    An engraved plaque on the dome: raised per vertex (the majority field's
+    heavier tail), engraved from the local means' stiff readings -- taken.  A
+    30k engraved pixel coin: engraved per vertex from its readings' spreads,
+    raised by default on local means (IoU 0.86 -> 0.16 when taken) -- refused,
+    as is a local pass with an empty region (an engraved figure on the
+    cylinder, forced)."""
+    if not local.mask.any():
+        return False
+    if local.sign == vertex.sign:
+        return _keeps(local.mask, vertex.mask)
+    return not local.sign_by_default or vertex.sign_by_default
 
 
 #: The local-means pass replaces the per-vertex one unless it loses this
@@ -883,11 +927,7 @@ LOCAL_LOST_SHARE = 0.005
 def _keeps(local: np.ndarray, vertex: np.ndarray) -> bool:
     """Whether the local-means region ``local`` keeps the per-vertex region
     ``vertex``: it loses less than :data:`LOCAL_KEEPS_SHARE` of it, or less
-    than :data:`LOCAL_LOST_SHARE` of the scan.  Asked only when both passes
-    read the same sign: a region of the other sign is not the relief's, and
-    the local means read the sign from heights several times less noisy (an
-    engraved plaque on a dome, 60k vertices: the per-vertex pass read it
-    raised, the local one engraved)."""
+    than :data:`LOCAL_LOST_SHARE` of the scan (both passes reading one sign)."""
     lost = np.count_nonzero(vertex & ~local)
     return lost < LOCAL_KEEPS_SHARE * np.count_nonzero(vertex) or lost < LOCAL_LOST_SHARE * vertex.size
 
@@ -904,18 +944,21 @@ def _local_heights(ras: Raster, sigma_px: float, hs: np.ndarray, weight: np.ndar
     return ras.lookup(img), ras.lookup(img >= 0.5 * ref)
 
 
-def _segment(P, normal_hint, frame, xy, px, sign, threshold, closing, margin, min_region, refine, size, local):
+def _segment(P, normal_hint, frame, xy, px, sign, threshold, closing, margin, min_region, refine, size, local,
+             check_hidden=False):
     """The two passes of :func:`coarse_segmentation` with per-vertex (``local``
     False) or local-mean heights.  Returns (CoarseResult, fitted (n,) bool: the
     points the last background was fitted to, whose heights are residuals --
     the pass-2 patch outside its ignore area, or all points after pass 1;
-    :attr:`FieldHeights.noise_hides_relief` of its first background)."""
+    :attr:`FieldHeights.noise_hides_relief` of its first background, asked
+    with ``check_hidden``)."""
     from .background import signed_heights
     from .parametrisation import parametrise
 
     sl = LOCAL_SIGMA_PX if local else 0.0
     ras = Raster(xy, px) if local else None
-    h, inlier, sigma, s, hidden = robust_background_height(P, frame, sign, local=sl)
+    fh = robust_background_height(P, frame, sign, local=sl, check_hidden=check_hidden)
+    h, inlier, sigma, s, hidden = fh[:5]
     fitted = np.ones(P.shape[0], dtype=bool)
     # detection heights: per vertex, or local means (with their own noise level)
     if local:
@@ -956,7 +999,7 @@ def _segment(P, normal_hint, frame, xy, px, sign, threshold, closing, margin, mi
             if not grew:
                 break
     return CoarseResult(mask, s, h, sigma, t, regions, margin, "local" if local else "vertex",
-                        largest_field_share(xy, px, mask)), fitted, hidden
+                        largest_field_share(xy, px, mask), fh.sign_by_default), fitted, hidden
 
 
 #: Pixels this far (in pixels) from one holding a vertex still join the

@@ -137,10 +137,10 @@ def _coarse_on_working_copy(points, normal_hint, options: CoarseOptions, normals
     segmented twice (when its copy is more than :data:`SECOND_PASS_FACTOR`
     flatter): once as given (enough to read its relief's height) and again on
     the copy it gives, where the pass-2 refit's closest points measure in one
-    unit, with the first's averaging (per vertex or local means: a relief
-    within a vertex's noise is so in any z unit; a 30k pixel coin at 0.02 mm
-    found its bust on local means as given, and on the copy the per-vertex
-    fields climbed it and nothing called the local pass: IoU 0.27).  Heights, noise and threshold are given back in the scan's z units;
+    unit; where the first read the relief on local means the copy's local
+    pass runs too, guarded (a 30k pixel coin at 0.02 mm found its bust on
+    local means as given, and on the copy the per-vertex fields climbed it
+    and nothing called the local pass: IoU 0.27).  Heights, noise and threshold are given back in the scan's z units;
     the mask is per vertex either way."""
     res = coarse_segmentation(points, normal_hint, options.sign, options.threshold, options.closing, options.margin,
                               normals=normals)
@@ -151,10 +151,9 @@ def _coarse_on_working_copy(points, normal_hint, options: CoarseOptions, normals
         return res
     NW = None if normals is None else depth.normals_to_working(normals)
     hint = normal_hint if NW is None else NW.mean(axis=0)
-    # per vertex or on local means as the first pass found: scaling z scales the relief and the noise alike
     work = coarse_segmentation(depth.to_working(points), hint, options.sign,
                                float(depth.heights_to_working(options.threshold)), options.closing, options.margin,
-                               averaging=res.averaging, normals=NW)
+                               normals=NW, local_first=res.averaging == "local")
     return replace(work, height=depth.heights(work.height), noise=float(depth.heights(work.noise)),
                    threshold=float(depth.heights(work.threshold)))
 
