@@ -215,7 +215,7 @@ def test_a_few_spikes_do_not_keep_the_local_pass_from_a_low_relief():
     assert res.mask[scan.truth["label"] == 1].mean() > 0.99  # measured 0.999
 
 
-@pytest.mark.parametrize("case", ["coin", "plaque"])
+@pytest.mark.parametrize("case", ["coin", "plaque", "coin at low noise"])
 def test_an_engraved_relief_over_half_the_scan_is_read_engraved(case):
     """An engraved coin whose field is a bowl (1 mm at the rim, 60k vertices,
     seed 3): the local means' stiff field of the right reading is one level
@@ -224,13 +224,17 @@ def test_an_engraved_relief_over_half_the_scan_is_read_engraved(case):
     of the face, IoU 0.19 at 100k).  A ratio of 1.4 between the two spreads
     now decides too.  An engraved plaque on the dome: the per-vertex pass
     reads it raised, the local means engraved, and a region of the other
-    sign is not held against the local pass."""
+    sign is not held against the local pass.  At 0.005 mm (150k, a bowl of
+    -1 mm) the mix spreads 0.98 against the field's 0.53: under a vertex's
+    noise, but a mix all the same (read raised with a floor of 1.0)."""
     if case == "coin":
         scan = synthetic.make_coin(60_000, seed=3, engraved=True, bowl=1.0, tilt_deg=6.0)
-    else:
+    elif case == "plaque":
         scan = synthetic.make_scan("dome", "plaque", 60_000, 0.08, 3, engraved=True)
+    else:
+        scan = synthetic.make_coin(150_000, noise=0.005, seed=13, tilt_deg=0.0, bowl=-1.0, engraved=True)
     N = vertex_normals(scan.vertices, scan.faces)
-    res = coarse_segmentation(scan.vertices, N.mean(axis=0), normals=N)
+    res = segment_coarse(scan.vertices, N.mean(axis=0), normals=N)
     assert res.sign == -1
     assert res.mask[scan.truth["label"] == 1].mean() > 0.95
 

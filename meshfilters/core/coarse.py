@@ -291,12 +291,14 @@ SPREAD_RATIO = 1.2
 #: bowl, one of them read the wrong way).
 CLEAR_SPREAD_RATIO = 1.4
 
-#: ... the spread of a mix at least that of one vertex's noise.  One level
-#: alone spreads much less where the band is wider than the noise (the
-#: levels' histogram at low noise: 0.24-0.50 on a plate at 0.01 mm), and
-#: there a field rougher than the relief's top (a stippled ring round a
-#: smooth raised panel: 0.49 against 0.33, a review) is no mix.
-CLEAR_MIN_SPREAD = 1.0
+#: ... the larger spread at least this.  One level alone spreads much less
+#: than a vertex's noise where the band is wider than the noise (the levels'
+#: histogram at low noise: 0.24-0.50 on a plate at 0.01 mm), and there a
+#: field rougher than the relief's top (a stippled ring round a smooth raised
+#: panel: 0.49 against 0.33, a review) is no mix; a coin's mix at low noise
+#: spreads 0.98 (150k at 0.005 mm, engraved, bowl -1 mm: 0.98 against 0.53,
+#: read raised at 1.0).  Between the two, with a quarter to spare either way.
+CLEAR_MIN_SPREAD = 0.75
 
 #: The stiff fields of both signs are one field if their inliers differ on at
 #: most this share of the points.  On a plane or a dome they agree exactly; a
