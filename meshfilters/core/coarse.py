@@ -790,8 +790,8 @@ def _regions_from_heights(xy: np.ndarray, hs: np.ndarray, t: float, closing: flo
 #: mm noise, seed 1) leaves 65 pixels beyond 3.5 sigmas and 48 beyond 4.
 #: Where there is no such relief the largest blob beyond 3.5 sigmas has 4-16
 #: pixels on planes, domes and cylinders at 100k (the flank matrix, seeds 0
-#: and 1), 20-43 on trays (the rims' last millimetre, where the pass-2 plate
-#: flattens), and 48-55 on a tray figure's 120k working subset (a 150k scan):
+#: and 1), 20-43 on trays (on the rims, 6-14 pixels in from the data's
+#: border), and 48-55 on a tray figure's 120k working subset (a 150k scan):
 #: there the test calls.  A false alarm costs a second pass (about 3 s
 #: there), and :func:`coarse_segmentation` keeps the first when the second
 #: loses what the first found (:func:`_keeps`).
