@@ -498,6 +498,17 @@ def _choose_sign(fields: dict, k: float) -> tuple[int, bool]:
 LOCAL_APART = 0.5
 
 
+def _stiff_readings(uv, z, few, gamma, k, noise, signs, lmean=None):
+    """The stiff fields (:func:`stiff_field`) of each sign in ``signs`` on the
+    ``few`` points, of the heights ``z`` or, with ``lmean``, of their local
+    means at the local means' noise (the vertices' times the Gaussian's gain).
+    Returns (the heights judged, for every point; {sign: _Field})."""
+    zs = z if lmean is None else lmean.mean(z)
+    noise_s = noise if lmean is None else noise * lmean.noise_gain
+    fit = MongeFit(uv[few], zs[few], gamma)
+    return zs, {t: stiff_field(fit, zs[few], t, k, noise_s) for t in signs}
+
+
 def _noise_hides_relief(ras: Raster, uv, z, few, gamma, k, noise) -> bool:
     """Whether the local means' stiff readings (:func:`stiff_field` on the
     ``few`` points) decide a sign and part on more than :data:`LOCAL_APART`
@@ -505,10 +516,7 @@ def _noise_hides_relief(ras: Raster, uv, z, few, gamma, k, noise) -> bool:
     hides in a vertex's noise.  Asked only on :data:`STIFF_POINTS` points
     or more: on a few hundred (a 600-vertex tray with no relief) the local
     means of a curved field part too."""
-    lm = LocalMean(ras, LOCAL_SIGMA_PX)
-    zs = lm.mean(z)[few]
-    fit = MongeFit(uv[few], zs, gamma)
-    fields = {t: stiff_field(fit, zs, t, k, noise * lm.noise_gain) for t in (1, -1)}
+    _, fields = _stiff_readings(uv, z, few, gamma, k, noise, (1, -1), LocalMean(ras, LOCAL_SIGMA_PX))
     if not all(np.isfinite(f.spread) for f in fields.values()):  # a reading without a field parts on nothing
         return False
     return _choose_sign(fields, k)[0] != 0 and bool(np.mean(fields[1].inlier != fields[-1].inlier) > LOCAL_APART)
@@ -657,10 +665,7 @@ def robust_background_height(points: np.ndarray, frame: PlaneFrame, sign: str = 
     # 0.03) put both readings on one field, and the majority field of a relief
     # over half the face read it as engraved.  Not guarded: a one-sided local
     # mean at the data's border, biased on a curved field
-    zs = z if lmean is None else lmean.mean(z)
-    noise_s = noise if lmean is None else noise * lmean.noise_gain
-    stiff = MongeFit(uv[few], zs[few], gamma)
-    fields = {t: stiff_field(stiff, zs[few], t, k, noise_s) for t in signs}
+    zs, fields = _stiff_readings(uv, z, few, gamma, k, noise, signs, lmean)
     s, by_default = _choose_sign(fields, k) if sign == "auto" else (signs[0], False)
     hidden = (check_hidden and s == 0 and lmean is None and sign == "auto" and sub.size >= STIFF_POINTS
               and _noise_hides_relief(ras, uv, z, few, gamma, k, noise))

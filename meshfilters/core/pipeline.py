@@ -140,8 +140,9 @@ def _coarse_on_working_copy(points, normal_hint, options: CoarseOptions, normals
     unit; where the first read the relief on local means the copy's local
     pass runs too, guarded (a 30k pixel coin at 0.02 mm found its bust on
     local means as given, and on the copy the per-vertex fields climbed it
-    and nothing called the local pass: IoU 0.27).  Heights, noise and threshold are given back in the scan's z units;
-    the mask is per vertex either way."""
+    and nothing called the local pass: IoU 0.27).  Heights, noise and
+    threshold are given back in the scan's z units; the mask is per vertex
+    either way."""
     res = coarse_segmentation(points, normal_hint, options.sign, options.threshold, options.closing, options.margin,
                               normals=normals)
     if not res.mask.any() or res.mask.all():
