@@ -1,11 +1,14 @@
 """A sweep of random coins (issue 9): the whole pipeline, no parameters, against the truth.
 
-    python benchmarks/bench_coins.py [--seed 19] [--count 40]
+    python benchmarks/bench_coins.py [--seed 19] [--count 40] [--design random|default]
 
 Each coin is ``meshfilters.synthetic.make_coin`` with its size, noise, units,
 tilt, bowl and sign drawn from a fixed-seed generator (the same ``--seed``
 gives the same coins), so that a stage tuned to the benchmark's six coin cases
-meets the ones around them.  One line per coin: its parameters, IoU of the
+meets the ones around them.  With ``--design random`` (the default) each coin's
+face is drawn too (``synthetic.random_design``: the bust's size and height, the
+rim's width and height, the letters' height), from a generator of its own, so
+that ``--design default`` gives the same coins with the benchmarks' one face.  One line per coin: its parameters, IoU of the
 relief, hidden-background recall, the sign read, the coarse stage's averaging
 and region share, or the one-line error a stage stopped with; then the
 lowest IoUs.  A silent failure is a low IoU with no error.
@@ -31,6 +34,7 @@ NOISE_MM = (0.005, 0.01, 0.015, 0.02, 0.03)
 TILT_DEG = (0, 3, 7, 10)
 BOWL_MM = (-1.0, 0.0, 0.5, 1.5)
 ENGRAVED_SHARE = 0.2
+DESIGN_STREAM = 1  # the faces' generator is seeded (seed, 1): drawing them leaves the other draws as they were
 
 
 def draw(rng: np.random.Generator) -> dict:
@@ -41,9 +45,11 @@ def draw(rng: np.random.Generator) -> dict:
                 engraved=bool(rng.random() < ENGRAVED_SHARE))
 
 
-def run(kw: dict) -> tuple[str, float]:
+def run(kw: dict, design=None) -> tuple[str, float]:
     """(the coin's line, its IoU; 0 when a stage stopped)."""
-    scan = synthetic.make_coin(**kw)
+    scan = synthetic.make_coin(**kw, design=design)
+    if design is not None:
+        kw = dict(kw, design={k: v for k, v in vars(design).items()})
     t0 = time.perf_counter()
     try:
         res = extract_relief(scan.vertices, scan.faces)
@@ -59,12 +65,16 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seed", type=int, default=19)
     ap.add_argument("--count", type=int, default=40)
+    ap.add_argument("--design", choices=("random", "default"), default="random")
     a = ap.parse_args(argv)
     print(f"# {' '.join(sys.argv)}  (nproc {os.cpu_count()})")
     rng = np.random.default_rng(a.seed)
+    rng_design = np.random.default_rng([a.seed, DESIGN_STREAM])
     ious = []
     for _ in range(a.count):
-        line, iou = run(draw(rng))
+        kw = draw(rng)
+        design = synthetic.random_design(rng_design) if a.design == "random" else None
+        line, iou = run(kw, design)
         ious.append(iou)
         print(line, flush=True)
     print(f"IoU: median {np.median(ious):.4f}, lowest {', '.join(f'{x:.3f}' for x in sorted(ious)[:5])}; "

@@ -647,10 +647,45 @@ def test_coin_relief_shares_and_truth(coin):
 
 
 def test_coin_counters_on_raster():
+    from meshfilters.synthetic.coin_design import DEFAULT_DESIGN
     from meshfilters.synthetic.reliefs import _relief_raster
 
-    _, _, _, label, holes = _relief_raster("coin")
+    _, _, _, label, holes = _relief_raster(DEFAULT_DESIGN)
     assert ndimage.label(holes)[1] == 19
+
+
+def test_coin_design_sets_the_parts():
+    """A design's bust scale sets its share (30 / 50 % at the ends of its range), the rim its
+    width and height; the legend stays clear of a wide rim, and its counters stay hidden."""
+    from meshfilters.synthetic.coin_design import COIN_RADIUS, DESIGN_RANGES, CoinDesign, coin_parts
+
+    lo, hi = DESIGN_RANGES["portrait_scale"]
+    small = make_coin(20_000, noise=0.0, seed=2, design=CoinDesign(portrait_scale=lo, rim_width=0.5))
+    wide = CoinDesign(portrait_scale=hi, rim_width=1.5, rim_height=0.4, portrait_height=0.1, letter_height=0.05)
+    big = make_coin(20_000, noise=0.0, seed=2, design=wide)
+    assert small.meta["portrait_vertex_share"] == pytest.approx(0.30, abs=0.02)
+    assert big.meta["portrait_vertex_share"] == pytest.approx(0.50, abs=0.02)
+    assert 0.70 < big.meta["relief_vertex_share"] < 0.78 and small.meta["relief_vertex_share"] < 0.45
+    r = np.hypot(*big.truth["st"].T)
+    parts = coin_parts(big.truth["st"], wide)
+    assert np.allclose(big.truth["height"][r > COIN_RADIUS - 1.5 + 0.3], 0.4)  # the rim's top
+    assert not np.any((parts["lettering"][0] < 0) & (r > COIN_RADIUS - 1.5 - 0.5))  # letters 0.5 mm clear of the rim
+    assert big.truth["hidden"].sum() > 20 and not np.any(big.truth["hidden"] & (big.truth["label"] == 1))
+    assert 0.1 * 0.9 < parts["portrait"][1].max() <= 0.1 * 1.1  # the bust's top, 0.4-1.1 x its scale
+    assert parts["lettering"][1].max() == pytest.approx(0.05)
+    assert big.meta["rim_width_mm"] == 1.5 and big.meta["portrait_scale"] == hi
+
+
+def test_random_design_is_seeded_and_in_range():
+    from meshfilters.synthetic.coin_design import DESIGN_RANGES
+
+    a = syn.random_design(np.random.default_rng(3))
+    b = syn.random_design(np.random.default_rng(3))
+    c = syn.random_design(np.random.default_rng(4))
+    assert a == b and a != c
+    for k, (lo, hi) in DESIGN_RANGES.items():
+        assert lo <= getattr(a, k) <= hi
+    np.testing.assert_array_equal(make_coin(3000, seed=1, design=a).vertices, make_coin(3000, seed=1, design=b).vertices)
 
 
 def test_coin_bowl_and_engraved():
@@ -712,7 +747,10 @@ def test_coin_determinism_and_noise():
 
 
 @pytest.mark.parametrize("kwargs, match", [(dict(units="inch"), "units"), (dict(tilt_deg=12), "tilt"),
-                                           (dict(bowl=5.0), "bowl"), (dict(noise=-1), "noise")])
+                                           (dict(bowl=5.0), "bowl"), (dict(noise=-1), "noise"),
+                                           (dict(design={"rim_width": 1.0}), "design"),
+                                           (dict(design=syn.CoinDesign(rim_height=0.0)), "design"),
+                                           (dict(design=syn.CoinDesign(rim_width=7.0)), "design")])
 def test_coin_invalid_arguments(kwargs, match):
     with pytest.raises(ValueError, match=match):
         make_coin(2000, **kwargs)

@@ -43,7 +43,8 @@ Construction
 
 :func:`make_coin` builds a disc-shaped scan of a coin's face (rim, bas-relief
 portrait, legend, date) on a tilted, optionally bowl-shaped field, in mm or in
-a height map's pixel and depth-count units.
+a height map's pixel and depth-count units; a :class:`CoinDesign` sets its parts'
+sizes and heights, and :func:`random_design` draws one.
 
 Modules
 -------
@@ -51,7 +52,7 @@ Modules
 ``shapes``       2-D signed-distance primitives, glyphs and the figure / lettering / plaque designs.
 ``flanks``       flank profiles: how a relief rises from its footprint's edge.
 ``reliefs``      relief fields: label, height profile, hidden and outer truth.
-``coin_design``  the coin's face: rim, portrait, legend and date.
+``coin_design``  the coin's face: rim, portrait, legend and date; :class:`CoinDesign`.
 ``sampling``     jittered grid, locally Delaunay triangulation, scanner noise.
 ``scans``        :class:`SyntheticScan`, :func:`make_scan`, :func:`make_background_test`.
 ``coins``        :func:`make_coin`.
@@ -63,6 +64,7 @@ The package is pure numpy/scipy (plyfile, imported by :func:`save_scan` only).
 from __future__ import annotations
 
 from .backgrounds import BACKGROUNDS, background_domain, background_surface
+from .coin_design import CoinDesign, random_design
 from .coins import UNITS as COIN_UNITS
 from .coins import make_coin
 from .flanks import FLANKS, STEP_WIDTH
@@ -81,6 +83,8 @@ __all__ = [
     "SyntheticScan",
     "make_scan",
     "make_coin",
+    "CoinDesign",
+    "random_design",
     "make_background_test",
     "save_scan",
     "load_truth",

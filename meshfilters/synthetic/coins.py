@@ -30,7 +30,13 @@ _MAX_BOWL = 2.0  # |bowl| (mm): a depth map's integration bowl is at most a few 
 _PIXEL_MARGIN = 0.5  # mm added before scaling: the tilted outline moves < 0.3 mm, so pixel indices stay >= 0
 
 
-def _check_coin(n_vertices, noise, units, tilt_deg, bowl, noise_model, pixels_per_mm, counts_per_mm):
+def _check_coin(n_vertices, noise, units, tilt_deg, bowl, noise_model, pixels_per_mm, counts_per_mm, design):
+    if not isinstance(design, coin_design.CoinDesign):
+        raise ParameterError(f"design must be a coin_design.CoinDesign; got {type(design).__name__}")
+    bad = [k for k, v in vars(design).items() if not (isinstance(v, (int, float)) and v > 0)]
+    if bad or design.rim_width >= COIN_RADIUS / 2:
+        raise ParameterError(f"design: every size and height must be > 0 and the rim narrower than "
+                             f"{COIN_RADIUS / 2:g} mm; got {design}")
     if units not in UNITS:
         raise ParameterError(f"units must be one of {UNITS}; got {units!r}")
     if not 0.0 <= tilt_deg <= _MAX_TILT_DEG:
@@ -102,12 +108,13 @@ def _coin_meta(args, rel, n, n_faces, azimuth):
                 mean_spacing_mm=math.sqrt(math.pi * COIN_RADIUS ** 2 / n), **share)
     if args["units"] == "pixel":
         meta.update(pixels_per_mm=float(args["pixels_per_mm"]), counts_per_mm=float(args["counts_per_mm"]))
-    meta.update(coin_design.coin_meta())
+    meta.update(coin_design.coin_meta(args["design"]))
     return meta
 
 
 def make_coin(n_vertices=150_000, noise=0.01, seed=0, units="mm", tilt_deg=5.0, bowl=0.0, engraved=False,
-              noise_model="normal", pixels_per_mm=PIXELS_PER_MM, counts_per_mm=COUNTS_PER_MM) -> SyntheticScan:
+              noise_model="normal", pixels_per_mm=PIXELS_PER_MM, counts_per_mm=COUNTS_PER_MM,
+              design=None) -> SyntheticScan:
     """Build a synthetic scan of a coin's face with exact truth.
 
     A 25 mm disc with no data outside the coin: a rim 0.9 mm wide rising
@@ -138,6 +145,10 @@ def make_coin(n_vertices=150_000, noise=0.01, seed=0, units="mm", tilt_deg=5.0, 
         Cut everything (rim included) into the face: heights negated.
     noise_model : str
         ``normal`` (default) or ``isotropic``, as in :func:`make_scan`.
+    design : CoinDesign, optional
+        The parts' sizes and heights (:class:`coin_design.CoinDesign`; the
+        numbers above are the default's); :func:`coin_design.random_design`
+        draws one.
 
     Returns
     -------
@@ -149,13 +160,14 @@ def make_coin(n_vertices=150_000, noise=0.01, seed=0, units="mm", tilt_deg=5.0, 
         background, not hidden), ``outer`` and ``ignore`` (= ``outer``).
         ``meta`` records the design, the tilt and each part's vertex share.
     """
+    design = coin_design.DEFAULT_DESIGN if design is None else design
     args = dict(locals())
-    _check_coin(n_vertices, noise, units, tilt_deg, bowl, noise_model, pixels_per_mm, counts_per_mm)
+    _check_coin(n_vertices, noise, units, tilt_deg, bowl, noise_model, pixels_per_mm, counts_per_mm, design)
     rng_grid, rng_noise, rng_tilt = (np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(3))
     st, faces = _sample_disc(n_vertices, rng_grid)
     azimuth = float(rng_tilt.uniform(0.0, 2.0 * math.pi))
     bp, bn = _field(st, bowl, _tilt(tilt_deg, azimuth))
-    rel = coin_fields(st, engraved=engraved)
+    rel = coin_fields(st, engraved=engraved, design=design)
     height = rel["height"]
     vertices = add_noise(bp + height[:, None] * bn, bn, noise, noise_model, rng_noise)
     if units == "pixel":

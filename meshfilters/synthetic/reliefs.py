@@ -31,15 +31,15 @@ def check_relief(relief):
 
 
 def _raster_spec(key):
-    """``(bbox, sdf function, dx)`` of a design (a relief name or ``coin``) for its raster."""
-    if key == "coin":
-        return coin_design.design_bbox(), coin_design.design_sdf, _COIN_RASTER_DX
+    """``(bbox, sdf function, dx)`` of a design (a relief name or a :class:`coin_design.CoinDesign`) for its raster."""
+    if isinstance(key, coin_design.CoinDesign):
+        return coin_design.design_bbox(key), (lambda p: coin_design.design_sdf(p, key)), _COIN_RASTER_DX
     return relief_bbox(key), (lambda p: design_sdf(key, p)[0]), _RASTER_DX
 
 
 @lru_cache(maxsize=None)
 def _relief_raster(key):
-    """Fine raster of a footprint and its enclosed background (a relief name or ``coin``).
+    """Fine raster of a footprint and its enclosed background (a relief name or a coin's design).
 
     Returns ``(u0, v0, dx, label, holes)`` where ``label`` and ``holes`` are
     boolean images indexed ``[iv, iu]`` with cell centres ``(u0 + iu*dx, v0 + iv*dx)``.
@@ -182,8 +182,8 @@ def _relief_meta_cached(relief):
     return meta
 
 
-def coin_fields(p, engraved=False):
-    """Relief truth of the coin at points ``p`` (m, 2) of its plane (mm): the face's design and rim.
+def coin_fields(p, engraved=False, design=coin_design.DEFAULT_DESIGN):
+    """Relief truth of the coin at points ``p`` (m, 2) of its plane (mm): the face's ``design`` and rim.
 
     Returns a dict: ``label`` (m,) bool (rim, portrait, legend, date),
     ``height`` (m,) float64 (negated when ``engraved``), ``part`` (m,) int8
@@ -192,12 +192,11 @@ def coin_fields(p, engraved=False):
     and ``outer`` (``label | hidden``).  The field enclosed by the rim is not
     hidden: the rim is a relief of its own, not a design's outer contour.
     """
-    parts = coin_design.coin_parts(p)
+    parts = coin_design.coin_parts(p, design)
     sdf = np.stack([d for d, _ in parts.values()])
     label = (sdf < 0).any(axis=0)
     height = np.max([h for _, h in parts.values()], axis=0)
     part = np.where(label, np.argmin(sdf, axis=0) + 1, 0).astype(np.int8)
-    design = np.minimum(parts["portrait"][0], parts["lettering"][0])
-    hidden = _raster_outer("coin", p, design) & ~label
+    hidden = _raster_outer(design, p, np.minimum(parts["portrait"][0], parts["lettering"][0])) & ~label
     return {"label": label, "height": -height if engraved else height, "part": part, "hidden": hidden,
             "outer": label | hidden}
