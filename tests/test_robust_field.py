@@ -167,6 +167,59 @@ def test_a_local_pass_of_the_other_sign_by_default_does_not_replace_evidence():
     assert res.sign == -1 and res.mask[scan.truth["label"] == 1].mean() > 0.9
 
 
+def _reading(share, spread, first, n=1000):
+    """A stiff reading (:class:`coarse._Field`) holding ``share`` of ``n``
+    points, the first ones or the last ones."""
+    from meshfilters.core.coarse import _Field
+
+    i = np.arange(n) if first else np.arange(n)[::-1]
+    return _Field(i < round(share * n), spread)
+
+
+@pytest.mark.parametrize("up, dn, sign", [
+    ((0.77, 1.46), (0.14, 0.81), (1, True)),  # the rim's top against the field's mix: no sign from the spreads
+    ((0.77, 1.46), (0.60, 0.81), (-1, False)),  # a level holding most of the mix's points is the field
+    ((0.63, 1.02), (0.29, 0.36), (-1, False)),  # two levels (an engraved panel over 70 %): the ring is the field
+])
+def test_a_flat_top_is_not_a_field_beside_a_mix(up, dn, sign):
+    """Rule 2 reads the sign from the reading on one level against a mix of
+    levels, unless that level holds under half the mix's points while the mix
+    spreads beyond one level: on a coin whose rim is 1.1-1.5 mm wide the
+    engraved reading's level is the rim's top (12-18 % of the face) and the
+    raised reading's mix is the field with the bust's low parts in its band."""
+    from meshfilters.core.coarse import _choose_sign
+
+    assert _choose_sign({1: _reading(*up, first=True), -1: _reading(*dn, first=False)}, 3.0) == sign
+
+
+_WIDE_RIM = synthetic.CoinDesign(portrait_scale=1.04, portrait_height=0.13, portrait_rise=0.94, rim_width=1.14,
+                                 rim_height=0.39, letter_height=0.13)
+_BIG_BUST = synthetic.CoinDesign(portrait_scale=1.17, portrait_height=0.25, portrait_rise=0.32, rim_width=1.1,
+                                 rim_height=0.36, letter_height=0.12)
+
+
+@pytest.mark.parametrize("case", ["wide rim", "big bust"])
+def test_random_coins_keep_their_sign_and_bust(case):
+    """Two coins of ``bench_coins.py`` (seed 18) with faces the default coin
+    does not have.  ``wide rim``: 30k pixels at 0.015 mm, a rim 1.14 mm wide
+    and 0.39 mm high; the engraved reading's level was the rim's top (14 % of
+    the face) against the raised reading's mix (77 %), and the run read the
+    coin engraved (IoU 0.455).  ``big bust``: 30k at 0.03 mm, the relief 68 %
+    of the face; raised by default from a field spreading 1.54 (76 % of the
+    face against 32 % of field), the per-vertex region held a quarter of the
+    relief and nothing asked the local means (IoU 0.246)."""
+    if case == "wide rim":
+        scan = synthetic.make_coin(30_000, noise=0.015, seed=73, units="pixel", tilt_deg=7.0, bowl=0.5,
+                                   design=_WIDE_RIM)
+    else:
+        scan = synthetic.make_coin(30_000, noise=0.03, seed=82, tilt_deg=3.0, design=_BIG_BUST)
+    truth = scan.truth["label"] == 1
+    N = vertex_normals(scan.vertices, scan.faces)
+    res = segment_coarse(scan.vertices, N.mean(axis=0), normals=N)
+    assert res.sign == 1 and res.averaging == "local"
+    assert res.mask[truth].mean() > 0.9 and (~res.mask[~truth]).mean() > 0.6  # measured 0.953 / 0.83, 0.979 / 0.72
+
+
 @pytest.mark.parametrize("background", ["plane", "cylinder", "turned_up"])
 def test_the_local_readings_part_on_nothing_without_a_relief(background):
     """Noise alone on a plane, the R 50 cylinder and the tray (30k vertices):

@@ -300,6 +300,22 @@ CLEAR_SPREAD_RATIO = 1.4
 #: read raised at 1.0).  Between the two, with a quarter to spare either way.
 CLEAR_MIN_SPREAD = 0.75
 
+#: ... unless that level holds under this share of the mix's points while
+#: the mix spreads beyond one level (:data:`MAX_SPREAD`): the level is then a
+#: relief's flat top -- a coin's wide rim, 12-18 % of the face -- and the mix
+#: is the field with the relief's low parts in its band (the rim read as the
+#: field of an engraved coin: 0.18-0.34 of the mix's points on random coins,
+#: where the levels that were the field held 0.80 of it or more while the mix
+#: spread beyond MAX_SPREAD, 0.47 or more below it).
+TOP_SHARE = 0.5
+
+#: A stiff field whose inliers spread beyond one level's band (about 1, see
+#: :data:`MAX_SPREAD`) holds some relief in its band: on random coins at
+#: 0.015-0.03 mm noise the sign read from fields spreading 1.06-1.7 was
+#: right, and the region the field left held 0.1-0.25 of the relief.  The
+#: per-vertex pass then asks the local means (:func:`coarse_segmentation`).
+ONE_LEVEL_SPREAD = 1.0
+
 #: The stiff fields of both signs are one field if their inliers differ on at
 #: most this share of the points.  On a plane or a dome they agree exactly; a
 #: strongly curved background (the R 50 cylinder), which one cubic span cannot
@@ -456,7 +472,7 @@ def stiff_field(fit, z, s, k, noise) -> _Field:
                key=lambda f: f.spread)
 
 
-def _choose_sign(fields: dict, k: float) -> tuple[int, bool]:
+def _choose_sign(fields: dict, k: float, default: int = 1) -> tuple[int, bool]:
     """+1 or -1 from the stiff fields of both signs (the one that found a
     field, if the other did not), in this order:
 
@@ -467,12 +483,15 @@ def _choose_sign(fields: dict, k: float) -> tuple[int, bool]:
        (spread over :data:`MAX_SPREAD` and :data:`SPREAD_RATIO` times the
        first's, or :data:`CLEAR_SPREAD_RATIO` times it and over
        :data:`CLEAR_MIN_SPREAD`): a coin's field, not its rim and portrait;
+       but not a level holding under :data:`TOP_SHARE` of a mix's points
+       (:func:`_is_flat_top`);
     3. one field for both (the same inliers but for :data:`SAME_FIELD` of the
        points): 0, undecided -- the field is the majority of the scan and
        :func:`majority_field` finds it and the sign (a stiff model of a curved
        background, such as a cylinder, leaves too much in its residuals to
        tell the relief's tail from them);
-    4. raised (a plaque on a thin ring of field), for want of evidence.
+    4. ``default`` (raised: a plaque on a thin ring of field), for want of
+       evidence.
 
     Returns (sign, whether rule 4 gave it)."""
     up, dn = fields[1], fields[-1]
@@ -481,11 +500,20 @@ def _choose_sign(fields: dict, k: float) -> tuple[int, bool]:
     if dn.inlier.mean() >= ENGRAVED_RATIO * up.inlier.mean():
         return -1, False
     lo, hi = sorted((up.spread, dn.spread))
-    if hi >= SPREAD_RATIO * lo and (hi > MAX_SPREAD or (hi >= CLEAR_SPREAD_RATIO * lo and hi >= CLEAR_MIN_SPREAD)):
-        return (1 if dn.spread > up.spread else -1), False
+    level, mix = (up, dn) if dn.spread > up.spread else (dn, up)
+    if (hi >= SPREAD_RATIO * lo and (hi > MAX_SPREAD or (hi >= CLEAR_SPREAD_RATIO * lo and hi >= CLEAR_MIN_SPREAD))
+            and not _is_flat_top(level, mix)):
+        return (1 if level is up else -1), False
     if np.mean(up.inlier != dn.inlier) <= SAME_FIELD:
         return 0, False
-    return 1, True
+    return default, True
+
+
+def _is_flat_top(level: _Field, mix: _Field) -> bool:
+    """Whether a reading on one level is a relief's flat top rather than the
+    field: it holds under :data:`TOP_SHARE` of the other reading's points,
+    and that reading is a mix (spread over :data:`MAX_SPREAD`)."""
+    return level.inlier.mean() < TOP_SHARE * mix.inlier.mean() and mix.spread > MAX_SPREAD
 
 
 #: The per-vertex stiff readings found one field (:func:`_choose_sign` 0) and
@@ -598,11 +626,13 @@ def refine_field(fit, z, s, inlier, schedule, k, noise, ras, size, lmean=None):
 
 class FieldHeights(NamedTuple):
     """:func:`robust_background_height`'s result: signed heights (n,), inlier
-    (n,) bool, noise sigma, sign +-1, and whether the local means read a
-    relief that the per-vertex stiff readings took for field
-    (:func:`_noise_hides_relief`; asked only with ``check_hidden``), and
-    whether the sign was raised for want of evidence (:func:`_choose_sign`'s
-    rule 4)."""
+    (n,) bool, noise sigma, sign +-1, whether the per-vertex readings may have
+    taken a relief for field (asked only with ``check_hidden``: the local
+    means read a relief where the stiff readings found one field,
+    :func:`_noise_hides_relief`; or the sign was read for want of evidence,
+    or from a field that spreads beyond one level, :data:`ONE_LEVEL_SPREAD`),
+    and whether the sign was the default for want of evidence
+    (:func:`_choose_sign`'s rule 4)."""
 
     height: np.ndarray
     inlier: np.ndarray
@@ -615,7 +645,7 @@ class FieldHeights(NamedTuple):
 def robust_background_height(points: np.ndarray, frame: PlaneFrame, sign: str = "auto",
                              schedule: tuple = (6, 8) + (12,) * 12, gamma: float = 1e-5, k: float = 3.0,
                              max_points: int = 200_000, seed: int = 0, local: float = 0.0,
-                             check_hidden: bool = False):
+                             check_hidden: bool = False, default_sign: int = 1):
     """Signed heights over a robust background (Monge patch on ``frame``).
 
     The field is found by stiff models (:func:`stiff_field`; for
@@ -637,8 +667,11 @@ def robust_background_height(points: np.ndarray, frame: PlaneFrame, sign: str = 
     a relief out of the background fit even where it is lower than ``k``
     sigmas of the noise of a single vertex.
 
-    ``check_hidden`` (per vertex, sign 'auto'): where the stiff readings find
-    one field, ask :func:`_noise_hides_relief`.
+    ``check_hidden`` (per vertex, sign 'auto'): whether the per-vertex
+    readings may have taken a relief for field (:class:`FieldHeights`).
+    ``default_sign``: the sign for want of evidence (:func:`_choose_sign`'s
+    rule 4), the per-vertex pass's where the local pass follows one that had
+    evidence.
 
     Returns :class:`FieldHeights`.
     """
@@ -666,9 +699,10 @@ def robust_background_height(points: np.ndarray, frame: PlaneFrame, sign: str = 
     # over half the face read it as engraved.  Not guarded: a one-sided local
     # mean at the data's border, biased on a curved field
     zs, fields = _stiff_readings(uv, z, few, gamma, k, noise, signs, lmean)
-    s, by_default = _choose_sign(fields, k) if sign == "auto" else (signs[0], False)
-    hidden = (check_hidden and s == 0 and lmean is None and sign == "auto" and sub.size >= STIFF_POINTS
-              and _noise_hides_relief(ras, uv, z, few, gamma, k, noise))
+    s, by_default = _choose_sign(fields, k, default_sign) if sign == "auto" else (signs[0], False)
+    hidden = (check_hidden and lmean is None and sign == "auto" and sub.size >= STIFF_POINTS
+              and (_noise_hides_relief(ras, uv, z, few, gamma, k, noise) if s == 0
+                   else by_default or fields[s].spread > ONE_LEVEL_SPREAD))
     if s == 0:
         surf, med, sigma, s = majority_field(MongeFit(uv, z, gamma), z, sign, schedule, k, lmean)
     else:
@@ -869,9 +903,13 @@ def coarse_segmentation(points: np.ndarray, normal_hint: np.ndarray, sign: str =
         both (for a relief as low as a few noise sigmas; the threshold then applies
         to the local means); 'auto' -- per vertex, redone with local means when
         the heights outside the region still hold a relief (:func:`relief_left_outside`)
-        or the local means read one where single vertices read one field
-        (:func:`_noise_hides_relief`), unless that pass loses the per-vertex
-        one or reads the other sign for want of evidence (:func:`_local_replaces`).
+        or the per-vertex readings may have taken a relief for field
+        (:class:`FieldHeights`: the local means read one where single vertices
+        read one field, or the sign came for want of evidence or from a field
+        spreading beyond one level), unless that pass loses the per-vertex
+        one or reads the other sign for want of evidence (:func:`_local_replaces`);
+        where the per-vertex sign had evidence, the local pass keeps it for
+        want of its own.
     local_first : the relief was read on local means before (a depth map's
         first pass, in other z units): with 'auto' the local pass runs too,
         guarded as when it is called (:func:`_local_replaces`).
@@ -890,7 +928,8 @@ def coarse_segmentation(points: np.ndarray, normal_hint: np.ndarray, sign: str =
     res, fitted, hidden = _segment(*args, local=averaging == "local", check_hidden=averaging == "auto")
     if averaging == "auto" and (local_first or hidden
                                 or relief_left_outside(xy, res.sign * res.height, res.mask, px, fitted)):
-        loc, _, _ = _segment(*args, local=True)
+        # where the per-vertex sign had evidence, the local means' want of it keeps that sign
+        loc, _, _ = _segment(*args, local=True, default_sign=1 if res.sign_by_default else res.sign)
         if _local_replaces(loc, res):
             res = loc
     return res
@@ -952,7 +991,7 @@ def _local_heights(ras: Raster, sigma_px: float, hs: np.ndarray, weight: np.ndar
 
 
 def _segment(P, normal_hint, frame, xy, px, sign, threshold, closing, margin, min_region, refine, size, local,
-             check_hidden=False):
+             check_hidden=False, default_sign=1):
     """The two passes of :func:`coarse_segmentation` with per-vertex (``local``
     False) or local-mean heights.  Returns (CoarseResult, fitted (n,) bool: the
     points the last background was fitted to, whose heights are residuals --
@@ -964,7 +1003,7 @@ def _segment(P, normal_hint, frame, xy, px, sign, threshold, closing, margin, mi
 
     sl = LOCAL_SIGMA_PX if local else 0.0
     ras = Raster(xy, px) if local else None
-    fh = robust_background_height(P, frame, sign, local=sl, check_hidden=check_hidden)
+    fh = robust_background_height(P, frame, sign, local=sl, check_hidden=check_hidden, default_sign=default_sign)
     h, inlier, sigma, s, hidden = fh[:5]
     fitted = np.ones(P.shape[0], dtype=bool)
     # detection heights: per vertex, or local means (with their own noise level)
