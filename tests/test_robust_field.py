@@ -155,16 +155,16 @@ def test_a_rough_field_round_a_smooth_raised_panel_keeps_the_panel_raised():
     assert res.sign == 1 and res.mask[inside].mean() > 0.99
 
 
-def test_a_local_pass_of_the_other_sign_by_default_does_not_replace_evidence():
+def test_a_local_pass_without_evidence_keeps_the_vertex_sign():
     """A 30k engraved pixel coin (0.01 mm, tilt 6, bowl 1 mm): on its working
     copy the per-vertex readings' spreads (0.82 against 1.43) read it
-    engraved; the local means' (0.99 against 1.29) decide nothing and the
-    sign falls to raised by default.  Taking that pass gave IoU 0.16; the
-    per-vertex reading stands (0.91 over the whole run)."""
+    engraved; the local means' (0.99 against 1.29) decide nothing.  Their
+    sign fell to raised by default, and taking that pass gave IoU 0.16; the
+    local pass now keeps the per-vertex sign for want of its own."""
     scan = synthetic.make_coin(30_000, noise=0.01, seed=3, units="pixel", tilt_deg=6.0, bowl=1.0, engraved=True)
     N = vertex_normals(scan.vertices, scan.faces)
     res = segment_coarse(scan.vertices, N.mean(axis=0), normals=N)
-    assert res.sign == -1 and res.mask[scan.truth["label"] == 1].mean() > 0.9
+    assert res.sign == -1 and not res.sign_by_default and res.mask[scan.truth["label"] == 1].mean() > 0.9
 
 
 def _reading(share, spread, first, n=1000):

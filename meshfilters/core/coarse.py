@@ -47,7 +47,7 @@ from __future__ import annotations
 import functools
 from typing import NamedTuple
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy import ndimage
@@ -121,8 +121,9 @@ class CoarseResult:
     background (:func:`largest_field_share`);
     averaging : 'vertex' (per-vertex heights thresholded) or 'local' (local means
     thresholded: ``threshold`` then applies to the local-mean heights, ``noise``
-    stays the per-vertex sigma);  sign_by_default : the sign was read raised
-    for want of evidence (:func:`_choose_sign`'s rule 4)."""
+    stays the per-vertex sigma);  sign_by_default : no pass read the sign
+    from evidence (:func:`_choose_sign`'s rule 4: raised, or in the local
+    pass the per-vertex pass's sign)."""
 
     mask: np.ndarray
     sign: int
@@ -928,29 +929,28 @@ def coarse_segmentation(points: np.ndarray, normal_hint: np.ndarray, sign: str =
     res, fitted, hidden = _segment(*args, local=averaging == "local", check_hidden=averaging == "auto")
     if averaging == "auto" and (local_first or hidden
                                 or relief_left_outside(xy, res.sign * res.height, res.mask, px, fitted)):
-        # where the per-vertex sign had evidence, the local means' want of it keeps that sign
-        loc, _, _ = _segment(*args, local=True, default_sign=1 if res.sign_by_default else res.sign)
+        # for want of evidence of its own the local pass keeps the per-vertex sign
+        loc, _, _ = _segment(*args, local=True, default_sign=res.sign)
         if _local_replaces(loc, res):
-            res = loc
+            res = replace(loc, sign_by_default=loc.sign_by_default and res.sign_by_default)
     return res
 
 
 def _local_replaces(local: CoarseResult, vertex: CoarseResult) -> bool:
     """Whether the local-means pass's result replaces the per-vertex one: it
     found a region, and either reads the same sign and keeps the per-vertex
-    region (:func:`_keeps`), or reads the other sign and not for want of
-    evidence where the per-vertex pass had some (:attr:`CoarseResult.sign_by_default`).
-    An engraved plaque on the dome: raised per vertex (the majority field's
-    heavier tail), engraved from the local means' stiff readings -- taken.  A
-    30k engraved pixel coin: engraved per vertex from its readings' spreads,
-    raised by default on local means (IoU 0.86 -> 0.16 when taken) -- refused,
-    as is a local pass with an empty region (an engraved figure on the
-    cylinder, forced)."""
+    region (:func:`_keeps`), or reads the other sign, which it does from
+    evidence only (for want of it, it keeps the per-vertex sign:
+    :func:`coarse_segmentation`).  An engraved plaque on the dome: raised per
+    vertex (the majority field's heavier tail), engraved from the local means'
+    stiff readings -- taken.  A 30k engraved pixel coin: engraved per vertex
+    from its readings' spreads, and nothing decided on local means, which
+    defaulted to raised before (IoU 0.86 -> 0.16 when that was taken) and
+    keep it engraved now.  A local pass with an empty region (an engraved
+    figure on the cylinder, forced) is refused."""
     if not local.mask.any():
         return False
-    if local.sign == vertex.sign:
-        return _keeps(local.mask, vertex.mask)
-    return not local.sign_by_default or vertex.sign_by_default
+    return local.sign != vertex.sign or _keeps(local.mask, vertex.mask)
 
 
 #: The local-means pass replaces the per-vertex one unless it loses this
