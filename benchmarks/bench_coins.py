@@ -8,10 +8,12 @@ gives the same coins), so that a stage tuned to the benchmark's six coin cases
 meets the ones around them.  With ``--design random`` (the default) each coin's
 face is drawn too (``synthetic.random_design``: the bust's size and height, the
 rim's width and height, the letters' height), from a generator of its own, so
-that ``--design default`` gives the same coins with the benchmarks' one face.  One line per coin: its parameters, IoU of the
-relief, hidden-background recall, the sign read, the coarse stage's averaging
-and region share, or the one-line error a stage stopped with; then the
-lowest IoUs.  A silent failure is a low IoU with no error.
+that ``--design default`` gives the same coins with the benchmarks' one face.
+
+One line per coin: its parameters, IoU of the relief, hidden-background
+recall, the sign read, the coarse stage's averaging and region share, or the
+one-line error a stage stopped with; then the lowest IoUs.  A silent failure
+is a low IoU with no error.
 """
 from __future__ import annotations
 
@@ -49,7 +51,7 @@ def run(kw: dict, design=None) -> tuple[str, float]:
     """(the coin's line, its IoU; 0 when a stage stopped)."""
     scan = synthetic.make_coin(**kw, design=design)
     if design is not None:
-        kw = dict(kw, design={k: v for k, v in vars(design).items()})
+        kw = dict(kw, design=vars(design))
     t0 = time.perf_counter()
     try:
         res = extract_relief(scan.vertices, scan.faces)

@@ -227,8 +227,8 @@ def test_the_local_readings_part_on_nothing_without_a_relief(background):
     pass for a relief hidden in the noise."""
     scan = synthetic.make_scan(background, "none", 30_000, 0.08, 2)
     N = vertex_normals(scan.vertices, scan.faces)
-    fh = robust_background_height(scan.vertices, graph_frame(scan.vertices, N.mean(axis=0), N), check_hidden=True)
-    assert not fh.noise_hides_relief
+    fh = robust_background_height(scan.vertices, graph_frame(scan.vertices, N.mean(axis=0), N), check_doubt=True)
+    assert not fh.doubts_field
 
 
 def test_a_local_pass_that_loses_the_vertex_region_is_not_taken(monkeypatch):

@@ -628,7 +628,7 @@ def refine_field(fit, z, s, inlier, schedule, k, noise, ras, size, lmean=None):
 class FieldHeights(NamedTuple):
     """:func:`robust_background_height`'s result: signed heights (n,), inlier
     (n,) bool, noise sigma, sign +-1, whether the per-vertex readings may have
-    taken a relief for field (asked only with ``check_hidden``: the local
+    taken a relief for field (asked only with ``check_doubt``: the local
     means read a relief where the stiff readings found one field,
     :func:`_noise_hides_relief`; or the sign was read for want of evidence,
     or from a field that spreads beyond one level, :data:`ONE_LEVEL_SPREAD`),
@@ -639,14 +639,14 @@ class FieldHeights(NamedTuple):
     inlier: np.ndarray
     noise: float
     sign: int
-    noise_hides_relief: bool = False
+    doubts_field: bool = False
     sign_by_default: bool = False
 
 
 def robust_background_height(points: np.ndarray, frame: PlaneFrame, sign: str = "auto",
                              schedule: tuple = (6, 8) + (12,) * 12, gamma: float = 1e-5, k: float = 3.0,
                              max_points: int = 200_000, seed: int = 0, local: float = 0.0,
-                             check_hidden: bool = False, default_sign: int = 1):
+                             check_doubt: bool = False, default_sign: int = 1):
     """Signed heights over a robust background (Monge patch on ``frame``).
 
     The field is found by stiff models (:func:`stiff_field`; for
@@ -668,7 +668,7 @@ def robust_background_height(points: np.ndarray, frame: PlaneFrame, sign: str = 
     a relief out of the background fit even where it is lower than ``k``
     sigmas of the noise of a single vertex.
 
-    ``check_hidden`` (per vertex, sign 'auto'): whether the per-vertex
+    ``check_doubt`` (per vertex, sign 'auto'): whether the per-vertex
     readings may have taken a relief for field (:class:`FieldHeights`).
     ``default_sign``: the sign for want of evidence (:func:`_choose_sign`'s
     rule 4), the per-vertex pass's where the local pass follows one that had
@@ -701,9 +701,9 @@ def robust_background_height(points: np.ndarray, frame: PlaneFrame, sign: str = 
     # mean at the data's border, biased on a curved field
     zs, fields = _stiff_readings(uv, z, few, gamma, k, noise, signs, lmean)
     s, by_default = _choose_sign(fields, k, default_sign) if sign == "auto" else (signs[0], False)
-    hidden = (check_hidden and lmean is None and sign == "auto" and sub.size >= STIFF_POINTS
-              and (_noise_hides_relief(ras, uv, z, few, gamma, k, noise) if s == 0
-                   else by_default or fields[s].spread > ONE_LEVEL_SPREAD))
+    doubt = (check_doubt and lmean is None and sign == "auto" and sub.size >= STIFF_POINTS
+             and (_noise_hides_relief(ras, uv, z, few, gamma, k, noise) if s == 0
+                  else by_default or fields[s].spread > ONE_LEVEL_SPREAD))
     if s == 0:
         surf, med, sigma, s = majority_field(MongeFit(uv, z, gamma), z, sign, schedule, k, lmean)
     else:
@@ -713,7 +713,7 @@ def robust_background_height(points: np.ndarray, frame: PlaneFrame, sign: str = 
             inlier = np.abs(zs - fit.z(f.surface) - f.level) <= k * f.scale
         surf, med, sigma = refine_field(fit, z, s, inlier, schedule, k, noise, ras,
                                         float(max(frame.size)), lmean)
-    return FieldHeights(*_heights_of_all(surf, med, sigma, s, c, uv_all, z_all, k, local), hidden, by_default)
+    return FieldHeights(*_heights_of_all(surf, med, sigma, s, c, uv_all, z_all, k, local), doubt, by_default)
 
 
 def _heights_of_all(surf, med, sigma, s, c, uv_all, z_all, k, local):
@@ -926,8 +926,8 @@ def coarse_segmentation(points: np.ndarray, normal_hint: np.ndarray, sign: str =
     size = data_size(xy, px)
     closing = closing if closing >= 0 else CLOSING_SHARE * size
     args = (P, normal_hint, frame, xy, px, sign, threshold, closing, margin, min_region, refine, size)
-    res, fitted, hidden = _segment(*args, local=averaging == "local", check_hidden=averaging == "auto")
-    if averaging == "auto" and (local_first or hidden
+    res, fitted, doubt = _segment(*args, local=averaging == "local", check_doubt=averaging == "auto")
+    if averaging == "auto" and (local_first or doubt
                                 or relief_left_outside(xy, res.sign * res.height, res.mask, px, fitted)):
         # for want of evidence of its own the local pass keeps the per-vertex sign
         loc, _, _ = _segment(*args, local=True, default_sign=res.sign)
@@ -991,20 +991,20 @@ def _local_heights(ras: Raster, sigma_px: float, hs: np.ndarray, weight: np.ndar
 
 
 def _segment(P, normal_hint, frame, xy, px, sign, threshold, closing, margin, min_region, refine, size, local,
-             check_hidden=False, default_sign=1):
+             check_doubt=False, default_sign=1):
     """The two passes of :func:`coarse_segmentation` with per-vertex (``local``
     False) or local-mean heights.  Returns (CoarseResult, fitted (n,) bool: the
     points the last background was fitted to, whose heights are residuals --
     the pass-2 patch outside its ignore area, or all points after pass 1;
-    :attr:`FieldHeights.noise_hides_relief` of its first background, asked
-    with ``check_hidden``)."""
+    :attr:`FieldHeights.doubts_field` of its first background, asked
+    with ``check_doubt``)."""
     from .background import signed_heights
     from .parametrisation import parametrise
 
     sl = LOCAL_SIGMA_PX if local else 0.0
     ras = Raster(xy, px) if local else None
-    fh = robust_background_height(P, frame, sign, local=sl, check_hidden=check_hidden, default_sign=default_sign)
-    h, inlier, sigma, s, hidden = fh[:5]
+    fh = robust_background_height(P, frame, sign, local=sl, check_doubt=check_doubt, default_sign=default_sign)
+    h, inlier, sigma, s, doubt = fh[:5]
     fitted = np.ones(P.shape[0], dtype=bool)
     # detection heights: per vertex, or local means (with their own noise level)
     if local:
@@ -1045,7 +1045,7 @@ def _segment(P, normal_hint, frame, xy, px, sign, threshold, closing, margin, mi
             if not grew:
                 break
     return CoarseResult(mask, s, h, sigma, t, regions, margin, "local" if local else "vertex",
-                        largest_field_share(xy, px, mask), fh.sign_by_default), fitted, hidden
+                        largest_field_share(xy, px, mask), fh.sign_by_default), fitted, doubt
 
 
 #: Pixels this far (in pixels) from one holding a vertex still join the

@@ -37,7 +37,12 @@ def _raster_spec(key):
     return relief_bbox(key), (lambda p: design_sdf(key, p)[0]), _RASTER_DX
 
 
-@lru_cache(maxsize=None)
+#: Rasters kept: the named reliefs and the last few coin designs (about 5 MB
+#: each at the coin's 0.02 mm; a sweep of random faces would keep every one).
+_RASTERS_KEPT = 16
+
+
+@lru_cache(maxsize=_RASTERS_KEPT)
 def _relief_raster(key):
     """Fine raster of a footprint and its enclosed background (a relief name or a coin's design).
 
@@ -55,7 +60,7 @@ def _relief_raster(key):
     return u0, v0, dx, label, holes
 
 
-@lru_cache(maxsize=None)
+@lru_cache(maxsize=_RASTERS_KEPT)
 def _dilated_holes(key):
     holes = _relief_raster(key)[4]
     return ndimage.binary_dilation(holes, iterations=_HOLE_DILATION)
