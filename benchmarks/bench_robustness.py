@@ -23,41 +23,23 @@ import os
 import sys
 import time
 
-import numpy as np
-
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
 from meshfilters import synthetic  # noqa: E402
 from meshfilters.core import BoundaryOptions, ReliefOptions, extract_relief, place_boundary  # noqa: E402
 from meshfilters.errors import MeshfiltersError  # noqa: E402
-from meshfilters.evaluate import segmentation_scores  # noqa: E402
+from meshfilters.evaluate import segmentation_scores, threshold_oracle  # noqa: E402
 
-#: Thresholds tried by the oracle: quantiles of the heights of every vertex over the exact background.
-ORACLE_QUANTILES = np.linspace(0.2, 0.995, 400)
 COIN_CASES = (("mm", 0.0, 0.0), ("mm", 8.0, 0.0), ("mm", 5.0, 1.0), ("pixel", 0.0, 0.0), ("pixel", 8.0, 0.0),
               ("pixel", 5.0, 1.0))
 COVERAGE_CASES = (0.5, 0.7)
-
-
-def oracle(scan) -> dict:
-    """The best threshold on the heights over the exact background."""
-    t = scan.truth
-    truth = t["label"] == 1
-    h = np.einsum("ij,ij->i", scan.vertices - t["background_point"], t["background_normal"])
-    hs = h if np.median(h[truth]) >= 0 else -h
-    best = {"iou": -1.0, "hidden_recall": 0.0}
-    for thr in np.quantile(hs, ORACLE_QUANTILES):
-        s = segmentation_scores(hs > thr, truth, t["hidden"])
-        if s["iou"] > best["iou"]:
-            best = s
-    return best
 
 
 def run_scan(scan) -> dict:
     """Scores of the oracle and of each setting of the boundary stage."""
     t = scan.truth
     truth = t["label"] == 1
-    out = {"oracle": oracle(scan)}
+    out = {"oracle": threshold_oracle(scan.vertices, t)}
     t0 = time.perf_counter()
     try:
         res = extract_relief(scan.vertices, scan.faces, options=ReliefOptions(boundary=None))

@@ -10,6 +10,8 @@
                    h_true is the true height of the *measured* vertex,
                    (vertex - true foot point) . true normal (the noiseless truth
                    'height' differs from it by the scanner noise itself)
+``threshold_oracle`` the best segmentation a single threshold on h_true gives: what
+                   a per-vertex classifier that knew the background could reach
 """
 from __future__ import annotations
 
@@ -38,6 +40,36 @@ def segmentation_scores(pred: np.ndarray, truth_label: np.ndarray, hidden: np.nd
             "false_pos": int((p & ~t).sum()), "false_neg": int((t & ~p).sum())}
 
 
+#: Thresholds the oracle tries: quantiles of the heights over the exact background, fine enough that
+#: the next one moves IoU by well under 0.001 on the benchmarks' 30k-150k vertices.
+ORACLE_QUANTILES = np.linspace(0.2, 0.995, 400)
+
+
+def true_heights(vertices: np.ndarray, truth: dict) -> np.ndarray:
+    """(n,) signed height of each measured vertex over its true background point."""
+    V = np.asarray(vertices, dtype=np.float64)
+    return np.einsum("ij,ij->i", V - truth["background_point"], truth["background_normal"])
+
+
+def threshold_oracle(vertices: np.ndarray, truth: dict) -> dict:
+    """The scores of the best single threshold on the heights over the exact background.
+
+    The heights are turned so that the relief's median is up (an engraving
+    reads as raised), then each of ORACLE_QUANTILES is tried; returns
+    :func:`segmentation_scores` of the threshold with the highest IoU.
+    """
+    label = np.asarray(truth["label"]) == 1
+    h = true_heights(vertices, truth)
+    if label.any() and np.median(h[label]) < 0:
+        h = -h
+    best = {"iou": -1.0}
+    for thr in np.quantile(h, ORACLE_QUANTILES):
+        s = segmentation_scores(h > thr, label, truth["hidden"])
+        if s["iou"] > best["iou"]:
+            best = s
+    return best
+
+
 def background_scores(surface: BSplineSurface, uv: np.ndarray, truth: dict, ignore: np.ndarray,
                       patch: np.ndarray) -> dict:
     """eps_I / eps_B of ``surface`` against the true background points.
@@ -53,7 +85,6 @@ def background_scores(surface: BSplineSurface, uv: np.ndarray, truth: dict, igno
 
 
 def height_scores(h: np.ndarray, vertices: np.ndarray, truth: dict, patch: np.ndarray) -> dict:
-    V = np.asarray(vertices, dtype=np.float64)
-    true_h = np.einsum("ij,ij->i", V - truth["background_point"], truth["background_normal"])
+    true_h = true_heights(vertices, truth)
     rel = (np.asarray(truth["label"]) == 1) & patch
     return {"height_mae": float(np.abs(h[rel] - true_h[rel]).mean()) if rel.any() else float("nan")}

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from meshfilters.core.bspline import BSplineSurface, open_uniform_knots
-from meshfilters.evaluate import background_scores, height_scores, segmentation_scores
+from meshfilters.evaluate import background_scores, height_scores, segmentation_scores, threshold_oracle
 
 
 # ------------------------------------------------------------------ segmentation_scores
@@ -121,3 +121,34 @@ def test_height_scores_mean_abs_error_over_relief_in_the_patch():
     assert 0.1 < got < 0.25
     # no relief in the patch
     assert np.isnan(height_scores(h, V, truth, np.zeros(m, bool))["height_mae"])
+
+
+# ------------------------------------------------------------------ threshold_oracle
+def oracle_truth(h: np.ndarray, label: np.ndarray) -> tuple[np.ndarray, dict]:
+    """Vertices at heights h over the plane z = 0 (normal +z), with their truth."""
+    n = len(h)
+    V = np.column_stack([np.arange(n, dtype=float), np.zeros(n), h])
+    bp = V * [1.0, 1.0, 0.0]
+    truth = {"label": label.astype(np.int8), "hidden": np.zeros(n, bool), "background_point": bp,
+             "background_normal": np.tile([0.0, 0.0, 1.0], (n, 1))}
+    return V, truth
+
+
+def test_threshold_oracle_separates_what_one_threshold_can():
+    rng = np.random.default_rng(0)
+    h = np.concatenate([rng.uniform(-0.1, 0.1, 600), rng.uniform(0.3, 1.0, 400)])
+    label = np.arange(1000) >= 600
+    V, truth = oracle_truth(h, label)
+    assert threshold_oracle(V, truth)["iou"] == 1.0
+    # an engraving: the same heights turned down are as separable
+    V, truth = oracle_truth(-h, label)
+    assert threshold_oracle(V, truth)["iou"] == 1.0
+
+
+def test_threshold_oracle_is_the_best_threshold_not_a_perfect_one():
+    # relief at heights 1, 2, 3, 4 and background at 0, 0.5, 1.5, 2.5: above 0.5 keeps four
+    # relief and two background (IoU 4/6), above 1.5 three and one (3/5), above 2.5 two (2/4)
+    h = np.array([1.0, 2.0, 3.0, 4.0, 0.5, 1.5, 2.5, 0.0])
+    label = np.arange(8) < 4
+    V, truth = oracle_truth(np.repeat(h, 50), np.repeat(label, 50))
+    assert threshold_oracle(V, truth)["iou"] == pytest.approx(4.0 / 6.0)
