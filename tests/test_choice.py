@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from meshfilters.core.background import PAPER_FIT, FitOptions, fit_background
-from meshfilters.core.choice import (CANDIDATES, CHOICE_POINTS, FOOTPRINT_CELLS, NET_CANDIDATES,
+from meshfilters.core.choice import (CANDIDATES, CHOICE_POINTS, FOOTPRINT_CELLS, INNER_SHARE, NET_CANDIDATES,
                                      choose_fit, held_out_masks)
 
 RADIUS, HALF_ANGLE, LENGTH = 50.0, np.radians(45.0), 80.0
@@ -79,6 +79,42 @@ def test_the_choice_is_deterministic():
     uv, P, _, ignore = _cylinder(20_000)
     a, b = choose_fit(P, uv, ~ignore, ignore), choose_fit(P, uv, ~ignore, ignore)
     assert (a.tension, a.gamma, a.net, a.table) == (b.tension, b.gamma, b.net, b.table)
+
+
+def _bowl(n=40_000, noise=0.01, seed=0, data=0.48, gap=0.38, depth=1.5, size=25.0):
+    """A coin's face: data on a disc of radius ``data`` in the (u, v) square
+    (25 mm across), the field a bowl ``depth (r / data)^2`` deep, and an
+    ignore area covering the disc but for a ring (radius ``gap`` to ``data``)."""
+    rng = np.random.default_rng(seed)
+    uv = rng.uniform(0.0, 1.0, (3 * n, 2))
+    r = np.hypot(uv[:, 0] - 0.5, uv[:, 1] - 0.5)
+    uv, r = uv[r < data][:n], r[r < data][:n]
+    true = np.column_stack([size * uv, depth * (r / data) ** 2])
+    points = true + rng.normal(0.0, noise, uv.shape[0])[:, None] * [0.0, 0.0, 1.0]
+    return uv, points, true, r < gap
+
+
+def test_a_ring_of_background_is_judged_on_its_inner_points():
+    """No moved copy of an ignore area covering most of a coin lies on
+    enough of its ring of field; the ring's inner quarter is held out instead,
+    and what predicts it (the third derivative, which continues the bowl)
+    bridges the real gap ten times closer than the paper's thin plate."""
+    uv, P, true, ignore = _bowl()
+    masks = held_out_masks(uv[~ignore], uv[ignore])
+    assert len(masks) == 1
+    r = np.hypot(uv[~ignore, 0] - 0.5, uv[~ignore, 1] - 0.5)
+    assert masks[0].mean() == pytest.approx(INNER_SHARE, abs=0.01) and r[masks[0]].max() < np.quantile(r, 0.3)
+    ch = choose_fit(P, uv, ~ignore, ignore)
+    assert ch is not None and ch.held_out == 1 and ch.tension == "third"
+
+    def eps_I(options):
+        surf, summary = fit_background(P, uv, ~ignore, options)
+        return np.abs(surf.evaluate(uv[ignore])[:, 2] - true[ignore, 2]).mean(), summary
+
+    auto, summary = eps_I(FitOptions())
+    paper, _ = eps_I(PAPER_FIT)
+    assert summary.choice.table == ch.table
+    assert auto < 0.2 * paper
 
 
 def test_nothing_to_hold_out_falls_back_to_the_papers_setting():

@@ -8,7 +8,9 @@ hide the background beside the ignore area in copies of it moved by
 :data:`SHIFT_SHARE` of its extent, fit each candidate to the rest, and
 measure the hidden points' mean absolute residual along the surface normal.
 What predicts held-out background best, under a gap of the ignore area's
-shape on the same part of the surface, is what is kept.  Every
+shape on the same part of the surface, is what is kept (where the ignore
+area covers so much that no copy lies on enough background, the field
+nearest its centre is hidden instead, :data:`INNER_SHARE`).  Every
 candidate is scored on the same hidden points and so the same noise; a bias b
 raises the mean |noise + b| by about b^2 / (2 sigma) sqrt(2 / pi) while it is
 small against the noise sigma and by about |b| beyond, so the ranking follows
@@ -77,6 +79,18 @@ SHIFT_SHARE = 0.5
 MIN_HELD_SHARE = 0.25
 MIN_HELD_OUT = 200
 
+#: Where no moved copy hides enough (an ignore area covering most of the
+#: patch: on a coin the bust, legend and rim leave a ring of field, all of it
+#: within a cell of the footprint), the INNER_SHARE of fitted points nearest
+#: the ignore area's centre are held out instead: the gap then widens into
+#: the field on the side the real gap is bridged from, and the candidates
+#: predict those points from the field beyond.  A quarter: enough points that
+#: the noise averages out, three quarters left to fit.  With the paper's
+#: setting in its place a coin whose field is a 1.5 mm bowl was bridged
+#: flatter than it is (heights 0.08 mm low under a 15 mm bust, IoU 0.83 where
+#: the exact-background oracle gives 0.955).
+INNER_SHARE = 0.25
+
 #: The choice is made on at most this many fitted points (a fixed random
 #: subset): the paper's fit size, for which gamma is defined.
 CHOICE_POINTS = REFERENCE_POINTS
@@ -134,18 +148,35 @@ def _shifted_offsets(occ: np.ndarray) -> list[tuple[int, int]]:
     return [(su, 0), (-su, 0), (0, sv), (0, -sv)]
 
 
+def _judgeable(held: np.ndarray, need: int) -> bool:
+    """A held-out mask hides at least ``need`` points and fewer than it leaves."""
+    return held.sum() >= need and (~held).sum() > held.sum()
+
+
+def _inner(uv_fit: np.ndarray, uv_ignore: np.ndarray) -> np.ndarray:
+    """(m,) bool: the :data:`INNER_SHARE` of the fitted points nearest the ignore area's centre."""
+    d = np.linalg.norm(uv_fit - uv_ignore.mean(axis=0), axis=1)
+    return d <= np.quantile(d, INNER_SHARE)
+
+
 def held_out_masks(uv_fit: np.ndarray, uv_ignore: np.ndarray, density: float = 1.0) -> list[np.ndarray]:
     """Held-out copies of the ignore area (parameters ``uv_ignore`` (k, 2))
     among the fitted points (``uv_fit`` (m, 2), a share ``density`` of the
     fitted points kept): a list of (m,) bool masks, the footprint moved along
-    +-u and +-v (:data:`SHIFT_SHARE`), each hiding enough points to judge by."""
+    +-u and +-v (:data:`SHIFT_SHARE`), each hiding enough points to judge by;
+    where none does, the fitted points nearest the ignore area's centre
+    (:data:`INNER_SHARE`) if they can be judged; else empty."""
     if uv_ignore.shape[0] == 0 or uv_fit.shape[0] == 0:
         return []
     occ = _footprint(uv_ignore)
     ij = _cells(uv_fit)
     need = max(MIN_HELD_OUT, int(MIN_HELD_SHARE * uv_ignore.shape[0] * density))
     held = [_moved(occ, du, dv)[ij[:, 0], ij[:, 1]] for du, dv in _shifted_offsets(occ)]
-    return [h for h in held if h.sum() >= need and (~h).sum() > h.sum()]
+    copies = [h for h in held if _judgeable(h, need)]
+    if copies:
+        return copies
+    inner = _inner(uv_fit, uv_ignore)
+    return [inner] if _judgeable(inner, MIN_HELD_OUT) else []
 
 
 @lru_cache(maxsize=2 * len(NET_CANDIDATES))
@@ -195,9 +226,9 @@ def choose_fit(points: np.ndarray, uv: np.ndarray, fit_mask: np.ndarray, ignore:
     points : (n, 3);  uv : (n, 2) in [0, 1]^2;  fit_mask : (n,) bool, the
     points the background is fitted to;  ignore : (n,) bool, the ignore area
     inside the patch (the gap the fit must bridge).
-    Returns None when no copy of the ignore area hides enough background (an
-    ignore area covering most of the patch: nothing can be held out), or when
-    no candidate can be solved.
+    Returns None when neither a copy of the ignore area nor the fitted points
+    nearest its centre hide enough background (a sliver of background: nothing can be held
+    out), or when no candidate can be solved.
     """
     t0 = time.perf_counter()
     idx = fixed_subset(np.flatnonzero(fit_mask), CHOICE_POINTS)

@@ -112,7 +112,8 @@ def patch_parameters(ms, filter_name):
     ),
     params=(
         Param("mode", "enum", "automatic", "automatic: tension, gamma and a net of 16 to 32 per direction chosen by "
-              "how well each predicts background hidden under copies of the ignore area; paper: 16 x 16, gamma 1e-3, "
+              "how well each predicts background hidden beside the ignore area (under copies of it, or nearest its "
+              "centre where it covers most of the scan); paper: 16 x 16, gamma 1e-3, "
               "thin plate; as_given: the values below.", choices=FIT_MODES),
         Param("n_u", "int", 16, "Control points along u (as_given).", low=4, high=200),
         Param("n_v", "int", 16, "Control points along v (as_given).", low=4, high=200),
