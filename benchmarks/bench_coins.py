@@ -39,6 +39,7 @@ NOISE_MM = (0.005, 0.01, 0.015, 0.02, 0.03)
 TILT_DEG = (0, 3, 7, 10)
 BOWL_MM = (-1.0, 0.0, 0.5, 1.5)
 ENGRAVED_SHARE = 0.2
+TARGET_IOU = 0.95  # issue 9's target for synthetic coins, which a random face's oracle may not reach
 SHORT_OF_ORACLE = 0.02  # a coin this far under the oracle's IoU counts as one we lose, not one the face loses
 DESIGN_STREAM = 1  # the faces' generator is seeded (seed, 1): drawing them leaves the other draws as they were
 
@@ -88,7 +89,7 @@ def main(argv=None) -> int:
     short = np.subtract(oracles, ious)
     print(f"IoU: median {np.median(ious):.4f}, lowest {', '.join(f'{x:.3f}' for x in sorted(ious)[:5])}; "
           f"{sum(x < 0.9 for x in ious)} of {len(ious)} under 0.9")
-    print(f"oracle: median {np.median(oracles):.4f}, {sum(x < 0.95 for x in oracles)} under 0.95; "
+    print(f"oracle: median {np.median(oracles):.4f}, {sum(x < TARGET_IOU for x in oracles)} under {TARGET_IOU}; "
           f"short of it: median {np.median(short):+.4f}, {sum(short > SHORT_OF_ORACLE)} by more than "
           f"{SHORT_OF_ORACLE}")
     return 0

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from meshfilters.core.background import PAPER_FIT, FitOptions, fit_background
-from meshfilters.core.choice import (CANDIDATES, CHOICE_POINTS, FOOTPRINT_CELLS, INNER_SHARE, NET_CANDIDATES,
-                                     choose_fit, held_out_masks)
+from meshfilters.core.choice import (CANDIDATES, CHOICE_POINTS, FOOTPRINT_CELLS, INNER_SHARE, MIN_HELD_OUT,
+                                     NET_CANDIDATES, choose_fit, held_out_masks)
 
 RADIUS, HALF_ANGLE, LENGTH = 50.0, np.radians(45.0), 80.0
 
@@ -120,9 +120,22 @@ def test_a_ring_of_background_is_judged_on_its_inner_points():
 def test_nothing_to_hold_out_falls_back_to_the_papers_setting():
     uv, P, _, _ = _cylinder(20_000)
     ignore = uv[:, 0] > 0.02  # all but a sliver of background
+    assert held_out_masks(uv[~ignore], uv[ignore]) == []
     assert choose_fit(P, uv, ~ignore, ignore) is None
     _, summary = fit_background(P, uv, ~ignore, FitOptions())
     assert summary.choice is None and summary.options == replace(PAPER_FIT, adapt_net=True)
+
+
+def test_a_gap_of_a_few_points_is_not_judged_by_a_quarter_of_the_patch():
+    """An ignore area of a few dozen points: its copies hide too few to judge
+    by, and so does the inner field, sized to the gap; the paper's setting is
+    used (a quarter of the patch held out round it chose the stiffest
+    candidate and fitted a wavy field eight times worse, a review)."""
+    uv, P, _, _ = _cylinder(40_000)
+    ignore = np.hypot(uv[:, 0] - 0.5, uv[:, 1] - 0.5) < 0.012
+    assert 0 < ignore.sum() < MIN_HELD_OUT
+    assert held_out_masks(uv[~ignore], uv[ignore]) == []
+    assert choose_fit(P, uv, ~ignore, ignore) is None
 
 
 def test_copies_are_judged_at_the_density_they_are_counted_at():

@@ -88,7 +88,9 @@ MIN_HELD_OUT = 200
 #: the noise averages out, three quarters left to fit.  With the paper's
 #: setting in its place a coin whose field is a 1.5 mm bowl was bridged
 #: flatter than it is (heights 0.08 mm low under a 15 mm bust, IoU 0.83 where
-#: the exact-background oracle gives 0.955).
+#: the exact-background oracle gives 0.955).  The points are the nearest to
+#: the ignore area's centroid in (u, v): of an ignore area in parts far apart
+#: that is the field between them, not beside each.
 INNER_SHARE = 0.25
 
 #: The choice is made on at most this many fitted points (a fixed random
@@ -101,7 +103,9 @@ class FitChoice:
     """The kept candidate (``tension``, ``gamma``, ``net`` points per
     direction), its held-out mean absolute residual ``held_out_error`` and that of the
     paper's defaults (``paper_error``: 16 x 16, gamma 1e-3, thin plate), in the
-    scan's units; ``held_out`` copies used, ``points`` the choice was made on,
+    scan's units; ``held_out`` masks used (the moved copies, or 1 for the
+    field nearest the ignore area's centre where no copy could be judged:
+    :func:`held_out_masks`), ``points`` the choice was made on,
     ``seconds``; ``table``: (tension, gamma, net, error) of every candidate that
     could be solved."""
 
@@ -153,10 +157,14 @@ def _judgeable(held: np.ndarray, need: int) -> bool:
     return held.sum() >= need and (~held).sum() > held.sum()
 
 
-def _inner(uv_fit: np.ndarray, uv_ignore: np.ndarray) -> np.ndarray:
-    """(m,) bool: the :data:`INNER_SHARE` of the fitted points nearest the ignore area's centre."""
+def _inner(uv_fit: np.ndarray, uv_ignore: np.ndarray, density: float) -> np.ndarray:
+    """(m,) bool: the fitted points nearest the ignore area's centre, :data:`INNER_SHARE`
+    of them but no more than the ignore area holds at their ``density``: a gap of a
+    few points is not judged by a hole over a quarter of the patch (its copies then
+    hide under :data:`MIN_HELD_OUT` points, and so does this)."""
+    share = min(INNER_SHARE, uv_ignore.shape[0] * density / uv_fit.shape[0])
     d = np.linalg.norm(uv_fit - uv_ignore.mean(axis=0), axis=1)
-    return d <= np.quantile(d, INNER_SHARE)
+    return d <= np.quantile(d, share)
 
 
 def held_out_masks(uv_fit: np.ndarray, uv_ignore: np.ndarray, density: float = 1.0) -> list[np.ndarray]:
@@ -165,7 +173,7 @@ def held_out_masks(uv_fit: np.ndarray, uv_ignore: np.ndarray, density: float = 1
     fitted points kept): a list of (m,) bool masks, the footprint moved along
     +-u and +-v (:data:`SHIFT_SHARE`), each hiding enough points to judge by;
     where none does, the fitted points nearest the ignore area's centre
-    (:data:`INNER_SHARE`) if they can be judged; else empty."""
+    (:func:`_inner`) if they can be judged; else empty."""
     if uv_ignore.shape[0] == 0 or uv_fit.shape[0] == 0:
         return []
     occ = _footprint(uv_ignore)
@@ -175,7 +183,7 @@ def held_out_masks(uv_fit: np.ndarray, uv_ignore: np.ndarray, density: float = 1
     copies = [h for h in held if _judgeable(h, need)]
     if copies:
         return copies
-    inner = _inner(uv_fit, uv_ignore)
+    inner = _inner(uv_fit, uv_ignore, density)
     return [inner] if _judgeable(inner, MIN_HELD_OUT) else []
 
 
