@@ -32,7 +32,7 @@ from meshfilters.evaluate import segmentation_scores, threshold_oracle  # noqa: 
 
 COIN_CASES = (("mm", 0.0, 0.0), ("mm", 8.0, 0.0), ("mm", 5.0, 1.0), ("pixel", 0.0, 0.0), ("pixel", 8.0, 0.0),
               ("pixel", 5.0, 1.0))
-COVERAGE_CASES = (0.5, 0.7)
+COVERAGE_CASES = (0.5, 0.7, 0.8, 0.9)
 
 
 def run_scan(scan) -> dict:
