@@ -33,6 +33,10 @@ from meshfilters.evaluate import segmentation_scores, threshold_oracle  # noqa: 
 COIN_CASES = (("mm", 0.0, 0.0), ("mm", 8.0, 0.0), ("mm", 5.0, 1.0), ("pixel", 0.0, 0.0), ("pixel", 8.0, 0.0),
               ("pixel", 5.0, 1.0))
 COVERAGE_CASES = (0.5, 0.7, 0.8, 0.9)
+#: The issue's largest relief share (about 70 %) on the curved backgrounds too: at 60k the plaque there
+#: was read with the wrong sign on the cylinder (both ways) and the dome (engraved), where the plane's was right.
+CURVED_COVERAGE = 0.7
+CURVED_COVERAGE_BACKGROUNDS = ("dome", "turned_up", "cylinder")
 
 
 def run_scan(scan) -> dict:
@@ -81,6 +85,9 @@ def scans(a):
     for cov in COVERAGE_CASES:
         yield (f"plaque / plane / coverage {cov}",
                lambda cov=cov: synthetic.make_scan("plane", "plaque", a.vertices, 0.08, a.seed, coverage=cov))
+    for bg in CURVED_COVERAGE_BACKGROUNDS:
+        yield (f"plaque / {bg} / coverage {CURVED_COVERAGE}",
+               lambda bg=bg: synthetic.make_scan(bg, "plaque", a.vertices, 0.08, a.seed, coverage=CURVED_COVERAGE))
     if a.coins:
         for units, tilt, bowl in COIN_CASES:
             yield (f"coin / {units} / tilt {tilt:g} bowl {bowl:g}",
