@@ -500,8 +500,8 @@ def _choose_sign(fields: dict, k: float, default: int = 1) -> tuple[int, bool]:
         return (0 if up.spread == dn.spread else (1 if np.isfinite(up.spread) else -1)), False
     if dn.inlier.mean() >= ENGRAVED_RATIO * up.inlier.mean():
         return -1, False
-    lo, hi = sorted((up.spread, dn.spread))
     level, mix = (up, dn) if dn.spread > up.spread else (dn, up)
+    lo, hi = level.spread, mix.spread
     if (hi >= SPREAD_RATIO * lo and (hi > MAX_SPREAD or (hi >= CLEAR_SPREAD_RATIO * lo and hi >= CLEAR_MIN_SPREAD))
             and not _is_flat_top(level, mix)):
         return (1 if level is up else -1), False
