@@ -41,8 +41,10 @@ def segmentation_scores(pred: np.ndarray, truth_label: np.ndarray, hidden: np.nd
 
 
 #: Thresholds the oracle tries: quantiles of the heights over the exact background, fine enough that
-#: the next one moves IoU by well under 0.001 on the benchmarks' 30k-150k vertices.
-ORACLE_QUANTILES = np.linspace(0.2, 0.995, 400)
+#: the next one moves IoU by well under 0.001 on the benchmarks' 30k-150k vertices.  From 0.2 up for
+#: a relief on up to ~80 % of the scan, and below it, coarser, for a plaque on a thin ring (89 % relief
+#: at coverage 0.9, whose best threshold the grid from 0.2 missed: 0.895).
+ORACLE_QUANTILES = np.concatenate([np.linspace(0.005, 0.2, 80, endpoint=False), np.linspace(0.2, 0.995, 400)])
 
 
 def true_heights(vertices: np.ndarray, truth: dict) -> np.ndarray:

@@ -145,6 +145,15 @@ def test_threshold_oracle_separates_what_one_threshold_can():
     assert threshold_oracle(V, truth)["iou"] == 1.0
 
 
+def test_threshold_oracle_reaches_a_relief_over_most_of_the_scan():
+    """A plaque on a thin ring: 90 % of the vertices relief, the best threshold
+    at the 0.1 quantile of the heights (below the grid from 0.2, which gave 0.9)."""
+    rng = np.random.default_rng(1)
+    h = np.concatenate([rng.uniform(-0.1, 0.1, 100), rng.uniform(0.3, 1.0, 900)])
+    V, truth = oracle_truth(h, np.arange(1000) >= 100)
+    assert threshold_oracle(V, truth)["iou"] == 1.0
+
+
 def test_threshold_oracle_is_the_best_threshold_not_a_perfect_one():
     # relief at heights 1, 2, 3, 4 and background at 0, 0.5, 1.5, 2.5: above 0.5 keeps four
     # relief and two background (IoU 4/6), above 1.5 three and one (3/5), above 2.5 two (2/4)
