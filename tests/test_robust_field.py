@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from meshfilters import synthetic
-from meshfilters.core import extract_relief, segment_coarse
+from meshfilters.core import CoarseOptions, extract_relief, segment_coarse
 from meshfilters.core.coarse import coarse_segmentation, field_level, level_scale, robust_background_height
 from meshfilters.core.depth import depth_scale
 from meshfilters.core.parametrisation import frame_all, graph_frame
@@ -198,6 +198,16 @@ _BIG_BUST = synthetic.CoinDesign(portrait_scale=1.17, portrait_height=0.25, port
                                  rim_height=0.36, letter_height=0.12)
 
 
+def _random_coin(case):
+    """(scan, truth label, vertex normals) of one of the two random-face coins below."""
+    if case == "wide rim":
+        scan = synthetic.make_coin(30_000, noise=0.015, seed=73, units="pixel", tilt_deg=7.0, bowl=0.5,
+                                   design=_WIDE_RIM)
+    else:
+        scan = synthetic.make_coin(30_000, noise=0.03, seed=82, tilt_deg=3.0, design=_BIG_BUST)
+    return scan, scan.truth["label"] == 1, vertex_normals(scan.vertices, scan.faces)
+
+
 @pytest.mark.parametrize("case", ["wide rim", "big bust"])
 def test_random_coins_keep_their_sign_and_bust(case):
     """Two coins of ``bench_coins.py`` (seed 18) with faces the default coin
@@ -208,16 +218,35 @@ def test_random_coins_keep_their_sign_and_bust(case):
     of the face; raised by default from a field spreading 1.54 (76 % of the
     face against 32 % of field), the per-vertex region held a quarter of the
     relief and nothing asked the local means (IoU 0.246)."""
-    if case == "wide rim":
-        scan = synthetic.make_coin(30_000, noise=0.015, seed=73, units="pixel", tilt_deg=7.0, bowl=0.5,
-                                   design=_WIDE_RIM)
-    else:
-        scan = synthetic.make_coin(30_000, noise=0.03, seed=82, tilt_deg=3.0, design=_BIG_BUST)
-    truth = scan.truth["label"] == 1
-    N = vertex_normals(scan.vertices, scan.faces)
+    scan, truth, N = _random_coin(case)
     res = segment_coarse(scan.vertices, N.mean(axis=0), normals=N)
     assert res.sign == 1 and res.averaging == "local"
     assert res.mask[truth].mean() > 0.9 and (~res.mask[~truth]).mean() > 0.6  # measured 0.953 / 0.83, 0.979 / 0.72
+
+
+@pytest.mark.parametrize("case", ["wide rim", "big bust"])
+def test_the_right_sign_given_keeps_what_the_automatic_reading_finds(case):
+    """The two coins above with their sign given (``relief_sign=raised``, a
+    user's remedy for a relief read inside out): the region is the automatic
+    one.  A given sign used to skip the doubt check, so the local pass that
+    finds these busts never ran: the region held 0.31 (wide rim) and 0.25
+    (big bust) of the relief, against 0.95 and 0.98 read automatically."""
+    scan, truth, N = _random_coin(case)
+    auto = segment_coarse(scan.vertices, N.mean(axis=0), normals=N)
+    given = segment_coarse(scan.vertices, N.mean(axis=0), CoarseOptions(sign="raised"), normals=N)
+    assert given.sign == 1 and np.array_equal(given.mask, auto.mask)
+    assert given.mask[truth].mean() > 0.9
+
+
+def test_a_given_sign_decides_where_the_automatic_reading_reads_the_other():
+    """A raised plaque on a thin ring (coverage 0.8, beyond the issue's 70 %):
+    read automatically it is engraved (its top is the field, 0.09 of the
+    relief in the region); with ``sign='raised'`` the ring is the field."""
+    scan = synthetic.make_scan("plane", "plaque", 20_000, 0.08, 0, coverage=0.8)
+    truth = scan.truth["label"] == 1
+    N = vertex_normals(scan.vertices, scan.faces)
+    res = segment_coarse(scan.vertices, N.mean(axis=0), CoarseOptions(sign="raised"), normals=N)
+    assert res.sign == 1 and res.mask[truth].mean() > 0.99 and res.mask[~truth].mean() < 0.3  # measured 1.000 / 0.238
 
 
 @pytest.mark.parametrize("background", ["plane", "cylinder", "turned_up"])

@@ -27,7 +27,7 @@ from ..errors import FitError, InputError, ParameterError
 from .background import FitOptions, FitSummary, fit_background, patch_heights
 from .boundary import BoundaryOptions, BoundaryResult, place_boundary
 from .bspline import BSplineSurface
-from .coarse import SIGNS, CoarseResult, coarse_segmentation, region_sign
+from .coarse import SIGN_VALUE, SIGNS, CoarseResult, coarse_segmentation, region_sign
 from .depth import DepthScale, depth_scale
 from .neighbours import fixed_subset
 from .parametrisation import Parametrisation, PatchOptions, parametrise_patch
@@ -233,7 +233,7 @@ def extract_relief(points: np.ndarray, faces: np.ndarray, normals: np.ndarray | 
         mask, sign = crs.mask, int(crs.sign)
     else:
         crs = None
-        given = {"raised": 1, "engraved": -1}.get(options.coarse.sign)
+        given = SIGN_VALUE.get(options.coarse.sign)
         sign = given or clock("coarse", region_sign, P, hint, mask)
     depth = depth_scale(P, hint, mask, sign, N)
     W, NW = depth.to_working(P), depth.normals_to_working(N)

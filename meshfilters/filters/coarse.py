@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 from .. import meshset as mds
-from ..core.coarse import SIGNS, mask_with_margin, polygon_mask, region_sign
+from ..core.coarse import SIGN_VALUE, SIGNS, mask_with_margin, polygon_mask, region_sign
 from ..core.pipeline import COARSE_WORKING_VERTICES, CoarseOptions, segment_coarse
 from ..errors import FitError, InputError
 from ..io import read_pp
@@ -54,7 +54,9 @@ def _given_region(ms, m, source, quality_threshold, pp_file, V, hint, roll=None)
               choices=("automatic", "selection", "quality", "polygon")),
         Param("margin", "float", -1.0, "Safety margin the region is grown by, mesh units; negative = automatic (automatic source: the relief height estimate, at most 1.5 % of the scan's size (a taller relief is read as a depth map in other units); other sources: 1.1 % of the scan's size, 1 mm on a 100 x 80 mm scan).", low=-1.0),
         Param("relief_sign", "enum", "auto", "Raised or engraved relief; auto = judged from the heights "
-              "(automatic source: the heavier tail; other sources: the region against a smooth background).", choices=SIGNS),
+              "(automatic source: the heavier tail; other sources: the region against a smooth background). "
+              "Given, the automatic source keeps its own region where it reads that sign, and else reads "
+              "the field for the sign given.", choices=SIGNS),
         Param("threshold", "float", 0.0, "Height threshold (automatic source), mesh units; 0 = 4 x the robust noise level, at least 15 % of the relief height.", low=0.0),
         Param("closing", "float", -1.0, "Radius closing narrow concavities (automatic source), mesh units; mouths up to twice this are closed; -1 = 1.7 % of the scan's size.", low=-1.0),
         Param("fill_holes", "bool", True, "Fill holes of the region, as an outer contour does (selection and quality sources).") ,
@@ -75,7 +77,7 @@ def _coarse_filter(ms, source, margin, relief_sign, threshold, closing, fill_hol
         else:
             base = _given_region(ms, m, source, quality_threshold, pp_file, V, hint, roll)
             mask = mask_with_margin(V, hint, base, margin, fill_holes=fill_holes)
-            sign = {"raised": 1, "engraved": -1}.get(relief_sign) or region_sign(V, hint, mask)
+            sign = SIGN_VALUE.get(relief_sign) or region_sign(V, hint, mask)
     except FitError as e:
         raise FitError(f"{NAME}: {e}") from None
     mds.set_coarse_region(ms, mask, sign)
