@@ -41,17 +41,6 @@ then redone on local means (a Gaussian of ``LOCAL_SIGMA_PX`` pixels, noise
 about 7x lower) -- in the background's rejection and in the threshold --
 unless that pass loses what the per-vertex one found or reads the other
 sign for want of evidence (:func:`_local_replaces`).
-
-A given sign (``sign='raised'`` or ``'engraved'``) first runs the automatic
-reading, and where that reads the same sign its result is the answer: the
-sign tells the stages what they would have found, not that they should skip
-the checks that come with it (the doubt check and the local-means pass).
-Before, a given sign took the stiff reading of that sign straight, and on a
-raised random-face coin (150k pixels, 0.03 mm noise, seed 18's second) the
-automatic reading's local pass gave IoU 0.961 where the right sign given gave
-0.022.  Only where the automatic reading reads the other sign does the given
-one decide the fields (a raised plaque on a thin ring at coverage 0.8, read
-engraved: 0.998 given raised).
 """
 from __future__ import annotations
 
@@ -933,11 +922,6 @@ def coarse_segmentation(points: np.ndarray, normal_hint: np.ndarray, sign: str =
         raise FitError(f"averaging must be one of {AVERAGING}; got {averaging!r}")
     if sign not in SIGNS:
         raise FitError(f"sign must be one of {SIGNS}; got {sign!r}")
-    if sign != "auto":  # the automatic reading where it reads the given sign (module notes: a given sign)
-        auto = coarse_segmentation(points, normal_hint, "auto", threshold, closing, margin, min_region, pixel,
-                                   refine, averaging, normals, local_first)
-        if auto.sign == SIGN_VALUE[sign]:
-            return auto
     P = np.asarray(points, dtype=np.float64)
     frame = graph_frame(P, normal_hint, normals)
     xy = frame.plane_coords(P)[:, :2]

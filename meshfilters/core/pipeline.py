@@ -93,7 +93,7 @@ def segment_coarse(points: np.ndarray, normal_hint: np.ndarray,
     relief, or when the region leaves less than :data:`MIN_BACKGROUND_SHARE`
     of the scan as background, or none of that size in one piece
     (:func:`~meshfilters.core.coarse.largest_field_share`)."""
-    res = _coarse_on_subset(points, normal_hint, options, normals)
+    res = _coarse_reading(points, normal_hint, options, normals)
     if not res.mask.any():
         raise FitError(f"the automatic coarse segmentation found no relief above the height threshold "
                        f"{res.threshold:.3g} (robust noise {res.noise:.3g}); if the scan has a relief, give the "
@@ -106,6 +106,28 @@ def segment_coarse(points: np.ndarray, normal_hint: np.ndarray,
                        "yourself: select the relief (source='selection'), mark it with vertex quality > 0.5 "
                        "(the relief_from_quality script) or pick its contour (source='polygon')")
     return res
+
+
+def _coarse_reading(points, normal_hint, options: CoarseOptions, normals) -> CoarseResult:
+    """:func:`_coarse_on_subset`; with a given sign, the automatic reading's
+    result where that reads the same sign and finds a region.
+
+    A given sign tells the stages what they would have found, not that they
+    should skip the checks that come with it (the doubt check and the local
+    means' pass).  Taken straight, it skipped them: on a raised random-face
+    coin (150k pixels, 0.03 mm noise, ``bench_coins.py --seed 18``'s second)
+    the automatic reading's local pass gives IoU 0.961 and the right sign
+    given gave 0.022.  Only where the automatic reading reads the other sign,
+    finds nothing or stops does the given sign decide the fields (a raised
+    plaque on a thin ring at coverage 0.8, read engraved: 0.998 given raised)."""
+    if options.sign != "auto":
+        try:
+            auto = _coarse_on_subset(points, normal_hint, replace(options, sign="auto"), normals)
+        except FitError:
+            auto = None
+        if auto is not None and auto.sign == SIGN_VALUE[options.sign] and auto.mask.any():
+            return replace(auto, sign_by_default=False)
+    return _coarse_on_subset(points, normal_hint, options, normals)
 
 
 #: A depth map is segmented again on its working copy only when that copy is
