@@ -249,6 +249,26 @@ def test_a_given_sign_decides_where_the_automatic_reading_reads_the_other():
     assert res.sign == 1 and res.mask[truth].mean() > 0.99 and res.mask[~truth].mean() < 0.3  # measured 1.000 / 0.238
 
 
+def test_a_given_sign_is_read_when_the_automatic_reading_stops(monkeypatch):
+    """An automatic reading that stops (no field for the sign it reads) does
+    not stop a given sign: the given path reads the fields for it."""
+    import meshfilters.core.pipeline as pipeline
+    from meshfilters.errors import FitError
+
+    inner = pipeline._coarse_on_subset
+
+    def stops_when_automatic(points, hint, options, normals):
+        if options.sign == "auto":
+            raise FitError("no field")
+        return inner(points, hint, options, normals)
+
+    monkeypatch.setattr(pipeline, "_coarse_on_subset", stops_when_automatic)
+    scan = synthetic.make_scan("plane", "figure", 8_000, 0.08, 0)
+    N = vertex_normals(scan.vertices, scan.faces)
+    res = segment_coarse(scan.vertices, N.mean(axis=0), CoarseOptions(sign="raised"), normals=N)
+    assert res.sign == 1 and res.mask[scan.truth["label"] == 1].mean() > 0.9
+
+
 @pytest.mark.parametrize("background", ["plane", "cylinder", "turned_up"])
 def test_the_local_readings_part_on_nothing_without_a_relief(background):
     """Noise alone on a plane, the R 50 cylinder and the tray (30k vertices):
