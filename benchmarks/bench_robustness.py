@@ -4,7 +4,7 @@
                                           [--shapes figure,lettering] [--no-coins] [--only TEXT]
 
 Every scan is a ground-truth scan of ``meshfilters.synthetic`` (the generator's
-default noise).  Each cell reports IoU of the relief / recall of hidden
+default noise, but for four rows at :data:`LOW_NOISE`).  Each cell reports IoU of the relief / recall of hidden
 background for:
 
 - ``oracle``: the best single threshold on the heights over the *exact*
@@ -37,6 +37,10 @@ COVERAGE_CASES = (0.5, 0.7, 0.8, 0.9)
 #: was read with the wrong sign on the cylinder (both ways) and the dome (engraved), where the plane's was right.
 CURVED_COVERAGE = 0.7
 CURVED_COVERAGE_BACKGROUNDS = ("dome", "turned_up", "cylinder")
+#: Every other row is at the generator's 0.08 mm; real scanners give less.  At 0.02-0.04 mm the figure
+#: on the tray gave IoU 0.000 (its rims read as the relief) until session 20, and its lettering still fails.
+LOW_NOISE = 0.02
+LOW_NOISE_CASES = (("figure", "plane"), ("lettering", "plane"), ("figure", "turned_up"), ("lettering", "turned_up"))
 
 
 def run_scan(scan) -> dict:
@@ -88,6 +92,9 @@ def scans(a):
     for bg in CURVED_COVERAGE_BACKGROUNDS:
         yield (f"plaque / {bg} / coverage {CURVED_COVERAGE}",
                lambda bg=bg: synthetic.make_scan(bg, "plaque", a.vertices, 0.08, a.seed, coverage=CURVED_COVERAGE))
+    for shape, bg in LOW_NOISE_CASES:
+        yield (f"{shape} / {bg} / smoothstep / noise {LOW_NOISE:g}",
+               lambda shape=shape, bg=bg: synthetic.make_scan(bg, shape, a.vertices, LOW_NOISE, a.seed))
     if a.coins:
         for units, tilt, bowl in COIN_CASES:
             yield (f"coin / {units} / tilt {tilt:g} bowl {bowl:g}",
