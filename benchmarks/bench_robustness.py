@@ -38,7 +38,7 @@ COVERAGE_CASES = (0.5, 0.7, 0.8, 0.9)
 CURVED_COVERAGE = 0.7
 CURVED_COVERAGE_BACKGROUNDS = ("dome", "turned_up", "cylinder")
 #: Every other row is at the generator's 0.08 mm; real scanners give less.  At 0.02-0.04 mm the figure
-#: on the tray gave IoU 0.000 (its rims read as the relief) until session 20, and its lettering still fails.
+#: on the tray gives IoU 0.000 (its rims read as the relief) and at 0.02 the smoothstep steps read as ramps.
 LOW_NOISE = 0.02
 LOW_NOISE_CASES = (("figure", "plane"), ("lettering", "plane"), ("figure", "turned_up"), ("lettering", "turned_up"))
 

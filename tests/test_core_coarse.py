@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from meshfilters.core.coarse import (LocalMean, Raster, auto_threshold, coarse_segmentation, mask_with_margin, widest_gap,
+from meshfilters.core.coarse import (LocalMean, Raster, auto_threshold, coarse_segmentation, mask_with_margin,
                                      polygon_mask, relief_left_outside, robust_background_height)
 from meshfilters.core.neighbours import DEPTH_TARGET_SHARE
 from meshfilters.core.parametrisation import frame_all
@@ -378,30 +378,3 @@ def test_a_large_scan_is_segmented_on_a_working_subset_and_spread_to_every_verte
     assert part.mask[truth].mean() > 0.99 and full.mask[truth].mean() > 0.99
     with pytest.raises(ParameterError, match="working_vertices"):
         CoarseOptions(working_vertices=500)
-
-
-
-def _grid(step=0.5, size=100.0):
-    g = np.arange(0.0, size, step)
-    return np.stack(np.meshgrid(g, g, indexing="ij"), axis=-1).reshape(-1, 2)
-
-
-def test_a_band_without_inliers_along_the_edge_is_judged_by_half_its_width():
-    """A 100 x 100 grid whose inliers stop 15 units from its edge (a tray's
-    rims, which a coarse net cannot follow): the widest gap is about half the
-    band, as for a band of that width inside the data (9 at the corners), not
-    the corners' 21 to the nearest inlier, which held the field's net at the
-    band's width."""
-    xy = _grid()
-    inlier = np.all((xy >= 15.0) & (xy <= 85.0), axis=1)
-    assert 7.5 <= widest_gap(Raster(xy, 0.5), inlier) <= 10.0  # measured 9.0 (21.2 before)
-
-
-def test_a_hole_in_the_data_is_no_way_out_of_a_gap():
-    """No inlier within 20 of the centre, and no data within 5 of it (a hole
-    in the scan): the gap is the 15 from the hole's edge to the inliers, the
-    hole not taken for the data's outside (which would make it 7.5)."""
-    xy = _grid()
-    r = np.hypot(xy[:, 0] - 50.0, xy[:, 1] - 50.0)
-    xy, r = xy[r > 5.0], r[r > 5.0]
-    assert 14.0 <= widest_gap(Raster(xy, 0.5), r > 20.0) <= 15.5

@@ -455,20 +455,6 @@ def test_a_bas_relief_on_a_tray_leaves_the_rims_out_of_the_coarse_region():
     assert res.averaging == "local" and not far.any() and res.mask[truth].mean() > 0.93
 
 
-def test_a_tray_under_low_noise_keeps_its_rims_in_the_field():
-    """The figure on the tray at 0.02 mm noise (20k vertices): the field's
-    band, a quarter of the generator's, climbs the turned-up rims only once
-    its net may be finer than the rims' width (:func:`widest_gap` at the
-    data's edge).  Before, the field stopped at the flat floor, the rims were
-    the relief and the figure was left out of the region (0.000 of it; 0.000
-    at 100k too, end to end IoU 0.000 -> 0.978)."""
-    scan = synthetic.make_scan("turned_up", "figure", 20_000, 0.02, 0)
-    truth = scan.truth["label"] == 1
-    N = vertex_normals(scan.vertices, scan.faces)
-    res = segment_coarse(scan.vertices, N.mean(axis=0), normals=N)
-    assert res.mask[truth].mean() > 0.99 and res.mask[~truth].mean() < 0.25  # measured 0.999 / 0.159
-
-
 @pytest.fixture(scope="module")
 def figure():
     scan = synthetic.make_scan("plane", "figure", 40_000, 0.08, 5)

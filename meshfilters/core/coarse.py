@@ -332,16 +332,6 @@ SAME_FIELD = 0.2
 NOISE_SLACK = 1.5
 
 
-#: Rounds of the field's refinement on its finest net at most (it stops once
-#: settled, mostly in a few).  A field that turns up at the scan's edges (the
-#: tray's rims, 6 mm over 15 mm) is climbed a band's width a round, and the
-#: band is the noise's: at 0.08 mm noise the tray settled in 13 rounds, at
-#: 0.02 mm it needs about 60 (inliers 0.50 -> 0.91 of the scan, the truth's
-#: field 0.92), and with 12 the field stopped at the flat floor and the rims
-#: took the figure's place (IoU 0.000).
-FIELD_ROUNDS = 58
-
-
 def local_noise(xy: np.ndarray, z: np.ndarray, px: float) -> float:
     """Robust sigma of a scan's noise, independent of any background model: the
     residuals of the heights ``z`` from their local means (a Gaussian of 1 pixel
@@ -355,30 +345,12 @@ def local_noise(xy: np.ndarray, z: np.ndarray, px: float) -> float:
 
 def widest_gap(ras: "Raster", inlier: np.ndarray) -> float:
     """The radius (mesh units) of the widest area of the data with no inlier:
-    the largest distance from a pixel holding data to the nearest inlier pixel
-    or the nearest pixel beyond the data's outer edge (:func:`_outside`).  A
-    band without inliers along the edge (a tray's turned-up rims, which a
-    net as coarse as their width cannot follow) is judged by half its width,
-    as an area of the same width inside the data is: there is no relief
-    beyond it for a finer net to bend into."""
+    the largest distance from a pixel holding data to the nearest inlier pixel."""
     occ = ras.occupied()
     holds = np.zeros(ras.shape[0] * ras.shape[1], dtype=bool)
     holds[ras.flat[inlier]] = True
-    holds |= _outside(occ).ravel()  # beyond the data's outer edge there is nothing to bridge
     dist = ndimage.distance_transform_edt(~holds.reshape(ras.shape)) * ras.pixel
     return float(dist[occ].max()) if occ.any() else 0.0
-
-
-def _outside(occ: np.ndarray) -> np.ndarray:
-    """(H, W) bool: the raster's pixels beyond the data's outer edge -- the
-    pieces without data (``occ`` the pixels holding vertices, joined over
-    :data:`FIELD_JOIN_PX`: a sampling coarser than the pixel leaves rows
-    empty) that reach the raster's border, not a hole in the data."""
-    pad = FIELD_JOIN_PX + 1  # the raster's own margin of two pixels would be joined shut
-    data = ndimage.binary_dilation(np.pad(occ, pad), structure=np.ones((3, 3)), iterations=FIELD_JOIN_PX)
-    lab, _ = ndimage.label(~data)
-    beyond = ndimage.binary_dilation(lab == lab[0, 0], structure=np.ones((3, 3)), iterations=FIELD_JOIN_PX)
-    return beyond[pad:-pad, pad:-pad] & ~occ  # back out to the data's edge
 
 
 def net_for_gap(n_ctrl: int, size: float, gap: float) -> int:
@@ -673,7 +645,7 @@ class FieldHeights(NamedTuple):
 
 
 def robust_background_height(points: np.ndarray, frame: PlaneFrame, sign: str = "auto",
-                             schedule: tuple = (6, 8) + (12,) * FIELD_ROUNDS, gamma: float = 1e-5, k: float = 3.0,
+                             schedule: tuple = (6, 8) + (12,) * 12, gamma: float = 1e-5, k: float = 3.0,
                              max_points: int = 200_000, seed: int = 0, local: float = 0.0,
                              check_doubt: bool = False, default_sign: int = 1):
     """Signed heights over a robust background (Monge patch on ``frame``).
