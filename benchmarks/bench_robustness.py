@@ -41,6 +41,10 @@ CURVED_COVERAGE_BACKGROUNDS = ("dome", "turned_up", "cylinder")
 #: on the tray gives IoU 0.000 (its rims read as the relief) and at 0.02 the smoothstep steps read as ramps.
 LOW_NOISE = 0.02
 LOW_NOISE_CASES = (("figure", "plane"), ("lettering", "plane"), ("figure", "turned_up"), ("lettering", "turned_up"))
+#: Reliefs that run off the scan's edge (``make_scan(cut=...)``: a partial scan of a large relief), into its
+#: corner: a review found the figure cut so on the plane read engraved (IoU 0.06 at 30k).
+CUT_CASES = (("figure", "plane", (0.5, 1.0)), ("lettering", "plane", (0.5, 1.0)), ("plaque", "plane", (0.3, 1.0)),
+             ("figure", "dome", (0.5, 1.0)))
 
 
 def run_scan(scan) -> dict:
@@ -95,6 +99,9 @@ def scans(a):
     for shape, bg in LOW_NOISE_CASES:
         yield (f"{shape} / {bg} / smoothstep / noise {LOW_NOISE:g}",
                lambda shape=shape, bg=bg: synthetic.make_scan(bg, shape, a.vertices, LOW_NOISE, a.seed))
+    for shape, bg, cut in CUT_CASES:
+        yield (f"{shape} / {bg} / cut {cut[0]:g} x {cut[1]:g}",
+               lambda shape=shape, bg=bg, cut=cut: synthetic.make_scan(bg, shape, a.vertices, 0.08, a.seed, cut=cut))
     if a.coins:
         for units, tilt, bowl in COIN_CASES:
             yield (f"coin / {units} / tilt {tilt:g} bowl {bowl:g}",

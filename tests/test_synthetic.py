@@ -590,6 +590,32 @@ def test_coverage_crops_to_a_background_ring(relief, coverage):
     assert bg.sum() > 0.05 * len(bg)
 
 
+@pytest.mark.parametrize("cut", [0.5, (0.5, 1.0), (0.4, 0.6)])
+def test_cut_ends_the_scan_inside_the_relief(cut):
+    """``cut`` ends the patch at that share of the relief's box along u (and v):
+    the relief reaches the scan's edge there, the rest of the patch is as it was."""
+    scan = make_scan("plane", "figure", n_vertices=N, noise=0.0, seed=2, cut=cut)
+    st, label = scan.truth["st"], scan.truth["label"] == 1
+    cu, cv = (cut, None) if np.isscalar(cut) else cut
+    u0, u1, v0, v1 = relief_bbox("figure")
+    full = make_scan("plane", "figure", n_vertices=1000, noise=0.0, seed=2).truth["st"]
+    assert st[:, 0].max() <= u0 + cu * (u1 - u0) + 1e-9 and st[:, 0].min() == pytest.approx(full[:, 0].min())
+    if cv is not None:
+        assert st[:, 1].max() <= v0 + cv * (v1 - v0) + 1e-9
+    edge = st[:, 0] > st[:, 0].max() - 1.0  # the relief reaches the cut edge
+    assert label[edge].any() and label.any() and (~label).any()
+    assert scan.meta["cut"] == ([cu] if cv is None else [cu, cv]) and scan.meta["relief_vertex_share"] == label.mean()
+    assert len(scan.vertices) == pytest.approx(N, rel=0.02)
+
+
+def test_cut_out_of_range():
+    for bad in (0.0, 1.0, (0.5, 0.0), (0.5, 1.5)):
+        with pytest.raises(ValueError, match="cut must be"):
+            make_scan("plane", "figure", n_vertices=1000, cut=bad)
+    with pytest.raises(ValueError, match="cut needs a relief"):
+        make_scan("plane", "none", n_vertices=1000, cut=0.5)
+
+
 def test_coverage_out_of_range():
     with pytest.raises(ValueError, match=r"coverage must be in \[.*0\.3.*figure"):
         make_scan("plane", "figure", n_vertices=1000, coverage=0.7)

@@ -109,6 +109,27 @@ def _scan_domain(background, relief, coverage):
     return (u0 - ring, u1 + ring, v0 - ring, v1 + ring), ring
 
 
+def _cut_shares(cut):
+    """``(share along u, share along v)`` of :func:`make_scan`'s ``cut``, checked."""
+    cu, cv = (cut, None) if np.isscalar(cut) else tuple(cut)
+    if not (0.0 < cu < 1.0 and (cv is None or 0.0 < cv <= 1.0)):
+        raise ParameterError(f"cut must be a share of the relief's box in (0, 1), or two (the second in (0, 1]); "
+                             f"got {cut!r}")
+    return float(cu), (None if cv is None else float(cv))
+
+
+def _cut_domain(domain, relief, cut):
+    """``domain`` cut through the relief: it ends at the shares ``cut`` of the
+    relief's box along u (and v), so the relief runs off the scan's edge there."""
+    if cut is None:
+        return domain
+    if relief == "none":
+        raise ParameterError("cut needs a relief; got relief 'none'")
+    cu, cv = _cut_shares(cut)
+    u0, u1, v0, v1 = relief_bbox(relief)
+    return (domain[0], u0 + cu * (u1 - u0), domain[2], domain[3] if cv is None else v0 + cv * (v1 - v0))
+
+
 def _truth(rel, bp, bn, st):
     """The per-vertex truth dict of :class:`SyntheticScan` (``ignore`` = ``outer``)."""
     return {
@@ -135,9 +156,12 @@ def _meta(kind, args, domain, ring, st, faces, grid, label):
                 grid_nx=int(grid[0]), grid_ny=int(grid[1]), mean_spacing_mm=float(math.sqrt((s1 - s0) * (t1 - t0) / n)),
                 units="mm", relief_vertex_share=float(label.mean()))
     meta.update(background_meta(args["background"]))
+    if ring is not None or args["cut"] is not None:
+        meta.update(s_min=s0, s_max=s1, t_min=t0, t_max=t1, patch_width_mm=s1 - s0, patch_height_mm=t1 - t0)
     if ring is not None:
-        meta.update(s_min=s0, s_max=s1, t_min=t0, t_max=t1, patch_width_mm=s1 - s0, patch_height_mm=t1 - t0,
-                    coverage=float(args["coverage"]), background_ring_mm=float(ring))
+        meta.update(coverage=float(args["coverage"]), background_ring_mm=float(ring))
+    if args["cut"] is not None:
+        meta.update(cut=[s for s in _cut_shares(args["cut"]) if s is not None])
     meta.update(relief_meta(args["relief"]))
     return meta
 
@@ -156,12 +180,13 @@ def _check_fits(background, relief, domain):
 
 
 def _build(kind, background, relief, n_vertices, noise, seed, engraved=False, relief_height=1.0,
-           noise_model="normal", flank="smoothstep", coverage=None):
+           noise_model="normal", flank="smoothstep", coverage=None, cut=None):
     """The scan, and the generator left for the ignore polygon of :func:`make_background_test`."""
     args = dict(locals())
     _check_arguments(background, relief, noise, noise_model, flank)
     domain, ring = _scan_domain(background, relief, coverage)
     _check_fits(background, relief, domain)
+    domain = _cut_domain(domain, relief, cut)
     rng_grid, rng_noise, rng_poly = (np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(3))
     st, faces, nx, ny = sample_and_triangulate(domain, n_vertices, rng_grid)
     bp, bn = background_surface(background, st)
@@ -172,7 +197,8 @@ def _build(kind, background, relief, n_vertices, noise, seed, engraved=False, re
 
 
 def make_scan(background="cylinder", relief="figure", n_vertices=150_000, noise=0.08, seed=0, engraved=False,
-              relief_height=1.0, noise_model="normal", flank="smoothstep", coverage=None) -> SyntheticScan:
+              relief_height=1.0, noise_model="normal", flank="smoothstep", coverage=None,
+              cut=None) -> SyntheticScan:
     """Build a synthetic relief scan with exact truth.
 
     Parameters
@@ -224,6 +250,12 @@ def make_scan(background="cylinder", relief="figure", n_vertices=150_000, noise=
         Bounded by the relief's design and a ring of at least 1 mm: up to
         ~0.32 for ``figure`` and ``lettering``, ~0.90 for ``plaque`` (0.7: a
         4.7 mm ring).  ``None`` (default): the whole patch.
+    cut : float or (float, float), optional
+        End the patch (after ``coverage``'s crop) at this share of the relief's
+        box along u, and with a pair at the second share along v too (1: at
+        the box's edge): the relief runs off the scan's edge, or into its
+        corner, as on a partial scan of a large relief.  ``None`` (default):
+        the relief lies inside the scan.
 
     Returns
     -------
@@ -232,7 +264,7 @@ def make_scan(background="cylinder", relief="figure", n_vertices=150_000, noise=
         :class:`SyntheticScan`; ``ignore`` equals ``outer``) and ``meta``.
     """
     scan, _ = _build("scan", background, relief, n_vertices, noise, seed, engraved, relief_height, noise_model,
-                     flank, coverage)
+                     flank, coverage, cut)
     return scan
 
 
