@@ -600,18 +600,22 @@ def test_cut_ends_the_scan_inside_the_relief(cut):
     u0, u1, v0, v1 = relief_bbox("figure")
     full = make_scan("plane", "figure", n_vertices=1000, noise=0.0, seed=2).truth["st"]
     assert st[:, 0].max() <= u0 + cu * (u1 - u0) + 1e-9 and st[:, 0].min() == pytest.approx(full[:, 0].min())
-    if cv is not None:
-        assert st[:, 1].max() <= v0 + cv * (v1 - v0) + 1e-9
+    assert st[:, 1].min() == pytest.approx(full[:, 1].min())
+    top = full[:, 1].max() if cv is None else v0 + cv * (v1 - v0)
+    assert st[:, 1].max() <= top + 1e-9 and st[:, 1].max() > top - 1.0
     edge = st[:, 0] > st[:, 0].max() - 1.0  # the relief reaches the cut edge
     assert label[edge].any() and label.any() and (~label).any()
-    assert scan.meta["cut"] == ([cu] if cv is None else [cu, cv]) and scan.meta["relief_vertex_share"] == label.mean()
+    assert scan.meta["cut"] == ([cu] if cv is None else [cu, cv])
+    json.dumps(scan.meta)
     assert len(scan.vertices) == pytest.approx(N, rel=0.02)
 
 
 def test_cut_out_of_range():
-    for bad in (0.0, 1.0, (0.5, 0.0), (0.5, 1.5)):
+    for bad in (0.0, 1.0, (0.5, 0.0), (0.5, 1.5), [0.5, 1.0, 1.0], "0.5", (None, 0.5), (0.5, None), ()):
         with pytest.raises(ValueError, match="cut must be"):
             make_scan("plane", "figure", n_vertices=1000, cut=bad)
+    with pytest.raises(ValueError, match="no footprint"):  # the figure's box corner is field
+        make_scan("plane", "figure", n_vertices=4000, cut=(0.1, 0.1))
     with pytest.raises(ValueError, match="cut needs a relief"):
         make_scan("plane", "none", n_vertices=1000, cut=0.5)
 

@@ -30,6 +30,7 @@ Construction
    bas-relief) and ``top`` a smooth sculpted field (constant plus a few
    Gaussians), ``top >= 0.35``.  ``engraved=True`` negates ``h``.
    ``coverage=`` crops the patch to a background ring around the relief.
+   ``cut=`` ends it inside the relief, which then runs off the scan's edge.
 4. Vertices are ``B + h * N + noise``.  The default noise model
    (``noise_model="normal"``) is a scanner's depth noise: Gaussian along the background normal (the line of
    sight of a scanner facing the surface; a GelSight or structured-light

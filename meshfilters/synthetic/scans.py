@@ -110,12 +110,13 @@ def _scan_domain(background, relief, coverage):
 
 
 def _cut_shares(cut):
-    """``(share along u, share along v)`` of :func:`make_scan`'s ``cut``, checked."""
-    cu, cv = (cut, None) if np.isscalar(cut) else tuple(cut)
-    if not (0.0 < cu < 1.0 and (cv is None or 0.0 < cv <= 1.0)):
+    """``(share along u, share along v or None)`` of :func:`make_scan`'s ``cut``, checked."""
+    shares = np.atleast_1d(np.asarray(cut, dtype=object)).tolist()
+    ok = 1 <= len(shares) <= 2 and all(isinstance(s, (int, float)) and not isinstance(s, bool) for s in shares)
+    if not (ok and 0.0 < shares[0] < 1.0 and (len(shares) == 1 or 0.0 < shares[1] <= 1.0)):
         raise ParameterError(f"cut must be a share of the relief's box in (0, 1), or two (the second in (0, 1]); "
                              f"got {cut!r}")
-    return float(cu), (None if cv is None else float(cv))
+    return float(shares[0]), (float(shares[1]) if len(shares) == 2 else None)
 
 
 def _cut_domain(domain, relief, cut):
@@ -128,6 +129,14 @@ def _cut_domain(domain, relief, cut):
     cu, cv = _cut_shares(cut)
     u0, u1, v0, v1 = relief_bbox(relief)
     return (domain[0], u0 + cu * (u1 - u0), domain[2], domain[3] if cv is None else v0 + cv * (v1 - v0))
+
+
+def _relief_at_cut(label, st, domain):
+    """Whether the footprint ``label`` reaches the cut edge along u (within a
+    vertex spacing of the domain's end): the relief runs off the scan there."""
+    s0, s1, t0, t1 = domain
+    spacing = math.sqrt((s1 - s0) * (t1 - t0) / max(len(st), 1))
+    return bool(np.any(label[st[:, 0] >= s1 - spacing]))
 
 
 def _truth(rel, bp, bn, st):
@@ -191,6 +200,9 @@ def _build(kind, background, relief, n_vertices, noise, seed, engraved=False, re
     st, faces, nx, ny = sample_and_triangulate(domain, n_vertices, rng_grid)
     bp, bn = background_surface(background, st)
     rel = relief_fields(relief, st, relief_height=relief_height, engraved=engraved, flank=flank)
+    if cut is not None and not _relief_at_cut(rel["label"], st, domain):
+        raise ParameterError(f"cut {cut!r} ends the scan where relief {relief!r} has no footprint (its box's "
+                             "corners are field); cut through the relief, with a larger share")
     vertices = add_noise(bp + rel["height"][:, None] * bn, bn, noise, noise_model, rng_noise)
     meta = _meta(kind, args, domain, ring, st, faces, (nx, ny), rel["label"])
     return SyntheticScan(vertices=vertices, faces=faces, truth=_truth(rel, bp, bn, st), meta=meta), rng_poly
@@ -253,8 +265,12 @@ def make_scan(background="cylinder", relief="figure", n_vertices=150_000, noise=
     cut : float or (float, float), optional
         End the patch (after ``coverage``'s crop) at this share of the relief's
         box along u, and with a pair at the second share along v too (1: at
-        the box's edge): the relief runs off the scan's edge, or into its
-        corner, as on a partial scan of a large relief.  ``None`` (default):
+        the box's edge, no field beyond it): the relief runs off the scan's
+        edge, as on a partial scan of a large relief.  A cut that misses the
+        footprint is refused.  ``hidden`` and ``outer`` stay the design's: a
+        hole or pocket the cut opens onto the edge keeps its ``hidden``
+        vertices; ``meta``'s ``coverage`` and ``relief_*`` keys describe the
+        uncut design (``relief_vertex_share`` the scan).  ``None`` (default):
         the relief lies inside the scan.
 
     Returns
