@@ -490,6 +490,13 @@ def test_synth_flank_and_coverage(tmp_path):
     assert abs(share - 0.7) < 0.05
 
 
+def test_synth_cut(tmp_path):
+    r = cli("synth", "cut.ply", "--vertices", 3000, "--background", "plane", "--cut", "0.5,1", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    meta, share = _synth_meta(tmp_path / "cut.truth.npz")
+    assert meta["cut"] == [0.5, 1.0] and share > 0
+
+
 def test_synth_coin_pixel_units(tmp_path):
     r = cli("synth", "coin.ply", "--coin", "--units", "pixel", "--tilt", 8, "--bowl", 0.2, "--vertices", 3000,
             cwd=tmp_path)
@@ -508,6 +515,9 @@ def test_synth_coin_pixel_units(tmp_path):
     (("--coin", "--tilt", "12"), ("tilt", "10")),
     (("--coin", "--units", "inch"), ("--units", "pixel", "inch")),
     (("--coverage", "0.95"), ("coverage", "figure")),
+    (("--cut", "half"), ("--cut", "half")),
+    (("--cut", "0.5,1,1"), ("cut", "share")),
+    (("--coin", "--cut", "0.5"), ("--cut", "--coin")),
 ])
 def test_synth_new_options_bad_values(tmp_path, args, needles):
     r = cli("synth", "bad.ply", "--vertices", 2000, *args, cwd=tmp_path)
