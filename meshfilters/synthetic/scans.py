@@ -119,14 +119,15 @@ def _cut_shares(cut):
     return float(shares[0]), (float(shares[1]) if len(shares) == 2 else None)
 
 
-def _cut_domain(domain, relief, cut):
-    """``domain`` cut through the relief: it ends at the shares ``cut`` of the
-    relief's box along u (and v), so the relief runs off the scan's edge there."""
-    if cut is None:
+def _cut_domain(domain, relief, shares):
+    """``domain`` cut through the relief: it ends at the ``shares`` (of
+    :func:`_cut_shares`) of the relief's box along u (and v), so the relief
+    runs off the scan's edge there."""
+    if shares is None:
         return domain
     if relief == "none":
         raise ParameterError("cut needs a relief; got relief 'none'")
-    cu, cv = _cut_shares(cut)
+    cu, cv = shares
     u0, u1, v0, v1 = relief_bbox(relief)
     return (domain[0], u0 + cu * (u1 - u0), domain[2], domain[3] if cv is None else v0 + cv * (v1 - v0))
 
@@ -154,7 +155,8 @@ def _truth(rel, bp, bn, st):
 
 
 def _meta(kind, args, domain, ring, st, faces, grid, label):
-    """The JSON-able construction record of :class:`SyntheticScan` (``args``: make_scan's arguments)."""
+    """The JSON-able construction record of :class:`SyntheticScan` (``args``: make_scan's arguments,
+    ``cut`` as :func:`_cut_shares` reads it)."""
     n = len(st)
     s0, s1, t0, t1 = domain
     meta = {key: args[key] for key in ("background", "relief", "noise_model", "flank")}
@@ -170,7 +172,7 @@ def _meta(kind, args, domain, ring, st, faces, grid, label):
     if ring is not None:
         meta.update(coverage=float(args["coverage"]), background_ring_mm=float(ring))
     if args["cut"] is not None:
-        meta.update(cut=[s for s in _cut_shares(args["cut"]) if s is not None])
+        meta.update(cut=[s for s in args["cut"] if s is not None])
     meta.update(relief_meta(args["relief"]))
     return meta
 
@@ -193,9 +195,10 @@ def _build(kind, background, relief, n_vertices, noise, seed, engraved=False, re
     """The scan, and the generator left for the ignore polygon of :func:`make_background_test`."""
     args = dict(locals())
     _check_arguments(background, relief, noise, noise_model, flank)
+    args["cut"] = None if cut is None else _cut_shares(cut)  # read once: the domain and the meta take it
     domain, ring = _scan_domain(background, relief, coverage)
     _check_fits(background, relief, domain)
-    domain = _cut_domain(domain, relief, cut)
+    domain = _cut_domain(domain, relief, args["cut"])
     rng_grid, rng_noise, rng_poly = (np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(3))
     st, faces, nx, ny = sample_and_triangulate(domain, n_vertices, rng_grid)
     bp, bn = background_surface(background, st)
