@@ -378,3 +378,42 @@ def test_a_large_scan_is_segmented_on_a_working_subset_and_spread_to_every_verte
     assert part.mask[truth].mean() > 0.99 and full.mask[truth].mean() > 0.99
     with pytest.raises(ParameterError, match="working_vertices"):
         CoarseOptions(working_vertices=500)
+
+
+def _reading(n, region, top, sign=1):
+    """A coarse reading of ``n`` points: ``region`` (slice) its relief at height ``top``."""
+    from meshfilters.core.coarse import CoarseResult
+
+    mask = np.zeros(n, dtype=bool)
+    mask[region] = True
+    return CoarseResult(mask, sign, np.where(mask, sign * top, 0.0), 0.1, 0.4, 1)
+
+
+@pytest.mark.parametrize("sign", [1, -1])
+def test_a_local_reading_of_a_much_lower_relief_replaces_the_per_vertex_one(sign):
+    """The local pass loses all of the per-vertex region, which _keeps refuses; but its own
+    relief is a ninth as tall, so the per-vertex region was background the local field follows
+    (a tray's rims, 9 mm, against its figure's 1 mm).  Neither a taller local relief nor one
+    half as tall replaces a region it loses."""
+    from meshfilters.core.coarse import _local_replaces, relief_top
+
+    vertex = _reading(1000, slice(0, 100), 9.0, sign)
+    assert relief_top(vertex) == pytest.approx(9.0)
+    assert _local_replaces(_reading(1000, slice(100, 150), 1.0, sign), vertex)
+    assert not _local_replaces(_reading(1000, slice(100, 150), 4.5, sign), vertex)
+    assert not _local_replaces(vertex, _reading(1000, slice(100, 150), 1.0, sign))
+
+
+def test_the_figure_on_a_tray_at_low_noise_is_read_without_its_rims():
+    """At 0.02 mm noise the per-vertex field keeps to the tray's flat floor and its region is the
+    turned-up rims (IoU 0.000 before); the local means' field climbs them and its region, the
+    figure, a ninth as tall, is taken."""
+    from meshfilters import synthetic
+
+    scan = synthetic.make_scan("turned_up", "figure", 20_000, 0.02, 0)
+    t = scan.truth
+    res = coarse_segmentation(scan.vertices, t["background_normal"].mean(axis=0))
+    rims = (t["label"] == 0) & (t["background_point"][:, 2] > np.median(t["background_point"][:, 2]) + 1.0)
+    assert res.sign == 1 and res.averaging == "local"
+    assert res.mask[t["label"] == 1].mean() > 0.99  # measured 1.000
+    assert res.mask[rims].mean() < 0.05  # measured 0.000 (the rims: 0.28 of the scan)

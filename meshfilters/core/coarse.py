@@ -271,6 +271,11 @@ MIN_NET = 4
 #: Rounds on the coarsest net at most (they settle in 2-6).
 STIFF_ROUNDS = 12
 
+#: A relief's height is this percentile of its sign-corrected heights (the
+#: automatic threshold's and margin's, the depth map's scale and
+#: :func:`relief_top`): its top, not its noisiest vertex.
+TOP_PERCENTILE = 99.5
+
 #: The stiff models are fitted to a fixed random subset of this many points:
 #: 16 control points and a histogram of levels need no more.
 STIFF_POINTS = 20_000
@@ -736,7 +741,7 @@ def auto_threshold(hs: np.ndarray, sigma: float) -> float:
     99.5th percentile of the sign-corrected heights): on a near noise-free scan
     (e.g. a GelSight plate, sigma ~0.2 um) background texture would otherwise
     pass the threshold."""
-    return float(max(4.0 * sigma, 0.15 * np.percentile(hs, 99.5)))
+    return float(max(4.0 * sigma, 0.15 * np.percentile(hs, TOP_PERCENTILE)))
 
 
 def _pieces(ras: Raster, img: np.ndarray):
@@ -942,8 +947,9 @@ def coarse_segmentation(points: np.ndarray, normal_hint: np.ndarray, sign: str =
 def _local_replaces(local: CoarseResult, vertex: CoarseResult) -> bool:
     """Whether the local-means pass's result replaces the per-vertex one: it
     found a region, and either reads the same sign and keeps the per-vertex
-    region (:func:`_keeps`), or reads the other sign, which it does from
-    evidence only (for want of it, it keeps the per-vertex sign:
+    region (:func:`_keeps`) or reads a relief under :data:`LOWER_RELIEF_SHARE`
+    of its height (:func:`relief_top`), or reads the other sign, which it
+    does from evidence only (for want of it, it keeps the per-vertex sign:
     :func:`coarse_segmentation`).  An engraved plaque on the dome: raised per
     vertex (the majority field's heavier tail), engraved from the local means'
     stiff readings -- taken.  A 30k engraved pixel coin: engraved per vertex
@@ -953,7 +959,36 @@ def _local_replaces(local: CoarseResult, vertex: CoarseResult) -> bool:
     figure on the cylinder, forced) is refused."""
     if not local.mask.any():
         return False
-    return local.sign != vertex.sign or _keeps(local.mask, vertex.mask)
+    if local.sign != vertex.sign:
+        return True
+    return _keeps(local.mask, vertex.mask) or relief_top(local) < LOWER_RELIEF_SHARE * relief_top(vertex)
+
+
+def relief_top(res: CoarseResult) -> float:
+    """The height of a coarse reading's relief: :data:`TOP_PERCENTILE` of the
+    sign-corrected heights in its region (0 for an empty one)."""
+    return float(np.percentile(res.sign * res.height[res.mask], TOP_PERCENTILE)) if res.mask.any() else 0.0
+
+
+#: The local-means pass replaces the per-vertex one, whatever of its region
+#: it loses, where its own relief is under this share of the per-vertex
+#: relief's height.  Averaging lowers the noise, not a relief: one found per
+#: vertex, several noise sigmas high, stands as high over the local means'
+#: field, unless that field follows it -- and the local fields, which reject
+#: on the local means too, take in less of a relief than the per-vertex ones.
+#: What the local field follows where the per-vertex field did not is the
+#: background's own shape.  On a figure on the tray at 0.02 and 0.05 mm
+#: noise (100k, seed 0) the per-vertex field kept to the flat floor and its
+#: region was the turned-up rims, 6.6-9.0 mm high, while the local means'
+#: field climbed them and its region was the figure, 1.0 mm (0.11-0.16 of
+#: it; IoU 0.000 and 0.197 with the per-vertex reading).  Where both passes
+#: read one relief the share is 0.6-1.4 (40 random coins of `bench_coins.py
+#: --seed 18`, in their working copies) and 0.9-1.2 (the flank matrix and
+#: plaques at 0.08 mm).  The other way round -- a local relief several times
+#: the per-vertex one's -- is no sign: on the pixel coins as given (z in
+#: counts) the local pass that found the bust read 2.7-4.8 x the per-vertex
+#: relief, and the tray's rims, taken by a wrong local field, 4.9 x.
+LOWER_RELIEF_SHARE = 1.0 / 3.0
 
 
 #: The local-means pass replaces the per-vertex one unless it loses this
@@ -1017,7 +1052,7 @@ def _segment(P, normal_hint, frame, xy, px, sign, threshold, closing, margin, mi
         hd, t_sigma, within = s * h, sigma, None
     t = threshold if threshold > 0 else auto_threshold(hd, t_sigma)
     if margin < 0:
-        margin = max(relief_length(float(np.percentile(s * h, 99.5)), size), 2 * px)
+        margin = max(relief_length(float(np.percentile(s * h, TOP_PERCENTILE)), size), 2 * px)
     mask, regions = _regions_from_heights(xy, hd, t, closing, margin, min_region, px, within)
     for _ in range(1 if refine else 0):  # pass 2 (also when pass 1 found nothing: its field may be too stiff)
         ign = _regions_from_heights(xy, hd, t, closing, 2 * margin + closing, min_region, px, within)[0]

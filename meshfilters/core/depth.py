@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import FitError
+from .coarse import TOP_PERCENTILE
 from .neighbours import depth_factor, fixed_subset
 
 #: Control net of the stiff background the relief height is read over: it
@@ -47,8 +48,8 @@ FIELD_POINTS = 20_000
 DECISION_POINTS = 200_000
 
 #: The relief height is this percentile of the sign-corrected heights inside
-#: the coarse region (as the coarse stage's automatic margin reads it).
-HEIGHT_PERCENTILE = 99.5
+#: the coarse region (as the coarse stage reads a relief's height).
+HEIGHT_PERCENTILE = TOP_PERCENTILE
 
 
 @dataclass(frozen=True)
