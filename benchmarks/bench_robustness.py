@@ -45,6 +45,9 @@ LOW_NOISE_CASES = (("figure", "plane"), ("lettering", "plane"), ("figure", "turn
 #: corner: a review found the figure cut so on the plane read engraved (IoU 0.06 at 30k).
 CUT_CASES = (("figure", "plane", (0.5, 1.0)), ("lettering", "plane", (0.5, 1.0)), ("plaque", "plane", (0.3, 1.0)),
              ("figure", "dome", (0.5, 1.0)))
+#: Gentler trays than the generator's default (rims rising 6 mm over 15): ``make_scan(rim=(rise, width))``.
+#: At 0.08 mm the figure on them gives IoU 0.16 (the local pass reads the rims as the relief).
+RIM_CASES = (("figure", (4.0, 20.0)), ("figure", (3.0, 25.0)), ("lettering", (4.0, 20.0)))
 
 
 def run_scan(scan) -> dict:
@@ -102,6 +105,9 @@ def scans(a):
     for shape, bg, cut in CUT_CASES:
         yield (f"{shape} / {bg} / cut {cut[0]:g} x {cut[1]:g}",
                lambda shape=shape, bg=bg, cut=cut: synthetic.make_scan(bg, shape, a.vertices, 0.08, a.seed, cut=cut))
+    for shape, rim in RIM_CASES:
+        yield (f"{shape} / turned_up / rim {rim[0]:g} over {rim[1]:g}",
+               lambda shape=shape, rim=rim: synthetic.make_scan("turned_up", shape, a.vertices, 0.08, a.seed, rim=rim))
     if a.coins:
         for units, tilt, bowl in COIN_CASES:
             yield (f"coin / {units} / tilt {tilt:g} bowl {bowl:g}",

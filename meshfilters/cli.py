@@ -8,7 +8,7 @@
     meshfilters list
     meshfilters info FILTER
     meshfilters synth OUTPUT.ply [--background ...] [--relief ...] [--vertices N] [--noise S] [--seed K] [--engraved]
-                      [--noise-model normal|isotropic] [--flank F] [--coverage C] [--cut U[,V]]
+                      [--noise-model normal|isotropic] [--flank F] [--coverage C] [--cut U[,V]] [--rim RISE,WIDTH]
                       [--coin [--units mm|pixel] [--tilt DEG] [--bowl MM]]
     meshfilters demo [OUTDIR]
     meshfilters study [--background ...] [--noise S] [--out DIR]
@@ -91,6 +91,7 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--flank", help="smoothstep (default), smoothstep_wide, bevel, quarter_round, wall, bas_relief")
     s.add_argument("--coverage", type=float, help="crop the patch so the relief covers this share of it")
     s.add_argument("--cut", help="end the scan inside the relief at this share of its box along u (U,V: and v)")
+    s.add_argument("--rim", help="turned_up only: its rims' rise and width in mm, RISE,WIDTH (default 6,15)")
     s.add_argument("--coin", action="store_true", help="a coin's face (rim, portrait, legend, date) instead")
     s.add_argument("--units", help="with --coin: mm (default) or pixel (x, y in pixels, z in depth counts)")
     s.add_argument("--tilt", type=float, help="with --coin: tilt in degrees, 0-10 (default 5)")
@@ -219,7 +220,7 @@ def _synth_scan(a):
     from . import synthetic
 
     if a.coin:
-        _refuse_given(a, ("background", "relief", "flank", "coverage", "cut"), "does not apply to --coin")
+        _refuse_given(a, ("background", "relief", "flank", "coverage", "cut", "rim"), "does not apply to --coin")
         _check_choice("units", _given(a.units, "mm"), synthetic.COIN_UNITS)
         return synthetic.make_coin(a.vertices, _given(a.noise, 0.01), a.seed, units=_given(a.units, "mm"),
                                    tilt_deg=_given(a.tilt, 5.0), bowl=_given(a.bowl, 0.0), engraved=a.engraved,
@@ -231,20 +232,26 @@ def _synth_scan(a):
     _check_choice("relief", relief, synthetic.RELIEFS)
     _check_choice("flank", flank, synthetic.FLANKS)
     return synthetic.make_scan(background, relief, a.vertices, _given(a.noise, 0.08), a.seed, engraved=a.engraved,
-                               noise_model=a.noise_model, flank=flank, coverage=a.coverage, cut=_parse_cut(a.cut))
+                               noise_model=a.noise_model, flank=flank, coverage=a.coverage, cut=_parse_cut(a.cut),
+                               rim=_parse_numbers(a.rim, "--rim", "RISE,WIDTH in mm (e.g. 4,20)"))
 
 
-def _parse_cut(text):
-    """``--cut U[,V]`` as make_scan's ``cut`` (a share, or two), None when not given."""
+def _parse_numbers(text, option, expected):
+    """``option``'s comma-separated numbers as a tuple of floats, None when not given."""
     from .errors import ParameterError
 
     if text is None:
         return None
     try:
-        shares = tuple(float(s) for s in text.split(","))
+        return tuple(float(s) for s in text.split(","))
     except ValueError:
-        raise ParameterError(f"--cut expects a share U or two, U,V (e.g. 0.5 or 0.5,1); got {text!r}") from None
-    return shares[0] if len(shares) == 1 else shares
+        raise ParameterError(f"{option} expects {expected}; got {text!r}") from None
+
+
+def _parse_cut(text):
+    """``--cut U[,V]`` as make_scan's ``cut`` (a share, or two), None when not given."""
+    shares = _parse_numbers(text, "--cut", "a share U or two, U,V (e.g. 0.5 or 0.5,1)")
+    return shares[0] if shares is not None and len(shares) == 1 else shares
 
 
 def cmd_synth(a) -> int:

@@ -497,6 +497,13 @@ def test_synth_cut(tmp_path):
     assert meta["cut"] == [0.5, 1.0] and share > 0
 
 
+def test_synth_rim(tmp_path):
+    r = cli("synth", "tray.ply", "--vertices", 3000, "--background", "turned_up", "--rim", "4,20", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    meta, share = _synth_meta(tmp_path / "tray.truth.npz")
+    assert (meta["turned_up_rise"], meta["turned_up_width"]) == (4.0, 20.0) and share > 0
+
+
 def test_synth_coin_pixel_units(tmp_path):
     r = cli("synth", "coin.ply", "--coin", "--units", "pixel", "--tilt", 8, "--bowl", 0.2, "--vertices", 3000,
             cwd=tmp_path)
@@ -518,6 +525,10 @@ def test_synth_coin_pixel_units(tmp_path):
     (("--cut", "half"), ("--cut", "half")),
     (("--cut", "0.5,1,1"), ("cut", "share")),
     (("--coin", "--cut", "0.5"), ("--cut", "--coin")),
+    (("--background", "turned_up", "--rim", "steep"), ("--rim", "steep")),
+    (("--background", "turned_up", "--rim", "4"), ("rim", "rise, width")),
+    (("--background", "plane", "--rim", "4,20"), ("rim", "turned_up")),
+    (("--coin", "--rim", "4,20"), ("--rim", "--coin")),
 ])
 def test_synth_new_options_bad_values(tmp_path, args, needles):
     r = cli("synth", "bad.ply", "--vertices", 2000, *args, cwd=tmp_path)

@@ -233,6 +233,29 @@ def test_turned_up_is_c2():
     assert np.all(np.abs(d2) < 1e-2)
 
 
+@pytest.mark.parametrize("rise, width", [(4.0, 20.0), (3.0, 25.0), (12.0, 8.0)])
+def test_a_tray_rim_rises_as_given(rise, width):
+    """``rim=(rise, width)``: flat until ``width`` from the edge, ``rise`` at an edge's middle, twice
+    that at a corner; the default is (6, 15) and the scan's meta records the rim."""
+    s0, s1, t0, t1 = syn.background_domain("turned_up")
+    st = np.array([[s1 - width - 0.01, 0.0], [s1, 0.0], [0.0, t0], [s0, t1], [0.0, 0.0]])
+    z = syn.background_surface("turned_up", st, rim=(rise, width))[0][:, 2]
+    np.testing.assert_allclose(z, [0.0, rise, rise, 2 * rise, 0.0], atol=1e-9)
+    np.testing.assert_array_equal(syn.background_surface("turned_up", st, rim=(6.0, 15.0))[0],
+                                  syn.background_surface("turned_up", st)[0])
+    scan = make_scan("turned_up", "figure", n_vertices=5_000, noise=0.0, seed=0, rim=(rise, width))
+    assert (scan.meta["turned_up_rise"], scan.meta["turned_up_width"]) == (rise, width)
+    assert make_scan("turned_up", "figure", n_vertices=5_000, noise=0.0, seed=0).meta["turned_up_width"] == 15.0
+
+
+@pytest.mark.parametrize("background, rim, message", [
+    ("plane", (4.0, 20.0), "turned_up"), ("turned_up", (0.0, 20.0), "rise in"), ("turned_up", (4.0, 41.0), "width in"),
+    ("turned_up", "steep", "rise, width"), ("turned_up", (4.0,), "rise, width"), ("turned_up", (np.nan, 5.0), "rise in")])
+def test_a_bad_rim_is_refused(background, rim, message):
+    with pytest.raises(ParameterError, match=message):
+        make_scan(background, "figure", n_vertices=5_000, rim=rim)
+
+
 # --------------------------------------------------------------------------- relief truth
 @pytest.mark.parametrize("relief", ["figure", "lettering"])
 def test_height_and_label(relief):

@@ -32,6 +32,8 @@ _DOME_RY = 250.0  # radius of curvature at the apex in the y-z plane
 _TURNED_SIZE = (100.0, 90.0)
 _TURNED_RISE = 6.0  # rise of each rim (mm); corners rise 2x
 _TURNED_WIDTH = 15.0  # width of the rising band at each edge (mm)
+_MAX_RIM_RISE = 20.0  # a lid's or tray's rim, not a wall (mm)
+_MAX_RIM_WIDTH = 40.0  # leaves a flat centre of at least 20 x 10 mm
 
 
 def check_background(background):
@@ -66,6 +68,23 @@ def background_domain(background):
     else:
         w, h = _TURNED_SIZE
     return (-w / 2.0, w / 2.0, -h / 2.0, h / 2.0)
+
+
+def check_rim(background, rim):
+    """The tray's rims ``(rise, width)`` in mm (the defaults for None), or a
+    ParameterError: rims are the ``turned_up`` background's only."""
+    if rim is None:
+        return (_TURNED_RISE, _TURNED_WIDTH)
+    if background != "turned_up":
+        raise ParameterError(f"rim applies to the 'turned_up' background only; got background {background!r}")
+    try:
+        rise, width = (float(x) for x in rim)
+    except (TypeError, ValueError):
+        raise ParameterError(f"rim must be (rise, width) in mm; got {rim!r}") from None
+    if not (0.0 < rise <= _MAX_RIM_RISE and 0.0 < width <= _MAX_RIM_WIDTH):
+        raise ParameterError(f"rim must have a rise in (0, {_MAX_RIM_RISE:g}] mm and a width in "
+                             f"(0, {_MAX_RIM_WIDTH:g}] mm; got {rim!r}")
+    return (rise, width)
 
 
 def _plane_rotation():
@@ -113,12 +132,16 @@ def _dome_height(s, t):
     return z, -s / _DOME_RX, -t / _DOME_RY
 
 
-def _turned_up_height(s, t):
-    """``z(s, t)`` of the turned-up lid and its partial derivatives."""
+def _turned_up_height(rise, width):
+    """``z(s, t)`` of the turned-up lid whose rims rise ``rise`` over the
+    last ``width`` mm, and its partial derivatives."""
     w, h = _TURNED_SIZE
-    rx, dx = _rim(s, w / 2.0, _TURNED_WIDTH)
-    ry, dy = _rim(t, h / 2.0, _TURNED_WIDTH)
-    return _TURNED_RISE * (rx + ry), _TURNED_RISE * dx, _TURNED_RISE * dy
+
+    def height(s, t):
+        rx, dx = _rim(s, w / 2.0, width)
+        ry, dy = _rim(t, h / 2.0, width)
+        return rise * (rx + ry), rise * dx, rise * dy
+    return height
 
 
 def height_field(s, t, height):
@@ -137,7 +160,7 @@ def height_field(s, t, height):
     return points, normals
 
 
-def background_surface(background, st):
+def background_surface(background, st, rim=None):
     """Evaluate a background surface and its outward unit normal.
 
     Parameters
@@ -146,6 +169,8 @@ def background_surface(background, st):
         One of :data:`BACKGROUNDS`.
     st : array_like, shape (m, 2)
         Surface coordinates in mm (see :class:`SyntheticScan`).
+    rim : (float, float), optional
+        ``turned_up`` only: its rims' rise and width in mm (default 6, 15).
 
     Returns
     -------
@@ -164,9 +189,11 @@ def background_surface(background, st):
       it wraps round (no plane sees all of it).
     * ``dome``: elliptic paraboloid ``z = -(x^2 / (2*150) + y^2 / (2*250))``.
     * ``turned_up``: ``z = 6 * (r(x) + r(y))`` with the C2 rim
-      ``r(u) = max(0, (|u| - (L - 15)) / 15)^3`` (L the half size).
+      ``r(u) = max(0, (|u| - (L - 15)) / 15)^3`` (L the half size); ``rim``
+      sets the 6 and the 15.
     """
     check_background(background)
+    rise, width = check_rim(background, rim)
     st = np.asarray(st, dtype=np.float64)
     s, t = st[:, 0], st[:, 1]
     if background == "plane":
@@ -175,11 +202,12 @@ def background_surface(background, st):
         return _cylinder(s, t)
     if background == "bottle":
         return _cylinder(s, t, _BOTTLE_RADIUS)
-    return height_field(s, t, _dome_height if background == "dome" else _turned_up_height)
+    return height_field(s, t, _dome_height if background == "dome" else _turned_up_height(rise, width))
 
 
-def background_meta(background):
-    """JSON-able description of a background scene (domain, sizes, curvature)."""
+def background_meta(background, rim=None):
+    """JSON-able description of a background scene (domain, sizes, curvature; ``rim`` as
+    :func:`background_surface` takes it)."""
     s0, s1, t0, t1 = background_domain(background)
     meta = {"s_min": s0, "s_max": s1, "t_min": t0, "t_max": t1, "patch_width_mm": s1 - s0, "patch_height_mm": t1 - t0}
     if background == "plane":
@@ -193,5 +221,6 @@ def background_meta(background):
     elif background == "dome":
         meta.update(dome_kind="elliptic_paraboloid", dome_radius_x=_DOME_RX, dome_radius_y=_DOME_RY)
     else:
-        meta.update(turned_up_rise=_TURNED_RISE, turned_up_width=_TURNED_WIDTH)
+        rise, width = check_rim(background, rim)
+        meta.update(turned_up_rise=rise, turned_up_width=width)
     return meta

@@ -10,7 +10,7 @@ import numpy as np
 
 from ..errors import ParameterError
 
-from .backgrounds import background_domain, background_meta, background_surface, check_background
+from .backgrounds import background_domain, background_meta, background_surface, check_background, check_rim
 from .flanks import check_flank, flank_width
 from .reliefs import check_relief, relief_fields, relief_meta
 from .sampling import NOISE_MODELS, add_noise, sample_and_triangulate
@@ -71,8 +71,9 @@ class SyntheticScan:
     meta: dict
 
 
-def _check_arguments(background, relief, noise, noise_model, flank="smoothstep"):
+def _check_arguments(background, relief, noise, noise_model, flank="smoothstep", rim=None):
     check_background(background)
+    check_rim(background, rim)
     check_relief(relief)
     check_flank(flank)
     if noise < 0:
@@ -166,7 +167,7 @@ def _meta(kind, args, domain, ring, st, faces, grid, label):
                 step_width=float(flank_width(args["flank"]) or args["relief_height"]),
                 grid_nx=int(grid[0]), grid_ny=int(grid[1]), mean_spacing_mm=float(math.sqrt((s1 - s0) * (t1 - t0) / n)),
                 units="mm", relief_vertex_share=float(label.mean()))
-    meta.update(background_meta(args["background"]))
+    meta.update(background_meta(args["background"], args["rim"]))
     if ring is not None or args["cut"] is not None:
         meta.update(s_min=s0, s_max=s1, t_min=t0, t_max=t1, patch_width_mm=s1 - s0, patch_height_mm=t1 - t0)
     if ring is not None:
@@ -191,17 +192,17 @@ def _check_fits(background, relief, domain):
 
 
 def _build(kind, background, relief, n_vertices, noise, seed, engraved=False, relief_height=1.0,
-           noise_model="normal", flank="smoothstep", coverage=None, cut=None):
+           noise_model="normal", flank="smoothstep", coverage=None, cut=None, rim=None):
     """The scan, and the generator left for the ignore polygon of :func:`make_background_test`."""
     args = dict(locals())
-    _check_arguments(background, relief, noise, noise_model, flank)
+    _check_arguments(background, relief, noise, noise_model, flank, rim)
     args["cut"] = None if cut is None else _cut_shares(cut)  # read once: the domain and the meta take it
     domain, ring = _scan_domain(background, relief, coverage)
     _check_fits(background, relief, domain)
     domain = _cut_domain(domain, relief, args["cut"])
     rng_grid, rng_noise, rng_poly = (np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(3))
     st, faces, nx, ny = sample_and_triangulate(domain, n_vertices, rng_grid)
-    bp, bn = background_surface(background, st)
+    bp, bn = background_surface(background, st, rim)
     rel = relief_fields(relief, st, relief_height=relief_height, engraved=engraved, flank=flank)
     if cut is not None and not _relief_at_cut(rel["label"], st, domain):
         raise ParameterError(f"cut {cut!r} ends the scan where relief {relief!r} has no footprint (its box's "
@@ -213,7 +214,7 @@ def _build(kind, background, relief, n_vertices, noise, seed, engraved=False, re
 
 def make_scan(background="cylinder", relief="figure", n_vertices=150_000, noise=0.08, seed=0, engraved=False,
               relief_height=1.0, noise_model="normal", flank="smoothstep", coverage=None,
-              cut=None) -> SyntheticScan:
+              cut=None, rim=None) -> SyntheticScan:
     """Build a synthetic relief scan with exact truth.
 
     Parameters
@@ -275,6 +276,11 @@ def make_scan(background="cylinder", relief="figure", n_vertices=150_000, noise=
         vertices; ``meta``'s ``coverage`` and ``relief_*`` keys describe the
         uncut design (``relief_vertex_share`` the scan).  ``None`` (default):
         the relief lies inside the scan.
+    rim : (float, float), optional
+        ``turned_up`` only: its rims' rise and width in mm (``None``: 6 and
+        15; a rise up to 20 mm, a width up to 40).  A gentler tray (4 over 20,
+        3 over 25) is as much a lid as the default, and reads differently
+        (see the README's *Less noise than the generator's*).
 
     Returns
     -------
@@ -283,7 +289,7 @@ def make_scan(background="cylinder", relief="figure", n_vertices=150_000, noise=
         :class:`SyntheticScan`; ``ignore`` equals ``outer``) and ``meta``.
     """
     scan, _ = _build("scan", background, relief, n_vertices, noise, seed, engraved, relief_height, noise_model,
-                     flank, coverage, cut)
+                     flank, coverage, cut, rim)
     return scan
 
 
