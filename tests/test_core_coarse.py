@@ -399,9 +399,23 @@ def test_a_local_reading_of_a_much_lower_relief_replaces_the_per_vertex_one(sign
 
     vertex = _reading(1000, slice(0, 100), 9.0, sign)
     assert relief_top(vertex) == pytest.approx(9.0)
-    assert _local_replaces(_reading(1000, slice(100, 150), 1.0, sign), vertex)
-    assert not _local_replaces(_reading(1000, slice(100, 150), 4.5, sign), vertex)
-    assert not _local_replaces(vertex, _reading(1000, slice(100, 150), 1.0, sign))
+    assert _local_replaces(_reading(1000, slice(100, 150), 1.0, sign), vertex, 100.0)
+    assert not _local_replaces(_reading(1000, slice(100, 150), 4.5, sign), vertex, 100.0)
+    assert not _local_replaces(vertex, _reading(1000, slice(100, 150), 1.0, sign), 100.0)
+
+
+def test_a_local_reading_of_a_much_taller_relief_that_is_no_longer_thin_is_refused():
+    """A local reading that keeps the per-vertex region (a 1 mm figure on a 100 mm scan) and adds a
+    relief five times as tall, 5 % of the scan (a gentler tray's rims), is refused; where the
+    per-vertex relief is a depth map's already (z in counts, a coin's rim and legend) or the taller
+    one is still thin, keeping the per-vertex region decides, as before."""
+    from meshfilters.core.coarse import _local_replaces
+
+    vertex = _reading(1000, slice(0, 100), 1.0)
+    assert not _local_replaces(_reading(1000, slice(0, 300), 5.0), vertex, 100.0)
+    assert _local_replaces(_reading(1000, slice(0, 300), 5.0), vertex, 10.0)  # both a depth map's
+    assert _local_replaces(_reading(1000, slice(0, 300), 2.5), vertex, 100.0)  # 2.5 x: not that much taller
+    assert _local_replaces(_reading(1000, slice(0, 300), 5.0), vertex, 400.0)  # 1.25 % of the scan: thin
 
 
 def test_the_figure_on_a_tray_at_low_noise_is_read_without_its_rims():

@@ -55,7 +55,7 @@ from scipy import ndimage
 from ..errors import FitError
 from .background import shared_fitter
 from .bspline import Collocation
-from .neighbours import fixed_subset, relief_length
+from .neighbours import DEPTH_TARGET_SHARE, fixed_subset, relief_length
 from .parametrisation import PlaneFrame, frame_all, graph_frame
 from .robust import robust_location_scale
 
@@ -939,16 +939,18 @@ def coarse_segmentation(points: np.ndarray, normal_hint: np.ndarray, sign: str =
                                 or relief_left_outside(xy, res.sign * res.height, res.mask, px, fitted)):
         # for want of evidence of its own the local pass keeps the per-vertex sign
         loc, _, _ = _segment(*args, local=True, default_sign=res.sign)
-        if _local_replaces(loc, res):
+        if _local_replaces(loc, res, size):
             res = replace(loc, sign_by_default=loc.sign_by_default and res.sign_by_default)
     return res
 
 
-def _local_replaces(local: CoarseResult, vertex: CoarseResult) -> bool:
-    """Whether the local-means pass's result replaces the per-vertex one: it
-    found a region, and either reads the same sign and keeps the per-vertex
-    region (:func:`_keeps`) or reads a relief under :data:`LOWER_RELIEF_SHARE`
-    of its height (:func:`relief_top`), or reads the other sign, which it
+def _local_replaces(local: CoarseResult, vertex: CoarseResult, size: float) -> bool:
+    """Whether the local-means pass's result replaces the per-vertex one on a
+    scan of ``size``: it found a region, and either reads the same sign and
+    keeps the per-vertex region (:func:`_keeps`) or reads a relief under
+    :data:`LOWER_RELIEF_SHARE` of its height (:func:`relief_top`), but not
+    one that many times taller and no longer thin (:func:`_thin`) where the
+    per-vertex one is; or it reads the other sign, which it
     does from evidence only (for want of it, it keeps the per-vertex sign:
     :func:`coarse_segmentation`).  An engraved plaque on the dome: raised per
     vertex (the majority field's heavier tail), engraved from the local means'
@@ -961,7 +963,19 @@ def _local_replaces(local: CoarseResult, vertex: CoarseResult) -> bool:
         return False
     if local.sign != vertex.sign:
         return True
-    return _keeps(local.mask, vertex.mask) or relief_top(local) < LOWER_RELIEF_SHARE * relief_top(vertex)
+    low, high = relief_top(local), relief_top(vertex)
+    if low < LOWER_RELIEF_SHARE * high:
+        return True
+    if high < LOWER_RELIEF_SHARE * low and _thin(high, size) and not _thin(low, size):
+        return False
+    return _keeps(local.mask, vertex.mask)
+
+
+def _thin(height: float, size: float) -> bool:
+    """Whether a relief of ``height`` has a relief's proportions on a scan of
+    ``size`` in one unit (at most :data:`~meshfilters.core.neighbours.DEPTH_TARGET_SHARE`
+    of it; a taller one is read as a depth map's, :mod:`~meshfilters.core.depth`)."""
+    return height <= DEPTH_TARGET_SHARE * size
 
 
 def relief_top(res: CoarseResult) -> float:
@@ -987,7 +1001,13 @@ def relief_top(res: CoarseResult) -> float:
 #: plaques at 0.08 mm).  The other way round -- a local relief several times
 #: the per-vertex one's -- is no sign: on the pixel coins as given (z in
 #: counts) the local pass that found the bust read 2.7-4.8 x the per-vertex
-#: relief, and the tray's rims, taken by a wrong local field, 4.9 x.
+#: relief, and the tray's rims, taken by a wrong local field, 4.9 x.  What
+#: tells them apart is that a relief is thin (:func:`_thin`): the coins'
+#: per-vertex reliefs were already a depth map's (5-21 % of the face, in
+#: counts), while on gentler trays (rims rising 4 mm over 20 or 3 over 25,
+#: 0.08 mm noise, 100k) the per-vertex figure was 0.97 % of the scan and the
+#: local rims 4.8 %: a local relief this many times taller is refused where it
+#: is no longer thin and the per-vertex one is.
 LOWER_RELIEF_SHARE = 1.0 / 3.0
 
 
