@@ -431,3 +431,17 @@ def test_the_figure_on_a_tray_at_low_noise_is_read_without_its_rims():
     assert res.sign == 1 and res.averaging == "local"
     assert res.mask[t["label"] == 1].mean() > 0.99  # measured 1.000
     assert res.mask[rims].mean() < 0.05  # measured 0.000 (the rims: 0.28 of the scan)
+
+
+def test_the_figure_on_a_gentler_tray_keeps_the_per_vertex_reading():
+    """Rims rising 4 mm over 20 (100k, 0.08 mm): the per-vertex reading is the figure, 0.97 % of the
+    scan tall; the local pass the doubt check calls reads the rims, 4.8 %, and kept the figure, so it
+    was taken (IoU 0.156).  A relief that tall and no longer thin is refused now."""
+    from meshfilters import synthetic
+
+    scan = synthetic.make_scan("turned_up", "figure", 100_000, 0.08, 0, rim=(4.0, 20.0))
+    t = scan.truth
+    res = coarse_segmentation(scan.vertices, t["background_normal"].mean(axis=0))
+    rims = (t["label"] == 0) & (t["background_point"][:, 2] > np.median(t["background_point"][:, 2]) + 1.0)
+    assert res.mask[t["label"] == 1].mean() > 0.99
+    assert res.mask[rims].mean() < 0.05  # all of the rims before
