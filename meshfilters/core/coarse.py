@@ -39,8 +39,9 @@ relief shows up as a spatially coherent elevation of the smoothed heights
 left outside the region (:func:`relief_left_outside`); the segmentation is
 then redone on local means (a Gaussian of ``LOCAL_SIGMA_PX`` pixels, noise
 about 7x lower) -- in the background's rejection and in the threshold --
-unless that pass loses what the per-vertex one found or reads the other
-sign for want of evidence (:func:`_local_replaces`).
+unless that pass loses what the per-vertex one found (but for a relief
+under a quarter as tall: the per-vertex one was the background's shape) or
+reads the other sign for want of evidence (:func:`_local_replaces`).
 """
 from __future__ import annotations
 
@@ -840,7 +841,8 @@ def _regions_from_heights(xy: np.ndarray, hs: np.ndarray, t: float, closing: flo
 #: border), and 48-55 on a tray figure's 120k working subset (a 150k scan):
 #: there the test calls.  A false alarm costs a second pass (about 3 s
 #: there), and :func:`coarse_segmentation` keeps the first when the second
-#: loses what the first found (:func:`_keeps`).
+#: loses what the first found (:func:`_keeps`) or reads a much taller
+#: relief that is no longer thin (:func:`_local_replaces`).
 LEFT_OUTSIDE_SIGMAS = 3.5
 
 
@@ -914,7 +916,9 @@ def coarse_segmentation(points: np.ndarray, normal_hint: np.ndarray, sign: str =
         (:class:`FieldHeights`: the local means read one where single vertices
         read one field, or the sign came for want of evidence or from a field
         spreading beyond one level), unless that pass loses the per-vertex
-        one or reads the other sign for want of evidence (:func:`_local_replaces`);
+        one (but for a much lower relief), reads a much taller one that is
+        no longer thin, or reads the other sign for want of evidence
+        (:func:`_local_replaces`);
         where the per-vertex sign had evidence, the local pass keeps it for
         want of its own.
     local_first : the relief was read on local means before (a depth map's
@@ -949,8 +953,8 @@ def _local_replaces(local: CoarseResult, vertex: CoarseResult, size: float) -> b
     scan of ``size``: it found a region, and either reads the same sign and
     keeps the per-vertex region (:func:`_keeps`) or reads a relief under
     :data:`LOWER_RELIEF_SHARE` of its height (:func:`relief_top`), but not
-    one that many times taller and no longer thin (:func:`_thin`) where the
-    per-vertex one is; or it reads the other sign, which it
+    one :data:`TALLER_RELIEF_RATIO` times taller and no longer thin
+    (:func:`_thin`) where the per-vertex one is; or it reads the other sign, which it
     does from evidence only (for want of it, it keeps the per-vertex sign:
     :func:`coarse_segmentation`).  An engraved plaque on the dome: raised per
     vertex (the majority field's heavier tail), engraved from the local means'
@@ -966,7 +970,7 @@ def _local_replaces(local: CoarseResult, vertex: CoarseResult, size: float) -> b
     low, high = relief_top(local), relief_top(vertex)
     if low < LOWER_RELIEF_SHARE * high:
         return True
-    if high < LOWER_RELIEF_SHARE * low and _thin(high, size) and not _thin(low, size):
+    if low > TALLER_RELIEF_RATIO * high and _thin(high, size) and not _thin(low, size):
         return False
     return _keeps(local.mask, vertex.mask)
 
@@ -995,25 +999,32 @@ def relief_top(res: CoarseResult) -> float:
 #: noise (100k, seed 0) the per-vertex field kept to the flat floor and its
 #: region was the turned-up rims, 6.6-9.0 mm high, while the local means'
 #: field climbed them and its region was the figure, 1.0 mm (0.11-0.16 of
-#: it; IoU 0.000 and 0.197 with the per-vertex reading).  Where both passes
-#: read one relief the share is 0.6-1.4 (40 random coins of `bench_coins.py
-#: --seed 18`, in their working copies) and 0.9-1.2 (the flank matrix and
-#: plaques at 0.08 mm).  The other way round -- a local relief several times
-#: the per-vertex one's -- is no sign: on the pixel coins as given (z in
-#: counts) the local pass that found the bust read 2.7-4.8 x the per-vertex
-#: relief, and the tray's rims, taken by a wrong local field, 4.9 x.  What
-#: tells them apart is that a relief is thin (:func:`_thin`): the coins'
-#: per-vertex reliefs were already a depth map's (5-21 % of the face, in
-#: counts), while on gentler trays (rims rising 4 mm over 20 or 3 over 25,
-#: 0.08 mm noise, 100k) the per-vertex figure was 0.97 % of the scan and the
-#: local rims 4.8 %: a local relief this many times taller is refused where it
-#: is no longer thin and the per-vertex one is.
-LOWER_RELIEF_SHARE = 1.0 / 3.0
+#: it; IoU 0.000 and 0.197 with the per-vertex reading; 0.106 on a 30k
+#: quarter-round one at 0.005 mm, a review's).  Where both passes read one
+#: relief the share is 0.50-1.42 (the coins of `bench_coins.py --seed 18`
+#: and a review's random coins) and 0.9-1.2 (the flank matrix and plaques at
+#: 0.08 mm); a wrong local reading of the same sign that lost a right
+#: per-vertex one came at 0.385-0.47 (engraved bas-relief plaques 4 mm high
+#: on the dome, 15k, a review's).  A quarter lies between, about 1.5 x from
+#: either side.
+LOWER_RELIEF_SHARE = 0.25
+
+#: ... and it does not replace it, however much of it it keeps, where its
+#: relief is more than this many times taller and no longer thin
+#: (:func:`_thin`) while the per-vertex one is.  A local relief several
+#: times the per-vertex one's was the bust on pixel coins as given (z in
+#: counts: 2.7-4.8 x, right; but their per-vertex reliefs were already a
+#: depth map's, 5-21 % of the face) and the rims taken by a wrong local field
+#: on gentler trays (rims rising 4 mm over 20 or 3 over 25, 0.08 mm noise,
+#: 100k: the per-vertex figure 0.97 % of the scan, the local rims 4.8 %,
+#: 4.9 x).
+TALLER_RELIEF_RATIO = 3.0
 
 
 #: The local-means pass replaces the per-vertex one unless it loses this
 #: share of the per-vertex region: what single vertices read as relief,
-#: several noise sigmas high, is relief whatever the local means missed.
+#: several noise sigmas high, is relief whatever the local means missed --
+#: unless the local relief is far lower (:data:`LOWER_RELIEF_SHARE`).
 #: Where the local means found what the vertices missed (a coin's bust,
 #: bas-relief lettering) they hold 0.79-1.00 of it; on a figure on a tray
 #: with steep flanks (100k, seed 0) the local-means fields stayed on the flat
