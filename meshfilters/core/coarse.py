@@ -56,7 +56,7 @@ from scipy import ndimage
 from ..errors import FitError
 from .background import shared_fitter
 from .bspline import Collocation
-from .neighbours import DEPTH_TARGET_SHARE, fixed_subset, relief_length
+from .neighbours import depth_factor, fixed_subset, relief_length
 from .parametrisation import PlaneFrame, frame_all, graph_frame
 from .robust import robust_location_scale
 
@@ -977,9 +977,9 @@ def _local_replaces(local: CoarseResult, vertex: CoarseResult, size: float) -> b
 
 def _thin(height: float, size: float) -> bool:
     """Whether a relief of ``height`` has a relief's proportions on a scan of
-    ``size`` in one unit (at most :data:`~meshfilters.core.neighbours.DEPTH_TARGET_SHARE`
-    of it; a taller one is read as a depth map's, :mod:`~meshfilters.core.depth`)."""
-    return height <= DEPTH_TARGET_SHARE * size
+    ``size`` in one unit: one :func:`~meshfilters.core.neighbours.depth_factor`
+    does not read as a depth map's (:mod:`~meshfilters.core.depth`)."""
+    return depth_factor(height, size) == 1.0
 
 
 def relief_top(res: CoarseResult) -> float:

@@ -47,11 +47,6 @@ FIELD_POINTS = 20_000
 #: 2M scan).
 DECISION_POINTS = 200_000
 
-#: The relief height is this percentile of the sign-corrected heights inside
-#: the coarse region (as the coarse stage reads a relief's height).
-HEIGHT_PERCENTILE = TOP_PERCENTILE
-
-
 @dataclass(frozen=True)
 class DepthScale:
     """The working copy's z: ``factor`` (>= 1) times smaller along ``axis``
@@ -114,7 +109,7 @@ class DepthScale:
 
 
 def relief_height_over_field(points: np.ndarray, frame, mask: np.ndarray, sign: int) -> float:
-    """The relief's height (:data:`HEIGHT_PERCENTILE` of the sign-corrected
+    """The relief's height (:data:`~meshfilters.core.coarse.TOP_PERCENTILE` of the sign-corrected
     heights inside ``mask``) over a :data:`FIELD_NET` x :data:`FIELD_NET`
     cubic fitted to the points outside it, along ``frame``'s normal.  Both
     the fit and the heights are along one axis, so the height is in z's own
@@ -133,7 +128,7 @@ def relief_height_over_field(points: np.ndarray, frame, mask: np.ndarray, sign: 
     except FitError:
         return 0.0  # too little outside the region to read a height: the scan is taken as it is
     r = c[mask, 2] - surf.evaluate(uv[mask])[:, 2]
-    return float(max(np.percentile((1.0 if sign >= 0 else -1.0) * r, HEIGHT_PERCENTILE), 0.0))
+    return float(max(np.percentile((1.0 if sign >= 0 else -1.0) * r, TOP_PERCENTILE), 0.0))
 
 
 def depth_scale(points: np.ndarray, normal_hint: np.ndarray, mask: np.ndarray, sign: int,
