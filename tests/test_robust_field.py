@@ -424,6 +424,19 @@ def test_a_depth_map_tilted_in_its_own_units_is_a_graph_over_its_own_plane(coins
     assert res.mask[scan.truth["label"] == 1].mean() > 0.97
 
 
+@pytest.mark.parametrize("seed", [0, 2, 3, 5])
+def test_a_depth_map_whose_bowl_stands_its_least_squares_plane_on_its_side_is_a_graph_over_xy(seed):
+    """An untilted 1.5 mm bowl in pixels and counts spreads z further than x
+    and y: the least-squares plane is upright, across the z axis, and its
+    normal's z component is a rounding error either way.  The z axis was
+    oriented by that sign, so on these seeds it faced away from every normal
+    and the coin was read from the side (a 50k coin at 0.005 mm: IoU 0.18)."""
+    scan = synthetic.make_coin(20_000, seed=seed, units="pixel", tilt_deg=0.0, bowl=1.5)
+    N = vertex_normals(scan.vertices, scan.faces)
+    assert abs(frame_all(scan.vertices, N.mean(axis=0)).normal[2]) < 0.01
+    assert np.allclose(graph_frame(scan.vertices, N.mean(axis=0), N).normal, UP)
+
+
 def test_a_plaque_over_70_percent_of_the_scan_end_to_end():
     """Measured 0.998 / 0.985 at 100k; 40k here."""
     scan = synthetic.make_scan("plane", "plaque", 40_000, 0.08, 0, coverage=0.7)

@@ -165,7 +165,9 @@ def graph_frame(points: np.ndarray, normal_hint: np.ndarray | None = None,
     N = np.asarray(normals, dtype=np.float64)
     best, share = frame, float(np.mean(N @ frame.normal > 0))
     for axis in np.eye(3):
-        axis = axis * (1.0 if axis @ frame.normal >= 0 else -1.0)
+        # the way most normals face: a bowl the units exaggerate can stand the
+        # least-squares plane on its side, across the axis the scan faces
+        axis = axis * (1.0 if np.mean(N @ axis > 0) >= np.mean(N @ axis < 0) else -1.0)
         facing = float(np.mean(N @ axis > 0))
         if facing > share + GRAPH_GAIN:
             best, share = _frame_along(np.asarray(points, dtype=np.float64), axis), facing
