@@ -9,7 +9,9 @@ import pytest
 
 from meshfilters import synthetic
 from meshfilters.core import CoarseOptions, extract_relief, segment_coarse
-from meshfilters.core.coarse import coarse_segmentation, field_level, level_scale, robust_background_height
+from meshfilters.core.coarse import (LOCAL_SIGMA_PX, LocalMean, Raster, _detrended_means, _local_sigma,
+                                     coarse_segmentation, default_pixel, field_level, level_scale,
+                                     robust_background_height)
 from meshfilters.core.depth import depth_scale
 from meshfilters.core.parametrisation import frame_all, graph_frame
 from meshfilters.core.topology import vertex_normals
@@ -136,6 +138,65 @@ def test_a_coin_whose_relief_hides_in_one_vertexs_noise_is_read_on_local_means(u
     res = segment_coarse(scan.vertices, N.mean(axis=0), normals=N)
     assert res.averaging == "local" and res.sign == 1
     assert res.mask[truth].mean() > 0.95 and (~res.mask[~truth]).mean() > 0.75  # measured 0.97, 0.84
+
+
+_LOW_BUST = synthetic.CoinDesign(portrait_scale=1.08, portrait_height=0.1, portrait_rise=0.41, rim_width=1.15,
+                                 rim_height=0.21, letter_height=0.13)
+
+
+def test_the_stiff_readings_local_means_are_not_biased_at_a_sloped_border():
+    """On a tilted bowl with no relief the means about one cubic span keep to
+    the field at the disc's border; plain means, one-sided there, stand off it
+    by many times their own noise."""
+    rng = np.random.default_rng(0)
+    xy = rng.uniform(-12.5, 12.5, (40_000, 2))
+    xy = xy[np.hypot(*xy.T) < 12.5]
+    field = 0.18 * xy[:, 0] + 1.5 * (xy ** 2).sum(axis=1) / 12.5 ** 2
+    z = field + 0.03 * rng.standard_normal(field.size)
+    uv = (xy + 12.5) / 25.0
+    lm = LocalMean(Raster(xy, default_pixel(xy, xy.shape[0])), LOCAL_SIGMA_PX)
+    means_noise = 0.03 * lm.noise_gain
+    border = np.hypot(*xy.T) > 12.2
+    assert np.abs(lm.mean(z) - field)[border].max() > 5 * means_noise
+    assert np.abs(_detrended_means(lm, uv, z, 1e-5) - field)[border].max() < 5 * means_noise
+
+
+def test_the_local_threshold_sigma_is_the_lower_sides_when_a_low_relief_spreads_the_field_upwards():
+    """Local means of field points half of which are a low relief's slopes
+    (upwards only): the sigma is the field's own, not the relief's spread.
+    Spread both ways (a shape the fit left in the field), the robust sigma
+    stays."""
+    rng = np.random.default_rng(0)
+    xy = rng.uniform(0.0, 20.0, (20_000, 2))
+    ras = Raster(xy, default_pixel(xy, xy.shape[0]))
+    noise = 0.03 * LocalMean(ras, LOCAL_SIGMA_PX).noise_gain
+    clean = noise * rng.standard_normal(10_000)
+    slopes = rng.uniform(0.0, 20 * noise, 10_000)
+    assert _local_sigma(clean, 0.03, ras, LOCAL_SIGMA_PX) == pytest.approx(noise, rel=0.1)
+    assert _local_sigma(np.concatenate([clean, slopes]), 0.03, ras, LOCAL_SIGMA_PX) == pytest.approx(noise, rel=0.2)
+    misfit = 5 * noise * rng.standard_normal(10_000)
+    assert _local_sigma(misfit, 0.03, ras, LOCAL_SIGMA_PX) == pytest.approx(5 * noise, rel=0.2)
+
+
+@pytest.mark.parametrize("seed", [0, 2])
+def test_a_low_bust_on_a_tilted_bowl_under_noise_is_read_on_local_means(seed):
+    """A bust 0.04-0.11 mm high at 0.03 mm noise, the coin tilted 10 degrees
+    in a 1.5 mm bowl (``bench_coins.py --seed 19``'s coin 30, 40k here).
+    Two things kept the local pass from it (coarse IoU 0.067 and 0.118):
+    - the stiff readings averaged the heights themselves, one-sided at the
+      border, where the field's slope biased the means by many times their
+      noise: the readings cut the border off and parted on too little of the
+      scan to call the pass;
+    - the local threshold's sigma was read on the field's points, half of
+      them the bust's low slopes, 6 x the means' noise.
+    Measured 0.876 / 0.866 (recall 0.97-0.99) with both fixed."""
+    scan = synthetic.make_coin(40_000, noise=0.03, seed=seed, tilt_deg=10.0, bowl=1.5, design=_LOW_BUST)
+    truth = scan.truth["label"] == 1
+    N = vertex_normals(scan.vertices, scan.faces)
+    res = segment_coarse(scan.vertices, N.mean(axis=0), normals=N)
+    assert res.averaging == "local" and res.sign == 1
+    assert res.mask[truth].mean() > 0.95
+    assert (res.mask & truth).sum() / (res.mask | truth).sum() > 0.8
 
 
 def test_a_rough_field_round_a_smooth_raised_panel_keeps_the_panel_raised():

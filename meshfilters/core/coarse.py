@@ -534,12 +534,24 @@ def _is_flat_top(level: _Field, mix: _Field) -> bool:
 LOCAL_APART = 0.5
 
 
+def _detrended_means(lmean: LocalMean, uv: np.ndarray, z: np.ndarray, gamma: float) -> np.ndarray:
+    """Local means of the heights ``z`` about one cubic span fitted through
+    all of them: a mean is one-sided at the data's border, and there the
+    field's own slope biases it (a coin tilted 10 degrees in a 1.5 mm bowl:
+    0.4 at its rim, a bias of 18 x the means' noise), so that the stiff
+    readings cut the border off as relief; about the span only what the span
+    leaves (the relief, the field's finer shape) is averaged."""
+    fit = MongeFit(uv, z, gamma)
+    trend = fit.z(fit(MIN_NET, np.ones(z.size, dtype=bool)))
+    return trend + lmean.mean(z - trend)
+
+
 def _stiff_readings(uv, z, few, gamma, k, noise, signs, lmean=None):
     """The stiff fields (:func:`stiff_field`) of each sign in ``signs`` on the
     ``few`` points, of the heights ``z`` or, with ``lmean``, of their local
     means at the local means' noise (the vertices' times the Gaussian's gain).
     Returns (the heights judged, for every point; {sign: _Field})."""
-    zs = z if lmean is None else lmean.mean(z)
+    zs = z if lmean is None else _detrended_means(lmean, uv, z, gamma)
     noise_s = noise if lmean is None else noise * lmean.noise_gain
     fit = MongeFit(uv[few], zs[few], gamma)
     return zs, {t: stiff_field(fit, zs[few], t, k, noise_s) for t in signs}
@@ -1059,6 +1071,23 @@ def _local_heights(ras: Raster, sigma_px: float, hs: np.ndarray, weight: np.ndar
     return ras.lookup(img), ras.lookup(img >= 0.5 * ref)
 
 
+def _local_sigma(hd_field: np.ndarray, sigma: float, ras: Raster, sigma_px: float) -> float:
+    """The noise of the local-mean heights ``hd_field`` (sign-corrected: the
+    relief above) of the field's points: their robust sigma, or their spread
+    below the field's level (:func:`field_level`; the RMS of the lower side,
+    a half-normal's sigma) where that is smaller.  A bas-relief whose low
+    slopes lie within the field's band spreads those means upwards only: on
+    a coin at 0.03 mm (150k, bowl 1.5 mm, portrait 0.04-0.11 mm high) they
+    gave 0.026 mm against 0.0045 mm of noise, and the threshold (4 x) stood
+    over most of the bust.  A field the fit leaves some shape in (a tray's
+    rims) spreads them both ways, and keeps its sigma."""
+    robust = float(_robust_sigma(hd_field)[1])
+    noise = sigma * LocalMean(ras, sigma_px).noise_gain
+    level = field_level(hd_field, 1, level_scale(hd_field, noise))
+    below = hd_field[hd_field < level] - level
+    return float(min(robust, np.sqrt(np.mean(below ** 2)))) if below.size else robust
+
+
 def _segment(P, normal_hint, frame, xy, px, sign, threshold, closing, margin, min_region, refine, size, local,
              check_doubt=False, default_sign=1):
     """The two passes of :func:`coarse_segmentation` with per-vertex (``local``
@@ -1078,7 +1107,7 @@ def _segment(P, normal_hint, frame, xy, px, sign, threshold, closing, margin, mi
     # detection heights: per vertex, or local means (with their own noise level)
     if local:
         hd, within = _local_heights(ras, sl, s * h)
-        t_sigma = _robust_sigma(hd[inlier])[1]
+        t_sigma = _local_sigma(hd[inlier], sigma, ras, sl)
     else:
         hd, t_sigma, within = s * h, sigma, None
     t = threshold if threshold > 0 else auto_threshold(hd, t_sigma)
@@ -1104,7 +1133,7 @@ def _segment(P, normal_hint, frame, xy, px, sign, threshold, closing, margin, mi
             fitted = par.patch & ~ign
             if local:
                 hd, within = _local_heights(ras, sl, s * h, par.patch.astype(np.float64))
-                t_sigma = _robust_sigma(hd[fit])[1]
+                t_sigma = _local_sigma(hd[fit], sigma, ras, sl)
             else:
                 hd, t_sigma = s * h, sigma
             t = threshold if threshold > 0 else auto_threshold(hd, t_sigma)
