@@ -157,8 +157,9 @@ def test_the_stiff_readings_local_means_are_not_biased_at_a_sloped_border():
     lm = LocalMean(Raster(xy, default_pixel(xy, xy.shape[0])), LOCAL_SIGMA_PX)
     means_noise = 0.03 * lm.noise_gain
     border = np.hypot(*xy.T) > 12.2
-    assert np.abs(lm.mean(z) - field)[border].max() > 5 * means_noise
-    assert np.abs(_detrended_means(lm, uv, z, 1e-5) - field)[border].max() < 5 * means_noise
+    mean_err, detrended_err = (lm.mean(z) - field)[border], (_detrended_means(lm, uv, z, 1e-5) - field)[border]
+    assert np.median(np.abs(mean_err)) > 5 * means_noise
+    assert np.abs(detrended_err).max() < 5 * means_noise
 
 
 def test_the_local_threshold_sigma_is_the_lower_sides_when_a_low_relief_spreads_the_field_upwards():
@@ -176,6 +177,10 @@ def test_the_local_threshold_sigma_is_the_lower_sides_when_a_low_relief_spreads_
     assert _local_sigma(np.concatenate([clean, slopes]), 0.03, ras, LOCAL_SIGMA_PX) == pytest.approx(noise, rel=0.2)
     misfit = 5 * noise * rng.standard_normal(10_000)
     assert _local_sigma(misfit, 0.03, ras, LOCAL_SIGMA_PX) == pytest.approx(5 * noise, rel=0.2)
+    # tails both ways (a tenth of the points 10 x wider): the lower side's RMS is 3.3 x the core's, the robust sigma stays
+    tails = np.concatenate([noise * rng.standard_normal(9_000), 10 * noise * rng.standard_normal(1_000)])
+    assert _local_sigma(tails, 0.03, ras, LOCAL_SIGMA_PX) < 1.5 * noise
+    assert _local_sigma(np.array([]), 0.03, ras, LOCAL_SIGMA_PX) >= 0.0  # no field points: no crash
 
 
 @pytest.mark.parametrize("seed", [0, 2])

@@ -716,8 +716,9 @@ def robust_background_height(points: np.ndarray, frame: PlaneFrame, sign: str = 
     # the vertices' times noise_gain, for white noise): a coin's bust and
     # legend within 3 sigmas of one vertex's noise (40k at 0.02 mm, 100k at
     # 0.03) put both readings on one field, and the majority field of a relief
-    # over half the face read it as engraved.  Not guarded: a one-sided local
-    # mean at the data's border, biased on a curved field
+    # over half the face read it as engraved.  The means are taken about one
+    # cubic span (_detrended_means): a one-sided local mean at the data's
+    # border is biased by the field's slope
     zs, fields = _stiff_readings(uv, z, few, gamma, k, noise, signs, lmean)
     s, by_default = _choose_sign(fields, k, default_sign) if sign == "auto" else (signs[0], False)
     doubt = (check_doubt and lmean is None and sign == "auto" and sub.size >= STIFF_POINTS
@@ -1071,6 +1072,11 @@ def _local_heights(ras: Raster, sigma_px: float, hs: np.ndarray, weight: np.ndar
     return ras.lookup(img), ras.lookup(img >= 0.5 * ref)
 
 
+#: Fewer field points than this give the threshold their robust sigma alone:
+#: the level of a histogram needs a few points on each side.
+MIN_SIGMA_POINTS = 10
+
+
 def _local_sigma(hd_field: np.ndarray, sigma: float, ras: Raster, sigma_px: float) -> float:
     """The noise of the local-mean heights ``hd_field`` (sign-corrected: the
     relief above) of the field's points: their robust sigma, or their spread
@@ -1081,7 +1087,11 @@ def _local_sigma(hd_field: np.ndarray, sigma: float, ras: Raster, sigma_px: floa
     gave 0.026 mm against 0.0045 mm of noise, and the threshold (4 x) stood
     over most of the bust.  A field the fit leaves some shape in (a tray's
     rims) spreads them both ways, and keeps its sigma."""
+    if hd_field.size == 0:
+        return NOISE_FLOOR  # no field points: the threshold is the relief's share alone (auto_threshold)
     robust = float(_robust_sigma(hd_field)[1])
+    if hd_field.size < MIN_SIGMA_POINTS:
+        return robust
     noise = sigma * LocalMean(ras, sigma_px).noise_gain
     level = field_level(hd_field, 1, level_scale(hd_field, noise))
     below = hd_field[hd_field < level] - level

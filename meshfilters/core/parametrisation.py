@@ -158,7 +158,9 @@ def graph_frame(points: np.ndarray, normal_hint: np.ndarray | None = None,
     of the vertex normals facing it.  A depth map in pixels and depth counts
     (z in other units than x and y) is a graph over its own (x, y) plane, but a
     tilt or a bowl that the units exaggerate can fold it over the least-squares
-    plane, where no Monge patch can follow it.  normals : (n, 3), optional."""
+    plane, where no Monge patch can follow it.  An axis frame faces the way
+    most of the normals do (outward, for a mesh's vertex normals), whatever
+    ``normal_hint`` says.  normals : (n, 3), optional."""
     frame = frame_all(points, normal_hint)
     if normals is None:
         return frame
