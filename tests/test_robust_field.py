@@ -173,14 +173,14 @@ def test_the_local_threshold_sigma_is_the_lower_sides_when_a_low_relief_spreads_
     noise = 0.03 * LocalMean(ras, LOCAL_SIGMA_PX).noise_gain
     clean = noise * rng.standard_normal(10_000)
     slopes = rng.uniform(0.0, 20 * noise, 10_000)
-    assert _local_sigma(clean, 0.03, ras, LOCAL_SIGMA_PX) == pytest.approx(noise, rel=0.1)
-    assert _local_sigma(np.concatenate([clean, slopes]), 0.03, ras, LOCAL_SIGMA_PX) == pytest.approx(noise, rel=0.2)
+    assert _local_sigma(clean, noise) == pytest.approx(noise, rel=0.1)
+    assert _local_sigma(np.concatenate([clean, slopes]), noise) == pytest.approx(noise, rel=0.2)
     misfit = 5 * noise * rng.standard_normal(10_000)
-    assert _local_sigma(misfit, 0.03, ras, LOCAL_SIGMA_PX) == pytest.approx(5 * noise, rel=0.2)
+    assert _local_sigma(misfit, noise) == pytest.approx(5 * noise, rel=0.2)
     # tails both ways (a tenth of the points 10 x wider): the lower side's RMS is 3.3 x the core's, the robust sigma stays
     tails = np.concatenate([noise * rng.standard_normal(9_000), 10 * noise * rng.standard_normal(1_000)])
-    assert _local_sigma(tails, 0.03, ras, LOCAL_SIGMA_PX) < 1.5 * noise
-    assert _local_sigma(np.array([]), 0.03, ras, LOCAL_SIGMA_PX) >= 0.0  # no field points: no crash
+    assert _local_sigma(tails, noise) < 1.5 * noise
+    assert _local_sigma(np.array([]), noise) >= 0.0  # no field points: no crash
 
 
 @pytest.mark.parametrize("seed", [0, 2])

@@ -56,6 +56,7 @@ from scipy import ndimage
 from ..errors import FitError
 from .background import shared_fitter
 from .bspline import Collocation
+from .memo import LastResult, content_key
 from .neighbours import depth_factor, fixed_subset, relief_length
 from .parametrisation import PlaneFrame, frame_all, graph_frame
 from .robust import robust_location_scale
@@ -541,9 +542,21 @@ def _detrended_means(lmean: LocalMean, uv: np.ndarray, z: np.ndarray, gamma: flo
     0.4 at its rim, a bias of 18 x the means' noise), so that the stiff
     readings cut the border off as relief; about the span only what the span
     leaves (the relief, the field's finer shape) is averaged."""
+    trend = _TREND(content_key(uv, z, gamma), lambda: _cubic_through_all(uv, z, gamma))
+    return trend + lmean.mean(z - trend)
+
+
+#: The last trend of :func:`_detrended_means`: the per-vertex pass's doubt
+#: check and the local pass ask for the same one (0.14 s at 100k points).
+_TREND = LastResult()
+
+
+def _cubic_through_all(uv: np.ndarray, z: np.ndarray, gamma: float) -> np.ndarray:
+    """One cubic span fitted through all of ``z``, at the points (read-only)."""
     fit = MongeFit(uv, z, gamma)
     trend = fit.z(fit(MIN_NET, np.ones(z.size, dtype=bool)))
-    return trend + lmean.mean(z - trend)
+    trend.flags.writeable = False
+    return trend
 
 
 def _stiff_readings(uv, z, few, gamma, k, noise, signs, lmean=None):
@@ -1077,11 +1090,12 @@ def _local_heights(ras: Raster, sigma_px: float, hs: np.ndarray, weight: np.ndar
 MIN_SIGMA_POINTS = 10
 
 
-def _local_sigma(hd_field: np.ndarray, sigma: float, ras: Raster, sigma_px: float) -> float:
+def _local_sigma(hd_field: np.ndarray, noise: float) -> float:
     """The noise of the local-mean heights ``hd_field`` (sign-corrected: the
     relief above) of the field's points: their robust sigma, or their spread
-    below the field's level (:func:`field_level`; the RMS of the lower side,
-    a half-normal's sigma) where that is smaller.  A bas-relief whose low
+    below the field's level (:func:`field_level`, judged at ``noise``, what
+    the Gaussian keeps of a vertex's noise; the RMS of the lower side, a
+    half-normal's sigma) where that is smaller.  A bas-relief whose low
     slopes lie within the field's band spreads those means upwards only: on
     a coin at 0.03 mm (150k, bowl 1.5 mm, portrait 0.04-0.11 mm high) they
     gave 0.026 mm against 0.0045 mm of noise, and the threshold (4 x) stood
@@ -1092,7 +1106,6 @@ def _local_sigma(hd_field: np.ndarray, sigma: float, ras: Raster, sigma_px: floa
     robust = float(_robust_sigma(hd_field)[1])
     if hd_field.size < MIN_SIGMA_POINTS:
         return robust
-    noise = sigma * LocalMean(ras, sigma_px).noise_gain
     level = field_level(hd_field, 1, level_scale(hd_field, noise))
     below = hd_field[hd_field < level] - level
     return float(min(robust, np.sqrt(np.mean(below ** 2)))) if below.size else robust
@@ -1111,13 +1124,14 @@ def _segment(P, normal_hint, frame, xy, px, sign, threshold, closing, margin, mi
 
     sl = LOCAL_SIGMA_PX if local else 0.0
     ras = Raster(xy, px) if local else None
+    gain = LocalMean(ras, sl).noise_gain if local else 0.0  # of the detection heights' Gaussian
     fh = robust_background_height(P, frame, sign, local=sl, check_doubt=check_doubt, default_sign=default_sign)
     h, inlier, sigma, s, doubt = fh[:5]
     fitted = np.ones(P.shape[0], dtype=bool)
     # detection heights: per vertex, or local means (with their own noise level)
     if local:
         hd, within = _local_heights(ras, sl, s * h)
-        t_sigma = _local_sigma(hd[inlier], sigma, ras, sl)
+        t_sigma = _local_sigma(hd[inlier], sigma * gain)
     else:
         hd, t_sigma, within = s * h, sigma, None
     t = threshold if threshold > 0 else auto_threshold(hd, t_sigma)
@@ -1143,7 +1157,7 @@ def _segment(P, normal_hint, frame, xy, px, sign, threshold, closing, margin, mi
             fitted = par.patch & ~ign
             if local:
                 hd, within = _local_heights(ras, sl, s * h, par.patch.astype(np.float64))
-                t_sigma = _local_sigma(hd[fit], sigma, ras, sl)
+                t_sigma = _local_sigma(hd[fit], sigma * gain)
             else:
                 hd, t_sigma = s * h, sigma
             t = threshold if threshold > 0 else auto_threshold(hd, t_sigma)

@@ -169,8 +169,10 @@ def graph_frame(points: np.ndarray, normal_hint: np.ndarray | None = None,
     for axis in np.eye(3):
         # the way most normals face: a bowl the units exaggerate can stand the
         # least-squares plane on its side, across the axis the scan faces
-        axis = axis * (1.0 if np.mean(N @ axis > 0) >= np.mean(N @ axis < 0) else -1.0)
-        facing = float(np.mean(N @ axis > 0))
+        along = N @ axis
+        facing, away = float(np.mean(along > 0)), float(np.mean(along < 0))
+        if away > facing:
+            axis, facing = -axis, away
         if facing > share + GRAPH_GAIN:
             best, share = _frame_along(np.asarray(points, dtype=np.float64), axis), facing
     return best
