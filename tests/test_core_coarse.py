@@ -418,6 +418,66 @@ def test_a_local_reading_of_a_much_taller_relief_that_is_no_longer_thin_is_refus
     assert _local_replaces(_reading(1000, slice(0, 300), 5.0), vertex, 400.0)  # 1.25 % of the scan: thin
 
 
+def test_small_regions_are_dropped_at_the_datas_edge_only():
+    """A region under min_region of the largest is dropped where it reaches the data's edge (the
+    raster's border or a gap in the data: a fit's extrapolation leaves blobs there), and kept
+    inside the data (a coin's letter beside its bust)."""
+    from meshfilters.core.coarse import _small_at_edge
+
+    occupied = np.ones((60, 60), dtype=bool)
+    occupied[40:50, 5:15] = False  # a gap in the data
+    lab = np.zeros((60, 60), dtype=int)
+    lab[10:40, 20:50] = 1  # the relief, 900 pixels
+    lab[30:32, 5:7] = 2  # a letter inside the data
+    lab[0:2, 55:57] = 3  # a blob at the raster's border
+    lab[51:53, 8:10] = 4  # a blob at the gap
+    lab[55:57, 30:32] = 5  # a letter three pixels in from the border: inside
+    areas = np.bincount(lab.ravel()).astype(float)
+    areas[0] = 0
+    assert _small_at_edge(lab, areas, 0.02, occupied).tolist() == [False, False, False, True, True, False]
+    assert not _small_at_edge(lab, areas, 0.0, occupied).any()
+
+
+def test_a_local_reading_after_an_empty_per_vertex_one_is_taken_however_tall():
+    """The per-vertex pass found no region (a 50k pixel coin's working copy at 0.02 mm: its field
+    took the bust in); the local pass finds the coin's relief, a depth map's height (5 % of the
+    scan).  There is no per-vertex relief for it to be taller than: the guard against a local field
+    climbing a tray's rims refused it, and the run stopped with "found no relief"."""
+    from meshfilters.core.coarse import _local_replaces
+
+    nothing = _reading(1000, slice(0, 0), 0.0)
+    assert _local_replaces(_reading(1000, slice(0, 300), 5.0), nothing, 100.0)
+    assert not _local_replaces(nothing, nothing, 100.0)  # an empty local region is still refused
+
+
+def test_the_local_pass_keeps_the_per_vertex_regions_of_its_relief():
+    """Both passes read one raised relief; the per-vertex one also found a small region the local
+    means blurred below their threshold (a letter): it is added, grown by the local margin.  A
+    per-vertex region of another sign, or of a relief over 4 x taller (a tray's rims against its
+    figure), is not."""
+    from dataclasses import replace
+
+    from scipy.spatial import cKDTree
+
+    from meshfilters.core.coarse import _with_vertex_regions
+
+    g = np.arange(40, dtype=float)
+    xy = np.stack(np.meshgrid(g, g), axis=-1).reshape(-1, 2)
+    bust = (xy[:, 0] < 15) & (xy[:, 1] < 15)
+    letter = (np.abs(xy[:, 0] - 30) <= 1) & (np.abs(xy[:, 1] - 30) <= 1)
+    local = _reading(xy.shape[0], slice(0, 0), 1.0)
+    local = replace(local, mask=bust, height=np.where(bust, 1.0, 0.0), margin=1.0)
+    vertex = replace(local, mask=bust | letter, height=np.where(bust | letter, 1.0, 0.0), threshold=0.4)
+    merged = _with_vertex_regions(local, vertex, xy, 1.0, 0.0, 0.0)
+    assert merged.mask[letter].all() and merged.mask[bust].all()
+    far = cKDTree(xy[bust | letter]).query(xy)[0] > 2.5
+    assert not merged.mask[far].any()  # grown by about the margin only
+    assert not _with_vertex_regions(local, replace(vertex, sign=-1, height=-vertex.height), xy, 1.0, 0.0,
+                                    0.0).mask[letter].any()
+    taller = replace(vertex, height=5.0 * vertex.height, threshold=2.0)
+    assert not _with_vertex_regions(local, taller, xy, 1.0, 0.0, 0.0).mask[letter].any()
+
+
 def test_the_figure_on_a_tray_at_low_noise_is_read_without_its_rims():
     """At 0.02 mm noise the per-vertex field keeps to the tray's flat floor and its region is the
     turned-up rims (IoU 0.000 before); the local means' field climbs them and its region, the

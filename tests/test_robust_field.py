@@ -81,13 +81,14 @@ def test_a_noisier_coin_keeps_its_bust_out_of_the_field():
     largely within 3 sigmas of a single vertex, and a field refined per vertex
     followed it (the coarse region held 26 % of the relief).  In the
     local-means pass the refined field also rejects what stands out of the
-    local means of its residuals: the region holds the relief (0.976) and
-    leaves most of the field (0.864)."""
+    local means of its residuals: the region holds the relief (0.989) and
+    leaves most of the field (0.787; 0.864 before the legend's letters were
+    kept in the region, each with its margin)."""
     scan = synthetic.make_coin(60_000, noise=0.02, seed=0, tilt_deg=6.0, bowl=0.5)
     truth = scan.truth["label"] == 1
     res = coarse_segmentation(scan.vertices, UP)
     assert res.averaging == "local" and res.sign == 1
-    assert res.mask[truth].mean() > 0.95 and (~res.mask[~truth]).mean() > 0.8
+    assert res.mask[truth].mean() > 0.95 and (~res.mask[~truth]).mean() > 0.75
 
 
 def test_a_coin_under_more_noise_than_its_relief_keeps_its_sign():
@@ -102,6 +103,27 @@ def test_a_coin_under_more_noise_than_its_relief_keeps_its_sign():
     res = coarse_segmentation(scan.vertices, UP)
     assert res.averaging == "local" and res.sign == 1
     assert res.mask[truth].mean() > 0.95 and (~res.mask[~truth]).mean() > 0.75
+
+
+def test_a_coins_legend_is_in_the_coarse_region():
+    """A coin at 0.005 mm (40k vertices, seed 1, tilted 3 degrees) with letters 0.06 mm high, a
+    wide bust and a thin rim.  Each letter is well under 2 % of the rim and bust, which dropped
+    it (min_region, which now drops small regions at the data's edge only); and the local pass,
+    which a low bust calls, blurs a stroke
+    below its threshold: the legend and date were left out whole (0.000 of their vertices in
+    the region), and the later stages never label them.  The per-vertex pass's regions of the
+    same relief are kept now."""
+    from meshfilters.synthetic import coin_design
+
+    design = synthetic.CoinDesign(portrait_scale=1.03, portrait_height=0.1, portrait_rise=1.09, rim_width=0.51,
+                                  rim_height=0.27, letter_height=0.06)
+    scan = synthetic.make_coin(40_000, noise=0.005, seed=1, tilt_deg=3.0, design=design)
+    truth = scan.truth["label"] == 1
+    letters = truth & (coin_design.coin_parts(scan.truth["st"], design)["lettering"][0] < 0)
+    res = coarse_segmentation(scan.vertices, UP)
+    assert res.sign == 1 and letters.sum() > 1000
+    assert res.mask[letters].mean() > 0.95  # measured 0.999
+    assert res.mask[truth].mean() > 0.95 and (~res.mask[~truth]).mean() > 0.5
 
 
 def test_a_coin_whose_bust_the_vertex_fits_took_in_is_redone_on_local_means():

@@ -810,13 +810,35 @@ def fill_holes_keeping_exterior(img: np.ndarray, occupied: np.ndarray) -> np.nda
     return ~keep[bg]
 
 
+def _small_at_edge(lab: np.ndarray, areas: np.ndarray, min_region: float, occupied: np.ndarray) -> np.ndarray:
+    """Per region of ``lab`` (index 0: none), whether it holds under
+    ``min_region`` of the largest one's ``areas`` and comes within
+    :data:`FIELD_JOIN_PX` pixels of the data's edge (where the ``occupied``
+    pixels end, gaps of up to FIELD_JOIN_PX pixels counting as data).
+
+    At the edge a fit extrapolates, and a tray's rims at 0.02 mm noise left
+    blobs of 0.1 % of the scan there: their insides, trained as relief, taught
+    the SVM that the field is relief, and the lettering's counters were filled
+    (hidden recall 0.999 -> 0.697 when they were kept).  Inside the data a
+    small region is a relief's own: a coin's letters and date, each well under
+    2 % of its rim and bust, were all dropped when every small region was."""
+    pad, ring = FIELD_JOIN_PX + 1, np.ones((3, 3))
+    outside = ~ndimage.binary_dilation(np.pad(occupied, pad), structure=ring, iterations=FIELD_JOIN_PX)
+    near_edge = ndimage.binary_dilation(outside, structure=ring, iterations=2 * FIELD_JOIN_PX + 1)[pad:-pad, pad:-pad]
+    at_edge = np.zeros(areas.size, dtype=bool)
+    at_edge[np.unique(lab[near_edge])] = True
+    at_edge[0] = False
+    return at_edge & (areas < min_region * areas.max())
+
+
 def _regions_from_heights(xy: np.ndarray, hs: np.ndarray, t: float, closing: float, margin: float,
                           min_region: float, px: float, within: np.ndarray | None = None, fill: bool = True):
     """Hysteresis threshold of the sign-corrected heights ``hs`` on a raster
     (regions above t/2 that reach above t with at least ``MIN_SEED_VERTICES``
     vertices; the low set limited to ``within`` if given), narrow concavities
-    closed, main regions kept (judged after the closing: ``min_region`` x the
-    largest), holes filled (``fill``; :func:`fill_holes_keeping_exterior`),
+    closed, small regions at the data's edge dropped (judged after the
+    closing: :func:`_small_at_edge`), holes filled (``fill``;
+    :func:`fill_holes_keeping_exterior`),
     grown by ``margin``.  Returns (mask, number of hysteresis regions kept)."""
     ras = Raster(xy, px)
     high, occupied = ras.rasterise(hs > t)
@@ -848,7 +870,7 @@ def _regions_from_heights(xy: np.ndarray, hs: np.ndarray, t: float, closing: flo
     lab2, nlab2 = ndimage.label(closed, structure=np.ones((3, 3)))
     areas = np.bincount(lab2.ravel(), weights=img.ravel().astype(float), minlength=nlab2 + 1)
     areas[0] = 0
-    keep = np.flatnonzero(areas >= min_region * areas.max())
+    keep = np.flatnonzero(~_small_at_edge(lab2, areas, min_region, occupied))
     keep = keep[keep > 0]
     kept = np.isin(lab2, keep)
     regions = np.unique(lab[kept & img]).size  # hysteresis regions kept
@@ -931,7 +953,8 @@ def coarse_segmentation(points: np.ndarray, normal_hint: np.ndarray, sign: str =
         height estimate (the 99.5th percentile of the sign-corrected heights), so
         the margin keeps its proportion to the training strips (~3 x the height).
     min_region : regions (after the closing) smaller than this fraction of the
-        largest are dropped.
+        largest are dropped where they reach the data's edge
+        (:func:`_small_at_edge`).
     pixel : raster pixel size; 0 = about the vertex spacing.
     averaging : 'vertex' -- per-vertex heights in the background's rejection and
         the threshold; 'local' -- local means over ``LOCAL_SIGMA_PX`` pixels in
@@ -970,8 +993,29 @@ def coarse_segmentation(points: np.ndarray, normal_hint: np.ndarray, sign: str =
         # for want of evidence of its own the local pass keeps the per-vertex sign
         loc, _, _ = _segment(*args, local=True, default_sign=res.sign)
         if _local_replaces(loc, res, size):
-            res = replace(loc, sign_by_default=loc.sign_by_default and res.sign_by_default)
+            loc = replace(loc, sign_by_default=loc.sign_by_default and res.sign_by_default)
+            res = _with_vertex_regions(loc, res, xy, px, closing, min_region)
     return res
+
+
+def _with_vertex_regions(local: CoarseResult, vertex: CoarseResult, xy: np.ndarray, px: float,
+                         closing: float, min_region: float) -> CoarseResult:
+    """The local pass's result with the per-vertex pass's regions added
+    (grown by the local pass's margin) where both read one relief: the same
+    sign, and a local relief at least :data:`LOWER_RELIEF_SHARE` of the
+    per-vertex one's height (below it the per-vertex region is not that
+    relief: :func:`_local_replaces`).  The local means blur a stroke a few
+    vertices wide below their threshold, which single vertices read many
+    noise sigmas high: a coin's letters 0.06 mm high at 0.005 mm noise (80k)
+    averaged 0.025 mm against the local threshold of 0.038 and were left out
+    whole, while the per-vertex heights put 71 % of them over 0.041."""
+    same_relief = local.sign == vertex.sign and relief_top(local) >= LOWER_RELIEF_SHARE * relief_top(vertex)
+    if not (same_relief and vertex.mask.any()):
+        return local
+    added, _ = _regions_from_heights(xy, vertex.sign * vertex.height, vertex.threshold, closing, local.margin,
+                                     min_region, px, fill=False)
+    mask = local.mask | added
+    return replace(local, mask=mask, field_share=largest_field_share(xy, px, mask))
 
 
 def _local_replaces(local: CoarseResult, vertex: CoarseResult, size: float) -> bool:
@@ -988,7 +1032,9 @@ def _local_replaces(local: CoarseResult, vertex: CoarseResult, size: float) -> b
     from its readings' spreads, and nothing decided on local means, which
     defaulted to raised before (IoU 0.86 -> 0.16 when that was taken) and
     keep it engraved now.  A local pass with an empty region (an engraved
-    figure on the cylinder, forced) is refused."""
+    figure on the cylinder, forced) is refused; one after a per-vertex pass
+    with an empty region is taken, whatever its height (there is nothing the
+    per-vertex pass found for it to be taller than)."""
     if not local.mask.any():
         return False
     if local.sign != vertex.sign:
@@ -996,7 +1042,7 @@ def _local_replaces(local: CoarseResult, vertex: CoarseResult, size: float) -> b
     low, high = relief_top(local), relief_top(vertex)
     if low < LOWER_RELIEF_SHARE * high:
         return True
-    if low > TALLER_RELIEF_RATIO * high and _thin(high, size) and not _thin(low, size):
+    if 0 < high and TALLER_RELIEF_RATIO * high < low and _thin(high, size) and not _thin(low, size):
         return False
     return _keeps(local.mask, vertex.mask)
 
