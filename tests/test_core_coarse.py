@@ -419,23 +419,32 @@ def test_a_local_reading_of_a_much_taller_relief_that_is_no_longer_thin_is_refus
 
 
 def test_small_regions_are_dropped_at_the_datas_edge_only():
-    """A region under min_region of the largest is dropped where it reaches the data's edge (the
-    raster's border or a gap in the data: a fit's extrapolation leaves blobs there), and kept
-    inside the data (a coin's letter beside its bust)."""
-    from meshfilters.core.coarse import _small_at_edge
+    """Of the per-vertex heights, a region under min_region of the largest is dropped where it
+    comes within 2 pixels of the data's edge (the raster's border, or a gap in the data wider than
+    4 pixels: a fit's extrapolation leaves blobs there), and kept inside the data (a coin's letter
+    beside its bust).  Of the local means every small region is dropped."""
+    from meshfilters.core.coarse import _small_regions
 
     occupied = np.ones((60, 60), dtype=bool)
     occupied[40:50, 5:15] = False  # a gap in the data
+    occupied[20:24, 52:56] = False  # a sampling gap: data
     lab = np.zeros((60, 60), dtype=int)
     lab[10:40, 20:50] = 1  # the relief, 900 pixels
     lab[30:32, 5:7] = 2  # a letter inside the data
     lab[0:2, 55:57] = 3  # a blob at the raster's border
     lab[51:53, 8:10] = 4  # a blob at the gap
-    lab[55:57, 30:32] = 5  # a letter three pixels in from the border: inside
+    lab[54:57, 30:32] = 5  # a letter three pixels in from the border: inside
+    lab[2:4, 30:32] = 6  # two pixels in: at the edge
+    lab[24:26, 52:54] = 7  # beside the sampling gap
     areas = np.bincount(lab.ravel()).astype(float)
     areas[0] = 0
-    assert _small_at_edge(lab, areas, 0.02, occupied).tolist() == [False, False, False, True, True, False]
-    assert not _small_at_edge(lab, areas, 0.0, occupied).any()
+    dropped = _small_regions(lab, areas, 0.02, occupied, edge_only=True)
+    assert dropped.tolist() == [False, False, False, True, True, False, True, False]
+    assert not _small_regions(lab, areas, 0.0, occupied, edge_only=True).any()
+    assert _small_regions(lab, areas, 0.02, occupied, edge_only=False).tolist() == [False, False] + [True] * 6
+    wider = occupied.copy()
+    wider[20:25, 52:57] = False  # five pixels: an edge
+    assert _small_regions(lab, areas, 0.02, wider, edge_only=True)[7]
 
 
 def test_a_local_reading_after_an_empty_per_vertex_one_is_taken_however_tall():

@@ -88,7 +88,7 @@ def test_a_noisier_coin_keeps_its_bust_out_of_the_field():
     truth = scan.truth["label"] == 1
     res = coarse_segmentation(scan.vertices, UP)
     assert res.averaging == "local" and res.sign == 1
-    assert res.mask[truth].mean() > 0.95 and (~res.mask[~truth]).mean() > 0.75
+    assert res.mask[truth].mean() > 0.95 and (~res.mask[~truth]).mean() > 0.77
 
 
 def test_a_coin_under_more_noise_than_its_relief_keeps_its_sign():
@@ -108,11 +108,10 @@ def test_a_coin_under_more_noise_than_its_relief_keeps_its_sign():
 def test_a_coins_legend_is_in_the_coarse_region():
     """A coin at 0.005 mm (40k vertices, seed 1, tilted 3 degrees) with letters 0.06 mm high, a
     wide bust and a thin rim.  Each letter is well under 2 % of the rim and bust, which dropped
-    it (min_region, which now drops small regions at the data's edge only); and the local pass,
-    which a low bust calls, blurs a stroke
-    below its threshold: the legend and date were left out whole (0.000 of their vertices in
-    the region), and the later stages never label them.  The per-vertex pass's regions of the
-    same relief are kept now."""
+    it (min_region, which now drops small per-vertex regions at the data's edge only); and the
+    local pass, which a low bust calls, blurs a stroke below its threshold: the legend and date
+    were left out whole (0.000 of their vertices in the region), and the later stages never
+    label them.  The per-vertex pass's regions of the same relief are kept now."""
     from meshfilters.synthetic import coin_design
 
     design = synthetic.CoinDesign(portrait_scale=1.03, portrait_height=0.1, portrait_rise=1.09, rim_width=0.51,
@@ -123,7 +122,7 @@ def test_a_coins_legend_is_in_the_coarse_region():
     res = coarse_segmentation(scan.vertices, UP)
     assert res.sign == 1 and letters.sum() > 1000
     assert res.mask[letters].mean() > 0.95  # measured 0.999
-    assert res.mask[truth].mean() > 0.95 and (~res.mask[~truth]).mean() > 0.5
+    assert res.mask[truth].mean() > 0.95 and (~res.mask[~truth]).mean() > 0.8  # 0.969, 0.841
 
 
 def test_a_coin_whose_bust_the_vertex_fits_took_in_is_redone_on_local_means():
@@ -403,6 +402,9 @@ def test_a_few_spikes_do_not_keep_the_local_pass_from_a_low_relief():
     res = coarse_segmentation(V, UP)
     assert res.averaging == "local" and res.sign == 1
     assert res.mask[scan.truth["label"] == 1].mean() > 0.99  # measured 0.999
+    # the local means' small regions are dropped wherever they are: a spike's is a blob of the kernel's
+    # size (0.267 of the spikes in the region; 0.900 when they were kept away from the data's edge)
+    assert res.mask[pairs.ravel()].mean() < 0.5
 
 
 @pytest.mark.parametrize("case", ["coin", "plaque", "coin at low noise"])

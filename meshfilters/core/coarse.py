@@ -810,25 +810,43 @@ def fill_holes_keeping_exterior(img: np.ndarray, occupied: np.ndarray) -> np.nda
     return ~keep[bg]
 
 
-def _small_at_edge(lab: np.ndarray, areas: np.ndarray, min_region: float, occupied: np.ndarray) -> np.ndarray:
-    """Per region of ``lab`` (index 0: none), whether it holds under
-    ``min_region`` of the largest one's ``areas`` and comes within
-    :data:`FIELD_JOIN_PX` pixels of the data's edge (where the ``occupied``
-    pixels end, gaps of up to FIELD_JOIN_PX pixels counting as data).
+def _near_data(occupied: np.ndarray) -> np.ndarray:
+    """The pixels within :data:`FIELD_JOIN_PX` of an ``occupied`` one: the
+    data's extent on the raster, its sampling gaps filled."""
+    return ndimage.binary_dilation(occupied, structure=np.ones((3, 3)), iterations=FIELD_JOIN_PX)
+
+
+def _small_regions(lab: np.ndarray, areas: np.ndarray, min_region: float, occupied: np.ndarray,
+                   edge_only: bool) -> np.ndarray:
+    """Per region of ``lab`` (index 0: none), whether it is dropped: it holds
+    under ``min_region`` of the largest one's ``areas`` and, with
+    ``edge_only``, comes within :data:`FIELD_JOIN_PX` pixels of the data's
+    edge (the end of :func:`_near_data`, so that gaps in the data of up to
+    2 x FIELD_JOIN_PX pixels count as data; the raster's border is an edge).
 
     At the edge a fit extrapolates, and a tray's rims at 0.02 mm noise left
     blobs of 0.1 % of the scan there: their insides, trained as relief, taught
     the SVM that the field is relief, and the lettering's counters were filled
     (hidden recall 0.999 -> 0.697 when they were kept).  Inside the data a
-    small region is a relief's own: a coin's letters and date, each well under
-    2 % of its rim and bust, were all dropped when every small region was."""
-    pad, ring = FIELD_JOIN_PX + 1, np.ones((3, 3))
-    outside = ~ndimage.binary_dilation(np.pad(occupied, pad), structure=ring, iterations=FIELD_JOIN_PX)
-    near_edge = ndimage.binary_dilation(outside, structure=ring, iterations=2 * FIELD_JOIN_PX + 1)[pad:-pad, pad:-pad]
+    small region of single vertices above the threshold is a relief's own: a
+    coin's letters and date, each well under 2 % of its rim and bust, were all
+    dropped when every small region was.  The local means' regions drop every
+    small one (``edge_only`` False): there a scanner's spike, a pair of
+    vertices, is a blob of the kernel's size that the per-vertex opening
+    removes (30 spikes on a lettering plate: IoU 0.849 with them kept, 0.864
+    dropped), and the strokes the local means blur come from the per-vertex
+    regions (:func:`_with_vertex_regions`)."""
+    small = areas < min_region * areas.max()
+    small[0] = False
+    if not edge_only:
+        return small
+    pad = FIELD_JOIN_PX + 1  # the raster's border: beyond the dilation of _near_data
+    outside = ~_near_data(np.pad(occupied, pad))
+    # FIELD_JOIN_PX + 1 pixels back to the last occupied one, then FIELD_JOIN_PX into the data
+    near_edge = ndimage.binary_dilation(outside, structure=np.ones((3, 3)), iterations=2 * FIELD_JOIN_PX + 1)
     at_edge = np.zeros(areas.size, dtype=bool)
-    at_edge[np.unique(lab[near_edge])] = True
-    at_edge[0] = False
-    return at_edge & (areas < min_region * areas.max())
+    at_edge[np.unique(lab[near_edge[pad:-pad, pad:-pad]])] = True
+    return small & at_edge
 
 
 def _regions_from_heights(xy: np.ndarray, hs: np.ndarray, t: float, closing: float, margin: float,
@@ -836,8 +854,8 @@ def _regions_from_heights(xy: np.ndarray, hs: np.ndarray, t: float, closing: flo
     """Hysteresis threshold of the sign-corrected heights ``hs`` on a raster
     (regions above t/2 that reach above t with at least ``MIN_SEED_VERTICES``
     vertices; the low set limited to ``within`` if given), narrow concavities
-    closed, small regions at the data's edge dropped (judged after the
-    closing: :func:`_small_at_edge`), holes filled (``fill``;
+    closed, small regions dropped (judged after the closing, per vertex only
+    at the data's edge: :func:`_small_regions`), holes filled (``fill``;
     :func:`fill_holes_keeping_exterior`),
     grown by ``margin``.  Returns (mask, number of hysteresis regions kept)."""
     ras = Raster(xy, px)
@@ -863,14 +881,14 @@ def _regions_from_heights(xy: np.ndarray, hs: np.ndarray, t: float, closing: flo
     speck = ras.disc(1.5 * px)
     opened = ndimage.binary_opening(low, structure=speck)
     img = seeded[lab] & (opened | _drop_specks(ras, low & ~opened, int(np.count_nonzero(speck))))
-    # the main regions are judged once narrow gaps are closed: a relief sampled
+    # the small regions are judged once narrow gaps are closed: a relief sampled
     # at the limit of its stroke width falls apart into fragments on the raster,
     # and a fragment is part of its letter, not a small region of its own
     closed = ras.close(img, closing)
     lab2, nlab2 = ndimage.label(closed, structure=np.ones((3, 3)))
     areas = np.bincount(lab2.ravel(), weights=img.ravel().astype(float), minlength=nlab2 + 1)
     areas[0] = 0
-    keep = np.flatnonzero(~_small_at_edge(lab2, areas, min_region, occupied))
+    keep = np.flatnonzero(~_small_regions(lab2, areas, min_region, occupied, within is None))
     keep = keep[keep > 0]
     kept = np.isin(lab2, keep)
     regions = np.unique(lab[kept & img]).size  # hysteresis regions kept
@@ -953,8 +971,8 @@ def coarse_segmentation(points: np.ndarray, normal_hint: np.ndarray, sign: str =
         height estimate (the 99.5th percentile of the sign-corrected heights), so
         the margin keeps its proportion to the training strips (~3 x the height).
     min_region : regions (after the closing) smaller than this fraction of the
-        largest are dropped where they reach the data's edge
-        (:func:`_small_at_edge`).
+        largest are dropped: of the per-vertex heights where they reach the
+        data's edge, of the local means everywhere (:func:`_small_regions`).
     pixel : raster pixel size; 0 = about the vertex spacing.
     averaging : 'vertex' -- per-vertex heights in the background's rejection and
         the threshold; 'local' -- local means over ``LOCAL_SIGMA_PX`` pixels in
@@ -1008,7 +1026,10 @@ def _with_vertex_regions(local: CoarseResult, vertex: CoarseResult, xy: np.ndarr
     vertices wide below their threshold, which single vertices read many
     noise sigmas high: a coin's letters 0.06 mm high at 0.005 mm noise (80k)
     averaged 0.025 mm against the local threshold of 0.038 and were left out
-    whole, while the per-vertex heights put 71 % of them over 0.041."""
+    whole, while the per-vertex heights put 71 % of them over 0.041.  The
+    result's threshold, heights and region count stay the local pass's (the
+    added regions are the per-vertex heights over the per-vertex threshold,
+    their holes left open as in pass 2)."""
     same_relief = local.sign == vertex.sign and relief_top(local) >= LOWER_RELIEF_SHARE * relief_top(vertex)
     if not (same_relief and vertex.mask.any()):
         return local
@@ -1230,8 +1251,7 @@ def largest_field_share(xy: np.ndarray, px: float, mask: np.ndarray) -> float:
     threshold at the noise leaves between its regions."""
     ras = Raster(xy, px)
     img, occ = ras.rasterise(~np.asarray(mask, dtype=bool))
-    near_data = ndimage.binary_dilation(occ, structure=np.ones((3, 3)), iterations=FIELD_JOIN_PX)
-    _, count = _pieces(ras, img & near_data)
+    _, count = _pieces(ras, img & _near_data(occ))
     return float(count[1:].max()) / xy.shape[0] if count.size > 1 else 0.0
 
 

@@ -41,7 +41,8 @@ def _given_region(ms, m, source, quality_threshold, pp_file, V, hint, roll=None)
     description=(
         "Coarse relief region: the relief's outline grown by a safety margin, the ignore area "
         "of the background fit. 'automatic' thresholds heights over a robust low-order background, keeps "
-        "the main regions, closes narrow concavities and grows them by the margin; a hole wider than twice "
+        "its regions (small ones only away from the data's edge), closes narrow concavities and grows them "
+        "by the margin; a hole wider than twice "
         "the margin (a letter's counter) keeps its field beyond the margin as background. Or taken "
         "from the current vertex selection, from vertex quality > quality_threshold, or from a closed "
         "contour of points picked in MeshLab (.pp file). On a scan of over "
