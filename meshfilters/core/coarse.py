@@ -838,7 +838,7 @@ def _small_regions(lab: np.ndarray, areas: np.ndarray, min_region: float, occupi
     regions (:func:`_with_vertex_regions`)."""
     small = areas < min_region * areas.max()
     small[0] = False
-    if not edge_only:
+    if not (edge_only and small.any()):
         return small
     pad = FIELD_JOIN_PX + 1  # the raster's border: beyond the dilation of _near_data
     outside = ~_near_data(np.pad(occupied, pad))
@@ -850,12 +850,14 @@ def _small_regions(lab: np.ndarray, areas: np.ndarray, min_region: float, occupi
 
 
 def _regions_from_heights(xy: np.ndarray, hs: np.ndarray, t: float, closing: float, margin: float,
-                          min_region: float, px: float, within: np.ndarray | None = None, fill: bool = True):
+                          min_region: float, px: float, within: np.ndarray | None = None, fill: bool = True,
+                          local: bool = False):
     """Hysteresis threshold of the sign-corrected heights ``hs`` on a raster
     (regions above t/2 that reach above t with at least ``MIN_SEED_VERTICES``
     vertices; the low set limited to ``within`` if given), narrow concavities
-    closed, small regions dropped (judged after the closing, per vertex only
-    at the data's edge: :func:`_small_regions`), holes filled (``fill``;
+    closed, small regions dropped (judged after the closing; of per-vertex
+    heights only at the data's edge, of ``local`` means everywhere:
+    :func:`_small_regions`), holes filled (``fill``;
     :func:`fill_holes_keeping_exterior`),
     grown by ``margin``.  Returns (mask, number of hysteresis regions kept)."""
     ras = Raster(xy, px)
@@ -888,7 +890,7 @@ def _regions_from_heights(xy: np.ndarray, hs: np.ndarray, t: float, closing: flo
     lab2, nlab2 = ndimage.label(closed, structure=np.ones((3, 3)))
     areas = np.bincount(lab2.ravel(), weights=img.ravel().astype(float), minlength=nlab2 + 1)
     areas[0] = 0
-    keep = np.flatnonzero(~_small_regions(lab2, areas, min_region, occupied, within is None))
+    keep = np.flatnonzero(~_small_regions(lab2, areas, min_region, occupied, edge_only=not local))
     keep = keep[keep > 0]
     kept = np.isin(lab2, keep)
     regions = np.unique(lab[kept & img]).size  # hysteresis regions kept
@@ -1204,9 +1206,9 @@ def _segment(P, normal_hint, frame, xy, px, sign, threshold, closing, margin, mi
     t = threshold if threshold > 0 else auto_threshold(hd, t_sigma)
     if margin < 0:
         margin = max(relief_length(float(np.percentile(s * h, TOP_PERCENTILE)), size), 2 * px)
-    mask, regions = _regions_from_heights(xy, hd, t, closing, margin, min_region, px, within)
+    mask, regions = _regions_from_heights(xy, hd, t, closing, margin, min_region, px, within, local=local)
     for _ in range(1 if refine else 0):  # pass 2 (also when pass 1 found nothing: its field may be too stiff)
-        ign = _regions_from_heights(xy, hd, t, closing, 2 * margin + closing, min_region, px, within)[0]
+        ign = _regions_from_heights(xy, hd, t, closing, 2 * margin + closing, min_region, px, within, local=local)[0]
         if ign.mean() > 0.6:
             break  # too little background left for a fine refit: keep pass 1
         par = parametrise(P, frame, fit_mask=~ign)
@@ -1228,7 +1230,8 @@ def _segment(P, normal_hint, frame, xy, px, sign, threshold, closing, margin, mi
             else:
                 hd, t_sigma = s * h, sigma
             t = threshold if threshold > 0 else auto_threshold(hd, t_sigma)
-            new, regions = _regions_from_heights(xy, hd, t, closing, margin, min_region, px, within, fill=False)
+            new, regions = _regions_from_heights(xy, hd, t, closing, margin, min_region, px, within, fill=False,
+                                                 local=local)
             grew = (new & ~mask).sum() > 0.01 * max(mask.sum(), 1)
             mask = new
             if not grew:
