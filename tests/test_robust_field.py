@@ -279,6 +279,56 @@ def test_a_flat_top_is_not_a_field_beside_a_mix(up, dn, sign):
     assert _choose_sign({1: _reading(*up, first=True), -1: _reading(*dn, first=False)}, 3.0) == sign
 
 
+@pytest.mark.parametrize("up, dn, default", [
+    ((0.69, 1.45), (0.51, 1.16), 1),  # two mixes: a raised face of 70 % relief, its rim and bust over the field's band
+    ((0.17, 0.48), (0.42, 0.76), -1),  # a mix under 0.8: a wide rim's floor against an engraved field with its bust
+])
+def test_weak_spreads_leave_the_sign_to_the_default(up, dn, default):
+    """Rule 2 decides only from a reading on one level (spread at most
+    ``LEVEL_MAX_SPREAD``) against a mix that spreads at least
+    ``CLEAR_MIN_SPREAD``; short of that the sign is the default (in the local
+    pass, the per-vertex pass's sign).  Both pairs are the readings of a coin
+    of ``bench_coins.py --seed 18`` read the wrong way (IoU 0.34 and 0.45)."""
+    from meshfilters.core.coarse import _choose_sign
+
+    readings = {1: _reading(*up, first=True), -1: _reading(*dn, first=False)}
+    assert _choose_sign(readings, 3.0, default) == (default, True)
+
+
+_SEED_18_FACES = {  # make_coin keywords, face, the share of the relief the coarse region must hold
+    "raised 30k pixel, rim 1.47": (
+        dict(n_vertices=30_000, noise=0.01, seed=54, units="pixel", tilt_deg=10.0, bowl=1.5),
+        synthetic.CoinDesign(portrait_scale=1.13, portrait_height=0.12, portrait_rise=1.02, rim_width=1.47,
+                             rim_height=0.15, letter_height=0.08), 0.98),
+    "engraved 80k mm, rim 1.47": (
+        dict(n_vertices=80_000, noise=0.02, seed=53, tilt_deg=3.0, bowl=-1.0, engraved=True),
+        synthetic.CoinDesign(portrait_scale=1.03, portrait_height=0.12, portrait_rise=0.6, rim_width=1.47,
+                             rim_height=0.31, letter_height=0.07), 0.95),
+    "engraved 80k mm, sign by default per vertex": (
+        dict(n_vertices=80_000, noise=0.015, seed=45, tilt_deg=7.0, bowl=1.5, engraved=True),
+        synthetic.CoinDesign(portrait_scale=1.14, portrait_height=0.19, portrait_rise=0.76, rim_width=1.16,
+                             rim_height=0.35, letter_height=0.12), 0.995),
+}
+
+
+@pytest.mark.parametrize("case", sorted(_SEED_18_FACES))
+def test_coins_of_seed_18_keep_their_sign_and_relief(case):
+    """Coins of ``bench_coins.py --seed 18``.  The two with a 1.47 mm rim
+    were read with the wrong sign: a raised pixel coin whose face is 70 %
+    relief (readings spreading 1.45 and 1.16, both over one level; IoU
+    0.343 -> 0.935) and an engraved one whose local means read its rim's
+    floor as the field (0.447 -> 0.939).  The third keeps its sign but now
+    gets it per vertex by default and engraved from the local means: the
+    per-vertex regions the local pass adds are then those of the engraved
+    per-vertex pass (relief in the region 0.985 without them, 0.9997)."""
+    kw, design, held = _SEED_18_FACES[case]
+    scan = synthetic.make_coin(**kw, design=design)
+    N = vertex_normals(scan.vertices, scan.faces)
+    res = segment_coarse(scan.vertices, N.mean(axis=0), normals=N)
+    assert res.sign == (-1 if kw.get("engraved") else 1)
+    assert res.mask[scan.truth["label"] == 1].mean() > held
+
+
 _WIDE_RIM = synthetic.CoinDesign(portrait_scale=1.04, portrait_height=0.13, portrait_rise=0.94, rim_width=1.14,
                                  rim_height=0.39, letter_height=0.13)
 _BIG_BUST = synthetic.CoinDesign(portrait_scale=1.17, portrait_height=0.25, portrait_rise=0.32, rim_width=1.1,

@@ -306,8 +306,12 @@ CLEAR_SPREAD_RATIO = 1.4
 #: field rougher than the relief's top (a stippled ring round a smooth raised
 #: panel: 0.49 against 0.33, a review) is no mix; a coin's mix at low noise
 #: spreads 0.98 (150k at 0.005 mm, engraved, bowl -1 mm: 0.98 against 0.53,
-#: read raised at 1.0).  Between the two, with a quarter to spare either way.
-CLEAR_MIN_SPREAD = 0.75
+#: read raised at 1.0).  Between the two, and above the one mix that read
+#: the wrong way on 80 random coins' local means: an engraved 80k coin's field
+#: with its bust, 0.76 against the floor of its 1.5 mm rim (0.48, 17 % of the
+#: points), read raised and its relief left out (IoU 0.45); the lowest that
+#: read rightly spread 0.84.
+CLEAR_MIN_SPREAD = 0.8
 
 #: ... unless that level holds under this share of the mix's points while
 #: the mix spreads beyond one level (:data:`MAX_SPREAD`): the level is then a
@@ -317,6 +321,15 @@ CLEAR_MIN_SPREAD = 0.75
 #: where the levels that were the field held 0.80 of it or more while the mix
 #: spread beyond MAX_SPREAD, 0.47 or more below it).
 TOP_SHARE = 0.5
+
+#: ... and only if the level itself spreads at most this much: one level's
+#: band spreads about 1 (see :data:`MAX_SPREAD`; the levels that decided a
+#: sign rightly on 80 random coins and the flank matrix spread up to 1.08),
+#: and between two readings that both spread beyond it, each holding some
+#: relief, the smaller spread decided wrongly as often as rightly (4 of 9:
+#: a 30k pixel coin whose face is 70 % relief, its rim and bust one level
+#: over the field's band with the bust's low parts, read engraved).
+LEVEL_MAX_SPREAD = 1.1
 
 #: A stiff field whose inliers spread beyond one level's band (about 1, see
 #: :data:`MAX_SPREAD`) holds some relief in its band: on random coins at
@@ -488,9 +501,10 @@ def _choose_sign(fields: dict, k: float, default: int = 1) -> tuple[int, bool]:
     1. engraved if the engraved reading's field is :data:`ENGRAVED_RATIO`
        times larger (grooves in a plate: read as raised, the plate would be
        a relief over nearly all of it);
-    2. the field on one level, if the other's inliers are a mix of levels
-       (spread over :data:`MAX_SPREAD` and :data:`SPREAD_RATIO` times the
-       first's, or :data:`CLEAR_SPREAD_RATIO` times it and over
+    2. the field on one level (spread at most :data:`LEVEL_MAX_SPREAD`), if
+       the other's inliers are a mix of levels (spread over
+       :data:`MAX_SPREAD` and :data:`SPREAD_RATIO` times the first's, or
+       :data:`CLEAR_SPREAD_RATIO` times it and over
        :data:`CLEAR_MIN_SPREAD`): a coin's field, not its rim and portrait;
        but not a level holding under :data:`TOP_SHARE` of a mix's points
        (:func:`_is_flat_top`);
@@ -510,7 +524,8 @@ def _choose_sign(fields: dict, k: float, default: int = 1) -> tuple[int, bool]:
         return -1, False
     level, mix = (up, dn) if dn.spread > up.spread else (dn, up)
     lo, hi = level.spread, mix.spread
-    if (hi >= SPREAD_RATIO * lo and (hi > MAX_SPREAD or (hi >= CLEAR_SPREAD_RATIO * lo and hi >= CLEAR_MIN_SPREAD))
+    if (lo <= LEVEL_MAX_SPREAD and hi >= SPREAD_RATIO * lo
+            and (hi > MAX_SPREAD or (hi >= CLEAR_SPREAD_RATIO * lo and hi >= CLEAR_MIN_SPREAD))
             and not _is_flat_top(level, mix)):
         return (1 if level is up else -1), False
     if np.mean(up.inlier != dn.inlier) <= SAME_FIELD:
@@ -1014,8 +1029,25 @@ def coarse_segmentation(points: np.ndarray, normal_hint: np.ndarray, sign: str =
         loc, _, _ = _segment(*args, local=True, default_sign=res.sign)
         if _local_replaces(loc, res, size):
             loc = replace(loc, sign_by_default=loc.sign_by_default and res.sign_by_default)
-            res = _with_vertex_regions(loc, res, xy, px, closing, min_region)
+            res = _with_vertex_regions(loc, _vertex_pass_of_sign(args, loc.sign, res), xy, px, closing, min_region)
     return res
+
+
+def _vertex_pass_of_sign(args: tuple, s: int, vertex: CoarseResult) -> CoarseResult:
+    """The per-vertex pass ``vertex``, or where the local pass read the other
+    sign, the per-vertex pass of that sign (``args`` :func:`_segment`'s), so
+    that its regions are the ones :func:`_with_vertex_regions` adds: the
+    local means blur a letter below their threshold whichever sign the first
+    pass read (an engraved 80k coin whose per-vertex sign came by default:
+    its region 0.806 -> 0.759 of the scan, IoU 0.957 -> 0.944, without them).
+    The original pass where that one finds no field."""
+    if vertex.sign == s:
+        return vertex
+    name = next(k for k, v in SIGN_VALUE.items() if v == s)
+    try:  # args[5] is the sign asked for
+        return _segment(*args[:5], name, *args[6:], local=False)[0]
+    except FitError:
+        return vertex
 
 
 def _with_vertex_regions(local: CoarseResult, vertex: CoarseResult, xy: np.ndarray, px: float,
