@@ -242,6 +242,26 @@ def test_a_rough_field_round_a_smooth_raised_panel_keeps_the_panel_raised():
     assert res.sign == 1 and res.mask[inside].mean() > 0.99
 
 
+def test_a_given_sign_without_a_field_says_so(monkeypatch):
+    """A given sign whose stiff reading finds no field stops with the
+    no-field message (a FitError, which the per-vertex pass of the local
+    pass's sign falls back from), not an AttributeError on the missing
+    surface: on more than ``STIFF_POINTS`` points the inliers of all of them
+    were read off that surface (a review)."""
+    from meshfilters.core import coarse
+    from meshfilters.errors import FitError
+
+    scan = synthetic.make_scan("plane", "plaque", 25_000, 0.08, 0)
+    N = vertex_normals(scan.vertices, scan.faces)
+    frame = graph_frame(scan.vertices, N.mean(axis=0), N)
+    found = coarse.stiff_field
+    monkeypatch.setattr(coarse, "stiff_field", lambda fit, z, s, k, noise: (
+        coarse._Field(np.zeros(z.size, dtype=bool), np.inf) if s == 1 else found(fit, z, s, k, noise)))
+    assert coarse.robust_background_height(scan.vertices, frame, "auto").sign == -1
+    with pytest.raises(FitError, match="found no field"):
+        coarse.robust_background_height(scan.vertices, frame, "raised")
+
+
 def test_a_local_pass_without_evidence_keeps_the_vertex_sign():
     """A 30k engraved pixel coin (0.01 mm, tilt 6, bowl 1 mm): on its working
     copy the per-vertex readings' spreads (0.82 against 1.43) read it
@@ -286,8 +306,9 @@ def test_a_flat_top_is_not_a_field_beside_a_mix(up, dn, sign):
 def test_weak_spreads_leave_the_sign_to_the_default(up, dn, default):
     """Rule 2 decides only from a reading on one level (spread at most
     ``LEVEL_MAX_SPREAD``) against a mix that spreads at least
-    ``CLEAR_MIN_SPREAD``; short of that the sign is the default (in the local
-    pass, the per-vertex pass's sign).  Both pairs are the readings of a coin
+    ``CLEAR_MIN_SPREAD``; short of that, readings that part (rule 3 does
+    not apply) take the default (in the local pass, the per-vertex pass's
+    sign).  Both pairs are the readings of a coin
     of ``bench_coins.py --seed 18`` read the wrong way (IoU 0.34 and 0.45)."""
     from meshfilters.core.coarse import _choose_sign
 

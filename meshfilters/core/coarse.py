@@ -756,6 +756,8 @@ def robust_background_height(points: np.ndarray, frame: PlaneFrame, sign: str = 
         surf, med, sigma, s = majority_field(MongeFit(uv, z, gamma), z, sign, schedule, k, lmean)
     else:
         f, fit = fields[s], MongeFit(uv, z, gamma)
+        if f.surface is None:  # a given sign whose stiff reading found no field
+            raise FitError(NO_FIELD)
         inlier = f.inlier
         if few.size < sub.size:
             inlier = np.abs(zs - fit.z(f.surface) - f.level) <= k * f.scale
@@ -1040,7 +1042,7 @@ def _vertex_pass_of_sign(args: tuple, s: int, vertex: CoarseResult) -> CoarseRes
     local means blur a letter below their threshold whichever sign the first
     pass read (an engraved 80k coin whose per-vertex sign came by default:
     its region 0.806 -> 0.759 of the scan, IoU 0.957 -> 0.944, without them).
-    The original pass where that one finds no field."""
+    The original pass where that one finds no field (FitError)."""
     if vertex.sign == s:
         return vertex
     name = next(k for k, v in SIGN_VALUE.items() if v == s)
