@@ -89,6 +89,22 @@ def two_blocks(gap: int):
     return ras, img, (slice(10, 30), slice(20, 20 + gap))
 
 
+def test_the_widest_inner_gap_leaves_out_gaps_at_the_data_edge():
+    """On a 100 x 100 grid with no inliers in a disc of radius 10 at its
+    centre and in a band 20 wide along one side: the widest gap is the band's
+    (its middle is 20 from an inlier), the widest inner one the disc's (10,
+    within a pixel); with the disc filled there is no inner gap."""
+    from meshfilters.core.coarse import widest_gap, widest_inner_gap
+
+    xy = grid_xy(100)
+    ras = Raster(xy, 1.0)
+    disc = np.hypot(xy[:, 0] - 45.0, xy[:, 1] - 50.0) <= 10.0
+    band = xy[:, 0] >= 80.0
+    assert widest_gap(ras, ~(disc | band)) == pytest.approx(20.0, abs=1.0)
+    assert widest_inner_gap(ras, ~(disc | band)) == pytest.approx(10.0, abs=1.0)
+    assert widest_inner_gap(ras, ~band) == 0.0
+
+
 def test_raster_close_fills_a_gap_narrower_than_the_disc():
     """Radius 3: a gap of 5 empty pixels (centres of its edges 6 apart, = 2r) is
     bridged; the closing only adds pixels, and away from the blocks' ends (more

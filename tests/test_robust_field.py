@@ -350,6 +350,21 @@ def test_coins_of_seed_18_keep_their_sign_and_relief(case):
     assert res.mask[scan.truth["label"] == 1].mean() > held
 
 
+def test_the_field_does_not_climb_a_gentle_bust():
+    """A raised 150k coin of ``bench_coins.py --seed 20`` (0.02 mm, tilt 7,
+    bowl -1 mm, a 0.24 mm bust with a gentle rise): its stiff field holds
+    the whole field, and the refinement took in the bust's low slopes round
+    by round while its nets grew with them (inliers 0.49 -> 0.97 of the
+    points): the coarse region held 6 % of the relief (IoU 0.053).  The nets
+    stop at what the starting field's inner gap allows (IoU 0.984)."""
+    design = synthetic.CoinDesign(portrait_scale=1.02, portrait_height=0.24, portrait_rise=0.64, rim_width=1.27,
+                                  rim_height=0.15, letter_height=0.13)
+    scan = synthetic.make_coin(150_000, noise=0.02, seed=51, tilt_deg=7.0, bowl=-1.0, design=design)
+    N = vertex_normals(scan.vertices, scan.faces)
+    res = segment_coarse(scan.vertices, N.mean(axis=0), normals=N)
+    assert res.sign == 1 and res.mask[scan.truth["label"] == 1].mean() > 0.95
+
+
 _WIDE_RIM = synthetic.CoinDesign(portrait_scale=1.04, portrait_height=0.13, portrait_rise=0.94, rim_width=1.14,
                                  rim_height=0.39, letter_height=0.13)
 _BIG_BUST = synthetic.CoinDesign(portrait_scale=1.17, portrait_height=0.25, portrait_rise=0.32, rim_width=1.1,

@@ -363,14 +363,37 @@ def local_noise(xy: np.ndarray, z: np.ndarray, px: float) -> float:
     return float(_robust_sigma(z - lm.mean(z))[1] / (1.0 - own))
 
 
+def _gap_distances(ras: "Raster", inlier: np.ndarray) -> np.ndarray:
+    """Per raster pixel, the distance (mesh units) to the nearest inlier's pixel."""
+    holds = np.zeros(ras.shape[0] * ras.shape[1], dtype=bool)
+    holds[ras.flat[inlier]] = True
+    return ndimage.distance_transform_edt(~holds.reshape(ras.shape)) * ras.pixel
+
+
 def widest_gap(ras: "Raster", inlier: np.ndarray) -> float:
     """The radius (mesh units) of the widest area of the data with no inlier:
     the largest distance from a pixel holding data to the nearest inlier pixel."""
     occ = ras.occupied()
-    holds = np.zeros(ras.shape[0] * ras.shape[1], dtype=bool)
-    holds[ras.flat[inlier]] = True
-    dist = ndimage.distance_transform_edt(~holds.reshape(ras.shape)) * ras.pixel
-    return float(dist[occ].max()) if occ.any() else 0.0
+    return float(_gap_distances(ras, inlier)[occ].max()) if occ.any() else 0.0
+
+
+#: Pixels at least this far from every inlier are a gap in the field; nearer
+#: ones are the sampling's own holes between inliers.
+GAP_MIN_PX = 2
+
+
+def widest_inner_gap(ras: "Raster", inlier: np.ndarray) -> float:
+    """:func:`widest_gap` over the gaps that do not reach the data's edge
+    (:func:`_edge_band`): a relief inside the field, not a rim at the border
+    that a stiff field leaves out (0 where there is none)."""
+    occ = ras.occupied()
+    if not occ.any():
+        return 0.0
+    dist = _gap_distances(ras, inlier)
+    empty = _near_data(occ) & (dist >= GAP_MIN_PX * ras.pixel)
+    lab, _ = ndimage.label(empty)
+    inner = occ & empty & ~np.isin(lab, np.unique(lab[_edge_band(occ) & empty]))
+    return float(dist[inner].max()) if inner.any() else 0.0
 
 
 def net_for_gap(n_ctrl: int, size: float, gap: float) -> int:
@@ -641,7 +664,14 @@ def refine_field(fit, z, s, inlier, schedule, k, noise, ras, size, lmean=None):
     """The field refined coarse to fine along ``schedule`` from the stiff
     field's ``inlier``, each net no finer than the widest area then left
     without inliers allows (:func:`net_for_gap`), so that it follows the
-    background's own shape (a rim that turns up) and not the relief.  A round
+    background's own shape (a rim that turns up) and not the relief, and none
+    finer than the starting field's widest gap inside the data allows
+    (:func:`widest_inner_gap`): the band takes in a gentle bust's low slopes
+    round by round, which fill its gap, and nets that grew with them climbed
+    it (a 150k coin: the inliers 0.49 -> 0.97 of the points, the coarse
+    region 10 % of the face, IoU 0.053).  Gaps that reach the data's edge
+    are not held against the nets: a tray's rims, which the stiff field
+    leaves out, need the finest.  A round
     keeps the points within ``k`` sigma (the relief side) and ``2 k`` sigma
     (the other side), sigma the inliers' robust spread but at most
     :data:`NOISE_SLACK` x the noise; with local means (``lmean``) a point is
@@ -652,8 +682,9 @@ def refine_field(fit, z, s, inlier, schedule, k, noise, ras, size, lmean=None):
     relief's edges, as on a 40k-60k coin at 0.02 mm noise, spreads them).
     Returns (surface, offset, sigma)."""
     gain = lmean.noise_gain if lmean is not None else None
+    cap = net_for_gap(max(schedule), size, widest_inner_gap(ras, inlier))
     for it, n_ctrl in enumerate(schedule):
-        n_ctrl = min(n_ctrl, net_for_gap(n_ctrl, size, widest_gap(ras, inlier)))
+        n_ctrl = min(n_ctrl, cap, net_for_gap(n_ctrl, size, widest_gap(ras, inlier)))
         if inlier.sum() < n_ctrl * n_ctrl:
             raise FitError(NO_FIELD)
         surf = fit(n_ctrl, inlier)
@@ -857,13 +888,19 @@ def _small_regions(lab: np.ndarray, areas: np.ndarray, min_region: float, occupi
     small[0] = False
     if not (edge_only and small.any()):
         return small
+    at_edge = np.zeros(areas.size, dtype=bool)
+    at_edge[np.unique(lab[_edge_band(occupied)])] = True
+    return small & at_edge
+
+
+def _edge_band(occupied: np.ndarray) -> np.ndarray:
+    """The pixels within :data:`FIELD_JOIN_PX` of the data's edge, the end of
+    :func:`_near_data` (the raster's border is an edge)."""
     pad = FIELD_JOIN_PX + 1  # the raster's border: beyond the dilation of _near_data
     outside = ~_near_data(np.pad(occupied, pad))
     # FIELD_JOIN_PX + 1 pixels back to the last occupied one, then FIELD_JOIN_PX into the data
     near_edge = ndimage.binary_dilation(outside, structure=np.ones((3, 3)), iterations=2 * FIELD_JOIN_PX + 1)
-    at_edge = np.zeros(areas.size, dtype=bool)
-    at_edge[np.unique(lab[near_edge[pad:-pad, pad:-pad]])] = True
-    return small & at_edge
+    return near_edge[pad:-pad, pad:-pad]
 
 
 def _regions_from_heights(xy: np.ndarray, hs: np.ndarray, t: float, closing: float, margin: float,
