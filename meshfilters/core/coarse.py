@@ -67,6 +67,7 @@ NOISE_FLOOR = 1e-12
 
 SIGNS = ("auto", "raised", "engraved")
 SIGN_VALUE = {"raised": 1, "engraved": -1}
+SIGN_NAME = {v: k for k, v in SIGN_VALUE.items()}
 AVERAGING = ("auto", "vertex", "local")
 
 #: Gaussian sigma (raster pixels, ~ vertex spacings) of the local means: ~50
@@ -1060,21 +1061,26 @@ def coarse_segmentation(points: np.ndarray, normal_hint: np.ndarray, sign: str =
     px = pixel if pixel > 0 else default_pixel(xy, P.shape[0])
     size = data_size(xy, px)
     closing = closing if closing >= 0 else CLOSING_SHARE * size
-    args = (P, normal_hint, frame, xy, px, sign, threshold, closing, margin, min_region, refine, size)
-    res, fitted, doubt = _segment(*args, local=averaging == "local", check_doubt=averaging == "auto")
+
+    def segment(sign_asked, **kw):  # one pass of _segment on this scan
+        return _segment(P, normal_hint, frame, xy, px, sign_asked, threshold, closing, margin, min_region, refine,
+                        size, **kw)
+
+    res, fitted, doubt = segment(sign, local=averaging == "local", check_doubt=averaging == "auto")
     if averaging == "auto" and (local_first or doubt
                                 or relief_left_outside(xy, res.sign * res.height, res.mask, px, fitted)):
         # for want of evidence of its own the local pass keeps the per-vertex sign
-        loc, _, _ = _segment(*args, local=True, default_sign=res.sign)
+        loc, _, _ = segment(sign, local=True, default_sign=res.sign)
         if _local_replaces(loc, res, size):
             loc = replace(loc, sign_by_default=loc.sign_by_default and res.sign_by_default)
-            res = _with_vertex_regions(loc, _vertex_pass_of_sign(args, loc.sign, res), xy, px, closing, min_region)
+            res = _with_vertex_regions(loc, _vertex_pass_of_sign(segment, loc.sign, res), xy, px, closing, min_region)
     return res
 
 
-def _vertex_pass_of_sign(args: tuple, s: int, vertex: CoarseResult) -> CoarseResult:
+def _vertex_pass_of_sign(segment, s: int, vertex: CoarseResult) -> CoarseResult:
     """The per-vertex pass ``vertex``, or where the local pass read the other
-    sign, the per-vertex pass of that sign (``args`` :func:`_segment`'s), so
+    sign, the per-vertex pass of that sign (``segment(sign_name, **kw)``: a
+    :func:`_segment` pass of the scan), so
     that its regions are the ones :func:`_with_vertex_regions` adds: the
     local means blur a letter below their threshold whichever sign the first
     pass read (an engraved 80k coin whose per-vertex sign came by default:
@@ -1082,9 +1088,8 @@ def _vertex_pass_of_sign(args: tuple, s: int, vertex: CoarseResult) -> CoarseRes
     The original pass where that one finds no field (FitError)."""
     if vertex.sign == s:
         return vertex
-    name = next(k for k, v in SIGN_VALUE.items() if v == s)
-    try:  # args[5] is the sign asked for
-        return _segment(*args[:5], name, *args[6:], local=False)[0]
+    try:
+        return segment(SIGN_NAME[s], local=False)[0]
     except FitError:
         return vertex
 
