@@ -81,6 +81,18 @@ def test_the_choice_is_deterministic():
     assert (a.tension, a.gamma, a.net, a.table) == (b.tension, b.gamma, b.net, b.table)
 
 
+def test_the_choice_is_the_same_on_one_thread_and_on_four(monkeypatch):
+    """The copies and nets are judged on threads; their errors are summed in order."""
+    from meshfilters.core import threads
+
+    uv, P, _, ignore = _cylinder(20_000)
+    with threads.batch_scan():  # one thread
+        one = choose_fit(P, uv, ~ignore, ignore)
+    monkeypatch.setattr(threads, "_cores", lambda: 4)
+    four = choose_fit(P, uv, ~ignore, ignore)
+    assert one.held_out == 4 and (one.tension, one.gamma, one.net, one.table) == (four.tension, four.gamma, four.net, four.table)
+
+
 def _bowl(n=40_000, noise=0.01, seed=0, data=0.48, gap=0.38, depth=1.5, size=25.0):
     """A coin's face: data on a disc of radius ``data`` in the (u, v) square
     (25 mm across), the field a bowl ``depth (r / data)^2`` deep, and an

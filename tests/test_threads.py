@@ -56,6 +56,11 @@ def test_each_chunk_returns_every_chunks_result_in_order_on_any_number_of_thread
     assert threads.each_chunk(work, 0, 100) == []
 
 
+def test_each_item_returns_every_items_result_in_order(four_cores):
+    assert threads.each_item(lambda x: x * x, range(7)) == [x * x for x in range(7)]
+    assert threads.each_item(lambda x: x, []) == []
+
+
 def test_each_chunk_nested_runs_serially_and_queries_on_one_thread(four_cores):
     import threading
 

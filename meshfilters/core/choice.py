@@ -31,7 +31,7 @@ import numpy as np
 from ..errors import FitError
 from .bspline import REFERENCE_POINTS, BSplineSurface, Collocation
 from .neighbours import fixed_subset
-from .threads import one_blas_thread
+from .threads import each_item, one_blas_thread
 
 #: Candidates: the paper's thin plate and the third derivative, which
 #: continues a curvature under a gap where the thin plate flattens it, each
@@ -195,37 +195,47 @@ def _banded_tension(net: int, tension: str) -> np.ndarray:
     return fitter.to_banded(fitter.E)
 
 
-def _candidate_errors(net, A, P, normals, masks):
-    """{(tension, gamma): mean over the held-out copies of the mean absolute
-    normal residual of the hidden points} on one square net (``A`` the
-    :class:`Collocation` of the fitted points on it)."""
+def _copy_residuals(net, A, P, normals, masks) -> list[np.ndarray]:
+    """Per held-out copy, the (hidden points, :data:`CANDIDATES`) absolute
+    normal residuals of every candidate on one square net (``A`` the
+    :class:`Collocation` of the fitted points on it; a candidate that cannot
+    be solved: inf).  The copies are judged on
+    :func:`~meshfilters.core.threads.each_item`'s threads (LAPACK's banded
+    solves and numpy's products release the interpreter lock): the same
+    numbers on any number of threads."""
     from .background import shared_fitter
 
     fitter = shared_fitter(net, net, TENSION_CANDIDATES[0])
     N_all, b_all = A.normal(), A.rhs(P)
-    keys = list(CANDIDATES)
-    errors = dict.fromkeys(keys, 0.0)
-    for held in masks:
+
+    def copy_residuals(held):
         Ah, Ph, nh = A.matrix[held], P[held], normals[held]
         N = N_all - A.normal(held)
         b = b_all - Ah.T @ Ph  # the same sums as A.rhs(P, held), over the held points only
         scale = float(P.shape[0] - held.sum()) / REFERENCE_POINTS
+        out = np.full((Ph.shape[0], len(CANDIDATES)), np.inf)
         controls, solved = [], []
-        for tension, gamma in keys:
+        for i, (tension, gamma) in enumerate(CANDIDATES):
             try:
                 control, _ = fitter.solve_banded(N + gamma * scale * _banded_tension(net, tension), b)
             except FitError:
-                errors[(tension, gamma)] = np.inf
                 continue
             controls.append(control.reshape(-1, 3))
-            solved.append((tension, gamma))
-        if not solved:
-            continue
-        S = (Ah @ np.hstack(controls)).reshape(Ph.shape[0], len(solved), 3)  # every candidate's surface at once
-        r = np.abs(np.einsum("ik,ijk->ij", nh, Ph[:, None, :] - S)).mean(axis=0)
-        for key, err in zip(solved, r):
-            errors[key] += float(err)
-    return {k: v / len(masks) for k, v in errors.items()}
+            solved.append(i)
+        if solved:
+            S = (Ah @ np.hstack(controls)).reshape(Ph.shape[0], len(solved), 3)  # every candidate's surface at once
+            out[:, solved] = np.abs(np.einsum("ik,ijk->ij", nh, Ph[:, None, :] - S))
+        return out
+
+    return each_item(copy_residuals, masks)
+
+
+def _held_out_errors(residuals: list[np.ndarray]) -> np.ndarray:
+    """(:data:`CANDIDATES`,) each candidate's mean over the copies of its hidden points' mean absolute residual."""
+    total = np.zeros(len(CANDIDATES))
+    for r in residuals:
+        total = total + r.mean(axis=0)
+    return total / len(residuals)
 
 
 def choose_fit(points: np.ndarray, uv: np.ndarray, fit_mask: np.ndarray, ignore: np.ndarray) -> FitChoice | None:
@@ -245,36 +255,35 @@ def choose_fit(points: np.ndarray, uv: np.ndarray, fit_mask: np.ndarray, ignore:
     masks = held_out_masks(uv_fit, np.asarray(uv[ignore], dtype=np.float64), density)
     if not masks:
         return None
-    from .background import PAPER_FIT, shared_fitter
+    from .background import PAPER_FIT
 
-    designs = {}  # each net's Collocation of the fitted points, built once
-
-    def design(net):
-        if net not in designs:
-            fitter = shared_fitter(net, net, TENSION_CANDIDATES[0])
-            designs[net] = Collocation(uv_fit, fitter.knots_u, fitter.knots_v)
-        return designs[net]
-
+    left = P.shape[0] - max(int(h.sum()) for h in masks)
+    nets = [net for net in NET_CANDIDATES if 3 * net * net <= left]  # none with far more control points than data to spare
+    built = sorted({PAPER_FIT.n_u, *nets})
+    designs = dict(zip(built, each_item(lambda net: _collocation(uv_fit, net), built)))  # each net's, built once
     try:
-        normals = _reference_normals(uv_fit, P, design(PAPER_FIT.n_u))
+        normals = _reference_normals(uv_fit, P, designs[PAPER_FIT.n_u])
     except FitError:
         return None
-    left = P.shape[0] - max(int(h.sum()) for h in masks)
-    table = []
     with one_blas_thread():  # one limit for all the candidates' small solves, not two a solve
-        for net in NET_CANDIDATES:
-            if 3 * net * net > left:
-                continue  # far more control points than data to spare: not a candidate
-            for (tension, gamma), err in _candidate_errors(net, design(net), P, normals, masks).items():
-                if np.isfinite(err):
-                    table.append((tension, gamma, net, float(err)))
+        residuals = {net: _copy_residuals(net, designs[net], P, normals, masks) for net in nets}
+    table = [(tension, gamma, net, float(err)) for net in nets
+             for (tension, gamma), err in zip(CANDIDATES, _held_out_errors(residuals[net])) if np.isfinite(err)]
     if not table:
         return None
-    best = min(table, key=lambda row: row[3])
+    kept = min(table, key=lambda row: row[3])
     paper_row = (PAPER_FIT.tension, PAPER_FIT.gamma, PAPER_FIT.n_u)
     paper = next((row[3] for row in table if row[:3] == paper_row), float("nan"))
-    return FitChoice(best[0], best[1], best[2], best[3], paper, len(masks), int(P.shape[0]),
+    return FitChoice(kept[0], kept[1], kept[2], kept[3], paper, len(masks), int(P.shape[0]),
                      time.perf_counter() - t0, tuple(table))
+
+
+def _collocation(uv: np.ndarray, net: int) -> Collocation:
+    """The :class:`Collocation` of these parameters on the square ``net``."""
+    from .background import shared_fitter
+
+    fitter = shared_fitter(net, net, TENSION_CANDIDATES[0])
+    return Collocation(uv, fitter.knots_u, fitter.knots_v)
 
 
 def _reference_normals(uv: np.ndarray, points: np.ndarray, design: Collocation) -> np.ndarray:

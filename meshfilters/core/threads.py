@@ -76,6 +76,14 @@ def each_chunk(work, n: int, chunk: int) -> list:
         return list(pool.map(inside, parts))
 
 
+def each_item(work, items) -> list:
+    """``[work(x) for x in items]`` on :func:`each_chunk`'s threads, one item a
+    chunk (a few coarse pieces of work: the held-out copies of the
+    background's choice, its control nets); the results in order."""
+    items = list(items)
+    return [r for part in each_chunk(lambda s: [work(x) for x in items[s]], len(items), 1) for r in part]
+
+
 def share_cores(running) -> None:
     """A local batch's worker process: ``running`` (multiprocessing.Value('i'))
     counts the scans its workers are running (:func:`batch_scan`)."""
