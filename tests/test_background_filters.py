@@ -340,12 +340,12 @@ def test_refit_replaces_the_layers(small_plane):
     assert ms.mesh(mds.find_layer(ms, mds.BACKGROUND_LAYER)).vertex_number() == 32 * 32
     assert ms.current_mesh().label() == "scan"
     second, meta = mds.read_background(ms, "test")
-    assert second.shape == (12, 16) and first.shape == (16, 16)
+    assert second.shape == (12, 16) and first.shape[0] == first.shape[1] >= 16  # the automatic choice's square net
     assert meta.gamma == 1e-2 and meta.n_u == 12
     # and a third time: still one of each
     ms.generate_relief_background_bspline()
     assert len(layer_labels(ms)) == 3
-    assert mds.read_background(ms, "test")[0].shape == (16, 16)
+    assert mds.read_background(ms, "test")[0].shape == first.shape
 
 
 # -------------------------------------------------------------------- errors

@@ -93,6 +93,20 @@ def test_the_choice_is_the_same_on_one_thread_and_on_four(monkeypatch):
     assert one.held_out == 4 and (one.tension, one.gamma, one.net, one.table) == (four.tension, four.gamma, four.net, four.table)
 
 
+def test_a_finer_net_that_predicts_as_well_is_kept_and_one_that_does_not_is_not():
+    """Ties are judged point by point on the same hidden points: an excess of
+    a third of a standard error ties, one of three standard errors does not."""
+    from meshfilters.core.choice import TIE_SE, _ties
+
+    rng = np.random.default_rng(0)
+    best = [np.abs(rng.normal(0.0, 0.08, (5000, 1))) for _ in range(4)]
+    spread = [rng.normal(0.0, 0.01, (5000, 1)) for _ in range(4)]
+    se = np.sqrt(sum(float(x.var()) / x.size for x in spread)) / 4
+    for excess, tied in ((TIE_SE * se / 3, True), (3 * TIE_SE * se, False)):
+        other = [b + (x - x.mean()) + excess for b, x in zip(best, spread)]
+        assert _ties(other, 0, best, 0) is tied
+
+
 def _bowl(n=40_000, noise=0.01, seed=0, data=0.48, gap=0.38, depth=1.5, size=25.0):
     """A coin's face: data on a disc of radius ``data`` in the (u, v) square
     (25 mm across), the field a bowl ``depth (r / data)^2`` deep, and an
@@ -207,3 +221,24 @@ def test_the_choice_bridges_a_trays_flat_floor_between_its_turned_up_edges(relie
         if name == "auto":
             assert (summary.options.tension, summary.options.gamma) == ("third", 1e-6)
     assert eps_I["auto"] <= 0.5 * eps_I["paper"]
+
+
+def test_a_trays_lettering_keeps_the_finer_net_its_copies_cannot_tell_apart():
+    """The tray's lettering at 100k vertices, seed 1: third 1e-6 on 16 x 16 beat
+    32 x 32 by 0.3 standard errors of the held-out points (eps_I 0.0086
+    against 0.0061 mm); the finer net is kept (:data:`TIE_SE`)."""
+    from meshfilters import synthetic
+    from meshfilters.core.neighbours import near_mask
+    from meshfilters.core.parametrisation import parametrise_patch
+    from meshfilters.core.topology import vertex_normals
+    from meshfilters.evaluate import background_scores
+
+    scan = synthetic.make_scan("turned_up", "lettering", 100_000, 0.08, 1)
+    V, truth = scan.vertices, scan.truth
+    ignore = near_mask(V, truth["label"] == 1, 1.0)
+    _, par = parametrise_patch(V, vertex_normals(V, scan.faces).mean(axis=0), ignore)
+    surf, summary = fit_background(V, par.uv, par.patch & ~ignore, FitOptions())
+    o, table = summary.options, {row[:3]: row[3] for row in summary.choice.table}
+    assert (o.tension, o.gamma, o.n_u) == ("third", 1e-6, 32)
+    assert table[("third", 1e-6, 16)] < table[("third", 1e-6, 32)]  # not the lowest error: a tie
+    assert background_scores(surf, par.uv, truth, ignore, par.patch)["eps_I"] <= 0.007
