@@ -365,6 +365,34 @@ def test_the_field_does_not_climb_a_gentle_bust():
     assert res.sign == 1 and res.mask[scan.truth["label"] == 1].mean() > 0.95
 
 
+def test_the_majority_field_does_not_climb_a_bust_one_stiff_field_left_out():
+    """A raised 30k coin of ``bench_coins.py --seed 20`` (0.005 mm, tilt 10,
+    its bust and legend 45 % of the face): both signs' stiff readings found
+    the same field, and the majority field fitted from every point climbed
+    the bust (its inliers spreading 3.3 x the noise; 17 % of the relief in
+    the coarse region, IoU 0.142).  The stiff field, one level within the
+    noise, is refined instead."""
+    design = synthetic.CoinDesign(portrait_scale=0.98, portrait_height=0.29, portrait_rise=0.62, rim_width=0.55,
+                                  rim_height=0.1, letter_height=0.13)
+    scan = synthetic.make_coin(30_000, noise=0.005, seed=19, tilt_deg=10.0, bowl=0.0, design=design)
+    truth = scan.truth["label"] == 1
+    N = vertex_normals(scan.vertices, scan.faces)
+    res = segment_coarse(scan.vertices, N.mean(axis=0), normals=N)
+    assert res.sign == 1 and res.mask[truth].mean() > 0.95 and (~res.mask[~truth]).mean() > 0.7  # measured 0.999, 0.805
+
+
+@pytest.mark.parametrize("sigma, spread, scale, noise, climbed", [
+    (0.023, 0.48, 0.011, 0.0069, True),  # the coin above
+    (0.009, 0.48, 0.011, 0.0069, False),  # a majority field within the noise
+    (0.050, 0.37, 0.119, 0.0283, False),  # a tray at 0.02 mm: the stiff span leaves the rims in its field
+])
+def test_the_majority_field_gives_way_only_to_a_common_field_within_the_noise(sigma, spread, scale, noise, climbed):
+    from meshfilters.core.coarse import _Field, _majority_climbed
+
+    common = _Field(np.ones(10, dtype=bool), spread, surface=object(), level=0.0, scale=scale)
+    assert _majority_climbed(sigma, common, noise, None) is climbed
+
+
 _WIDE_RIM = synthetic.CoinDesign(portrait_scale=1.04, portrait_height=0.13, portrait_rise=0.94, rim_width=1.14,
                                  rim_height=0.39, letter_height=0.13)
 _BIG_BUST = synthetic.CoinDesign(portrait_scale=1.17, portrait_height=0.25, portrait_rise=0.32, rim_width=1.1,

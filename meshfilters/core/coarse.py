@@ -704,6 +704,25 @@ def refine_field(fit, z, s, inlier, schedule, k, noise, ras, size, lmean=None):
     return surf, med, sigma
 
 
+def _majority_climbed(sigma: float, common: _Field, noise: float, lmean) -> bool:
+    """Whether :func:`majority_field`'s field (its inliers' robust ``sigma``)
+    took in a relief that the stiff field both signs agreed on
+    (``common``, :func:`_choose_sign` 0) had left out: its inliers spread
+    beyond :data:`NOISE_SLACK` noise sigmas, a band :func:`refine_field`
+    never allows, while ``common``'s lie within that many of the noise they
+    were judged at (a vertex's, or through ``lmean``'s Gaussian), so it is
+    one level the stiff model follows.  A 30k coin tilted 10 degrees, its
+    bust and legend 45 % of the face at 0.005 mm noise: the majority field
+    spread 0.023 mm (3.3 x the noise) over the bust, the coarse region held
+    17 % of the relief (IoU 0.142); the common field, 0.005 mm, refined to
+    IoU 0.965.  On a tray at 0.02 mm noise the stiff span leaves the rims in
+    its field (0.044-0.055 mm against a vertex's 0.029), and the majority
+    field is right."""
+    gain = 1.0 if lmean is None else lmean.noise_gain
+    return (sigma > NOISE_SLACK * noise and common.surface is not None
+            and common.spread * common.scale <= NOISE_SLACK * noise * gain)
+
+
 class FieldHeights(NamedTuple):
     """:func:`robust_background_height`'s result: signed heights (n,), inlier
     (n,) bool, noise sigma, sign +-1, whether the per-vertex readings may have
@@ -733,7 +752,8 @@ def robust_background_height(points: np.ndarray, frame: PlaneFrame, sign: str = 
     :func:`_choose_sign`), then refined coarse to fine along ``schedule``
     (:func:`refine_field`).  Where both readings find one field, the relief is
     a minority of the scan, and :func:`majority_field` finds the field and the
-    sign.  Rounds run on at most ``max_points`` points (a fixed random subset;
+    sign; where its band then climbed a relief that one field left out, that
+    field is refined with the sign instead (:func:`_majority_climbed`).  Rounds run on at most ``max_points`` points (a fixed random subset;
     the stiff models on :data:`STIFF_POINTS` of them); the heights of all
     points are evaluated once on the final surface.
 
@@ -784,17 +804,22 @@ def robust_background_height(points: np.ndarray, frame: PlaneFrame, sign: str = 
     doubt = (check_doubt and lmean is None and sign == "auto" and sub.size >= STIFF_POINTS
              and (_noise_hides_relief(ras, uv, z, few, gamma, k, noise) if s == 0
                   else by_default or fields[s].spread > ONE_LEVEL_SPREAD))
-    if s == 0:
-        surf, med, sigma, s = majority_field(MongeFit(uv, z, gamma), z, sign, schedule, k, lmean)
-    else:
-        f, fit = fields[s], MongeFit(uv, z, gamma)
-        if f.surface is None:  # a given sign whose stiff reading found no field
-            raise FitError(NO_FIELD)
+    fit = MongeFit(uv, z, gamma)
+
+    def refined(f: _Field):  # refine_field from the stiff field f, its inliers on every point
         inlier = f.inlier
         if few.size < sub.size:
             inlier = np.abs(zs - fit.z(f.surface) - f.level) <= k * f.scale
-        surf, med, sigma = refine_field(fit, z, s, inlier, schedule, k, noise, ras,
-                                        float(max(frame.size)), lmean)
+        return refine_field(fit, z, s, inlier, schedule, k, noise, ras, float(max(frame.size)), lmean)
+
+    if s == 0:
+        surf, med, sigma, s = majority_field(fit, z, sign, schedule, k, lmean)
+        if _majority_climbed(sigma, fields[s], noise, lmean):
+            surf, med, sigma = refined(fields[s])
+    else:
+        if fields[s].surface is None:  # a given sign whose stiff reading found no field
+            raise FitError(NO_FIELD)
+        surf, med, sigma = refined(fields[s])
     return FieldHeights(*_heights_of_all(surf, med, sigma, s, c, uv_all, z_all, k, local), doubt, by_default)
 
 
