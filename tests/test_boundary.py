@@ -123,6 +123,21 @@ def test_a_narrow_blurred_step_keeps_the_preferred_family():
     assert best.rms <= min(f.rms for f in fits.values()) * 1.05
 
 
+@pytest.mark.parametrize("wobble, floor", [(0.0, 0.05), (0.01, 0.05), (0.0, 0.08), (0.02, 0.06)])
+def test_a_blur_floor_above_the_datas_blur_does_not_turn_a_smoothstep_into_a_ramp(wobble, floor):
+    """A low-noise smoothstep whose contour wobbles less than the floor says: the
+    families are compared with the blur free, so its soft foot is not rounded off
+    further than the data show and read as a ramp (which fitted better under the
+    floor: 100k figure on a plane at 0.02 mm noise, IoU 0.979 as a ramp against
+    0.992); the chosen family is placed with the floor."""
+    rng = np.random.default_rng(0)
+    d = rng.uniform(-1.0, 1.0, 8000)
+    y = smoothstep((d + rng.normal(0, wobble, d.size)) / 0.45 + 0.5) + rng.normal(0, 0.05, d.size)
+    fit = fit_best_step(d, y, 1.0, floor, floor + 0.005)
+    assert fit.profile == "smoothstep"
+    assert fit.blur >= floor
+
+
 def _disc_relief(noise=0.0, seed=0, n=181, size=12.0, radius=3.0, width=0.4, top=0.6):
     """A disc of radius ``radius`` raised ``top`` with a smoothstep step of ``width``
     on a plane; heights with Gaussian noise.  Returns points, faces, heights, true label."""

@@ -23,7 +23,8 @@ actually leaves the background, from the data:
    ``offset``, blurred by the contour's own wobble ``s`` (measured by
    splitting the vertices into two random halves and comparing the two
    contours) plus any extra blur the fit needs (tangential scanner noise), in
-   each family of :data:`STEP_PROFILES` (:func:`fit_best_step` chooses);
+   each family of :data:`STEP_PROFILES` (:func:`fit_best_step` chooses,
+   comparing the families with the blur free);
 4. the foot: every vertex near the boundary with ``d > offset - w / 2`` is
    relief, the others background; where the step rises steeply at its foot
    (a quarter round) a vertex's own height joins its distance in the
@@ -322,14 +323,27 @@ def fit_best_step(d: np.ndarray, y: np.ndarray, reach: float, blur_min: float = 
     (per sample ``spread``) moves the difference of L by about 2 x spread x
     sqrt(difference); a family is worse only when its L exceeds the best by
     more than ``(2 z spread)^2`` with z = :data:`PROFILE_Z`.  A narrow step
-    blurred by the noise looks alike in every family: the preferred one decides."""
-    fits = [fit_step_profile(d, y, reach, blur_min, blur_max, profile=p) for p in profiles]
+    blurred by the noise looks alike in every family: the preferred one decides.
+
+    The families are compared with the blur free from 0 up to ``blur_max``, and
+    the chosen one is then refitted with the blur from ``blur_min``: a floor
+    above the blur the data show (the contour's wobble read from halves of the
+    vertices, where the sampling and not the noise moves them) rounds off a
+    soft foot further than the data do, and a sharper-cornered family under the
+    same blur then fits them better."""
+    hi = blur_min + 0.15 * reach if blur_max is None else max(blur_max, blur_min)
+    if blur_min > 0.0 and len(profiles) == 1:
+        return fit_step_profile(d, y, reach, blur_min, hi, profile=profiles[0])
+    fits = [fit_step_profile(d, y, reach, 0.0, hi, profile=p) for p in profiles]
     loss = np.array([f.rms ** 2 * f.samples for f in fits])
     if not np.isfinite(loss).any():
-        return fits[0]
-    spread = fits[0].spread
-    tied = loss <= loss.min() + (2.0 * PROFILE_Z * spread) ** 2
-    return fits[int(np.argmax(tied))]
+        best = 0
+    else:
+        tied = loss <= loss.min() + (2.0 * PROFILE_Z * fits[0].spread) ** 2
+        best = int(np.argmax(tied))
+    if blur_min <= 0.0:
+        return fits[best]
+    return fit_step_profile(d, y, reach, blur_min, hi, profile=profiles[best])
 
 
 #: Neighbours of the local-linear smoothing: about 16 per disc of the
