@@ -649,6 +649,17 @@ def test_a_plaque_over_70_percent_of_the_scan_end_to_end():
     assert res.sign == 1 and s["iou"] >= 0.98 and s["hidden_recall"] >= 0.95
 
 
+@pytest.mark.parametrize("engraved", [False, True])
+def test_a_plaque_over_70_percent_of_the_cylinder_end_to_end(engraved):
+    """Read on the cylinder's unrolled copy (one cubic span leaves 0.34 mm of
+    the arc): 0.996 / 0.992 at 30k, where the stiff fields on the scan as it is
+    read the ring as the relief, of the other sign (IoU 0.021 / 0.016)."""
+    scan = synthetic.make_scan("cylinder", "plaque", 30_000, 0.08, 0, coverage=0.7, engraved=engraved)
+    res = extract_relief(scan.vertices, scan.faces)
+    s = segmentation_scores(res.label, scan.truth["label"] == 1, scan.truth["hidden"])
+    assert res.sign == (-1 if engraved else 1) and s["iou"] >= 0.98
+
+
 @pytest.mark.parametrize("shape, flank, engraved", [("lettering", "bevel", True), ("figure", "wall", False)])
 def test_the_sign_on_the_cylinder_does_not_hang_on_the_flank(shape, flank, engraved):
     """On the R 50 cylinder one cubic span leaves both readings' inliers

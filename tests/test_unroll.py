@@ -13,7 +13,8 @@ from meshfilters import synthetic
 from meshfilters.core.bspline import foot_points
 from meshfilters.core.pipeline import extract_relief
 from meshfilters.core.topology import vertex_normals
-from meshfilters.core.unroll import unrolling
+from meshfilters.core.pipeline import cylinder_for_coarse
+from meshfilters.core.unroll import cylinder, unrolling
 from meshfilters.evaluate import segmentation_scores
 from meshfilters.script import run_script
 
@@ -132,3 +133,29 @@ def test_a_ring_closed_all_round_is_not_cut():
     P = np.column_stack([30 * np.sin(a), y, 30 * np.cos(a)])
     N = np.column_stack([np.sin(a), np.zeros_like(a), np.cos(a)])
     assert unrolling(P, N) is None
+
+
+@pytest.mark.parametrize("background, relief, unrolled", [
+    ("plane", "figure", False), ("plane", "plaque", False), ("dome", "figure", False), ("turned_up", "figure", False),
+    ("cylinder", "figure", True), ("cylinder", "plaque", True)])
+def test_the_coarse_stage_reads_a_cylinder_unrolled_and_nothing_else(background, relief, unrolled):
+    """One cubic span cannot follow the R 50 cylinder's 100 degrees within the
+    noise; a plane's normals meet anywhere and a dome's turn round every axis."""
+    s = synthetic.make_scan(background, relief, 20_000, 0.08, 0, **({"coverage": 0.7} if relief == "plaque" else {}))
+    assert (cylinder_for_coarse(s.vertices, vertex_normals(s.vertices, s.faces)) is not None) == unrolled
+
+
+@pytest.mark.parametrize("units, tilt, bowl", [("mm", 8.0, 0.0), ("mm", 10.0, 1.5), ("pixel", 5.0, 1.0)])
+def test_a_coin_on_a_bowl_is_not_a_cylinder(units, tilt, bowl):
+    c = synthetic.make_coin(20_000, noise=0.005, seed=0, units=units, tilt_deg=tilt, bowl=bowl)
+    assert cylinder(c.vertices, vertex_normals(c.vertices, c.faces)) is None
+
+
+def test_the_axis_is_where_the_normals_meet_under_a_plaque_over_most_of_the_arc():
+    """A circle through the points of a plaque over 70 % of the R 50 cylinder
+    came out at R 47.7, 3.1 mm off the axis; the normals of the plaque's top
+    pass through the axis as the field's do."""
+    s = synthetic.make_scan("cylinder", "plaque", 20_000, 0.08, 0, coverage=0.7)
+    roll = cylinder(s.vertices, vertex_normals(s.vertices, s.faces))
+    assert abs(roll.axis[1]) > 0.999                        # the generator's axis is y
+    assert np.hypot(roll.centre[0], roll.centre[2]) < 1.5   # and passes through the origin

@@ -27,14 +27,14 @@ from ..errors import FitError, InputError, ParameterError
 from .background import FitOptions, FitSummary, fit_background, patch_heights
 from .boundary import BoundaryOptions, BoundaryResult, place_boundary
 from .bspline import BSplineSurface
-from .coarse import SIGN_VALUE, SIGNS, CoarseResult, coarse_segmentation, region_sign
+from .coarse import SIGN_VALUE, SIGNS, CoarseResult, coarse_segmentation, default_pixel, local_noise, region_sign
 from .depth import DepthScale, depth_scale
 from .neighbours import fixed_subset
-from .parametrisation import Parametrisation, PatchOptions, parametrise_patch
+from .parametrisation import Parametrisation, PatchOptions, graph_frame, parametrise_patch
 from .refine import RefineOptions, Refinement, refine_segmentation
 from .threads import query_workers
 from .topology import _check_faces, _check_float3, vertex_normals
-from .unroll import Unrolled, unrolled_copy
+from .unroll import Unrolled, cylinder, unrolled_copy
 
 
 #: The automatic coarse segmentation runs on at most this many vertices (a
@@ -92,7 +92,13 @@ def segment_coarse(points: np.ndarray, normal_hint: np.ndarray,
     Raises FitError, saying what was found and what to do, when it finds no
     relief, or when the region leaves less than :data:`MIN_BACKGROUND_SHARE`
     of the scan as background, or none of that size in one piece
-    (:func:`~meshfilters.core.coarse.largest_field_share`)."""
+    (:func:`~meshfilters.core.coarse.largest_field_share`).  A scan on a
+    cylinder that one cubic span cannot follow is read on its unrolled copy
+    (:func:`cylinder_for_coarse`); the region is per vertex either way."""
+    roll = cylinder_for_coarse(points, normals)
+    if roll is not None:
+        points, normals = roll.working(points, normals)
+        normal_hint = normals.mean(axis=0)
     res = _coarse_reading(points, normal_hint, options, normals)
     if not res.mask.any():
         raise FitError(f"the automatic coarse segmentation found no relief above the height threshold "
@@ -106,6 +112,39 @@ def segment_coarse(points: np.ndarray, normal_hint: np.ndarray,
                        "yourself: select the relief (source='selection'), mark it with vertex quality > 0.5 "
                        "(the relief_from_quality script) or pick its contour (source='polygon')")
     return res
+
+
+#: Points the arc's length is read on (a fixed subset).
+CYLINDER_CHECK_POINTS = 20_000
+#: The largest residual of an arc from the best cubic over it, in units of
+#: L^4 / R^3: x^4 / (8 R^3) less its cubic part is 8/35 of it times the
+#: Legendre P4, whose largest value is 1.
+CUBIC_MISFIT_OF_ARC = 1.0 / 35.0
+
+
+def cylinder_for_coarse(points: np.ndarray, normals: np.ndarray | None) -> Unrolled | None:
+    """The cylinder the coarse stage reads the scan on, or None.
+
+    The coarse stage's stiff models are one cubic span over the scan.  A
+    circle's arc leaves its x^4 term in such a span's residuals,
+    L^4 / (35 R^3) at the ends of an arc of half-length L (:data:`CUBIC_MISFIT_OF_ARC`),
+    which smears the field over more than one level of the noise's width: a
+    plaque over 70 % of a scan on the R 50 cylinder (100k, 0.08 mm; the arc
+    0.34 mm off a cubic) was read as an engraving of its ring (IoU 0.020;
+    0.37 with the raised sign given) and gives 0.994 read unrolled.  So where
+    the scan lies on a cylinder (:func:`~meshfilters.core.unroll.cylinder`)
+    whose arc leaves more than the noise in one cubic span, the coarse stage
+    reads its unrolled copy."""
+    if normals is None:
+        return None
+    roll = cylinder(points, normals)
+    if roll is None:
+        return None
+    P = np.asarray(points, dtype=np.float64)
+    c = graph_frame(P, normals.mean(axis=0), normals).plane_coords(P)
+    noise = local_noise(c[:, :2], c[:, 2], default_pixel(c[:, :2], P.shape[0]))
+    half = 0.5 * float(np.ptp(roll.to_working(P[fixed_subset(P.shape[0], CYLINDER_CHECK_POINTS)])[:, 0]))
+    return roll if CUBIC_MISFIT_OF_ARC * half ** 4 / roll.radius ** 3 > noise else None
 
 
 def _coarse_reading(points, normal_hint, options: CoarseOptions, normals) -> CoarseResult:

@@ -32,6 +32,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .depth import DepthScale
+from .memo import LastResult, content_key
 from .neighbours import fixed_subset
 
 #: A scan is considered for unrolling when at least this share of its
@@ -83,6 +84,18 @@ GAP_BINS = 360
 #: control net (within the data's box) must stay clear of the cut.
 MIN_ARC_DEG = 150.0
 MIN_GAP_DEG = 20.0
+
+#: On a cylinder each normal points away from the axis, so the normals turn
+#: round it as far as the points do; a scan is taken for one (:func:`cylinder`)
+#: where the spread of its normals' angles round the axis (interquartile) is
+#: at least half the points' (a plane's: a few degrees of noise and flanks
+#: against tens).
+NORMALS_FOLLOW = 0.5
+#: ... and they turn round one axis only: their second moment's smallest
+#: eigenvalue (the spread along the axis) at most a quarter of the next (the
+#: spread across it).  A bowl or a dome turns them round every axis (a coin's
+#: bowl: about equal; the generator's dome, R 150 by R 250: about 0.36).
+ONE_AXIS = 0.25
 
 
 @dataclass(frozen=True)
@@ -178,6 +191,76 @@ def unrolling(points: np.ndarray, normals: np.ndarray) -> Unrolled | None:
     mean /= np.linalg.norm(mean)
     if np.mean(N @ mean < np.cos(np.radians(WRAP_ANGLE_DEG))) < WRAP_SHARE:
         return None
+    found = _cylinder(points, N)
+    if found is None or not MIN_GAP_DEG <= found[1] <= 360.0 - MIN_ARC_DEG:
+        return None
+    return found[0]
+
+
+def cylinder(points: np.ndarray, normals: np.ndarray) -> Unrolled | None:
+    """The unrolled copy of the cylinder a scan lies on, wrapped round or not;
+    None where the surface's normals are not all perpendicular to one axis or
+    its points not on a circle seen along it (:data:`AXIS_SPREAD`,
+    :data:`RADIAL_SPREAD`), or where the data leave no angular gap of
+    :data:`MIN_GAP_DEG` to cut in.
+
+    The axis is then placed where the normals meet (:func:`_centre_from_normals`),
+    not where a circle through the points has its centre: over an arc of 90
+    degrees a plaque covering 70 % of it (1 mm on R 50) pulled that circle to
+    R 47.7, 3.1 mm off the axis, and the copy unrolled about it was no flatter.
+    The normals must turn round one axis and not round every one, as a
+    bowl's or a dome's do (:data:`ONE_AXIS`), and round it with the points
+    (:data:`NORMALS_FOLLOW`):
+    a plane's normals all but parallel meet anywhere, and a circle seen
+    along a line in a plane can come out at any radius."""
+    P = np.asarray(points, dtype=np.float64)
+    N = _sampled_normals(P, np.asarray(normals, dtype=np.float64))
+    w = np.linalg.eigvalsh(N.T @ N / N.shape[0])
+    found = _cylinder(P, N) if w[0] <= ONE_AXIS * w[1] else None
+    if found is None:
+        return None
+    roll = found[0]
+    e1, e2 = roll.e1, roll.e2
+    S = P[fixed_subset(P.shape[0], AXIS_POINTS)]
+    xy = np.column_stack([S @ e1, S @ e2])
+    c2 = _centre_from_normals(xy, np.column_stack([N @ e1, N @ e2]))
+    radius = float(np.median(np.linalg.norm(xy - c2, axis=1)))
+    centre = c2[0] * e1 + c2[1] * e2
+    d = P - centre
+    middle, gap = _widest_gap(np.arctan2(d @ e2, d @ e1))
+    if not (radius > 0 and gap >= MIN_GAP_DEG):
+        return None
+    turn = [np.angle(np.exp(1j * (np.arctan2(y, x) - middle))) for x, y in ((*(xy - c2).T,), (N @ e1, N @ e2))]
+    q_points, q_normals = (np.subtract(*np.percentile(a, [75, 25])) for a in turn)
+    return Unrolled(roll.axis, centre, radius, e1, middle) if q_normals >= NORMALS_FOLLOW * q_points else None
+
+
+def _centre_from_normals(xy: np.ndarray, n2: np.ndarray) -> np.ndarray:
+    """(2,) the point nearest in least squares to the lines through ``xy``
+    (m, 2) along ``n2`` (m, 2), the normals seen along the axis: every normal
+    of a cylinder passes through its axis, and so does every normal of a
+    relief's top concentric with it.  Lines farther from it than
+    :data:`CIRCLE_REFIT` times their median distance (a relief's flanks) are
+    left out of the next :data:`CIRCLE_ROUNDS` rounds."""
+    n = n2 / np.maximum(np.linalg.norm(n2, axis=1, keepdims=True), 1e-300)
+    use = np.ones(len(xy), dtype=bool)
+    c = np.zeros(2)
+    for _ in range(CIRCLE_ROUNDS + 1):
+        M = np.eye(2)[None] - n[use, :, None] * n[use, None, :]     # projections across each line
+        c = np.linalg.solve(M.sum(axis=0), np.einsum("mij,mj->i", M, xy[use]))
+        off = xy - c
+        dist = np.abs(off[:, 0] * n[:, 1] - off[:, 1] * n[:, 0])     # distance of c from each line
+        use = dist <= CIRCLE_REFIT * np.median(dist)
+    return c
+
+
+def _cylinder(points: np.ndarray, N: np.ndarray) -> tuple[Unrolled, float] | None:
+    """(the cylinder's Unrolled, the data's widest angular gap in degrees) from
+    the points and their sampled normals ``N``, or None (:func:`cylinder`)."""
+    mean = N.mean(axis=0)
+    if not np.linalg.norm(mean) > 0:
+        return None
+    mean /= np.linalg.norm(mean)
     w, vecs = np.linalg.eigh(N.T @ N / N.shape[0])
     if w[0] > AXIS_SPREAD:
         return None
@@ -201,16 +284,27 @@ def unrolling(points: np.ndarray, normals: np.ndarray) -> Unrolled | None:
     centre = c2[0] * e1 + c2[1] * e2
     d = P - centre
     middle, gap = _widest_gap(np.arctan2(d @ e2, d @ e1))
-    if not MIN_GAP_DEG <= gap <= 360.0 - MIN_ARC_DEG:
-        return None
-    return Unrolled(axis, centre, radius, e1, middle)
+    return Unrolled(axis, centre, radius, e1, middle), gap
+
+
+_LAST_SAMPLED_NORMALS = LastResult()
 
 
 def _sampled_normals(points: np.ndarray, normals: np.ndarray) -> np.ndarray:
     """(m, 3) unit normals of the surface at :data:`AXIS_POINTS` of the points
     (a fixed subset): each the direction of least spread of its
     :data:`AXIS_NEIGHBOURS` nearest in the subset, turned to the side of the
-    point's own normal (``normals`` (n, 3))."""
+    point's own normal (``normals`` (n, 3)).  Read-only, kept for the next
+    call on the same arrays (the wrap test and the coarse stage's, on one scan)."""
+    return _LAST_SAMPLED_NORMALS(content_key(points, normals), lambda: _read_only(_surface_normals(points, normals)))
+
+
+def _read_only(a: np.ndarray) -> np.ndarray:
+    a.flags.writeable = False
+    return a
+
+
+def _surface_normals(points: np.ndarray, normals: np.ndarray) -> np.ndarray:
     sub = fixed_subset(points.shape[0], AXIS_POINTS)
     P, k = points[sub], min(AXIS_NEIGHBOURS, sub.size)
     if k < 3:
