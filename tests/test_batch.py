@@ -13,7 +13,7 @@ from meshfilters import synthetic
 from meshfilters.batch import SUMMARY_NAME, expand_inputs, output_paths
 from meshfilters.errors import InputError
 
-from test_cli import REPO, assert_one_line_error, cli, sha
+from test_cli import assert_one_line_error, cli, cli_env, sha
 
 N_VERTICES = 8000
 
@@ -61,8 +61,7 @@ def test_two_batches_into_one_folder_leave_whole_files(scans, tmp_path):
     d, ref = scans
     env_cmd = [sys.executable, "-m", "meshfilters.cli", "batch", "relief", str(d / "s0.ply"), str(d / "s1.ply"),
                "--out-dir", str(tmp_path), "--jobs", "1", "--quiet"]
-    env = {"PYTHONPATH": str(REPO), "PATH": "/usr/bin:/bin"}
-    procs = [subprocess.Popen(env_cmd, cwd=d, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE) for _ in range(2)]
+    procs = [subprocess.Popen(env_cmd, cwd=d, env=cli_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE) for _ in range(2)]
     for p in procs:
         p.communicate(timeout=300)
         assert p.returncode == 0
@@ -129,7 +128,7 @@ def test_a_batch_stopped_half_way_leaves_whole_outputs(scans, tmp_path):
     d, ref = scans
     cmd = [sys.executable, "-m", "meshfilters.cli", "batch", "relief", *(str(d / f"s{i}.ply") for i in range(3)),
            "--out-dir", str(tmp_path), "--jobs", "1", "--quiet"]
-    p = subprocess.Popen(cmd, cwd=d, env={"PYTHONPATH": str(REPO), "PATH": "/usr/bin:/bin"},
+    p = subprocess.Popen(cmd, cwd=d, env=cli_env(),
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 180
     while time.monotonic() < deadline and p.poll() is None and not (tmp_path / "s0.ply").exists():

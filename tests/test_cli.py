@@ -22,10 +22,17 @@ REPO = Path(__file__).resolve().parent.parent
 SELECTED = 32  # vcg::tri::Mesh vertex flag bit "selected"
 
 
-def cli(*args, cwd, timeout=120):
+def cli_env() -> dict:
+    """This process's environment with the repository first on PYTHONPATH.  A
+    child needs the same environment to write the same bytes: OpenBLAS picks
+    its kernels by OPENBLAS_CORETYPE, and other kernels round differently."""
     env = dict(os.environ)
     env["PYTHONPATH"] = str(REPO) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
-    return subprocess.run([sys.executable, "-m", "meshfilters.cli", *map(str, args)], cwd=cwd, env=env,
+    return env
+
+
+def cli(*args, cwd, timeout=120):
+    return subprocess.run([sys.executable, "-m", "meshfilters.cli", *map(str, args)], cwd=cwd, env=cli_env(),
                           capture_output=True, text=True, timeout=timeout)
 
 
