@@ -159,3 +159,10 @@ def test_the_axis_is_where_the_normals_meet_under_a_plaque_over_most_of_the_arc(
     roll = cylinder(s.vertices, vertex_normals(s.vertices, s.faces))
     assert abs(roll.axis[1]) > 0.999                        # the generator's axis is y
     assert np.hypot(roll.centre[0], roll.centre[2]) < 1.5   # and passes through the origin
+
+
+def test_exactly_parallel_normals_meet_nowhere():
+    """A CAD plane's normals are parallel to the last digit: no axis, no error."""
+    from meshfilters.core.unroll import _centre_from_normals
+    xy = np.column_stack([np.linspace(0.0, 10.0, 50), np.zeros(50)])
+    assert _centre_from_normals(xy, np.tile([0.0, 1.0], (50, 1))) is None

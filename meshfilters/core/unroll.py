@@ -96,6 +96,9 @@ NORMALS_FOLLOW = 0.5
 #: spread across it).  A bowl or a dome turns them round every axis (a coin's
 #: bowl: about equal; the generator's dome, R 150 by R 250: about 0.36).
 ONE_AXIS = 0.25
+#: Lines whose normal equations are this close to singular (relative to
+#: their largest eigenvalue) are parallel to rounding: a plane's exact normals.
+PARALLEL_LINES = 1e-12
 
 
 @dataclass(frozen=True)
@@ -222,32 +225,46 @@ def cylinder(points: np.ndarray, normals: np.ndarray) -> Unrolled | None:
     roll = found[0]
     e1, e2 = roll.e1, roll.e2
     S = P[fixed_subset(P.shape[0], AXIS_POINTS)]
-    xy = np.column_stack([S @ e1, S @ e2])
-    c2 = _centre_from_normals(xy, np.column_stack([N @ e1, N @ e2]))
+    xy, n2 = np.column_stack([S @ e1, S @ e2]), np.column_stack([N @ e1, N @ e2])
+    c2 = _centre_from_normals(xy, n2)
+    if c2 is None:
+        return None
     radius = float(np.median(np.linalg.norm(xy - c2, axis=1)))
     centre = c2[0] * e1 + c2[1] * e2
     d = P - centre
     middle, gap = _widest_gap(np.arctan2(d @ e2, d @ e1))
-    if not (radius > 0 and gap >= MIN_GAP_DEG):
+    if not (radius > 0 and gap >= MIN_GAP_DEG) or not _normals_follow(xy - c2, n2, middle):
         return None
-    turn = [np.angle(np.exp(1j * (np.arctan2(y, x) - middle))) for x, y in ((*(xy - c2).T,), (N @ e1, N @ e2))]
-    q_points, q_normals = (np.subtract(*np.percentile(a, [75, 25])) for a in turn)
-    return Unrolled(roll.axis, centre, radius, e1, middle) if q_normals >= NORMALS_FOLLOW * q_points else None
+    return Unrolled(roll.axis, centre, radius, e1, middle)
 
 
-def _centre_from_normals(xy: np.ndarray, n2: np.ndarray) -> np.ndarray:
+def _normals_follow(offsets: np.ndarray, n2: np.ndarray, middle: float) -> bool:
+    """Whether the normals ``n2`` (m, 2) turn round the axis at least
+    :data:`NORMALS_FOLLOW` as far as the points do (their ``offsets`` (m, 2)
+    from it): interquartile ranges of the angles about the data's ``middle``."""
+    def spread(v):
+        q1, q3 = np.percentile(np.angle(np.exp(1j * (np.arctan2(v[:, 1], v[:, 0]) - middle))), [25, 75])
+        return q3 - q1
+    return spread(n2) >= NORMALS_FOLLOW * spread(offsets)
+
+
+def _centre_from_normals(xy: np.ndarray, n2: np.ndarray) -> np.ndarray | None:
     """(2,) the point nearest in least squares to the lines through ``xy``
     (m, 2) along ``n2`` (m, 2), the normals seen along the axis: every normal
     of a cylinder passes through its axis, and so does every normal of a
     relief's top concentric with it.  Lines farther from it than
     :data:`CIRCLE_REFIT` times their median distance (a relief's flanks) are
-    left out of the next :data:`CIRCLE_ROUNDS` rounds."""
+    left out of the next :data:`CIRCLE_ROUNDS` rounds.  None where the lines
+    are parallel (to rounding: :data:`PARALLEL_LINES`) and meet nowhere."""
     n = n2 / np.maximum(np.linalg.norm(n2, axis=1, keepdims=True), 1e-300)
     use = np.ones(len(xy), dtype=bool)
-    c = np.zeros(2)
     for _ in range(CIRCLE_ROUNDS + 1):
         M = np.eye(2)[None] - n[use, :, None] * n[use, None, :]     # projections across each line
-        c = np.linalg.solve(M.sum(axis=0), np.einsum("mij,mj->i", M, xy[use]))
+        A = M.sum(axis=0)
+        w = np.linalg.eigvalsh(A)
+        if not w[0] > PARALLEL_LINES * w[1]:
+            return None
+        c = np.linalg.solve(A, np.einsum("mij,mj->i", M, xy[use]))
         off = xy - c
         dist = np.abs(off[:, 0] * n[:, 1] - off[:, 1] * n[:, 0])     # distance of c from each line
         use = dist <= CIRCLE_REFIT * np.median(dist)
