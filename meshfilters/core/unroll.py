@@ -218,12 +218,12 @@ def cylinder(points: np.ndarray, normals: np.ndarray) -> Unrolled | None:
     along a line in a plane can come out at any radius."""
     P = np.asarray(points, dtype=np.float64)
     N = _sampled_normals(P, np.asarray(normals, dtype=np.float64))
-    w = np.linalg.eigvalsh(N.T @ N / N.shape[0])
-    found = _cylinder(P, N) if w[0] <= ONE_AXIS * w[1] else None
-    if found is None:
+    frame = _axis_frame(N)
+    if frame is None:
         return None
-    roll = found[0]
-    e1, e2 = roll.e1, roll.e2
+    w, axis, e1, e2 = frame
+    if not w[0] <= ONE_AXIS * w[1] or _on_a_circle(P, e1, e2) is None:
+        return None
     S = P[fixed_subset(P.shape[0], AXIS_POINTS)]
     xy, n2 = np.column_stack([S @ e1, S @ e2]), np.column_stack([N @ e1, N @ e2])
     c2 = _centre_from_normals(xy, n2)
@@ -235,7 +235,7 @@ def cylinder(points: np.ndarray, normals: np.ndarray) -> Unrolled | None:
     middle, gap = _widest_gap(np.arctan2(d @ e2, d @ e1))
     if not (radius > 0 and gap >= MIN_GAP_DEG) or not _normals_follow(xy - c2, n2, middle):
         return None
-    return Unrolled(roll.axis, centre, radius, e1, middle)
+    return Unrolled(axis, centre, radius, e1, middle)
 
 
 def _normals_follow(offsets: np.ndarray, n2: np.ndarray, middle: float) -> bool:
@@ -272,8 +272,29 @@ def _centre_from_normals(xy: np.ndarray, n2: np.ndarray) -> np.ndarray | None:
 
 
 def _cylinder(points: np.ndarray, N: np.ndarray) -> tuple[Unrolled, float] | None:
-    """(the cylinder's Unrolled, the data's widest angular gap in degrees) from
-    the points and their sampled normals ``N``, or None (:func:`cylinder`)."""
+    """The wrap test's cylinder (:func:`unrolling`): (its Unrolled, the data's
+    widest angular gap in degrees) from the points and their sampled normals
+    ``N``, the circle refitted without the points far off it; or None."""
+    frame = _axis_frame(N)
+    circle = None if frame is None else _on_a_circle(points, *frame[2:])
+    if circle is None:
+        return None
+    _, axis, e1, e2 = frame
+    xy, P, c2, radius, resid = circle
+    for _ in range(CIRCLE_ROUNDS):  # again without the relief: the points off the circle by more than is typical
+        c2, radius = _circle(xy[np.abs(resid) <= CIRCLE_REFIT * np.median(np.abs(resid))])
+        resid = np.linalg.norm(xy - c2, axis=1) - radius
+    centre = c2[0] * e1 + c2[1] * e2
+    d = P - centre
+    middle, gap = _widest_gap(np.arctan2(d @ e2, d @ e1))
+    return Unrolled(axis, centre, radius, e1, middle), gap
+
+
+def _axis_frame(N: np.ndarray):
+    """(the eigenvalues (3,) of the sampled normals' second moment, the axis
+    they are all most nearly perpendicular to, e1 the mean normal's direction
+    across it, e2 = axis x e1), or None where the normals' mean vanishes or
+    lies along that axis, or where they spread along it beyond :data:`AXIS_SPREAD`."""
     mean = N.mean(axis=0)
     if not np.linalg.norm(mean) > 0:
         return None
@@ -286,7 +307,14 @@ def _cylinder(points: np.ndarray, N: np.ndarray) -> tuple[Unrolled, float] | Non
     if not np.linalg.norm(e1) > 0:
         return None
     e1 /= np.linalg.norm(e1)
-    e2 = np.cross(axis, e1)
+    return w, axis, e1, np.cross(axis, e1)
+
+
+def _on_a_circle(points: np.ndarray, e1: np.ndarray, e2: np.ndarray):
+    """(xy, the points (at most :data:`FIT_POINTS`, a fixed subset), the
+    least-squares circle's centre and radius, the radial residuals) of the
+    points seen along the axis (coordinates on ``e1``, ``e2``), or None where
+    they do not lie on a circle (radial RMS over :data:`RADIAL_SPREAD` of the radius)."""
     P = np.asarray(points, dtype=np.float64)
     if P.shape[0] > FIT_POINTS:
         P = P[fixed_subset(P.shape[0], FIT_POINTS)]
@@ -295,13 +323,7 @@ def _cylinder(points: np.ndarray, N: np.ndarray) -> tuple[Unrolled, float] | Non
     resid = np.linalg.norm(xy - c2, axis=1) - radius
     if not radius > 0 or np.sqrt(np.mean(resid ** 2)) > RADIAL_SPREAD * radius:
         return None
-    for _ in range(CIRCLE_ROUNDS):  # again without the relief: the points off the circle by more than is typical
-        c2, radius = _circle(xy[np.abs(resid) <= CIRCLE_REFIT * np.median(np.abs(resid))])
-        resid = np.linalg.norm(xy - c2, axis=1) - radius
-    centre = c2[0] * e1 + c2[1] * e2
-    d = P - centre
-    middle, gap = _widest_gap(np.arctan2(d @ e2, d @ e1))
-    return Unrolled(axis, centre, radius, e1, middle), gap
+    return xy, P, c2, radius, resid
 
 
 _LAST_SAMPLED_NORMALS = LastResult()
