@@ -39,7 +39,7 @@ import pymeshlab
 
 from .core.background import BACKGROUND_RESOLUTION, FitOptions
 from .core.depth import depth_scale
-from .core.memo import LastResult, content_key
+from .core.memo import LastResult, content_key, read_only
 from .core.unroll import Unrolled, WorkingCopy, unrolled_copy, unrolling
 from .core.bspline import BSplineSurface, grid_faces
 from .errors import FitError, InputError
@@ -178,7 +178,7 @@ def _working_copy(V: np.ndarray, N: np.ndarray, c: np.ndarray | None) -> tuple[n
         depth = depth_scale(V, N.mean(axis=0), mask, sign, N)
         out = depth.to_working(V), depth.normals_to_working(N), WorkingCopy(depth, roll)
     for a in out[:2]:
-        a.flags.writeable = False
+        read_only(a)
     return out
 
 

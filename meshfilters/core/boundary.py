@@ -172,6 +172,8 @@ AMPLITUDE_RANGE = (0.7, 1.6)
 #: as a smoothstep, a bevel puts the foot ~0.2 x its width too far out
 #: (hidden-background recall fell to 0.80).
 PROFILE_Z = 2.0
+#: Extra blur the profile search allows by default, in reaches.
+EXTRA_BLUR_REACH = 0.15
 
 
 def contour_distance(F: np.ndarray, faces: np.ndarray, points: np.ndarray, index: np.ndarray,
@@ -280,7 +282,7 @@ def fit_step_profile(d: np.ndarray, y: np.ndarray, reach: float, blur_min: float
     """
     reach = float(reach)
     bin_width = bin_width or reach / 100.0
-    blur_max = blur_min + 0.15 * reach if blur_max is None else max(blur_max, blur_min)
+    blur_max = _blur_max(reach, blur_min, blur_max)
     c, ym, cw, spread = _binned(d, y, reach, bin_width)
     if c.size < 10:
         return StepFit(0.0, 0.0, blur_min, 1.0, np.inf, int(cw.sum()), profile, spread)
@@ -313,6 +315,12 @@ def fit_step_profile(d: np.ndarray, y: np.ndarray, reach: float, blur_min: float
     return StepFit(o, w, s, a, rms, int(cw.sum()), profile, spread)
 
 
+def _blur_max(reach: float, blur_min: float, blur_max: float | None) -> float:
+    """The profile search's largest blur: ``blur_max``, at least ``blur_min``;
+    by default ``blur_min`` + :data:`EXTRA_BLUR_REACH` x reach."""
+    return blur_min + EXTRA_BLUR_REACH * reach if blur_max is None else max(blur_max, blur_min)
+
+
 def fit_best_step(d: np.ndarray, y: np.ndarray, reach: float, blur_min: float = 0.0, blur_max: float | None = None,
                   profiles: tuple[str, ...] = tuple(STEP_PROFILES)) -> StepFit:
     """:func:`fit_step_profile` with each of ``profiles``: the first of them (in
@@ -331,7 +339,7 @@ def fit_best_step(d: np.ndarray, y: np.ndarray, reach: float, blur_min: float = 
     vertices, where the sampling and not the noise moves them) rounds off a
     soft foot further than the data do, and a sharper-cornered family under the
     same blur then fits them better."""
-    hi = blur_min + 0.15 * reach if blur_max is None else max(blur_max, blur_min)
+    hi = _blur_max(reach, blur_min, blur_max)
     if blur_min > 0.0 and len(profiles) == 1:
         return fit_step_profile(d, y, reach, blur_min, hi, profile=profiles[0])
     fits = [fit_step_profile(d, y, reach, 0.0, hi, profile=p) for p in profiles]

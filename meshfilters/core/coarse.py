@@ -56,7 +56,7 @@ from scipy import ndimage
 from ..errors import FitError
 from .background import shared_fitter
 from .bspline import Collocation
-from .memo import LastResult, content_key
+from .memo import LastResult, content_key, read_only
 from .neighbours import depth_factor, fixed_subset, relief_length
 from .parametrisation import PlaneFrame, frame_all, graph_frame
 from .robust import robust_location_scale
@@ -593,9 +593,7 @@ _TREND = LastResult()
 def _cubic_through_all(uv: np.ndarray, z: np.ndarray, gamma: float) -> np.ndarray:
     """One cubic span fitted through all of ``z``, at the points (read-only)."""
     fit = MongeFit(uv, z, gamma)
-    trend = fit.z(fit(MIN_NET, np.ones(z.size, dtype=bool)))
-    trend.flags.writeable = False
-    return trend
+    return read_only(fit.z(fit(MIN_NET, np.ones(z.size, dtype=bool))))
 
 
 def _stiff_readings(uv, z, few, gamma, k, noise, signs, lmean=None):

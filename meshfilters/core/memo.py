@@ -37,6 +37,12 @@ def content_key(*parts) -> bytes:
     return h.digest()
 
 
+def read_only(a: np.ndarray) -> np.ndarray:
+    """``a``, no longer writeable: a kept result its callers share."""
+    a.flags.writeable = False
+    return a
+
+
 _ALL: list = []  # every LastResult, for clear_all
 
 

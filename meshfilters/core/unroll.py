@@ -32,7 +32,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .depth import DepthScale
-from .memo import LastResult, content_key
+from .memo import LastResult, content_key, read_only
 from .neighbours import fixed_subset
 
 #: A scan is considered for unrolling when at least this share of its
@@ -335,12 +335,7 @@ def _sampled_normals(points: np.ndarray, normals: np.ndarray) -> np.ndarray:
     :data:`AXIS_NEIGHBOURS` nearest in the subset, turned to the side of the
     point's own normal (``normals`` (n, 3)).  Read-only, kept for the next
     call on the same arrays (the wrap test and the coarse stage's, on one scan)."""
-    return _LAST_SAMPLED_NORMALS(content_key(points, normals), lambda: _read_only(_surface_normals(points, normals)))
-
-
-def _read_only(a: np.ndarray) -> np.ndarray:
-    a.flags.writeable = False
-    return a
+    return _LAST_SAMPLED_NORMALS(content_key(points, normals), lambda: read_only(_surface_normals(points, normals)))
 
 
 def _surface_normals(points: np.ndarray, normals: np.ndarray) -> np.ndarray:
