@@ -232,8 +232,47 @@ def set_selection(ms, mask) -> None:
 
 
 def set_colors(ms, rgb) -> None:
-    """Vertex colours from (n, 3) values in 0..255."""
+    """Vertex colours from (n, 3) integer values in 0..255.
+
+    Copied from a point cloud of the same vertices by MeshLab's vertex
+    attribute transfer (each vertex's closest source point is its own copy):
+    0.05 s at 100k vertices, where the colour expression filter takes 0.22 s
+    (5 s at 2M).  The colours are read back; where any differ (two vertices
+    on one position, a layer transform) the expression filter writes them."""
     rgb = np.asarray(rgb, dtype=np.float64)
+    if not _colors_by_transfer(ms, rgb):
+        _colors_by_function(ms, rgb)
+
+
+#: The transfer's search radius, a percentage of the bounding box diagonal:
+#: every vertex's own copy lies at distance 0.
+_TRANSFER_REACH = pymeshlab.PercentageValue(1e-3)
+
+
+def _colors_by_transfer(ms, rgb: np.ndarray) -> bool:
+    """:func:`set_colors` through a temporary point-cloud layer; whether every
+    vertex got its colour (else the caller writes them another way)."""
+    scan = ms.current_mesh_id()
+    V = ms.current_mesh().vertex_matrix()
+    rgba = np.column_stack([rgb / 255.0, np.ones(rgb.shape[0])])
+    ms.add_mesh(pymeshlab.Mesh(vertex_matrix=V, v_color_matrix=rgba), _tmp_name())
+    source = ms.current_mesh_id()
+    try:
+        ms.set_current_mesh(scan)
+        ms.transfer_attributes_per_vertex(sourcemesh=source, targetmesh=scan, colortransfer=True,
+                                          upperbound=_TRANSFER_REACH)
+    except pymeshlab.PyMeshLabException:
+        return False
+    finally:
+        ms.set_current_mesh(source)
+        ms.delete_current_mesh()
+        ms.set_current_mesh(scan)
+    got = np.round(ms.current_mesh().vertex_color_matrix()[:, :3] * 255.0)
+    return bool(np.array_equal(got, rgb))
+
+
+def _colors_by_function(ms, rgb: np.ndarray) -> None:
+    """:func:`set_colors` through temporary attributes and the colour expression filter."""
     m = ms.current_mesh()
     names = []
     for c in range(3):

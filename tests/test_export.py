@@ -308,3 +308,26 @@ def test_the_colours_carry_the_label(colormap):
     bg = rgb[~label]
     assert np.all(bg[:, 0] == bg[:, 1]) and np.all(bg[:, 1] == bg[:, 2])
     assert len(np.unique(bg[:, 0])) > 5  # the background's own height structure stays visible
+
+
+@pytest.mark.parametrize("duplicates", [False, True])
+def test_set_colors_writes_every_vertex_exactly_and_leaves_no_layer(duplicates):
+    """The fast path (a point cloud's colours transferred) and, where two
+    vertices share a position and so one source point, the fallback."""
+    from meshfilters import meshset as mds
+
+    scan = synthetic.make_scan("plane", "lettering", 3000, 0.05, 0)
+    V = scan.vertices.copy()
+    if duplicates:
+        V[1] = V[0]
+    ms = pymeshlab.MeshSet()
+    ms.add_mesh(pymeshlab.Mesh(vertex_matrix=V, face_matrix=scan.faces), "scan")
+    ms.add_mesh(pymeshlab.Mesh(vertex_matrix=V[:3]), "other")
+    ms.set_current_mesh(0)
+    rgb = np.random.default_rng(0).integers(0, 256, (V.shape[0], 3)).astype(float)
+    rgb[1] = 255.0 - rgb[0]  # differs from vertex 0's
+    mds.set_colors(ms, rgb)
+    assert ms.current_mesh_id() == 0 and ms.mesh_number() == 2
+    got = np.round(ms.current_mesh().vertex_color_matrix()[:, :3] * 255.0)
+    np.testing.assert_array_equal(got, rgb)
+    np.testing.assert_array_equal(ms.current_mesh().vertex_matrix(), V)
