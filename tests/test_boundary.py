@@ -1,8 +1,11 @@
 """The step-foot boundary placement (meshfilters.core.boundary) against analytic truth."""
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pytest
+from hypothesis import given, settings, strategies as st
 from scipy.spatial import cKDTree
 
 from meshfilters.core.boundary import (
@@ -20,6 +23,7 @@ from meshfilters.core.boundary import (
     smoothstep,
     _steep_foot,
 )
+from meshfilters.core.robust import row_nanmedian
 
 
 def _grid(n=121, size=12.0, jitter=0.3, seed=0):
@@ -480,3 +484,18 @@ def test_the_profile_losses_of_all_widths_are_each_widths_own_numbers():
                 a = np.clip((M * ym * cw).sum(1) / np.maximum((M * M * cw).sum(1), 1e-30), *AMPLITUDE_RANGE)
                 ref = (((a[:, None] * M - ym[None, :]) ** 2) * cw[None, :]).sum(1)
                 assert np.array_equal(loss[i], ref) and np.array_equal(amp[i], a), (profile, blur, w)
+
+
+@given(st.integers(1, 400), st.integers(1, 40), st.floats(0.0, 1.0), st.integers(0, 2**32 - 1), st.booleans())
+@settings(max_examples=60, deadline=None)
+def test_row_nanmedian_is_numpys(rows, cols, nan_share, seed, ties):
+    """The plateau's median per row: numpy's numbers, ties and empty rows included."""
+    rng = np.random.default_rng(seed)
+    v = rng.normal(0.0, 2.0, (rows, cols))
+    if ties:
+        v = np.round(v)
+    v[rng.random(v.shape) < nan_share] = np.nan
+    with np.errstate(all="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # numpy warns of all-NaN rows
+        expected = np.nanmedian(v, axis=1)
+    np.testing.assert_array_equal(row_nanmedian(v), expected)

@@ -20,9 +20,12 @@ from .choice import FitChoice, choose_fit
 from .neighbours import fixed_subset
 
 #: eps_B is measured on at most this many fitted points (a fixed random
-#: subset): its standard error is then negligible against any scanner noise,
-#: and the foot points of a 2M-vertex fit would cost seconds.
-MEASURE_POINTS = 200_000
+#: subset): its standard error is then about 0.3 % of it (a mean of |residual|,
+#: whose spread is about 0.75 x its mean), negligible against any scanner
+#: noise; it is a report, which no stage decides by.  The foot points of
+#: 200,000 took 0.26-0.31 s a fit at 400k vertices (two fits a run), of a
+#: 2M-vertex fit's whole background seconds.
+MEASURE_POINTS = 50_000
 
 #: The background is fitted to at most this many of the points it may use (a
 #: fixed random subset): 500 to 2000 points a control point on the nets the
@@ -161,14 +164,14 @@ def misfit(surface: BSplineSurface, points: np.ndarray, uv: np.ndarray) -> float
 def _fit_net(points, uv, options: FitOptions):
     """The fit on ``options``' net, refined (:data:`NET_STEPS`) while it misses
     its data (:func:`misfit`).  Returns (surface, fit report)."""
-    fit = shared_fitter(options.n_u, options.n_v, options.tension).fit(uv, points, options.gamma)
+    fit = shared_fitter(options.n_u, options.n_v, options.tension).fit(uv, points, options.gamma, measure=False)
     if not options.adapt_net:
         return fit
     best, least = fit, misfit(fit[0], points, uv)
     for step in NET_STEPS if least > MISFIT_SHARE else ():
         nu, nv = int(round(options.n_u * step)), int(round(options.n_v * step))
         try:
-            cand = shared_fitter(nu, nv, options.tension).fit(uv, points, options.gamma)
+            cand = shared_fitter(nu, nv, options.tension).fit(uv, points, options.gamma, measure=False)
         except FitError:
             break  # too few points for a finer net: keep the best so far
         m = misfit(cand[0], points, uv)

@@ -52,7 +52,7 @@ from scipy.spatial import cKDTree
 from ..errors import ParameterError
 from .neighbours import (SCALE_NEIGHBOURS, capped_length, local_linear, local_linear_at, near_mask,
                          neighbourhood_scale, scan_size)
-from .robust import robust_location_scale, robust_sigma
+from .robust import robust_location_scale, robust_sigma, row_nanmedian
 from .svm import relief_height_estimate
 from .threads import query_workers
 from .topology import components_touching, connected_components, vertex_adjacency
@@ -585,7 +585,7 @@ def _amplitudes(b: _Band, field_: _AmplitudeField, relief_height: float, min_seg
         cnt = sel.sum(axis=1)
         vals = np.where(sel, b.height[nb], np.nan)
         vals[cnt < PLATEAU_MIN_SAMPLES] = 0.0             # rows without a plateau: no all-NaN median
-        return np.where(cnt >= PLATEAU_MIN_SAMPLES, np.nanmedian(vals, axis=1), np.nan)
+        return np.where(cnt >= PLATEAU_MIN_SAMPLES, row_nanmedian(vals), np.nan)
 
     a2 = field_(plateau)
     a2 = np.where(a2 > PLATEAU_MIN_FRACTION * a1, a2, a1)

@@ -512,7 +512,8 @@ class BSplineFitter:
         return c.reshape(self.n_u, self.n_v, 3), rcond
 
     def fit(self, uv: np.ndarray, points: np.ndarray, gamma: float = 1e-3, weights: np.ndarray | None = None,
-            reference_points: int | None = REFERENCE_POINTS, design: "Collocation | None" = None):
+            reference_points: int | None = REFERENCE_POINTS, design: "Collocation | None" = None,
+            measure: bool = True):
         """Penalised least-squares fit
         ``min (m_ref / m) sum w_i |S(u_i,v_i) - p_i|^2 + gamma T(S)``
         (m = sum of the weights, or the number of points).
@@ -535,6 +536,10 @@ class BSplineFitter:
         design : Collocation, optional
             The :class:`Collocation` of ``uv`` on this net, when the caller
             has it already (repeated fits of one point set with other weights).
+        measure : bool
+            Whether the report measures the fitted points' residuals (its
+            ``eps_B`` and ``rms``; NaN without): a third of a robust round's
+            time on 100k points, where only the surface is wanted.
 
         Returns
         -------
@@ -583,11 +588,14 @@ class BSplineFitter:
             gamma = gamma * m_eff / float(reference_points)  # same minimiser as scaling the data term
         control, rcond = self.solve_banded(ab + gamma * self._E_banded, colloc.rhs(P, w))
         surf = BSplineSurface(control, self.degree, self.knots_u, self.knots_v)
-        resid = np.linalg.norm(colloc.matrix @ control.reshape(n, 3) - P, axis=1)
-        if w is not None:
-            resid = resid[w > 0]  # the fitted points
-        rep = FitReport(n_points=m_fit, eps_B=float(resid.mean()), rms=float(np.sqrt((resid ** 2).mean())),
-                        zero_weakness=zero_weakness, rcond=rcond, seconds=time.perf_counter() - t0)
+        eps_b = rms = float("nan")
+        if measure:
+            resid = np.linalg.norm(colloc.matrix @ control.reshape(n, 3) - P, axis=1)
+            if w is not None:
+                resid = resid[w > 0]  # the fitted points
+            eps_b, rms = float(resid.mean()), float(np.sqrt((resid ** 2).mean()))
+        rep = FitReport(n_points=m_fit, eps_B=eps_b, rms=rms, zero_weakness=zero_weakness, rcond=rcond,
+                        seconds=time.perf_counter() - t0)
         return surf, rep
 
 

@@ -320,5 +320,6 @@ def _reference_normals(uv: np.ndarray, points: np.ndarray, design: Collocation) 
     from .background import PAPER_FIT, shared_fitter
 
     o = PAPER_FIT
-    surface: BSplineSurface = shared_fitter(o.n_u, o.n_v, o.tension).fit(uv, points, o.gamma, design=design)[0]
+    fitter = shared_fitter(o.n_u, o.n_v, o.tension)
+    surface: BSplineSurface = fitter.fit(uv, points, o.gamma, design=design, measure=False)[0]
     return surface.normals(uv)

@@ -464,7 +464,7 @@ class MongeFit:
 
     def __call__(self, n_ctrl: int, inlier: np.ndarray):
         return shared_fitter(n_ctrl, n_ctrl).fit(self.uv, self.Z, self.gamma, weights=np.asarray(inlier, dtype=np.float64),
-                                                 design=self.design(n_ctrl, n_ctrl))[0]
+                                                 design=self.design(n_ctrl, n_ctrl), measure=False)[0]
 
     def z(self, surface) -> np.ndarray:
         return self.design(*surface.shape).matrix @ surface.control[..., 2].ravel()
@@ -1315,7 +1315,7 @@ def _segment(P, normal_hint, frame, xy, px, sign, threshold, closing, margin, mi
         rng = np.random.default_rng(0)
         sub = np.sort(rng.choice(fit, min(fit.size, PASS2_POINTS), replace=False))
         try:
-            surf, _ = shared_fitter(16, 16).fit(par.uv[sub], P[sub], PASS2_GAMMA[local])
+            surf, _ = shared_fitter(16, 16).fit(par.uv[sub], P[sub], PASS2_GAMMA[local], measure=False)
         except FitError:
             surf = None
         if surf is not None:
@@ -1419,6 +1419,6 @@ def region_sign(points: np.ndarray, normal_hint: np.ndarray, mask: np.ndarray) -
     c = frame.plane_coords(P)
     uv = np.clip(c[:, :2] / frame.size, 0.0, 1.0)
     Z = np.column_stack([np.zeros((P.shape[0], 2)), c[:, 2]])
-    surf, _ = shared_fitter(SIGN_CTRL, SIGN_CTRL).fit(uv[~mask], Z[~mask], 1e-3)
+    surf, _ = shared_fitter(SIGN_CTRL, SIGN_CTRL).fit(uv[~mask], Z[~mask], 1e-3, measure=False)
     r = c[:, 2] - surf.evaluate(uv)[:, 2]
     return 1 if np.median(r[mask]) >= np.median(r[~mask]) else -1

@@ -124,7 +124,7 @@ def relief_height_over_field(points: np.ndarray, frame, mask: np.ndarray, sign: 
     uv = (c[:, :2] - lo) / np.where(span > 0, span, 1.0)
     out = fixed_subset(np.flatnonzero(~mask), FIELD_POINTS)
     try:
-        surf, _ = shared_fitter(FIELD_NET, FIELD_NET).fit(uv[out], c[out], 1e-3)
+        surf, _ = shared_fitter(FIELD_NET, FIELD_NET).fit(uv[out], c[out], 1e-3, measure=False)
     except FitError:
         return 0.0  # too little outside the region to read a height: the scan is taken as it is
     r = c[mask, 2] - surf.evaluate(uv[mask])[:, 2]

@@ -219,7 +219,7 @@ def parametrise(points: np.ndarray, frame, fit_mask: np.ndarray | None = None, b
     best = None
     rounds = 0
     for _ in range(max_rounds):
-        surf, _ = fitter.fit(uv_sub, P[sub], gamma)
+        surf, _ = fitter.fit(uv_sub, P[sub], gamma, measure=False)
         fp = foot_points(surf, P[sub], uv_sub)
         r = float(np.sqrt(np.mean(fp.distance ** 2)))
         rounds += 1
