@@ -153,6 +153,17 @@ def local_linear_at(values: np.ndarray, coords: np.ndarray, at_points: np.ndarra
     return out
 
 
+def _weighted_moments(w: np.ndarray, px: np.ndarray, py: np.ndarray, v: np.ndarray):
+    """The normal equations (A (c, 3, 3), b (c, 3)) of the weighted plane fits
+    ``v ~ a + b_x px + b_y py`` of c neighbourhoods (each argument (c, k)),
+    from their nine weighted sums: the (c, k, 3) design array and its
+    three-operand products took three quarters of a smoothing's time."""
+    wx, wy = w * px, w * py
+    s = [x.sum(axis=1) for x in (w, wx, wy, wx * px, wx * py, wy * py, w * v, wx * v, wy * v)]
+    A = np.stack([s[0], s[1], s[2], s[1], s[3], s[4], s[2], s[4], s[5]], axis=1).reshape(-1, 3, 3)
+    return A, np.stack(s[6:], axis=1)
+
+
 def _local_linear_chunk(values, coords, q, qc, radius, tree, k, usable, bounded) -> np.ndarray:
     """:func:`local_linear_at` of one chunk of queries q (c, d), qc (c, 2)."""
     d, nb = tree.query(q, k=k, distance_upper_bound=1.5 * radius, workers=query_workers())
@@ -163,10 +174,7 @@ def _local_linear_chunk(values, coords, q, qc, radius, tree, k, usable, bounded)
     if usable is not None:
         ok &= usable[nb]
     w = np.where(ok, np.exp(-2.0 * (np.where(ok, d, 0.0) / radius) ** 2), 0.0)
-    P = coords[nb] - qc[:, None, :]
-    X = np.concatenate([np.ones(P.shape[:2] + (1,)), P], axis=-1)
-    A = np.einsum("nk,nki,nkj->nij", w, X, X)
-    b = np.einsum("nk,nki,nk->ni", w, X, values[nb])
+    A, b = _weighted_moments(w, coords[:, 0][nb] - qc[:, :1], coords[:, 1][nb] - qc[:, 1:], values[nb])
     # a tiny ridge on the slope keeps collinear neighbourhoods solvable
     scale = np.einsum("nii->n", A[:, 1:, 1:])[:, None, None] + 1e-30
     A[:, 1:, 1:] += 1e-9 * scale * np.eye(2)
