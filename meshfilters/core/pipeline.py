@@ -95,7 +95,7 @@ def segment_coarse(points: np.ndarray, normal_hint: np.ndarray,
     (:func:`~meshfilters.core.coarse.largest_field_share`).  A scan on a
     cylinder that one cubic span cannot follow is read on its unrolled copy
     (:func:`cylinder_for_coarse`); the region is per vertex either way."""
-    roll = cylinder_for_coarse(points, normals)
+    roll = cylinder_for_coarse(points, normals, options.working_vertices)
     if roll is not None:
         points, normals = roll.working(points, normals)
         normal_hint = normals.mean(axis=0)
@@ -122,7 +122,7 @@ CYLINDER_CHECK_POINTS = 20_000
 CUBIC_MISFIT_OF_ARC = 1.0 / 35.0
 
 
-def cylinder_for_coarse(points: np.ndarray, normals: np.ndarray | None) -> Unrolled | None:
+def cylinder_for_coarse(points: np.ndarray, normals: np.ndarray | None, noise_points: int = 0) -> Unrolled | None:
     """The cylinder the coarse stage reads the scan on, or None.
 
     The coarse stage's stiff models are one cubic span over the scan.  A
@@ -134,15 +134,18 @@ def cylinder_for_coarse(points: np.ndarray, normals: np.ndarray | None) -> Unrol
     0.37 with the raised sign given) and gives 0.994 read unrolled.  So where
     the scan lies on a cylinder (:func:`~meshfilters.core.unroll.cylinder`)
     whose arc leaves more than the noise in one cubic span, the coarse stage
-    reads its unrolled copy."""
+    reads its unrolled copy.  The noise is read on at most ``noise_points``
+    vertices (a fixed subset; 0: all), the coarse stage's own working subset
+    (the noise of a 2M-vertex scan's every vertex took 1.2 s)."""
     if normals is None:
         return None
     roll = cylinder(points, normals)
     if roll is None:
         return None
     P = np.asarray(points, dtype=np.float64)
-    c = graph_frame(P, normals.mean(axis=0), normals).plane_coords(P)
-    noise = local_noise(c[:, :2], c[:, 2], default_pixel(c[:, :2], P.shape[0]))
+    some = fixed_subset(P.shape[0], noise_points) if 0 < noise_points < P.shape[0] else slice(None)
+    c = graph_frame(P[some], normals[some].mean(axis=0), normals[some]).plane_coords(P[some])
+    noise = local_noise(c[:, :2], c[:, 2], default_pixel(c[:, :2], c.shape[0]))
     half = 0.5 * float(np.ptp(roll.to_working(P[fixed_subset(P.shape[0], CYLINDER_CHECK_POINTS)])[:, 0]))
     return roll if CUBIC_MISFIT_OF_ARC * half ** 4 / roll.radius ** 3 > noise else None
 
