@@ -1,6 +1,6 @@
 """A sweep of random coins (issue 9): the whole pipeline, no parameters, against the truth.
 
-    python benchmarks/bench_coins.py [--seed 19] [--count 40] [--design random|default]
+    python benchmarks/bench_coins.py [--seed 19] [--count 40] [--design random|default] [--sampling jittered|grid]
 
 Each coin is ``meshfilters.synthetic.make_coin`` with its size, noise, units,
 tilt, bowl and sign drawn from a fixed-seed generator (the same ``--seed``
@@ -9,6 +9,8 @@ meets the ones around them.  With ``--design random`` (the default) each coin's
 face is drawn too (``synthetic.random_design``: the bust's size and height, the
 rim's width and height, the letters' height), from a generator of its own, so
 that ``--design default`` gives the same coins with the benchmarks' one face.
+``--sampling grid`` makes each coin a height map (``make_coin(sampling='grid')``:
+every vertex on its pixel, z in whole depth counts in pixel units).
 
 One line per coin: its parameters, IoU of the relief, hidden-background
 recall, the exact-background oracle's IoU (``evaluate.threshold_oracle``: what
@@ -74,13 +76,14 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=19)
     ap.add_argument("--count", type=int, default=40)
     ap.add_argument("--design", choices=("random", "default"), default="random")
+    ap.add_argument("--sampling", choices=synthetic.COIN_SAMPLINGS, default="jittered")
     a = ap.parse_args(argv)
     print(f"# {' '.join(sys.argv)}  (nproc {os.cpu_count()})")
     rng = np.random.default_rng(a.seed)
     rng_design = np.random.default_rng([a.seed, DESIGN_STREAM])
     ious, oracles = [], []
     for _ in range(a.count):
-        kw = draw(rng)
+        kw = dict(draw(rng), sampling=a.sampling)
         design = synthetic.random_design(rng_design) if a.design == "random" else None
         line, iou, best = run(kw, design)
         ious.append(iou)

@@ -9,7 +9,7 @@
     meshfilters info FILTER
     meshfilters synth OUTPUT.ply [--background ...] [--relief ...] [--vertices N] [--noise S] [--seed K] [--engraved]
                       [--noise-model normal|isotropic] [--flank F] [--coverage C] [--cut U[,V]] [--rim RISE,WIDTH]
-                      [--coin [--units mm|pixel] [--tilt DEG] [--bowl MM]]
+                      [--coin [--units mm|pixel] [--tilt DEG] [--bowl MM] [--sampling jittered|grid]]
     meshfilters demo [OUTDIR]
     meshfilters study [--background ...] [--noise S] [--out DIR]
 
@@ -96,6 +96,8 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--units", help="with --coin: mm (default) or pixel (x, y in pixels, z in depth counts)")
     s.add_argument("--tilt", type=float, help="with --coin: tilt in degrees, 0-10 (default 5)")
     s.add_argument("--bowl", type=float, help="with --coin: rise of the field's border in mm (default 0)")
+    s.add_argument("--sampling", help="with --coin: jittered (default) or grid (a height map: every vertex on its "
+                                      "pixel, z in whole depth counts with --units pixel)")
     d = sub.add_parser("demo", help="generate a ground-truth scan, run 'relief' on it, print the accuracy")
     d.add_argument("outdir", nargs="?", default="meshfilters_demo")
     d.add_argument("--vertices", type=int, default=150_000)
@@ -222,10 +224,11 @@ def _synth_scan(a):
     if a.coin:
         _refuse_given(a, ("background", "relief", "flank", "coverage", "cut", "rim"), "does not apply to --coin")
         _check_choice("units", _given(a.units, "mm"), synthetic.COIN_UNITS)
+        _check_choice("sampling", _given(a.sampling, "jittered"), synthetic.COIN_SAMPLINGS)
         return synthetic.make_coin(a.vertices, _given(a.noise, 0.01), a.seed, units=_given(a.units, "mm"),
                                    tilt_deg=_given(a.tilt, 5.0), bowl=_given(a.bowl, 0.0), engraved=a.engraved,
-                                   noise_model=a.noise_model)
-    _refuse_given(a, ("units", "tilt", "bowl"), "needs --coin")
+                                   noise_model=a.noise_model, sampling=_given(a.sampling, "jittered"))
+    _refuse_given(a, ("units", "tilt", "bowl", "sampling"), "needs --coin")
     background, relief = _given(a.background, "cylinder"), _given(a.relief, "figure")
     flank = _given(a.flank, "smoothstep")
     _check_choice("background", background, synthetic.BACKGROUNDS)

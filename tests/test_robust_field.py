@@ -545,6 +545,22 @@ def test_an_engraved_relief_over_half_the_scan_is_read_engraved(case):
     assert res.mask[scan.truth["label"] == 1].mean() > 0.95
 
 
+@pytest.mark.parametrize("units, engraved, seed", [("pixel", False, 1), ("pixel", True, 2), ("mm", False, 3)])
+def test_a_height_map_coin_is_segmented_with_no_parameters(units, engraved, seed):
+    """A coin as a depth camera gives it (``sampling='grid'``): every vertex on
+    its pixel of a regular grid, the tilt and bowl in the depth, and in pixel
+    units z in whole counts of 1 um.  Measured at 20k vertices, 0.01 mm noise,
+    6 degrees, 0.5 mm bowl: IoU 0.971 / 0.967 (engraved) / 0.965 (mm), hidden
+    recall 0.96-1.0, against the exact-background oracle's 0.915-0.932."""
+    scan = synthetic.make_coin(20_000, noise=0.01, seed=seed, units=units, tilt_deg=6.0, bowl=0.5,
+                               engraved=engraved, sampling="grid")
+    res = extract_relief(scan.vertices, scan.faces)
+    t = scan.truth
+    assert res.sign == (-1 if engraved else 1)
+    s = segmentation_scores(res.label, t["label"] == 1, t["hidden"])
+    assert s["iou"] >= 0.95 and s["hidden_recall"] >= 0.9
+
+
 @pytest.fixture(scope="module")
 def coins():
     return {units: synthetic.make_coin(40_000, seed=1, units=units, tilt_deg=6.0, bowl=0.5)

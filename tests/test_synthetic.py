@@ -799,6 +799,29 @@ def test_coin_determinism_and_noise():
     json.dumps(a.meta)
 
 
+def test_coin_height_map_grid():
+    """sampling='grid': a height map's coin, every vertex on its pixel (whole pixel indices and
+    depth counts in pixel units), the tilt and bowl in the depth, truth exact per pixel."""
+    px = make_coin(8000, noise=0.01, seed=2, units="pixel", tilt_deg=8.0, bowl=0.5, sampling="grid")
+    v = px.vertices
+    assert px.meta["sampling"] == "grid" and abs(len(v) - 8000) < 0.03 * 8000
+    np.testing.assert_array_equal(v, np.round(v))  # pixel indices and whole counts
+    assert v[:, :2].min() >= 0 and np.all(np.isin(np.diff(np.unique(v[:, 0])), [1.0]))  # a regular grid
+    assert np.unique(px.faces).size == len(v)  # every vertex in a triangle
+    e = v[px.faces]
+    area_z = np.cross(e[:, 1] - e[:, 0], e[:, 2] - e[:, 0])[:, 2]
+    assert np.all(area_z == 1.0)  # half-pixel triangles, all facing +z
+    mm = make_coin(8000, noise=0.0, seed=2, tilt_deg=8.0, bowl=0.5, sampling="grid")
+    from meshfilters.synthetic.reliefs import coin_fields
+    np.testing.assert_array_equal(mm.truth["label"], coin_fields(mm.vertices[:, :2])["label"])  # the pixel's truth
+    h = np.einsum("ij,ij->i", mm.vertices - mm.truth["background_point"], mm.truth["background_normal"])
+    np.testing.assert_allclose(h, mm.truth["height"], atol=1e-12)
+    for k in ("label", "hidden"):
+        np.testing.assert_array_equal(px.truth[k], mm.truth[k])
+    with pytest.raises(ValueError, match="sampling"):
+        make_coin(2000, sampling="hexagonal")
+
+
 @pytest.mark.parametrize("kwargs, match", [(dict(units="inch"), "units"), (dict(tilt_deg=12), "tilt"),
                                            (dict(bowl=5.0), "bowl"), (dict(noise=-1), "noise"),
                                            (dict(design={"rim_width": 1.0}), "design"),

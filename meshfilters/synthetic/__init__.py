@@ -66,6 +66,7 @@ from __future__ import annotations
 
 from .backgrounds import BACKGROUNDS, background_domain, background_surface
 from .coin_design import CoinDesign, random_design
+from .coins import SAMPLINGS as COIN_SAMPLINGS
 from .coins import UNITS as COIN_UNITS
 from .coins import make_coin
 from .flanks import FLANKS, STEP_WIDTH
@@ -79,6 +80,7 @@ __all__ = [
     "RELIEFS",
     "FLANKS",
     "NOISE_MODELS",
+    "COIN_SAMPLINGS",
     "COIN_UNITS",
     "STEP_WIDTH",
     "SyntheticScan",

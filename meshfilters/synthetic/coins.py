@@ -23,6 +23,7 @@ from .sampling import NOISE_MODELS, add_noise, sample_and_triangulate
 from .scans import SyntheticScan
 
 UNITS = ("mm", "pixel")
+SAMPLINGS = ("jittered", "grid")
 PIXELS_PER_MM = 30.0  # a height map's lateral sampling: 33 um pixels, as a GelSight / profilometer capture
 COUNTS_PER_MM = 1000.0  # its depth counts: 1 count = 1 um, so x, y and z are in different units
 _MAX_TILT_DEG = 10.0  # a coin lying on a stage or held in a jig is tilted by at most ~10 deg
@@ -101,6 +102,7 @@ def _coin_meta(args, rel, n, n_faces, azimuth):
     share = {f"{name}_vertex_share": float((rel["part"] == k).mean()) for k, name in
              ((1, "rim"), (2, "portrait"), (3, "lettering"))}
     meta = dict(kind="coin", background="coin_field", relief="coin", engraved=bool(args["engraved"]),
+                sampling=args["sampling"],
                 noise=float(args["noise"]), noise_model=args["noise_model"], seed=int(args["seed"]),
                 n_vertices=int(n), n_vertices_requested=int(args["n_vertices"]), n_faces=int(n_faces),
                 units=args["units"], tilt_deg=float(args["tilt_deg"]), tilt_azimuth_deg=math.degrees(azimuth),
@@ -112,9 +114,55 @@ def _coin_meta(args, rel, n, n_faces, azimuth):
     return meta
 
 
+def _pixel_grid(n_vertices):
+    """``(ij (m, 2) int, faces (f, 3) int32, pixels per mm)``: the pixel centres of a
+    height map of the disc with about ``n_vertices`` inside it, two triangles a
+    cell wherever all three corners lie on the disc."""
+    ppm = math.sqrt(max(int(n_vertices), 16) / (math.pi * COIN_RADIUS ** 2))
+    k = int(math.ceil(COIN_RADIUS * ppm)) + 1
+    i, j = np.meshgrid(np.arange(-k, k + 1), np.arange(-k, k + 1), indexing="ij")
+    inside = np.hypot(i, j) <= COIN_RADIUS * ppm
+    index = np.where(inside, np.cumsum(inside.ravel()).reshape(inside.shape) - 1, -1)
+    a, b, c, d = index[:-1, :-1], index[1:, :-1], index[:-1, 1:], index[1:, 1:]
+    faces = np.concatenate([np.stack([a, b, d], -1).reshape(-1, 3), np.stack([a, d, c], -1).reshape(-1, 3)])
+    faces = faces[(faces >= 0).all(axis=1)]
+    used = np.zeros(int(inside.sum()), dtype=bool)
+    used[faces.ravel()] = True  # a pixel on the rim with no whole triangle is no vertex
+    ij = np.column_stack([i[inside], j[inside]])[used]
+    return ij, (np.cumsum(used) - 1)[faces].astype(np.int32), ppm
+
+
+def _height_map(ij, ppm, noise, units, tilt_deg, bowl, rng_noise, rng_tilt, counts_per_mm, design, engraved):
+    """A height map's coin on the pixel grid ``ij``: every vertex at its pixel,
+    the tilt and the bowl as depth (the coin seen along z), the relief and the
+    noise along z, and in ``pixel`` units z rounded to whole depth counts.
+    Returns (vertices, truth, the relief's fields, the tilt's azimuth)."""
+    st = ij / ppm
+    azimuth = float(rng_tilt.uniform(0.0, 2.0 * math.pi))
+    slope = math.tan(math.radians(tilt_deg)) * np.array([math.cos(azimuth), math.sin(azimuth)])
+    c = bowl / (COIN_RADIUS * COIN_RADIUS)
+    w = st @ slope + c * (st ** 2).sum(axis=1)
+    grad = slope + 2.0 * c * st
+    rel = coin_fields(st, engraved=engraved, design=design)
+    z = w + rel["height"] + (rng_noise.normal(0.0, noise, len(st)) if noise > 0 else 0.0)
+    scale = np.array([ppm, ppm, counts_per_mm]) if units == "pixel" else np.ones(3)
+    origin = math.ceil((COIN_RADIUS + _PIXEL_MARGIN) * ppm) / ppm  # whole pixels: x and y are pixel indices
+    shift = np.array([origin, origin, 0.0]) if units == "pixel" else 0.0
+    vertices = (np.column_stack([st, z]) + shift) * scale
+    if units == "pixel":
+        vertices = np.round(vertices)  # x and y by a rounding error of the scaling only
+    bp = (np.column_stack([st, w]) + shift) * scale
+    bn = np.column_stack([-grad, np.ones(len(st))]) / scale  # the field's normal, in the scan's units
+    bn /= np.linalg.norm(bn, axis=1)[:, None]
+    truth = {"label": rel["label"].astype(np.int8), "height": rel["height"] * scale[2] * bn[:, 2],
+             "background_point": bp, "background_normal": bn, "st": st * scale[0], "hidden": rel["hidden"],
+             "outer": rel["outer"], "ignore": rel["outer"].copy()}
+    return vertices, truth, rel, azimuth
+
+
 def make_coin(n_vertices=150_000, noise=0.01, seed=0, units="mm", tilt_deg=5.0, bowl=0.0, engraved=False,
               noise_model="normal", pixels_per_mm=PIXELS_PER_MM, counts_per_mm=COUNTS_PER_MM,
-              design=None) -> SyntheticScan:
+              design=None, sampling="jittered") -> SyntheticScan:
     """Build a synthetic scan of a coin's face with exact truth.
 
     A 25 mm disc with no data outside the coin: a rim 0.9 mm wide rising
@@ -149,6 +197,15 @@ def make_coin(n_vertices=150_000, noise=0.01, seed=0, units="mm", tilt_deg=5.0, 
         The parts' sizes and heights (:class:`coin_design.CoinDesign`; the
         numbers above are the default's); :func:`coin_design.random_design`
         draws one.
+    sampling : str
+        ``jittered`` (the default: a jittered grid, the coin tilted as a rigid
+        body) or ``grid``: a height map as a depth camera or profilometer
+        gives it, every vertex on its pixel of a regular grid (about
+        ``n_vertices`` of them, which sets the pixel; ``pixels_per_mm`` is
+        then unused), two triangles a cell, the tilt and the bowl in the
+        depth, relief and noise along z (``noise_model`` unused), and in
+        ``pixel`` units z rounded to whole counts.  Its truth heights are
+        along the field's normal, as the jittered coin's.
 
     Returns
     -------
@@ -163,7 +220,16 @@ def make_coin(n_vertices=150_000, noise=0.01, seed=0, units="mm", tilt_deg=5.0, 
     design = coin_design.DEFAULT_DESIGN if design is None else design
     args = dict(locals())
     _check_coin(n_vertices, noise, units, tilt_deg, bowl, noise_model, pixels_per_mm, counts_per_mm, design)
+    if sampling not in SAMPLINGS:
+        raise ParameterError(f"sampling must be one of {SAMPLINGS}; got {sampling!r}")
     rng_grid, rng_noise, rng_tilt = (np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(3))
+    if sampling == "grid":
+        ij, faces, ppm = _pixel_grid(n_vertices)
+        vertices, truth, rel, azimuth = _height_map(ij, ppm, noise, units, tilt_deg, bowl, rng_noise, rng_tilt,
+                                                    counts_per_mm, design, engraved)
+        args["pixels_per_mm"] = ppm
+        return SyntheticScan(vertices=vertices, faces=faces, truth=truth,
+                             meta=_coin_meta(args, rel, len(ij), len(faces), azimuth))
     st, faces = _sample_disc(n_vertices, rng_grid)
     azimuth = float(rng_tilt.uniform(0.0, 2.0 * math.pi))
     bp, bn = _field(st, bowl, _tilt(tilt_deg, azimuth))
