@@ -561,6 +561,23 @@ def test_a_height_map_coin_is_segmented_with_no_parameters(units, engraved, seed
     assert s["iou"] >= 0.95 and s["hidden_recall"] >= 0.9
 
 
+def test_a_field_band_that_crept_to_its_cap_asks_the_local_means():
+    """A 30k height-map coin in a 1.5 mm bowl (0.015 mm, tilted 3 degrees,
+    bench_coins --seed 20 --sampling grid): the per-vertex field's band took
+    in the bust's low parts round by round (inliers 0.60 -> 0.92 of the points,
+    sigma 0.017 -> 0.029 mm against a noise of 0.019), the coarse region held
+    22 % of the relief and IoU was 0.212; asked, the local pass reads it
+    (0.961 of the relief, IoU 0.915 against the oracle's 0.910)."""
+    design = synthetic.CoinDesign(portrait_scale=1.02, portrait_height=0.17, portrait_rise=0.51, rim_width=0.55,
+                                  rim_height=0.4, letter_height=0.09)
+    scan = synthetic.make_coin(30_000, noise=0.015, seed=64, tilt_deg=3.0, bowl=1.5, design=design, sampling="grid")
+    res = extract_relief(scan.vertices, scan.faces)
+    t = scan.truth
+    assert res.sign == 1 and res.coarse_report.averaging == "local"
+    assert res.coarse[t["label"] == 1].mean() > 0.9
+    assert segmentation_scores(res.label, t["label"] == 1, t["hidden"])["iou"] >= 0.9
+
+
 @pytest.fixture(scope="module")
 def coins():
     return {units: synthetic.make_coin(40_000, seed=1, units=units, tilt_deg=6.0, bowl=0.5)

@@ -727,8 +727,10 @@ class FieldHeights(NamedTuple):
     taken a relief for field (asked only with ``check_doubt``: the local
     means read a relief where the stiff readings found one field,
     :func:`_noise_hides_relief`; or the sign was read for want of evidence,
-    or from a field that spreads beyond one level, :data:`ONE_LEVEL_SPREAD`),
-    and whether the sign was the default for want of evidence
+    or from a field that spreads beyond one level, :data:`ONE_LEVEL_SPREAD`;
+    or the refined field's inliers spread beyond :data:`NOISE_SLACK` noise
+    sigmas, the band :func:`refine_field` allows at most, so that it took in
+    a relief's low parts round by round), and whether the sign was the default for want of evidence
     (:func:`_choose_sign`'s rule 4)."""
 
     height: np.ndarray
@@ -818,6 +820,10 @@ def robust_background_height(points: np.ndarray, frame: PlaneFrame, sign: str = 
         if fields[s].surface is None:  # a given sign whose stiff reading found no field
             raise FitError(NO_FIELD)
         surf, med, sigma = refined(fields[s])
+        # a band that crept to its cap took in a relief's low parts round by round (a 30k height-map
+        # coin in a 1.5 mm bowl: inliers 0.60 -> 0.92 of the points, 83 % of the relief): ask the local means
+        doubt = doubt or (check_doubt and lmean is None and sign == "auto" and sub.size >= STIFF_POINTS
+                          and sigma > NOISE_SLACK * noise)
     return FieldHeights(*_heights_of_all(surf, med, sigma, s, c, uv_all, z_all, k, local), doubt, by_default)
 
 
@@ -1062,7 +1068,8 @@ def coarse_segmentation(points: np.ndarray, normal_hint: np.ndarray, sign: str =
         or the per-vertex readings may have taken a relief for field
         (:class:`FieldHeights`: the local means read one where single vertices
         read one field, or the sign came for want of evidence or from a field
-        spreading beyond one level), unless that pass loses the per-vertex
+        spreading beyond one level, or the refined field's band crept to its
+        widest), unless that pass loses the per-vertex
         one (but for a much lower relief), reads a much taller one that is
         no longer thin, or reads the other sign for want of evidence
         (:func:`_local_replaces`);
