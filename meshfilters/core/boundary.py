@@ -42,6 +42,7 @@ Pure numpy/scipy; no pymeshlab.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import time
 from dataclasses import dataclass, field
 
@@ -50,6 +51,7 @@ from scipy.ndimage import gaussian_filter1d
 from scipy.spatial import cKDTree
 
 from ..errors import ParameterError
+from .memo import read_only
 from .neighbours import (SCALE_NEIGHBOURS, capped_length, local_linear, local_linear_at, near_mask,
                          neighbourhood_scale, scan_size)
 from .robust import robust_location_scale, robust_sigma, row_nanmedian
@@ -254,13 +256,31 @@ def _interp_rows(x: np.ndarray, grid: np.ndarray, prof: np.ndarray) -> np.ndarra
     return np.where(x < grid[0], prof[:, 0].reshape(ends), out)
 
 
+#: Blurred step families kept by :func:`_blurred_family`: the blur-free
+#: comparisons of the step families search the same coarse grid of widths and
+#: blurs on every profile of a band (four fits of three families a run).  On
+#: the 100k figure on the cylinder 104 of 208 searches found theirs kept (the
+#: searches 0.58 -> 0.35 s); 256 families of at most 40 widths on a grid of
+#: 2000 hold at most 150 MB; that run kept 104 of them.
+BLURRED_FAMILIES_KEPT = 256
+
+
+@functools.lru_cache(maxsize=BLURRED_FAMILIES_KEPT)
+def _blurred_family(shape, widths: bytes, blur: float, grid: bytes) -> np.ndarray:
+    """The steps of profile ``shape`` of every width (float64 bytes) on the
+    grid (float64 bytes), blurred by a Gaussian of ``blur`` (read-only)."""
+    w, g = np.frombuffer(widths), np.frombuffer(grid)
+    prof = shape(g[None, :] / w[:, None] + 0.5)
+    if blur > 0:
+        prof = gaussian_filter1d(prof, blur / (g[1] - g[0]), axis=-1, mode="nearest")
+    return read_only(prof)
+
+
 def _profile_losses(c, ym, cw, offsets, widths, blur, grid, amp_range, shape=smoothstep):
     """Weighted SSE of the blurred step against the binned profile, and the
     step's amplitude, for every width and offset: (widths, offsets) each."""
-    step = grid[1] - grid[0]
-    prof = shape(grid[None, :] / widths[:, None] + 0.5)
-    if blur > 0:
-        prof = gaussian_filter1d(prof, blur / step, axis=-1, mode="nearest")
+    prof = _blurred_family(shape, np.ascontiguousarray(widths, dtype=np.float64).tobytes(), float(blur),
+                           np.ascontiguousarray(grid, dtype=np.float64).tobytes())
     # (widths, offsets, bins), contiguous: the sums over the bins then add in a single width's order
     M = np.ascontiguousarray(_interp_rows(c[None, :] - offsets[:, None], grid, prof))
     a = np.clip((M * ym * cw).sum(-1) / np.maximum((M * M * cw).sum(-1), 1e-30), *amp_range)
