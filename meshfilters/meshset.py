@@ -26,7 +26,8 @@ which drops custom attributes).
 
 pymeshlab has no in-place setters for quality, selection, colour or for
 overwriting a custom attribute; we write through a fresh temporary attribute and
-the expression filters (see ../shared/PYMESHLAB_NOTES.md).  Attributes are only
+the expression filters (see ../shared/PYMESHLAB_NOTES.md), colours by a vertex
+attribute transfer from a temporary point cloud (:func:`set_colors`).  Attributes are only
 ever added to meshes already in the MeshSet.
 """
 from __future__ import annotations

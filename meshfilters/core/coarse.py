@@ -702,6 +702,13 @@ def refine_field(fit, z, s, inlier, schedule, k, noise, ras, size, lmean=None):
     return surf, med, sigma
 
 
+def _beyond_band(sigma: float, noise: float) -> bool:
+    """Whether a field's inliers spread (robust ``sigma``) beyond the band
+    :func:`refine_field` allows, :data:`NOISE_SLACK` x the scan's ``noise``:
+    the field took in a relief."""
+    return sigma > NOISE_SLACK * noise
+
+
 def _majority_climbed(sigma: float, common: _Field, noise: float, lmean) -> bool:
     """Whether :func:`majority_field`'s field (its inliers' robust ``sigma``)
     took in a relief that the stiff field both signs agreed on
@@ -717,7 +724,7 @@ def _majority_climbed(sigma: float, common: _Field, noise: float, lmean) -> bool
     its field (0.044-0.055 mm against a vertex's 0.029), and the majority
     field is right."""
     gain = 1.0 if lmean is None else lmean.noise_gain
-    return (sigma > NOISE_SLACK * noise and common.surface is not None
+    return (_beyond_band(sigma, noise) and common.surface is not None
             and common.spread * common.scale <= NOISE_SLACK * noise * gain)
 
 
@@ -801,9 +808,9 @@ def robust_background_height(points: np.ndarray, frame: PlaneFrame, sign: str = 
     # border is biased by the field's slope
     zs, fields = _stiff_readings(uv, z, few, gamma, k, noise, signs, lmean)
     s, by_default = _choose_sign(fields, k, default_sign) if sign == "auto" else (signs[0], False)
-    doubt = (check_doubt and lmean is None and sign == "auto" and sub.size >= STIFF_POINTS
-             and (_noise_hides_relief(ras, uv, z, few, gamma, k, noise) if s == 0
-                  else by_default or fields[s].spread > ONE_LEVEL_SPREAD))
+    asks = check_doubt and lmean is None and sign == "auto" and sub.size >= STIFF_POINTS
+    doubt = asks and (_noise_hides_relief(ras, uv, z, few, gamma, k, noise) if s == 0
+                      else by_default or fields[s].spread > ONE_LEVEL_SPREAD)
     fit = MongeFit(uv, z, gamma)
 
     def refined(f: _Field):  # refine_field from the stiff field f, its inliers on every point
@@ -822,8 +829,7 @@ def robust_background_height(points: np.ndarray, frame: PlaneFrame, sign: str = 
         surf, med, sigma = refined(fields[s])
         # a band that crept to its cap took in a relief's low parts round by round (a 30k height-map
         # coin in a 1.5 mm bowl: inliers 0.60 -> 0.92 of the points, 83 % of the relief): ask the local means
-        doubt = doubt or (check_doubt and lmean is None and sign == "auto" and sub.size >= STIFF_POINTS
-                          and sigma > NOISE_SLACK * noise)
+        doubt = doubt or (asks and _beyond_band(sigma, noise))
     return FieldHeights(*_heights_of_all(surf, med, sigma, s, c, uv_all, z_all, k, local), doubt, by_default)
 
 

@@ -14,6 +14,7 @@ import math
 
 import numpy as np
 
+from ..core.bspline import grid_faces
 from ..errors import ParameterError
 from . import coin_design
 from .backgrounds import height_field
@@ -122,9 +123,8 @@ def _pixel_grid(n_vertices):
     k = int(math.ceil(COIN_RADIUS * ppm)) + 1
     i, j = np.meshgrid(np.arange(-k, k + 1), np.arange(-k, k + 1), indexing="ij")
     inside = np.hypot(i, j) <= COIN_RADIUS * ppm
-    index = np.where(inside, np.cumsum(inside.ravel()).reshape(inside.shape) - 1, -1)
-    a, b, c, d = index[:-1, :-1], index[1:, :-1], index[:-1, 1:], index[1:, 1:]
-    faces = np.concatenate([np.stack([a, b, d], -1).reshape(-1, 3), np.stack([a, d, c], -1).reshape(-1, 3)])
+    index = np.where(inside.ravel(), np.cumsum(inside.ravel()) - 1, -1)
+    faces = index[grid_faces(*i.shape)]  # the square's two triangles a cell, then those on the disc
     faces = faces[(faces >= 0).all(axis=1)]
     used = np.zeros(int(inside.sum()), dtype=bool)
     used[faces.ravel()] = True  # a pixel on the rim with no whole triangle is no vertex
