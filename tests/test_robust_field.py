@@ -621,6 +621,44 @@ def test_a_depth_map_works_on_a_copy_in_one_unit(coins, coin_results):
     assert np.median(res.height[raised] / (1000.0 * h_mm[raised])) == pytest.approx(1.0, abs=0.05)
 
 
+@pytest.mark.parametrize("first_by_default", [False, True])
+def test_the_working_copy_does_not_turn_a_sign_read_from_evidence(coins, monkeypatch, first_by_default):
+    """The copy of a depth map in one unit is there to measure its heights,
+    not to read its sign afresh: where the scan as given told the sign from
+    evidence, a copy read the other way gives way to it (a 150k pixel
+    height-map coin at 0.03 mm: IoU 0.13 -> 0.97); where the sign as given
+    came for want of evidence, the copy's reading stands.  The copy is
+    made to read the other sign here."""
+    from dataclasses import replace
+
+    from meshfilters.core import pipeline
+
+    real = pipeline.coarse_segmentation
+    passes = []
+
+    def scripted(points, *args, **kw):
+        res = real(points, *args, **kw)
+        if kw.get("local_first") is None:  # the scan as given
+            res = replace(res, sign_by_default=first_by_default)
+        else:  # its working copy, read the other way
+            res = replace(res, sign=-res.sign)
+        passes.append(res)
+        return res
+
+    monkeypatch.setattr(pipeline, "coarse_segmentation", scripted)
+    scan = coins["pixel"]
+    N = vertex_normals(scan.vertices, scan.faces)
+    res = segment_coarse(scan.vertices, N.mean(axis=0), normals=N)
+    given, copy = passes
+    assert given.sign == 1 and copy.sign == -1
+    if first_by_default:
+        assert res.sign == -1
+    else:
+        assert res.sign == 1
+        np.testing.assert_array_equal(res.mask, given.mask)
+        assert res.noise == given.noise  # in the scan's own units, as given
+
+
 @pytest.mark.parametrize("factor", [3.0])
 def test_depth_units_do_not_change_the_labels(coins, coin_results, factor):
     """Depth counts of another size (z alone scaled): the same labels, the

@@ -204,9 +204,10 @@ def _coarse_on_working_copy(points, normal_hint, options: CoarseOptions, normals
     unit; where the first read the relief on local means the copy's local
     pass runs too, guarded (a 30k pixel coin at 0.02 mm found its bust on
     local means as given, and on the copy the per-vertex fields climbed it
-    and nothing called the local pass: IoU 0.27).  Heights, noise and
-    threshold are given back in the scan's z units; the mask is per vertex
-    either way."""
+    and nothing called the local pass: IoU 0.27).  A copy that reads the
+    other sign than the scan as given read from evidence gives way to that
+    reading (:func:`_overturns`).  Heights, noise and threshold are given
+    back in the scan's z units; the mask is per vertex either way."""
     res = coarse_segmentation(points, normal_hint, options.sign, options.threshold, options.closing, options.margin,
                               normals=normals)
     if not res.mask.any() or res.mask.all():
@@ -219,8 +220,22 @@ def _coarse_on_working_copy(points, normal_hint, options: CoarseOptions, normals
     work = coarse_segmentation(depth.to_working(points), hint, options.sign,
                                float(depth.heights_to_working(options.threshold)), options.closing, options.margin,
                                normals=NW, local_first=res.averaging == "local")
+    if _overturns(work, res, options.sign):
+        return res
     return replace(work, height=depth.heights(work.height), noise=float(depth.heights(work.noise)),
                    threshold=float(depth.heights(work.threshold)))
+
+
+def _overturns(work: CoarseResult, given: CoarseResult, asked: str) -> bool:
+    """Whether the working copy's reading turns the sign that the scan as
+    given was read with from evidence (:attr:`CoarseResult.sign_by_default`
+    false, sign 'auto'): the copy is the same scan in other z units, there to
+    measure the heights in one unit, not to read the sign afresh.  A 150k
+    pixel height-map coin at 0.03 mm, 73 % relief, was read raised as given
+    (its local means: the field one level, the engraved reading's a mix);
+    on the copy the per-vertex readings found one field, whose majority took
+    the rim and bust for the field (engraved, IoU 0.13)."""
+    return asked == "auto" and not given.sign_by_default and work.sign != given.sign
 
 
 @dataclass(frozen=True)
