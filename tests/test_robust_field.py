@@ -621,14 +621,19 @@ def test_a_depth_map_works_on_a_copy_in_one_unit(coins, coin_results):
     assert np.median(res.height[raised] / (1000.0 * h_mm[raised])) == pytest.approx(1.0, abs=0.05)
 
 
-@pytest.mark.parametrize("first_by_default", [False, True])
-def test_the_working_copy_does_not_turn_a_sign_read_from_evidence(coins, monkeypatch, first_by_default):
+@pytest.mark.parametrize("copy_reads, given_by_default, given_stands", [
+    ("the other sign", False, True), ("the other sign", True, False),
+    ("a region of half the size", True, True), ("the same region", False, False)])
+def test_the_working_copy_gives_way_to_the_scan_as_given(coins, monkeypatch, copy_reads, given_by_default,
+                                                         given_stands):
     """The copy of a depth map in one unit is there to measure its heights,
-    not to read its sign afresh: where the scan as given told the sign from
-    evidence, a copy read the other way gives way to it (a 150k pixel
+    not to read the relief afresh.  Where the scan as given told the sign
+    from evidence, a copy read the other way gives way to it (a 150k pixel
     height-map coin at 0.03 mm: IoU 0.13 -> 0.97); where the sign as given
-    came for want of evidence, the copy's reading stands.  The copy is
-    made to read the other sign here."""
+    came for want of evidence, the copy's reading stands.  A copy of the
+    same sign whose region lost much of the given one gives way too (a 150k
+    coin: 0.30 -> 0.94, its region's recall of the relief 0.32 as copied,
+    1.00 as given).  The copy is scripted to read so here."""
     from dataclasses import replace
 
     from meshfilters.core import pipeline
@@ -639,9 +644,13 @@ def test_the_working_copy_does_not_turn_a_sign_read_from_evidence(coins, monkeyp
     def scripted(points, *args, **kw):
         res = real(points, *args, **kw)
         if kw.get("local_first") is None:  # the scan as given
-            res = replace(res, sign_by_default=first_by_default)
-        else:  # its working copy, read the other way
+            res = replace(res, sign_by_default=given_by_default)
+        elif copy_reads == "the other sign":
             res = replace(res, sign=-res.sign)
+        elif copy_reads == "a region of half the size":
+            mask = res.mask.copy()
+            mask[: mask.size // 2] = False
+            res = replace(res, mask=mask)
         passes.append(res)
         return res
 
@@ -650,11 +659,10 @@ def test_the_working_copy_does_not_turn_a_sign_read_from_evidence(coins, monkeyp
     N = vertex_normals(scan.vertices, scan.faces)
     res = segment_coarse(scan.vertices, N.mean(axis=0), normals=N)
     given, copy = passes
-    assert given.sign == 1 and copy.sign == -1
-    if first_by_default:
-        assert res.sign == -1
-    else:
-        assert res.sign == 1
+    kept = given if given_stands else copy
+    assert res.sign == kept.sign
+    assert np.mean(res.mask == kept.mask) > 0.999  # (the copy's heights come back in the scan's units)
+    if given_stands:
         np.testing.assert_array_equal(res.mask, given.mask)
         assert res.noise == given.noise  # in the scan's own units, as given
 

@@ -180,6 +180,16 @@ def _coarse_reading(points, normal_hint, options: CoarseOptions, normals) -> Coa
 #: coarse stage's 30 s; the pixel coins' factors are 2-33.
 SECOND_PASS_FACTOR = 2.0
 
+#: A working copy whose coarse region, of the scan's own sign, holds under
+#: this share of the scan-as-given's region lost the relief it had found:
+#: its field's band climbed into the relief.  On 190 pixel coins (seeds
+#: 18-22, both samplings) the copy's region held 0.90-1.15 of the given one's
+#: on 182; of the same sign it held under 0.85 on three, two of which lost
+#: most of the relief the given region held (recall 0.998 -> 0.321 and
+#: 0.984 -> 0.568 of a 150k and a 30k height-map coin; IoU 0.30 -> 0.94 and
+#: 0.48 -> 0.94 now); the third held little of it either way (0.26 / 0.33).
+COPY_KEEPS_SHARE = 0.85
+
 
 def _coarse_on_subset(points, normal_hint, options: CoarseOptions, normals) -> CoarseResult:
     """:func:`_coarse_on_working_copy` of every vertex, or of a fixed-seed
@@ -205,8 +215,9 @@ def _coarse_on_working_copy(points, normal_hint, options: CoarseOptions, normals
     pass runs too, guarded (a 30k pixel coin at 0.02 mm found its bust on
     local means as given, and on the copy the per-vertex fields climbed it
     and nothing called the local pass: IoU 0.27).  A copy that reads the
-    other sign than the scan as given read from evidence gives way to that
-    reading (:func:`_overturns`).  Heights, noise and threshold are given
+    other sign than the scan as given read from evidence, or loses much of
+    its region, gives way to that reading (:func:`_copy_gives_way`).
+    Heights, noise and threshold are given
     back in the scan's z units; the mask is per vertex either way."""
     res = coarse_segmentation(points, normal_hint, options.sign, options.threshold, options.closing, options.margin,
                               normals=normals)
@@ -220,22 +231,28 @@ def _coarse_on_working_copy(points, normal_hint, options: CoarseOptions, normals
     work = coarse_segmentation(depth.to_working(points), hint, options.sign,
                                float(depth.heights_to_working(options.threshold)), options.closing, options.margin,
                                normals=NW, local_first=res.averaging == "local")
-    if _overturns(work, res, options.sign):
+    if _copy_gives_way(work, res, options.sign):
         return res
     return replace(work, height=depth.heights(work.height), noise=float(depth.heights(work.noise)),
                    threshold=float(depth.heights(work.threshold)))
 
 
-def _overturns(work: CoarseResult, given: CoarseResult, asked: str) -> bool:
-    """Whether the working copy's reading turns the sign that the scan as
-    given was read with from evidence (:attr:`CoarseResult.sign_by_default`
-    false, sign 'auto'): the copy is the same scan in other z units, there to
-    measure the heights in one unit, not to read the sign afresh.  A 150k
-    pixel height-map coin at 0.03 mm, 73 % relief, was read raised as given
-    (its local means: the field one level, the engraved reading's a mix);
-    on the copy the per-vertex readings found one field, whose majority took
-    the rim and bust for the field (engraved, IoU 0.13)."""
-    return asked == "auto" and not given.sign_by_default and work.sign != given.sign
+def _copy_gives_way(work: CoarseResult, given: CoarseResult, asked: str) -> bool:
+    """Whether the scan as given keeps its coarse reading over the working
+    copy's.  The copy is the same scan in other z units, there to measure
+    the heights in one unit, not to read the relief afresh; it gives way
+
+    - where it reads the other sign than the scan as given read from
+      evidence (:attr:`CoarseResult.sign_by_default` false, sign 'auto'): a
+      150k pixel height-map coin at 0.03 mm, 73 % relief, was read raised as
+      given (its local means: the field one level, the engraved reading's a
+      mix); on the copy the per-vertex readings found one field, whose
+      majority took the rim and bust for the field (engraved, IoU 0.13);
+    - where, of the same sign, its region holds under
+      :data:`COPY_KEEPS_SHARE` of the given one's."""
+    if work.sign != given.sign:
+        return asked == "auto" and not given.sign_by_default
+    return bool(work.mask.mean() < COPY_KEEPS_SHARE * given.mask.mean())
 
 
 @dataclass(frozen=True)
