@@ -750,6 +750,29 @@ def test_coin_bowl_and_engraved():
     np.testing.assert_array_equal(b.truth["label"], a.truth["label"])
 
 
+@pytest.mark.parametrize("sampling", ["jittered", "grid"])
+def test_a_coin_scan_may_reach_past_its_face_onto_its_side(sampling):
+    """``side=(width, fall)``: the disc reaches past the 12.5 mm face, where
+    the rim's top falls quadratically by ``fall`` at the outline; the side
+    is labelled as the rim, and the face is the coin without it."""
+    from meshfilters.synthetic.coin_design import COIN_RADIUS
+
+    flat = dict(noise=0.0, tilt_deg=0.0, bowl=0.0, sampling=sampling)
+    face = syn.make_coin(8000, **flat)
+    coin = syn.make_coin(8000, side=(0.5, 1.5), **flat)
+    r = np.hypot(*coin.truth["st"].T)
+    side = r > COIN_RADIUS
+    assert COIN_RADIUS + 0.4 < r.max() <= COIN_RADIUS + 0.5
+    assert 0.05 < side.mean() < 0.1 and coin.truth["label"][side].all()
+    rim_top = face.vertices[:, 2].max()
+    fall = rim_top - coin.vertices[side, 2]
+    np.testing.assert_allclose(fall, 1.5 * ((r[side] - COIN_RADIUS) / 0.5) ** 2, atol=1e-9)
+    np.testing.assert_allclose(coin.truth["height"][side], rim_top - fall, atol=1e-9)
+    assert coin.meta["side_fall_mm"] == 1.5
+    with pytest.raises(ParameterError, match="side"):
+        syn.make_coin(8000, side=(2.0, 1.0))
+
+
 def test_coin_pixel_units_are_anisotropic():
     mm = make_coin(10_000, noise=0.0, seed=4, tilt_deg=0.0)
     px = make_coin(10_000, noise=0.0, seed=4, tilt_deg=0.0, units="pixel")

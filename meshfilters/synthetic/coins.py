@@ -30,9 +30,11 @@ COUNTS_PER_MM = 1000.0  # its depth counts: 1 count = 1 um, so x, y and z are in
 _MAX_TILT_DEG = 10.0  # a coin lying on a stage or held in a jig is tilted by at most ~10 deg
 _MAX_BOWL = 2.0  # |bowl| (mm): a depth map's integration bowl is at most a few tenths of the coin's radius
 _PIXEL_MARGIN = 0.5  # mm added before scaling: the tilted outline moves < 0.3 mm, so pixel indices stay >= 0
+_MAX_SIDE = 1.0  # mm a height map's disc may reach past the face onto the coin's side (a cut a little wide)
+_PIXEL_MARGIN_SIDE = _PIXEL_MARGIN + _MAX_SIDE  # with the side, pixel indices stay >= 0 too
 
 
-def _check_coin(n_vertices, noise, units, tilt_deg, bowl, noise_model, pixels_per_mm, counts_per_mm, design):
+def _check_coin(n_vertices, noise, units, tilt_deg, bowl, noise_model, pixels_per_mm, counts_per_mm, design, side):
     if not isinstance(design, coin_design.CoinDesign):
         raise ParameterError(f"design must be a coin_design.CoinDesign; got {type(design).__name__}")
     bad = [k for k, v in vars(design).items() if not (isinstance(v, (int, float)) and v > 0)]
@@ -51,13 +53,33 @@ def _check_coin(n_vertices, noise, units, tilt_deg, bowl, noise_model, pixels_pe
         raise ParameterError(f"noise_model must be one of {NOISE_MODELS}; got {noise_model!r}")
     if not (pixels_per_mm > 0 and counts_per_mm > 0):
         raise ParameterError("pixels_per_mm and counts_per_mm must be > 0")
+    if side is not None and not (len(side) == 2 and 0 < side[0] <= _MAX_SIDE and side[1] >= 0):
+        raise ParameterError(f"side must be None or (width, fall) mm with 0 < width <= {_MAX_SIDE:g} and fall >= 0; "
+                             f"got {side!r}")
 
 
-def _sample_disc(n_vertices, rng):
-    """``(st, faces)``: the jittered grid of the coin's square, cut to the disc (vertices and whole faces)."""
-    n_square = max(int(n_vertices), 16) * 4.0 / math.pi
-    st, faces, _, _ = sample_and_triangulate((-COIN_RADIUS, COIN_RADIUS) * 2, int(round(n_square)), rng)
-    faces = faces[(np.hypot(st[:, 0], st[:, 1]) <= COIN_RADIUS)[faces].all(axis=1)]
+def _outline(side):
+    """The scan's outline radius (mm): the face's, or past it onto the side."""
+    return COIN_RADIUS + (0.0 if side is None else float(side[0]))
+
+
+def _with_side(rel, st, side):
+    """The relief's fields with the coin's side beyond the face (``side`` =
+    (width, fall) mm): the rim's height falling by ``fall ((r - R) / width)^2``
+    past the face's edge R, away from the viewer whatever the relief's sign.
+    Labelled as the rim is: neither field nor the face's design."""
+    if side is None:
+        return rel
+    past = np.clip((np.hypot(st[:, 0], st[:, 1]) - COIN_RADIUS) / float(side[0]), 0.0, None)
+    return dict(rel, height=rel["height"] - float(side[1]) * past * past)
+
+
+def _sample_disc(n_vertices, rng, radius=COIN_RADIUS):
+    """``(st, faces)``: the jittered grid of the coin's square, cut to the disc
+    of ``radius`` (vertices and whole faces), ``n_vertices`` on the face."""
+    n_square = max(int(n_vertices), 16) * 4.0 / math.pi * (radius / COIN_RADIUS) ** 2
+    st, faces, _, _ = sample_and_triangulate((-radius, radius) * 2, int(round(n_square)), rng)
+    faces = faces[(np.hypot(st[:, 0], st[:, 1]) <= radius)[faces].all(axis=1)]
     used = np.zeros(len(st), dtype=bool)
     used[faces.ravel()] = True
     return st[used], (np.cumsum(used) - 1)[faces].astype(np.int32)
@@ -82,7 +104,7 @@ def _field(st, bowl, rotation):
     return points @ rotation.T, normals @ rotation.T
 
 
-def _to_pixels(vertices, bp, bn, height, st, pixels_per_mm, counts_per_mm):
+def _to_pixels(vertices, bp, bn, height, st, pixels_per_mm, counts_per_mm, margin=_PIXEL_MARGIN):
     """The scan in a height map's units: x, y in pixels (>= 0), z in depth counts; truth to match.
 
     The offset ``height * bn`` (mm) scales to ``S (height * bn)``; the truth
@@ -91,7 +113,7 @@ def _to_pixels(vertices, bp, bn, height, st, pixels_per_mm, counts_per_mm):
     ``(vertex - background_point) . background_normal`` measures).
     """
     scale = np.array([pixels_per_mm, pixels_per_mm, counts_per_mm])
-    shift = np.array([COIN_RADIUS + _PIXEL_MARGIN, COIN_RADIUS + _PIXEL_MARGIN, 0.0])
+    shift = np.array([COIN_RADIUS + margin, COIN_RADIUS + margin, 0.0])
     bn_px = bn / scale
     bn_px /= np.linalg.norm(bn_px, axis=1)[:, None]
     h_px = np.einsum("ij,ij->i", (height[:, None] * bn) * scale, bn_px)
@@ -109,20 +131,22 @@ def _coin_meta(args, rel, n, n_faces, azimuth):
                 units=args["units"], tilt_deg=float(args["tilt_deg"]), tilt_azimuth_deg=math.degrees(azimuth),
                 bowl_mm=float(args["bowl"]), relief_vertex_share=float(rel["label"].mean()),
                 mean_spacing_mm=math.sqrt(math.pi * COIN_RADIUS ** 2 / n), **share)
+    if args["side"] is not None:
+        meta.update(side_width_mm=float(args["side"][0]), side_fall_mm=float(args["side"][1]))
     if args["units"] == "pixel":
         meta.update(pixels_per_mm=float(args["pixels_per_mm"]), counts_per_mm=float(args["counts_per_mm"]))
     meta.update(coin_design.coin_meta(args["design"]))
     return meta
 
 
-def _pixel_grid(n_vertices):
+def _pixel_grid(n_vertices, radius=COIN_RADIUS):
     """``(ij (m, 2) int, faces (f, 3) int32, pixels per mm)``: the pixel centres of a
-    height map of the disc with about ``n_vertices`` inside it, two triangles a
-    cell wherever all three corners lie on the disc."""
+    height map of the disc of ``radius`` with about ``n_vertices`` on the face,
+    two triangles a cell wherever all three corners lie on the disc."""
     ppm = math.sqrt(max(int(n_vertices), 16) / (math.pi * COIN_RADIUS ** 2))
-    k = int(math.ceil(COIN_RADIUS * ppm)) + 1
+    k = int(math.ceil(radius * ppm)) + 1
     i, j = np.meshgrid(np.arange(-k, k + 1), np.arange(-k, k + 1), indexing="ij")
-    inside = np.hypot(i, j) <= COIN_RADIUS * ppm
+    inside = np.hypot(i, j) <= radius * ppm
     index = np.where(inside.ravel(), np.cumsum(inside.ravel()) - 1, -1)
     faces = index[grid_faces(*i.shape)]  # the square's two triangles a cell, then those on the disc
     faces = faces[(faces >= 0).all(axis=1)]
@@ -132,7 +156,8 @@ def _pixel_grid(n_vertices):
     return ij, (np.cumsum(used) - 1)[faces].astype(np.int32), ppm
 
 
-def _height_map(ij, ppm, noise, units, tilt_deg, bowl, rng_noise, rng_tilt, counts_per_mm, design, engraved):
+def _height_map(ij, ppm, noise, units, tilt_deg, bowl, rng_noise, rng_tilt, counts_per_mm, design, engraved,
+                side=None):
     """A height map's coin on the pixel grid ``ij``: every vertex at its pixel,
     the tilt and the bowl as depth (the coin seen along z), the relief and the
     noise along z, and in ``pixel`` units z rounded to whole depth counts.
@@ -143,10 +168,11 @@ def _height_map(ij, ppm, noise, units, tilt_deg, bowl, rng_noise, rng_tilt, coun
     c = bowl / (COIN_RADIUS * COIN_RADIUS)
     w = st @ slope + c * (st ** 2).sum(axis=1)
     grad = slope + 2.0 * c * st
-    rel = coin_fields(st, engraved=engraved, design=design)
+    rel = _with_side(coin_fields(st, engraved=engraved, design=design), st, side)
     z = w + rel["height"] + (rng_noise.normal(0.0, noise, len(st)) if noise > 0 else 0.0)
     scale = np.array([ppm, ppm, counts_per_mm]) if units == "pixel" else np.ones(3)
-    origin = math.ceil((COIN_RADIUS + _PIXEL_MARGIN) * ppm) / ppm  # whole pixels: x and y are pixel indices
+    margin = _PIXEL_MARGIN if side is None else _PIXEL_MARGIN_SIDE
+    origin = math.ceil((COIN_RADIUS + margin) * ppm) / ppm  # whole pixels: x and y are pixel indices
     shift = np.array([origin, origin, 0.0]) if units == "pixel" else 0.0
     vertices = (np.column_stack([st, z]) + shift) * scale
     if units == "pixel":
@@ -162,7 +188,7 @@ def _height_map(ij, ppm, noise, units, tilt_deg, bowl, rng_noise, rng_tilt, coun
 
 def make_coin(n_vertices=150_000, noise=0.01, seed=0, units="mm", tilt_deg=5.0, bowl=0.0, engraved=False,
               noise_model="normal", pixels_per_mm=PIXELS_PER_MM, counts_per_mm=COUNTS_PER_MM,
-              design=None, sampling="jittered") -> SyntheticScan:
+              design=None, sampling="jittered", side=None) -> SyntheticScan:
     """Build a synthetic scan of a coin's face with exact truth.
 
     A 25 mm disc with no data outside the coin: a rim 0.9 mm wide rising
@@ -206,6 +232,12 @@ def make_coin(n_vertices=150_000, noise=0.01, seed=0, units="mm", tilt_deg=5.0, 
         depth, relief and noise along z (``noise_model`` unused), and in
         ``pixel`` units z rounded to whole counts.  Its truth heights are
         along the field's normal, as the jittered coin's.
+    side : (width, fall), optional
+        The scan reaches ``width`` mm (at most 1) past the face onto the
+        coin's side, which falls ``fall`` mm below the rim's top at the outline
+        (quadratically: ``fall ((r - 12.5) / width)^2``), as a height map cut a
+        little wide of the face gives it; labelled as the rim.  ``n_vertices``
+        is then the face's count (the side adds its own at the same spacing).
 
     Returns
     -------
@@ -219,25 +251,26 @@ def make_coin(n_vertices=150_000, noise=0.01, seed=0, units="mm", tilt_deg=5.0, 
     """
     design = coin_design.DEFAULT_DESIGN if design is None else design
     args = dict(locals())
-    _check_coin(n_vertices, noise, units, tilt_deg, bowl, noise_model, pixels_per_mm, counts_per_mm, design)
+    _check_coin(n_vertices, noise, units, tilt_deg, bowl, noise_model, pixels_per_mm, counts_per_mm, design, side)
     if sampling not in SAMPLINGS:
         raise ParameterError(f"sampling must be one of {SAMPLINGS}; got {sampling!r}")
     rng_grid, rng_noise, rng_tilt = (np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(3))
     if sampling == "grid":
-        ij, faces, ppm = _pixel_grid(n_vertices)
+        ij, faces, ppm = _pixel_grid(n_vertices, _outline(side))
         vertices, truth, rel, azimuth = _height_map(ij, ppm, noise, units, tilt_deg, bowl, rng_noise, rng_tilt,
-                                                    counts_per_mm, design, engraved)
+                                                    counts_per_mm, design, engraved, side)
         args["pixels_per_mm"] = ppm
         return SyntheticScan(vertices=vertices, faces=faces, truth=truth,
                              meta=_coin_meta(args, rel, len(ij), len(faces), azimuth))
-    st, faces = _sample_disc(n_vertices, rng_grid)
+    st, faces = _sample_disc(n_vertices, rng_grid, _outline(side))
     azimuth = float(rng_tilt.uniform(0.0, 2.0 * math.pi))
     bp, bn = _field(st, bowl, _tilt(tilt_deg, azimuth))
-    rel = coin_fields(st, engraved=engraved, design=design)
+    rel = _with_side(coin_fields(st, engraved=engraved, design=design), st, side)
     height = rel["height"]
     vertices = add_noise(bp + height[:, None] * bn, bn, noise, noise_model, rng_noise)
     if units == "pixel":
-        vertices, bp, bn, height, st = _to_pixels(vertices, bp, bn, height, st, pixels_per_mm, counts_per_mm)
+        vertices, bp, bn, height, st = _to_pixels(vertices, bp, bn, height, st, pixels_per_mm, counts_per_mm,
+                                                  _PIXEL_MARGIN if side is None else _PIXEL_MARGIN_SIDE)
     truth = {"label": rel["label"].astype(np.int8), "height": height, "background_point": bp,
              "background_normal": bn, "st": st, "hidden": rel["hidden"], "outer": rel["outer"],
              "ignore": rel["outer"].copy()}
