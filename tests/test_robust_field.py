@@ -667,6 +667,29 @@ def test_the_working_copy_gives_way_to_the_scan_as_given(coins, monkeypatch, cop
         assert res.noise == given.noise  # in the scan's own units, as given
 
 
+@pytest.mark.parametrize("units", ["mm", "pixel"])
+def test_a_height_map_cut_past_the_face_onto_the_coins_side(units):
+    """A height map cut 0.3 mm wide of the face takes in the coin's side,
+    falling 1.5 mm (4.6 % of the vertices): neither field nor relief.  It
+    used to be in every background fit (the fit bent down at the border) and
+    in the relief's height the depth map's copy is scaled by (a coin in
+    millimetres taken for a depth map 2.4 x exaggerated): the face's IoU
+    0.26-0.63 at 30k (seeds 1, 2).  Now the points far beyond the field on
+    the relief's other side join the coarse region, the area the fits
+    ignore: 0.964-0.968."""
+    from meshfilters.synthetic.coin_design import COIN_RADIUS
+
+    scan = synthetic.make_coin(30_000, noise=0.01, seed=1, units=units, sampling="grid", tilt_deg=5.0, bowl=0.5,
+                               side=(0.3, 1.5))
+    t = scan.truth
+    ppm = scan.meta["pixels_per_mm"] if units == "pixel" else 1.0
+    face = np.hypot(*t["st"].T) <= COIN_RADIUS * ppm
+    res = extract_relief(scan.vertices, scan.faces)
+    assert res.coarse[~face].mean() > 0.99
+    assert res.depth.identity == (units == "mm")
+    assert segmentation_scores(res.label[face], (t["label"] == 1)[face], t["hidden"][face])["iou"] > 0.94
+
+
 @pytest.mark.parametrize("factor", [3.0])
 def test_depth_units_do_not_change_the_labels(coins, coin_results, factor):
     """Depth counts of another size (z alone scaled): the same labels, the

@@ -12,7 +12,10 @@ of the relief with a safety margin -- found automatically.
 3. narrow concavities closed (morphological closing with a disc), the main
    regions kept (judged after the closing, which joins the fragments of one
    relief), then grown by the safety margin;
-4. looked up back per vertex.
+4. looked up back per vertex;
+5. the points far beyond the field on the relief's other side (a coin's
+   side where a height map reaches past its face) added: neither field nor
+   relief, they are left out of every background fit (:func:`_with_off_field`).
 
 The first pass fills the region's holes (its one-span background bulges up
 under a wide plateau, whose centre then reads as a hole), and so does the
@@ -1110,7 +1113,33 @@ def coarse_segmentation(points: np.ndarray, normal_hint: np.ndarray, sign: str =
         if _local_replaces(loc, res, size):
             loc = replace(loc, sign_by_default=loc.sign_by_default and res.sign_by_default)
             res = _with_vertex_regions(loc, _vertex_pass_of_sign(segment, loc.sign, res), xy, px, closing, min_region)
-    return res
+    return _with_off_field(res, xy, px)
+
+
+#: A point this many noise sigmas (per vertex) beyond the field on the
+#: relief's other side (below it for a raised relief) is neither field nor
+#: relief: a coin's side where a height map's disc reaches past its face, a
+#: scanner's dropout.  Far beyond the noise (a coin's side falls 10-100 x it)
+#: and seeded by :data:`MIN_SEED_VERTICES` vertices, as the relief's regions are.
+OFF_FIELD_SIGMAS = 6.0
+
+
+def _with_off_field(res: CoarseResult, xy: np.ndarray, px: float) -> CoarseResult:
+    """``res`` with the points far beyond the field on the relief's other
+    side (:data:`OFF_FIELD_SIGMAS`; hysteresis, grown by the margin) added to
+    its region, the area the background fits ignore: a coin whose height
+    map reached 0.3 mm past its face onto its side, falling 1.5 mm, had
+    that fall in its background fit (bent down at the border, the fit's rms
+    4 x the noise) and in the depth map's reading of the relief's height (a
+    working copy 2.3 x flatter), and gave IoU 0.19 against 0.98 without the
+    fall."""
+    t = OFF_FIELD_SIGMAS * res.noise
+    if not np.isfinite(t) or t <= 0:
+        return res
+    beyond = _regions_from_heights(xy, -res.sign * res.height, t, 0.0, res.margin, 0.0, px, fill=False)[0]
+    if not (beyond & ~res.mask).any():
+        return res
+    return replace(res, mask=res.mask | beyond)
 
 
 def _vertex_pass_of_sign(segment, s: int, vertex: CoarseResult) -> CoarseResult:
