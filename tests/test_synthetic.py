@@ -769,8 +769,9 @@ def test_a_coin_scan_may_reach_past_its_face_onto_its_side(sampling):
     np.testing.assert_allclose(fall, 1.5 * ((r[side] - COIN_RADIUS) / 0.5) ** 2, atol=1e-9)
     np.testing.assert_allclose(coin.truth["height"][side], rim_top - fall, atol=1e-9)
     assert coin.meta["side_fall_mm"] == 1.5
-    with pytest.raises(ParameterError, match="side"):
-        syn.make_coin(8000, side=(2.0, 1.0))
+    for bad in [(2.0, 1.0), (0.5,), "wide", (0.5, -1.0)]:
+        with pytest.raises(ParameterError, match="side"):
+            syn.make_coin(8000, side=bad)
 
 
 def test_coin_pixel_units_are_anisotropic():

@@ -53,9 +53,18 @@ def _check_coin(n_vertices, noise, units, tilt_deg, bowl, noise_model, pixels_pe
         raise ParameterError(f"noise_model must be one of {NOISE_MODELS}; got {noise_model!r}")
     if not (pixels_per_mm > 0 and counts_per_mm > 0):
         raise ParameterError("pixels_per_mm and counts_per_mm must be > 0")
-    if side is not None and not (len(side) == 2 and 0 < side[0] <= _MAX_SIDE and side[1] >= 0):
+    if side is not None and not _side_ok(side):
         raise ParameterError(f"side must be None or (width, fall) mm with 0 < width <= {_MAX_SIDE:g} and fall >= 0; "
                              f"got {side!r}")
+
+
+def _side_ok(side) -> bool:
+    """Whether ``side`` is a (width, fall) pair of numbers in range."""
+    try:
+        width, fall = (float(x) for x in side)
+    except (TypeError, ValueError):
+        return False
+    return 0.0 < width <= _MAX_SIDE and fall >= 0.0
 
 
 def _outline(side):
@@ -130,7 +139,7 @@ def _coin_meta(args, rel, n, n_faces, azimuth):
                 n_vertices=int(n), n_vertices_requested=int(args["n_vertices"]), n_faces=int(n_faces),
                 units=args["units"], tilt_deg=float(args["tilt_deg"]), tilt_azimuth_deg=math.degrees(azimuth),
                 bowl_mm=float(args["bowl"]), relief_vertex_share=float(rel["label"].mean()),
-                mean_spacing_mm=math.sqrt(math.pi * COIN_RADIUS ** 2 / n), **share)
+                mean_spacing_mm=math.sqrt(math.pi * _outline(args["side"]) ** 2 / n), **share)
     if args["side"] is not None:
         meta.update(side_width_mm=float(args["side"][0]), side_fall_mm=float(args["side"][1]))
     if args["units"] == "pixel":
