@@ -1134,12 +1134,14 @@ def _with_off_field(res: CoarseResult, xy: np.ndarray, px: float) -> CoarseResul
     working copy 2.3 x flatter), and gave IoU 0.19 against 0.98 without the
     fall."""
     t = OFF_FIELD_SIGMAS * res.noise
-    if not np.isfinite(t) or t <= 0:
-        return res
-    beyond = _regions_from_heights(xy, -res.sign * res.height, t, 0.0, res.margin, 0.0, px, fill=False)[0]
+    other_side = -res.sign * res.height
+    if not (np.isfinite(t) and t > 0 and np.count_nonzero(other_side > t) >= MIN_SEED_VERTICES):
+        return res  # nothing that far (most scans): no raster
+    beyond = _regions_from_heights(xy, other_side, t, 0.0, res.margin, 0.0, px, fill=False)[0]
     if not (beyond & ~res.mask).any():
         return res
-    return replace(res, mask=res.mask | beyond)
+    mask = res.mask | beyond
+    return replace(res, mask=mask, field_share=largest_field_share(xy, px, mask))
 
 
 def _vertex_pass_of_sign(segment, s: int, vertex: CoarseResult) -> CoarseResult:

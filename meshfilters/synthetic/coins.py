@@ -72,6 +72,11 @@ def _outline(side):
     return COIN_RADIUS + (0.0 if side is None else float(side[0]))
 
 
+def _pixel_margin(side):
+    """The margin (mm) the pixel coordinates' origin keeps round the outline."""
+    return _PIXEL_MARGIN if side is None else _PIXEL_MARGIN_SIDE
+
+
 def _with_side(rel, st, side):
     """The relief's fields with the coin's side beyond the face (``side`` =
     (width, fall) mm): the rim's height falling by ``fall ((r - R) / width)^2``
@@ -180,8 +185,7 @@ def _height_map(ij, ppm, noise, units, tilt_deg, bowl, rng_noise, rng_tilt, coun
     rel = _with_side(coin_fields(st, engraved=engraved, design=design), st, side)
     z = w + rel["height"] + (rng_noise.normal(0.0, noise, len(st)) if noise > 0 else 0.0)
     scale = np.array([ppm, ppm, counts_per_mm]) if units == "pixel" else np.ones(3)
-    margin = _PIXEL_MARGIN if side is None else _PIXEL_MARGIN_SIDE
-    origin = math.ceil((COIN_RADIUS + margin) * ppm) / ppm  # whole pixels: x and y are pixel indices
+    origin = math.ceil((COIN_RADIUS + _pixel_margin(side)) * ppm) / ppm  # whole pixels: x and y are pixel indices
     shift = np.array([origin, origin, 0.0]) if units == "pixel" else 0.0
     vertices = (np.column_stack([st, z]) + shift) * scale
     if units == "pixel":
@@ -279,7 +283,7 @@ def make_coin(n_vertices=150_000, noise=0.01, seed=0, units="mm", tilt_deg=5.0, 
     vertices = add_noise(bp + height[:, None] * bn, bn, noise, noise_model, rng_noise)
     if units == "pixel":
         vertices, bp, bn, height, st = _to_pixels(vertices, bp, bn, height, st, pixels_per_mm, counts_per_mm,
-                                                  _PIXEL_MARGIN if side is None else _PIXEL_MARGIN_SIDE)
+                                                  _pixel_margin(side))
     truth = {"label": rel["label"].astype(np.int8), "height": height, "background_point": bp,
              "background_normal": bn, "st": st, "hidden": rel["hidden"], "outer": rel["outer"],
              "ignore": rel["outer"].copy()}
