@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from meshfilters.core.background import PAPER_FIT, FitOptions, fit_background
-from meshfilters.core.choice import (CANDIDATES, CHOICE_POINTS, FOOTPRINT_CELLS, INNER_SHARE, MIN_HELD_OUT,
+from meshfilters.core.choice import (CANDIDATES, CHOICE_POINTS, FINER_NET_SETTINGS, FOOTPRINT_CELLS, INNER_SHARE, MIN_HELD_OUT,
                                      NET_CANDIDATES, choose_fit, held_out_masks)
 
 RADIUS, HALF_ANGLE, LENGTH = 50.0, np.radians(45.0), 80.0
@@ -63,7 +63,7 @@ def test_the_choice_continues_a_cylinder_the_thin_plate_flattens(gap):
     assert ch.tension == "third"
     assert ch.held_out_error < ch.paper_error
     assert ch.net in NET_CANDIDATES and (ch.tension, ch.gamma) in CANDIDATES
-    assert len(ch.table) == len(NET_CANDIDATES) * len(CANDIDATES)
+    assert len(ch.table) == len(CANDIDATES) + (len(NET_CANDIDATES) - 1) * FINER_NET_SETTINGS
 
     def eps_I(options):
         surf, summary = fit_background(P, uv, ~ignore, options)
@@ -73,6 +73,21 @@ def test_the_choice_continues_a_cylinder_the_thin_plate_flattens(gap):
     paper, _ = eps_I(PAPER_FIT)
     assert summary.choice.table == ch.table and summary.options.mode == "as_given"
     assert auto < 0.5 * paper
+
+
+@pytest.mark.parametrize("gap", [0.12, 0.2])
+def test_the_finer_nets_trying_the_coarsest_nets_best_settings_choose_as_trying_all(gap, monkeypatch):
+    """The pruned search (:data:`FINER_NET_SETTINGS`) keeps what every candidate
+    on every net would, with the same errors for what both tried."""
+    from meshfilters.core import choice
+
+    uv, P, _, ignore = _cylinder(gap=gap)
+    pruned = choose_fit(P, uv, ~ignore, ignore)
+    monkeypatch.setattr(choice, "FINER_NET_SETTINGS", len(CANDIDATES))
+    full = choose_fit(P, uv, ~ignore, ignore)
+    assert len(full.table) == len(NET_CANDIDATES) * len(CANDIDATES)
+    assert (pruned.tension, pruned.gamma, pruned.net, pruned.held_out_error) == (full.tension, full.gamma, full.net, full.held_out_error)
+    assert set(pruned.table) <= set(full.table)
 
 
 def test_the_choice_is_deterministic():

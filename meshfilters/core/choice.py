@@ -18,7 +18,9 @@ the bias, and a few badly predicted points weigh less than in a squared error.
 
 Each candidate costs one banded Cholesky solve: per net the normal equations
 of all the points are assembled once, and a held-out copy only subtracts its
-own points' share; the final fit on every point is then one ordinary fit.
+own points' share; finer nets try only the settings that did best on the
+coarsest (:data:`FINER_NET_SETTINGS`); the final fit on every point is then
+one ordinary fit.
 """
 from __future__ import annotations
 
@@ -109,6 +111,16 @@ CHOICE_POINTS = REFERENCE_POINTS
 #: standard errors (0.033 % of the error): eps_I 0.0086 against 0.0061 mm.
 TIE_SE = 1.0
 
+#: Every (tension, gamma) pair is tried on the coarsest net, and on each finer
+#: net only the FINER_NET_SETTINGS pairs that predicted best on it: a finer net
+#: costs up to 4 x as much a solve (32 x 32: 1.1 ms a Cholesky factorisation,
+#: 40 of them a choice), and its best pair is the coarsest net's.  Measured on
+#: 55 choices (bench_background's eleven scans at 100k vertices, seeds 0-2,
+#: and with isotropic noise at seed 0 and at 60k seed 1): each net's best pair
+#: was the 16 x 16 net's best in 54 and its second in one (the bottle's label,
+#: seed 2); three leave a margin.
+FINER_NET_SETTINGS = 3
+
 
 @dataclass(frozen=True)
 class FitChoice:
@@ -118,8 +130,8 @@ class FitChoice:
     scan's units; ``held_out`` masks used (the moved copies, or 1 for the
     field nearest the ignore area's centre where no copy could be judged:
     :func:`held_out_masks`), ``points`` the choice was made on,
-    ``seconds``; ``table``: (tension, gamma, net, error) of every candidate that
-    could be solved."""
+    ``seconds``; ``table``: (tension, gamma, net, error) of every candidate tried
+    (:data:`FINER_NET_SETTINGS`) that could be solved."""
 
     tension: str
     gamma: float
@@ -207,11 +219,11 @@ def _banded_tension(net: int, tension: str) -> np.ndarray:
     return fitter.to_banded(fitter.E)
 
 
-def _copy_residuals(net, A, P, normals, masks) -> list[np.ndarray]:
+def _copy_residuals(net, A, P, normals, masks, tried) -> list[np.ndarray]:
     """Per held-out copy, the (hidden points, :data:`CANDIDATES`) absolute
-    normal residuals of every candidate on one square net (``A`` the
-    :class:`Collocation` of the fitted points on it; a candidate that cannot
-    be solved: inf).  The copies are judged on
+    normal residuals of the candidates at indices ``tried`` on one square net
+    (``A`` the :class:`Collocation` of the fitted points on it; a candidate not
+    tried or that cannot be solved: inf).  The copies are judged on
     :func:`~meshfilters.core.threads.each_item`'s threads (LAPACK's banded
     solves and numpy's products release the interpreter lock): the same
     numbers on any number of threads."""
@@ -227,7 +239,8 @@ def _copy_residuals(net, A, P, normals, masks) -> list[np.ndarray]:
         scale = float(P.shape[0] - held.sum()) / REFERENCE_POINTS
         out = np.full((Ph.shape[0], len(CANDIDATES)), np.inf)
         controls, solved = [], []
-        for i, (tension, gamma) in enumerate(CANDIDATES):
+        for i in tried:
+            tension, gamma = CANDIDATES[i]
             try:
                 control, _ = fitter.solve_banded(N + gamma * scale * _banded_tension(net, tension), b)
             except FitError:
@@ -281,6 +294,8 @@ def choose_fit(points: np.ndarray, uv: np.ndarray, fit_mask: np.ndarray, ignore:
 
     left = P.shape[0] - max(int(h.sum()) for h in masks)
     nets = [net for net in NET_CANDIDATES if 3 * net * net <= left]  # none with far more control points than data to spare
+    if not nets:
+        return None
     built = sorted({PAPER_FIT.n_u, *nets})
     designs = dict(zip(built, each_item(lambda net: _collocation(uv_fit, net), built)))  # each net's, built once
     try:
@@ -288,7 +303,7 @@ def choose_fit(points: np.ndarray, uv: np.ndarray, fit_mask: np.ndarray, ignore:
     except FitError:
         return None
     with one_blas_thread():  # one limit for all the candidates' small solves, not two a solve
-        residuals = {net: _copy_residuals(net, designs[net], P, normals, masks) for net in nets}
+        residuals = _residuals_by_net(nets, designs, P, normals, masks)
     table = [(tension, gamma, net, float(err)) for net in nets
              for (tension, gamma), err in zip(CANDIDATES, _held_out_errors(residuals[net])) if np.isfinite(err)]
     if not table:
@@ -302,6 +317,17 @@ def choose_fit(points: np.ndarray, uv: np.ndarray, fit_mask: np.ndarray, ignore:
     paper = next((row[3] for row in table if row[:3] == paper_row), float("nan"))
     return FitChoice(kept[0], kept[1], kept[2], kept[3], paper, len(masks), int(P.shape[0]),
                      time.perf_counter() - t0, tuple(table))
+
+
+def _residuals_by_net(nets, designs, P, normals, masks) -> dict:
+    """Per net, :func:`_copy_residuals`: every candidate on the coarsest net,
+    the :data:`FINER_NET_SETTINGS` best of them on each finer one."""
+    residuals = {nets[0]: _copy_residuals(nets[0], designs[nets[0]], P, normals, masks, range(len(CANDIDATES)))}
+    order = np.argsort(_held_out_errors(residuals[nets[0]]), kind="stable")
+    tried = sorted(int(i) for i in order[:FINER_NET_SETTINGS])
+    for net in nets[1:]:
+        residuals[net] = _copy_residuals(net, designs[net], P, normals, masks, tried)
+    return residuals
 
 
 def _collocation(uv: np.ndarray, net: int) -> Collocation:
