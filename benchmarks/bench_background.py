@@ -13,8 +13,10 @@ unrolled, :mod:`meshfilters.core.unroll`, and measured on its unrolled copy):
 Columns: eps_I (mean distance of the true background under the ignore area to
 the fitted surface, mm) and eps_B (the same over the fitted region) for each
 setting, the automatic choice (tension, gamma, net), the time of the choice and
-of one fit with the chosen setting; for the automatic rows IoU and hidden-
-background recall of each setting.
+of one fit with the chosen setting (each the best of :data:`TIMING_RUNS`, as
+``timeit`` reports: the run least slowed by other work on a shared machine;
+a single run timed the first choice, cold, against a warm fit); for the
+automatic rows IoU and hidden-background recall of each setting.
 
     python benchmarks/bench_background.py [--vertices 100000] [--noise-model isotropic]
 """
@@ -42,10 +44,12 @@ from meshfilters.evaluate import background_scores, segmentation_scores, working
 CASES = [(bg, relief) for bg in ("plane", "cylinder", "dome", "turned_up") for relief in ("figure", "lettering")] + [
     ("bottle", "figure"), ("bottle", "lettering"), ("bottle", "label")]
 SEED_GROWTH = 1.0  # mm: the issue's seeded coarse region, the true relief grown by 1 mm
+TIMING_RUNS = 3
 
 
 def seeded(scan):
-    """(eps_I, eps_B) paper, (eps_I, eps_B) automatic, FitSummary automatic, seconds of one chosen fit."""
+    """(eps_I, eps_B) paper, (eps_I, eps_B) automatic, FitSummary automatic,
+    seconds of the choice and of one chosen fit (each the best of :data:`TIMING_RUNS`)."""
     V, t = scan.vertices, scan.truth
     N = vertex_normals(V, scan.faces)
     roll = unrolling(V, N)
@@ -59,9 +63,17 @@ def seeded(scan):
         surf, summary = fit_background(V, par.uv, fit, options)
         sc = background_scores(surf, par.uv, t, mask, par.patch)
         out.append(((sc["eps_I"], sc["eps_B"]), summary))
-    t0 = time.perf_counter()
-    fit_background(V, par.uv, fit, out[1][1].options)
-    return out[0][0], out[1][0], out[1][1], time.perf_counter() - t0
+    summary = out[1][1]
+    choice_s = [summary.choice.seconds if summary.choice else 0.0]
+    fit_s = []
+    for _ in range(TIMING_RUNS):
+        t0 = time.perf_counter()
+        fit_background(V, par.uv, fit, summary.options)
+        fit_s.append(time.perf_counter() - t0)
+    for _ in range(TIMING_RUNS - 1):
+        again = fit_background(V, par.uv, fit, FitOptions())[1].choice
+        choice_s.append(again.seconds if again else 0.0)
+    return out[0][0], out[1][0], summary, min(choice_s), min(fit_s)
 
 
 def automatic(scan):
@@ -95,9 +107,7 @@ def main(argv=None):
     ratios = []
     for bg, relief in CASES:
         scan = synthetic.make_scan(bg, relief, args.vertices, 0.08, args.seed, noise_model=args.noise_model)
-        p, a, summary, t_fit = seeded(scan)
-        ch = summary.choice
-        secs = ch.seconds if ch else 0.0
+        p, a, summary, secs, t_fit = seeded(scan)
         ratios.append(secs / t_fit)
         print(f"| {relief}/{bg} | {p[0]:.4f} | {a[0]:.4f} | {p[1]:.4f} | {a[1]:.4f} | {describe(summary)} "
               f"| {secs:.2f} | {t_fit:.2f} |", flush=True)
