@@ -762,6 +762,16 @@ def test_a_plaque_over_70_percent_of_the_cylinder_end_to_end(engraved):
     assert res.sign == (-1 if engraved else 1) and s["iou"] >= 0.98
 
 
+def test_a_plaque_over_80_percent_of_the_plane_is_not_read_as_a_groove_round_the_border():
+    """The ring of field round a raised plaque over 80 % of the scan was read
+    as an engraved groove (IoU 0.017): a groove along the border with no field
+    beyond it is the field round a raised relief (``RING_REACH``)."""
+    scan = synthetic.make_scan("plane", "plaque", 30_000, 0.08, 0, coverage=0.8)
+    res = extract_relief(scan.vertices, scan.faces)
+    s = segmentation_scores(res.label, scan.truth["label"] == 1, scan.truth["hidden"])
+    assert res.sign == 1 and s["iou"] >= 0.98 and s["hidden_recall"] >= 0.95
+
+
 @pytest.mark.parametrize("shape, flank, engraved", [("lettering", "bevel", True), ("figure", "wall", False)])
 def test_the_sign_on_the_cylinder_does_not_hang_on_the_flank(shape, flank, engraved):
     """On the R 50 cylinder one cubic span leaves both readings' inliers

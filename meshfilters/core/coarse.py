@@ -1390,6 +1390,22 @@ def _segment(P, normal_hint, frame, xy, px, sign, threshold, closing, margin, mi
 FIELD_JOIN_PX = 2
 
 
+#: The border depth's raster pixel in mean spacings of the points: about nine
+#: points a pixel, so that the data leave no empty pixel inside.
+BORDER_PIXEL_SPACINGS = 3.0
+
+
+def border_depth(xy: np.ndarray) -> np.ndarray:
+    """(m,) each point's distance from the data's outer border over the
+    largest such distance (0 at the border, 1 deepest in), on a raster of
+    :data:`BORDER_PIXEL_SPACINGS`, closed by a pixel and its holes filled
+    (a relief's holes in the data are not the border)."""
+    ras = Raster(xy, BORDER_PIXEL_SPACINGS * default_pixel(xy, xy.shape[0]))
+    occ = ndimage.binary_fill_holes(ras.close(ras.occupied(), ras.pixel))
+    d = ndimage.distance_transform_edt(occ)  # the raster's margin leaves its edge pixels empty
+    return ras.lookup(d) / max(float(d.max()), 1.0)
+
+
 def largest_field_share(xy: np.ndarray, px: float, mask: np.ndarray) -> float:
     """The share of the vertices in the largest 8-connected piece of the
     background ``~mask`` on a raster of ``px``: a field to fit is one piece (the

@@ -27,7 +27,8 @@ from ..errors import FitError, InputError, ParameterError
 from .background import FitOptions, FitSummary, fit_background, patch_heights
 from .boundary import BoundaryOptions, BoundaryResult, place_boundary
 from .bspline import BSplineSurface
-from .coarse import SIGN_VALUE, SIGNS, CoarseResult, coarse_segmentation, default_pixel, local_noise, region_sign
+from .coarse import (SIGN_VALUE, SIGNS, CoarseResult, border_depth, coarse_segmentation, default_pixel, local_noise,
+                     region_sign)
 from .depth import DepthScale, depth_scale
 from .neighbours import fixed_subset
 from .parametrisation import Parametrisation, PatchOptions, graph_frame, parametrise_patch
@@ -150,6 +151,30 @@ def cylinder_for_coarse(points: np.ndarray, normals: np.ndarray | None, noise_po
     return roll if CUBIC_MISFIT_OF_ARC * half ** 4 / roll.radius ** 3 > noise else None
 
 
+#: An engraved coarse region whose vertices all but a tenth lie within this
+#: share of the way from the data's border to the scan's deepest point
+#: (:func:`~meshfilters.core.coarse.border_depth`) only rings the scan: a
+#: groove along the border with no field beyond it is the field round a
+#: raised relief, seen from its top.  A raised plaque over 80 % of the plane
+#: read engraved: its region, the 1.3 mm ring and the margin, reached 0.1-0.2;
+#: engraved lettering, grooves, coins and a plaque over 70 % reach 0.5 and more.
+RING_REACH = 0.25
+
+#: ... of this many of its vertices at most (a fixed subset).
+RING_POINTS = 100_000
+
+
+def _rings_the_border(points, normal_hint, normals, res: CoarseResult) -> bool:
+    """Whether an engraved coarse region only rings the data's border (:data:`RING_REACH`)."""
+    if res.sign != -1 or not res.mask.any():
+        return False
+    sub = fixed_subset(len(points), RING_POINTS)
+    P = points[sub]
+    xy = graph_frame(P, normal_hint, None if normals is None else normals[sub]).plane_coords(P)[:, :2]
+    inside = res.mask[sub]
+    return bool(inside.any() and np.quantile(border_depth(xy)[inside], 0.9) < RING_REACH)
+
+
 def _coarse_reading(points, normal_hint, options: CoarseOptions, normals) -> CoarseResult:
     """:func:`_coarse_on_subset`; with a given sign, the automatic reading's
     result where that reads the same sign and finds a region.
@@ -169,7 +194,15 @@ def _coarse_reading(points, normal_hint, options: CoarseOptions, normals) -> Coa
             auto = None
         if auto is not None and auto.sign == SIGN_VALUE[options.sign] and auto.mask.any():
             return replace(auto, sign_by_default=False)
-    return _coarse_on_subset(points, normal_hint, options, normals)
+        return _coarse_on_subset(points, normal_hint, options, normals)
+    res = _coarse_on_subset(points, normal_hint, options, normals)
+    if not _rings_the_border(points, normal_hint, normals, res):
+        return res
+    try:
+        raised = _coarse_on_subset(points, normal_hint, replace(options, sign="raised"), normals)
+    except FitError:
+        return res
+    return raised if raised.mask.any() and not raised.mask.all() else res
 
 
 #: A depth map is segmented again on its working copy only when that copy is
