@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from meshfilters.core.background import PAPER_FIT, FitOptions, fit_background
-from meshfilters.core.choice import (CANDIDATES, CHOICE_POINTS, FINER_NET_SETTINGS, FOOTPRINT_CELLS, INNER_SHARE, MIN_HELD_OUT,
-                                     NET_CANDIDATES, choose_fit, held_out_masks)
+from meshfilters.core.choice import (CANDIDATES, CHOICE_POINTS, FINER_NET_SETTINGS, FOOTPRINT_CELLS, INNER_SHARE,
+                                     MIN_HELD_OUT, NET_CANDIDATES, choose_fit, held_out_masks)
 
 RADIUS, HALF_ANGLE, LENGTH = 50.0, np.radians(45.0), 80.0
 
@@ -86,7 +86,8 @@ def test_the_finer_nets_trying_the_coarsest_nets_best_settings_choose_as_trying_
     monkeypatch.setattr(choice, "FINER_NET_SETTINGS", len(CANDIDATES))
     full = choose_fit(P, uv, ~ignore, ignore)
     assert len(full.table) == len(NET_CANDIDATES) * len(CANDIDATES)
-    assert (pruned.tension, pruned.gamma, pruned.net, pruned.held_out_error) == (full.tension, full.gamma, full.net, full.held_out_error)
+    kept = (pruned.tension, pruned.gamma, pruned.net, pruned.held_out_error)
+    assert kept == (full.tension, full.gamma, full.net, full.held_out_error)
     assert set(pruned.table) <= set(full.table)
 
 

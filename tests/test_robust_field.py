@@ -441,8 +441,9 @@ def test_the_right_sign_given_keeps_what_the_automatic_reading_finds(case):
 
 def test_a_given_sign_decides_where_the_automatic_reading_reads_the_other():
     """A raised plaque on a thin ring (coverage 0.8, beyond the issue's 70 %):
-    read automatically it is engraved (its top is the field, 0.09 of the
-    relief in the region); with ``sign='raised'`` the ring is the field."""
+    its stiff readings read it engraved (its top is the field, 0.09 of the
+    relief in the region; the automatic reading then reads it again,
+    ``pipeline._unringed``); with ``sign='raised'`` the ring is the field."""
     scan = synthetic.make_scan("plane", "plaque", 20_000, 0.08, 0, coverage=0.8)
     truth = scan.truth["label"] == 1
     N = vertex_normals(scan.vertices, scan.faces)
@@ -764,12 +765,25 @@ def test_a_plaque_over_70_percent_of_the_cylinder_end_to_end(engraved):
 
 def test_a_plaque_over_80_percent_of_the_plane_is_not_read_as_a_groove_round_the_border():
     """The ring of field round a raised plaque over 80 % of the scan was read
-    as an engraved groove (IoU 0.017): a groove along the border with no field
-    beyond it is the field round a raised relief (``RING_REACH``)."""
+    as an engraved groove (IoU 0.017 at 30k, 0.028 at 100k): a groove along
+    the border with no field beyond it is the field round a raised relief
+    (``RING_REACH``)."""
     scan = synthetic.make_scan("plane", "plaque", 30_000, 0.08, 0, coverage=0.8)
     res = extract_relief(scan.vertices, scan.faces)
     s = segmentation_scores(res.label, scan.truth["label"] == 1, scan.truth["hidden"])
     assert res.sign == 1 and s["iou"] >= 0.98 and s["hidden_recall"] >= 0.95
+
+
+@pytest.mark.parametrize("shape", ["lettering", "figure"])
+def test_an_engraving_cut_by_the_scans_edge_is_no_ring(shape):
+    """Engraved reliefs that run off the scan's edge touch the border but reach
+    0.65 of the way in: they stay engraved (``RING_REACH`` 0.25)."""
+    from meshfilters.core import pipeline
+
+    scan = synthetic.make_scan("plane", shape, 30_000, 0.08, 0, cut=(0.5, 1.0), engraved=True)
+    N = vertex_normals(scan.vertices, scan.faces)
+    res = segment_coarse(scan.vertices, N.mean(axis=0), normals=N)
+    assert res.sign == -1 and not pipeline._rings_the_border(scan.vertices, N.mean(axis=0), N, res)
 
 
 @pytest.mark.parametrize("shape, flank, engraved", [("lettering", "bevel", True), ("figure", "wall", False)])

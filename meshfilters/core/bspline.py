@@ -222,11 +222,6 @@ def _csr(values: np.ndarray, cols: np.ndarray, n: int) -> sp.csr_matrix:
     return sp.csr_matrix((values.ravel(), cols.ravel(), np.arange(0, m * q + 1, q)), shape=(m, n))
 
 
-def _index_type(n: int) -> type:
-    """The smallest signed integer type that holds 0 .. n (numpy sorts 16-bit keys by radix)."""
-    return np.int16 if n < np.iinfo(np.int16).max else np.int64
-
-
 def _occupied(bounds: np.ndarray) -> list[tuple[int, int, int]]:
     """(cell, first, end) of each cell with points, from the (n_cells + 1,) start offsets of sorted points."""
     c = np.flatnonzero(np.diff(bounds))
@@ -254,7 +249,8 @@ class Collocation:
         self.matrix = _csr(values, cols, self.n_u * self.n_v)
         cells_v = self.n_v - degree
         n_cells = self._n_cells = (self.n_u - degree) * cells_v
-        cell = ((su - degree) * cells_v + (sv - degree)).astype(_index_type(n_cells))
+        key = np.int16 if n_cells <= np.iinfo(np.int16).max else np.int64
+        cell = ((su - degree) * cells_v + (sv - degree)).astype(key)
         self._order = np.argsort(cell, kind="stable")  # a radix sort for 16-bit cells (15 x faster at 60k points)
         self._bounds = np.searchsorted(cell[self._order], np.arange(n_cells + 1))
         self._sorted = np.take(values, self._order, axis=0)  # 2.5 x faster than values[order]
@@ -273,7 +269,8 @@ class Collocation:
 
     def normal(self, weights: np.ndarray | None = None) -> np.ndarray:
         """``A^T W A`` in upper band storage (``ab[bw + i - j, j]``, see
-        :meth:`BSplineFitter.to_banded`); weights (m,) >= 0, default all 1."""
+        :meth:`BSplineFitter.to_banded`); weights (m,) >= 0, default all 1
+        (only the points of positive weight are summed)."""
         R, cells = self._sorted, self._cells
         if weights is not None:  # sqrt(W) A: each block is then R^T R, a symmetric product (2-3 x faster)
             w = np.take(np.asarray(weights, dtype=np.float64), self._order)

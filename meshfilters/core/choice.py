@@ -321,10 +321,14 @@ def choose_fit(points: np.ndarray, uv: np.ndarray, fit_mask: np.ndarray, ignore:
 
 def _residuals_by_net(nets, designs, P, normals, masks) -> dict:
     """Per net, :func:`_copy_residuals`: every candidate on the coarsest net,
-    the :data:`FINER_NET_SETTINGS` best of them on each finer one."""
-    residuals = {nets[0]: _copy_residuals(nets[0], designs[nets[0]], P, normals, masks, range(len(CANDIDATES)))}
-    order = np.argsort(_held_out_errors(residuals[nets[0]]), kind="stable")
-    tried = sorted(int(i) for i in order[:FINER_NET_SETTINGS])
+    the :data:`FINER_NET_SETTINGS` best of them on each finer one (every
+    candidate where fewer than that could be solved on the coarsest)."""
+    everything = range(len(CANDIDATES))
+    residuals = {nets[0]: _copy_residuals(nets[0], designs[nets[0]], P, normals, masks, everything)}
+    err = _held_out_errors(residuals[nets[0]])
+    solved = np.flatnonzero(np.isfinite(err))
+    best = solved[np.argsort(err[solved], kind="stable")[:FINER_NET_SETTINGS]]
+    tried = sorted(int(i) for i in best) if best.size == FINER_NET_SETTINGS else list(everything)
     for net in nets[1:]:
         residuals[net] = _copy_residuals(net, designs[net], P, normals, masks, tried)
     return residuals

@@ -1397,7 +1397,8 @@ BORDER_PIXEL_SPACINGS = 3.0
 
 def border_depth(xy: np.ndarray) -> np.ndarray:
     """(m,) each point's distance from the data's outer border over the
-    largest such distance (0 at the border, 1 deepest in), on a raster of
+    largest such distance (one pixel's share at the border, 1 deepest in;
+    a scan a few pixels across never reads as far in), on a raster of
     :data:`BORDER_PIXEL_SPACINGS`, closed by a pixel and its holes filled
     (a relief's holes in the data are not the border)."""
     ras = Raster(xy, BORDER_PIXEL_SPACINGS * default_pixel(xy, xy.shape[0]))

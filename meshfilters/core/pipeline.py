@@ -106,13 +106,19 @@ def segment_coarse(points: np.ndarray, normal_hint: np.ndarray,
                        f"{res.threshold:.3g} (robust noise {res.noise:.3g}); if the scan has a relief, give the "
                        "coarse region yourself or a lower threshold")
     left = int(np.count_nonzero(~res.mask))
-    if left < MIN_BACKGROUND_SHARE * res.mask.size or res.field_share < MIN_BACKGROUND_SHARE:
+    if not _leaves_background(res):
         raise FitError(f"the automatic coarse segmentation found relief over {res.mask.mean():.1%} of the scan and "
                        f"left {left} background vertices, {res.field_share:.1%} of the scan in its largest piece: "
                        "too little in one piece to fit the background; give the coarse region "
                        "yourself: select the relief (source='selection'), mark it with vertex quality > 0.5 "
                        "(the relief_from_quality script) or pick its contour (source='polygon')")
     return res
+
+
+def _leaves_background(res: CoarseResult) -> bool:
+    """Whether a coarse region leaves :data:`MIN_BACKGROUND_SHARE` of the scan as background, in one piece."""
+    left = np.count_nonzero(~res.mask)
+    return bool(left >= MIN_BACKGROUND_SHARE * res.mask.size and res.field_share >= MIN_BACKGROUND_SHARE)
 
 
 #: Points the arc's length is read on (a fixed subset).
@@ -151,17 +157,25 @@ def cylinder_for_coarse(points: np.ndarray, normals: np.ndarray | None, noise_po
     return roll if CUBIC_MISFIT_OF_ARC * half ** 4 / roll.radius ** 3 > noise else None
 
 
-#: An engraved coarse region whose vertices all but a tenth lie within this
-#: share of the way from the data's border to the scan's deepest point
-#: (:func:`~meshfilters.core.coarse.border_depth`) only rings the scan: a
-#: groove along the border with no field beyond it is the field round a
-#: raised relief, seen from its top.  A raised plaque over 80 % of the plane
-#: read engraved: its region, the 1.3 mm ring and the margin, reached 0.1-0.2;
-#: engraved lettering, grooves, coins and a plaque over 70 % reach 0.5 and more.
+#: An engraved coarse region whose vertices all but a tenth (:data:`RING_QUANTILE`)
+#: lie within this share of the way from the data's border to the scan's
+#: deepest point (:func:`~meshfilters.core.coarse.border_depth`) only rings
+#: the scan: a groove along the border with no field beyond it is the field
+#: round a raised relief, seen from its top.  A raised plaque over 80 % of the
+#: plane read engraved: its region, the 1.3 mm ring and the margin, reached
+#: 0.185 (30k); engraved lettering and figures cut by the scan's edge reach
+#: 0.65, a plaque over 70 % 0.78, coins and grooves across a plate more.
 RING_REACH = 0.25
+RING_QUANTILE = 0.9
 
 #: ... of this many of its vertices at most (a fixed subset).
 RING_POINTS = 100_000
+
+#: The raised reading replaces the engraved ring only where its relief holds
+#: at least this share of what the ring's reading left as field (the plaque
+#: at 0.8: all of it) and it leaves a background (:func:`_leaves_background`):
+#: not a few raised specks beside a real groove.
+RING_RELIEF_SHARE = 0.5
 
 
 def _rings_the_border(points, normal_hint, normals, res: CoarseResult) -> bool:
@@ -172,7 +186,21 @@ def _rings_the_border(points, normal_hint, normals, res: CoarseResult) -> bool:
     P = points[sub]
     xy = graph_frame(P, normal_hint, None if normals is None else normals[sub]).plane_coords(P)[:, :2]
     inside = res.mask[sub]
-    return bool(inside.any() and np.quantile(border_depth(xy)[inside], 0.9) < RING_REACH)
+    return bool(inside.any() and np.quantile(border_depth(xy)[inside], RING_QUANTILE) < RING_REACH)
+
+
+def _unringed(points, normal_hint, options: CoarseOptions, normals, res: CoarseResult) -> CoarseResult:
+    """``res``, or the raised reading where ``res`` is an engraved region that
+    only rings the border (:func:`_rings_the_border`) and the raised reading
+    takes the ring's field for its relief (:data:`RING_RELIEF_SHARE`)."""
+    if not _rings_the_border(points, normal_hint, normals, res):
+        return res
+    try:
+        raised = _coarse_on_subset(points, normal_hint, replace(options, sign="raised"), normals)
+    except FitError:
+        return res
+    takes_field = raised.mask[~res.mask].mean() >= RING_RELIEF_SHARE if (~res.mask).any() else False
+    return raised if takes_field and _leaves_background(raised) else res
 
 
 def _coarse_reading(points, normal_hint, options: CoarseOptions, normals) -> CoarseResult:
@@ -186,7 +214,10 @@ def _coarse_reading(points, normal_hint, options: CoarseOptions, normals) -> Coa
     the automatic reading's local pass gives IoU 0.961 and the right sign
     given gave 0.022.  Only where the automatic reading reads the other sign,
     finds nothing or stops does the given sign decide the fields (a raised
-    plaque on a thin ring at coverage 0.8, read engraved: 0.998 given raised)."""
+    plaque on a thin ring at coverage 0.8, whose stiff readings read it
+    engraved: 0.998 given raised).  Without a given sign, an engraved region
+    that only rings the border is read again as raised (:func:`_unringed`:
+    the same plaque)."""
     if options.sign != "auto":
         try:
             auto = _coarse_on_subset(points, normal_hint, replace(options, sign="auto"), normals)
@@ -195,14 +226,7 @@ def _coarse_reading(points, normal_hint, options: CoarseOptions, normals) -> Coa
         if auto is not None and auto.sign == SIGN_VALUE[options.sign] and auto.mask.any():
             return replace(auto, sign_by_default=False)
         return _coarse_on_subset(points, normal_hint, options, normals)
-    res = _coarse_on_subset(points, normal_hint, options, normals)
-    if not _rings_the_border(points, normal_hint, normals, res):
-        return res
-    try:
-        raised = _coarse_on_subset(points, normal_hint, replace(options, sign="raised"), normals)
-    except FitError:
-        return res
-    return raised if raised.mask.any() and not raised.mask.all() else res
+    return _unringed(points, normal_hint, options, normals, _coarse_on_subset(points, normal_hint, options, normals))
 
 
 #: A depth map is segmented again on its working copy only when that copy is
