@@ -13,7 +13,7 @@ import pytest
 
 import meshfilters
 from meshfilters import meshset as mds, synthetic
-from meshfilters.core import (BoundaryOptions, FitOptions, RefineOptions, ReliefOptions, extract_relief,
+from meshfilters.core import (BoundaryOptions, CoarseOptions, FitOptions, RefineOptions, ReliefOptions, extract_relief,
                               signed_heights)
 from meshfilters.core.background import fit_background, outward_orientation, patch_heights, shared_fitter
 from meshfilters.core.coarse import region_sign
@@ -251,7 +251,6 @@ def test_a_0_1_coarse_region_of_an_engraved_relief_is_read_as_engraved():
 def test_given_region_takes_the_sign_from_the_options():
     scan = synthetic.make_scan("plane", "figure", 20_000, 0.08, 3)
     region = near_mask(scan.vertices, scan.truth["label"] == 1, 1.0)
-    from meshfilters.core import CoarseOptions
     res = extract_relief(scan.vertices, scan.faces, coarse=region,
                          options=ReliefOptions(coarse=CoarseOptions(sign="raised"), boundary=None))
     assert res.sign == 1 and res.refinement.sign == 1
@@ -292,6 +291,17 @@ def test_no_background_found_is_a_clear_error_not_a_hand_on(scan):
 
     with pytest.raises(FitError, match=r"relief over 9\d\.\d% of the scan .* give the coarse region yourself"):
         extract_relief(scan.vertices, scan.faces, options=ReliefOptions(coarse=CoarseOptions(threshold=1e-4)))
+
+
+def test_a_given_region_without_relief_says_what_to_do_not_only_that_the_strips_are_empty():
+    """A coarse region of bare field (a noiseless plane): its relief height is 0,
+    the SVM's strips are empty, and the error says what that means."""
+    scan = synthetic.make_scan("plane", "figure", 20_000, 0.0, 0)
+    V, truth = scan.vertices, scan.truth["label"] == 1
+    corner = V[:, :2].min(axis=0) + 15.0  # 15 mm in from the scan's corner, far from the figure
+    field = (np.linalg.norm(V[:, :2] - corner, axis=1) < 8.0) & ~truth
+    with pytest.raises(FitError, match="holds no relief of its sign; give the coarse region yourself"):
+        extract_relief(V, scan.faces, options=ReliefOptions(coarse=CoarseOptions(sign="raised")), coarse=field)
 
 
 def test_no_background_found_is_one_line_from_the_command(tmp_path, capsys):

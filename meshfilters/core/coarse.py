@@ -92,10 +92,12 @@ CLOSING_SHARE = 0.017
 #: one step width plus the noise (1 mm on the generator's 100 x 80 mm scans).
 GIVEN_MARGIN_SHARE = 0.011
 
+#: What a user can do where the automatic coarse region fails.
+GIVE_THE_REGION = ("give the coarse region yourself: select the relief (source='selection'), mark it with vertex "
+                   "quality > 0.5 (the relief_from_quality script) or pick its contour (source='polygon')")
+
 #: What the robust first background says when it finds no field.
-NO_FIELD = ("the robust first background found no field (too few points left on one smooth level); give the "
-            "coarse region yourself: select the relief (source='selection'), mark it with vertex quality > 0.5 "
-            "(the relief_from_quality script) or pick its contour (source='polygon')")
+NO_FIELD = "the robust first background found no field (too few points left on one smooth level); " + GIVE_THE_REGION
 
 #: A hysteresis seed (a connected region above the threshold) holds at least
 #: this many vertices: above 4 noise sigmas a noise speck is a single vertex

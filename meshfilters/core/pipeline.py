@@ -27,8 +27,8 @@ from ..errors import FitError, InputError, ParameterError
 from .background import FitOptions, FitSummary, fit_background, patch_heights
 from .boundary import BoundaryOptions, BoundaryResult, place_boundary
 from .bspline import BSplineSurface
-from .coarse import (SIGN_VALUE, SIGNS, CoarseResult, border_depth, coarse_segmentation, default_pixel, local_noise,
-                     region_sign)
+from .coarse import (GIVE_THE_REGION, SIGN_VALUE, SIGNS, CoarseResult, border_depth, coarse_segmentation, default_pixel,
+                     local_noise, region_sign)
 from .depth import DepthScale, depth_scale
 from .neighbours import fixed_subset
 from .parametrisation import Parametrisation, PatchOptions, graph_frame, parametrise_patch
@@ -109,9 +109,7 @@ def segment_coarse(points: np.ndarray, normal_hint: np.ndarray,
     if not _leaves_background(res):
         raise FitError(f"the automatic coarse segmentation found relief over {res.mask.mean():.1%} of the scan and "
                        f"left {left} background vertices, {res.field_share:.1%} of the scan in its largest piece: "
-                       "too little in one piece to fit the background; give the coarse region "
-                       "yourself: select the relief (source='selection'), mark it with vertex quality > 0.5 "
-                       "(the relief_from_quality script) or pick its contour (source='polygon')")
+                       "too little in one piece to fit the background; " + GIVE_THE_REGION)
     return res
 
 

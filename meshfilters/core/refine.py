@@ -24,6 +24,7 @@ from ..errors import FitError, ParameterError
 from . import svm
 from .background import FitOptions, fit_background, patch_heights
 from .bspline import BSplineSurface
+from .coarse import GIVE_THE_REGION
 from .neighbours import near_mask, neighbourhood_scale, scan_size
 from .planarity import planarity, planarity_radius
 from .topology import components_touching, vertex_adjacency
@@ -217,8 +218,13 @@ def _classify(scan: _Scan, height: np.ndarray, foot_uv: np.ndarray, options: Ref
     pl = None if scan.planarity is None else scan.sign * scan.planarity
     X = svm.build_features(scan.names, foot_uv, hsig, pl, hs, H, options.uv_weight)
     strip = options.strip_factor * H
-    res = svm.train_and_classify(X, scan.coarse, _distances(scan, strip), strip, scan.patch, options.C,
-                                 options.kernel_gamma, options.max_train, options.seed)
+    try:
+        res = svm.train_and_classify(X, scan.coarse, _distances(scan, strip), strip, scan.patch, options.C,
+                                     options.kernel_gamma, options.max_train, options.seed)
+    except FitError as e:  # empty strips: say what that means and what to do
+        raise FitError(f"{e} within {strip:.3g} of the coarse boundary ({options.strip_factor:g} x the relief "
+                       f"height in the coarse region, {H:.3g}): the coarse region holds no relief of its sign; "
+                       + GIVE_THE_REGION) from None
     label = res.label
     if options.outside_coarse == "drop":
         label = components_touching(label, scan.coarse, scan.adjacency)
