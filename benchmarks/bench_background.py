@@ -15,10 +15,8 @@ the fitted surface, mm) and eps_B (the same over the fitted region) for each
 setting, the automatic choice (tension, gamma, net), the time of the choice and
 of one fit with the chosen setting (each the best of :data:`TIMING_RUNS`, as
 ``timeit`` reports: the run least slowed by other work on a shared machine;
-a single run timed the first choice, cold, against a warm fit; the first
-run's one-off costs, such as the tension matrices' caches, are not in the
-best of 3); for the
-automatic rows IoU and hidden-background recall of each setting.
+one-off first-run costs, such as the tension matrices' caches, are left out);
+for the automatic rows IoU and hidden-background recall of each setting.
 
     python benchmarks/bench_background.py [--vertices 100000] [--noise-model isotropic]
 """

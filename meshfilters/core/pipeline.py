@@ -105,10 +105,9 @@ def segment_coarse(points: np.ndarray, normal_hint: np.ndarray,
         raise FitError(f"the automatic coarse segmentation found no relief above the height threshold "
                        f"{res.threshold:.3g} (robust noise {res.noise:.3g}); if the scan has a relief, give the "
                        "coarse region yourself or a lower threshold")
-    left = int(np.count_nonzero(~res.mask))
     if not _leaves_background(res):
         raise FitError(f"the automatic coarse segmentation found relief over {res.mask.mean():.1%} of the scan and "
-                       f"left {left} background vertices, {res.field_share:.1%} of the scan in its largest piece: "
+                       f"left {np.count_nonzero(~res.mask)} background vertices, {res.field_share:.1%} of the scan in its largest piece: "
                        "too little in one piece to fit the background; " + GIVE_THE_REGION)
     return res
 
@@ -197,7 +196,8 @@ def _unringed(points, normal_hint, options: CoarseOptions, normals, res: CoarseR
         raised = _coarse_on_subset(points, normal_hint, replace(options, sign="raised"), normals)
     except FitError:
         return res
-    takes_field = raised.mask[~res.mask].mean() >= RING_RELIEF_SHARE if (~res.mask).any() else False
+    field = ~res.mask
+    takes_field = field.any() and raised.mask[field].mean() >= RING_RELIEF_SHARE
     return raised if takes_field and _leaves_background(raised) else res
 
 
