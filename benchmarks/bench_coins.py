@@ -1,6 +1,7 @@
 """A sweep of random coins (issue 9): the whole pipeline, no parameters, against the truth.
 
     python benchmarks/bench_coins.py [--seed 19] [--count 40] [--design random|default] [--sampling jittered|grid]
+                                     [--noise-model normal|isotropic|correlated]
 
 Each coin is ``meshfilters.synthetic.make_coin`` with its size, noise, units,
 tilt, bowl and sign drawn from a fixed-seed generator (the same ``--seed``
@@ -11,6 +12,8 @@ rim's width and height, the letters' height), from a generator of its own, so
 that ``--design default`` gives the same coins with the benchmarks' one face.
 ``--sampling grid`` makes each coin a height map (``make_coin(sampling='grid')``:
 every vertex on its pixel, z in whole depth counts in pixel units).
+``--noise-model correlated`` shares each coin's noise between neighbours (an
+interpolated or filtered height map; the same coins, the same sigma).
 
 One line per coin: its parameters, IoU of the relief, hidden-background
 recall, the exact-background oracle's IoU (``evaluate.threshold_oracle``: what
@@ -77,6 +80,7 @@ def main(argv=None) -> int:
     ap.add_argument("--count", type=int, default=40)
     ap.add_argument("--design", choices=("random", "default"), default="random")
     ap.add_argument("--sampling", choices=synthetic.COIN_SAMPLINGS, default="jittered")
+    ap.add_argument("--noise-model", choices=synthetic.NOISE_MODELS, default="normal")
     a = ap.parse_args(argv)
     print(f"# {' '.join(sys.argv)}  (nproc {os.cpu_count()})")
     rng = np.random.default_rng(a.seed)
@@ -84,6 +88,8 @@ def main(argv=None) -> int:
     ious, oracles = [], []
     for _ in range(a.count):
         kw = dict(draw(rng), sampling=a.sampling)
+        if a.noise_model != "normal":  # the default's lines stay as they were
+            kw["noise_model"] = a.noise_model
         design = synthetic.random_design(rng_design) if a.design == "random" else None
         line, iou, best = run(kw, design)
         ious.append(iou)

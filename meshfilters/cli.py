@@ -8,7 +8,7 @@
     meshfilters list
     meshfilters info FILTER
     meshfilters synth OUTPUT.ply [--background ...] [--relief ...] [--vertices N] [--noise S] [--seed K] [--engraved]
-                      [--noise-model normal|isotropic] [--flank F] [--coverage C] [--cut U[,V]] [--rim RISE,WIDTH]
+                      [--noise-model normal|isotropic|correlated] [--flank F] [--coverage C] [--cut U[,V]] [--rim RISE,WIDTH]
                       [--coin [--units mm|pixel] [--tilt DEG] [--bowl MM] [--sampling jittered|grid]]
     meshfilters demo [OUTDIR]
     meshfilters study [--background ...] [--noise S] [--out DIR]
@@ -87,7 +87,8 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--engraved", action="store_true")
     s.add_argument("--noise-model", default="normal",
-                   help="normal: depth noise along the surface normal (default); isotropic: on all three axes")
+                   help="normal: depth noise along the surface normal (default); isotropic: on all three axes; "
+                        "correlated: depth noise shared between neighbours (a filtered height map)")
     s.add_argument("--flank", help="smoothstep (default), smoothstep_wide, bevel, quarter_round, wall, bas_relief")
     s.add_argument("--coverage", type=float, help="crop the patch so the relief covers this share of it")
     s.add_argument("--cut", help="end the scan inside the relief at this share of its box along u (U,V: and v)")

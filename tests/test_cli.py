@@ -473,9 +473,10 @@ def test_error_usage_one_line(tmp_path):
 
 
 def test_synth_noise_model_option(tmp_path):
-    r = cli("synth", "iso.ply", "--vertices", 2000, "--noise-model", "isotropic", cwd=tmp_path)
-    assert r.returncode == 0, r.stderr
-    assert (tmp_path / "iso.ply").is_file()
+    for model in ("isotropic", "correlated"):
+        r = cli("synth", f"{model}.ply", "--vertices", 2000, "--noise-model", model, cwd=tmp_path)
+        assert r.returncode == 0, r.stderr
+        assert (tmp_path / f"{model}.ply").is_file()
     r = cli("synth", "bad.ply", "--vertices", 2000, "--noise-model", "uniform", cwd=tmp_path)
     assert_one_line_error(r, "--noise-model", "normal, isotropic", "uniform")
     assert not (tmp_path / "bad.ply").exists()

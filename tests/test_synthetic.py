@@ -382,6 +382,31 @@ def test_noise_sigma_isotropic_model():
     assert scan.meta["noise_model"] == "isotropic"
 
 
+def _neighbour_correlation(values, faces):
+    """The correlation of ``values`` between the two ends of the mesh's edges."""
+    e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    return np.corrcoef(values[e[:, 0]], values[e[:, 1]])[0, 1]
+
+
+@pytest.mark.parametrize("noise_model, shared", [("normal", (-0.05, 0.05)), ("correlated", (0.6, 0.95))])
+def test_correlated_noise_is_shared_between_neighbours(noise_model, shared):
+    """``correlated``: depth noise of the same sigma along the normal, but
+    neighbours share much of it (a filtered height map); ``normal``: none."""
+    scan = make_scan("cylinder", "figure", n_vertices=20_000, noise=0.08, seed=4, noise_model=noise_model)
+    t = scan.truth
+    resid = scan.vertices - (t["background_point"] + t["height"][:, None] * t["background_normal"])
+    along = np.einsum("ij,ij->i", resid, t["background_normal"])
+    assert along.std() == pytest.approx(0.08, rel=0.1)
+    np.testing.assert_allclose(resid - along[:, None] * t["background_normal"], 0.0, atol=1e-12)
+    assert shared[0] < _neighbour_correlation(along, scan.faces) < shared[1]
+    coin = make_coin(8000, noise=0.01, seed=2, units="mm", sampling="grid", noise_model=noise_model)
+    depth = coin.vertices[:, 2] - coin.truth["background_point"][:, 2] - coin.truth["height"] / coin.truth[
+        "background_normal"][:, 2]
+    assert shared[0] < _neighbour_correlation(depth, coin.faces) < shared[1]
+    again = make_scan("cylinder", "figure", n_vertices=20_000, noise=0.08, seed=4, noise_model=noise_model)
+    np.testing.assert_array_equal(scan.vertices, again.vertices)
+
+
 def test_unknown_noise_model_is_refused():
     with pytest.raises(ValueError, match="noise_model"):
         make_scan("plane", n_vertices=1000, noise_model="gaussian")

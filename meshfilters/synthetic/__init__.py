@@ -5,7 +5,9 @@ A synthetic scan is a triangle mesh sampled from a smooth *background* surface
 block letters, a raised plaque, or nothing) is superimposed as an offset height field along the
 background's outward normal, then perturbed by Gaussian scanner noise: by
 default depth noise along the background normal (``noise_model="normal"``),
-optionally isotropic (``noise_model="isotropic"``).  Because everything is built analytically from surface coordinates
+optionally isotropic (``noise_model="isotropic"``) or shared between
+neighbours (``noise_model="correlated"``, as an interpolated or filtered height
+map has it).  Because everything is built analytically from surface coordinates
 ``(s, t)`` (in mm), the truth of every vertex is known exactly: the noiseless
 foot point on the background, the outward normal there, the signed relief
 height, the relief label, and the background areas an outer contour of the

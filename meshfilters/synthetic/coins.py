@@ -20,7 +20,7 @@ from . import coin_design
 from .backgrounds import height_field
 from .coin_design import COIN_RADIUS
 from .reliefs import coin_fields
-from .sampling import NOISE_MODELS, add_noise, sample_and_triangulate
+from .sampling import NOISE_MODELS, add_noise, depth_draws, sample_and_triangulate
 from .scans import SyntheticScan
 
 UNITS = ("mm", "pixel")
@@ -171,10 +171,11 @@ def _pixel_grid(n_vertices, radius=COIN_RADIUS):
 
 
 def _height_map(ij, ppm, noise, units, tilt_deg, bowl, rng_noise, rng_tilt, counts_per_mm, design, engraved,
-                side=None):
+                side=None, noise_model="normal"):
     """A height map's coin on the pixel grid ``ij``: every vertex at its pixel,
     the tilt and the bowl as depth (the coin seen along z), the relief and the
-    noise along z, and in ``pixel`` units z rounded to whole depth counts.
+    noise along z (shared between neighbours for ``correlated`` noise), and in
+    ``pixel`` units z rounded to whole depth counts.
     Returns (vertices, truth, the relief's fields, the tilt's azimuth)."""
     st = ij / ppm
     azimuth = float(rng_tilt.uniform(0.0, 2.0 * math.pi))
@@ -183,7 +184,7 @@ def _height_map(ij, ppm, noise, units, tilt_deg, bowl, rng_noise, rng_tilt, coun
     w = st @ slope + c * (st ** 2).sum(axis=1)
     grad = slope + 2.0 * c * st
     rel = _with_side(coin_fields(st, engraved=engraved, design=design), st, side)
-    z = w + rel["height"] + (rng_noise.normal(0.0, noise, len(st)) if noise > 0 else 0.0)
+    z = w + rel["height"] + (noise * depth_draws(st, noise_model, rng_noise) if noise > 0 else 0.0)
     scale = np.array([ppm, ppm, counts_per_mm]) if units == "pixel" else np.ones(3)
     origin = math.ceil((COIN_RADIUS + _pixel_margin(side)) * ppm) / ppm  # whole pixels: x and y are pixel indices
     shift = np.array([origin, origin, 0.0]) if units == "pixel" else 0.0
@@ -231,7 +232,9 @@ def make_coin(n_vertices=150_000, noise=0.01, seed=0, units="mm", tilt_deg=5.0, 
     engraved : bool
         Cut everything (rim included) into the face: heights negated.
     noise_model : str
-        ``normal`` (default) or ``isotropic``, as in :func:`make_scan`.
+        ``normal`` (default), ``isotropic`` or ``correlated``, as in
+        :func:`make_scan` (on a ``grid`` coin all depth noise: ``isotropic``
+        as ``normal``).
     design : CoinDesign, optional
         The parts' sizes and heights (:class:`coin_design.CoinDesign`; the
         numbers above are the default's); :func:`coin_design.random_design`
@@ -242,7 +245,7 @@ def make_coin(n_vertices=150_000, noise=0.01, seed=0, units="mm", tilt_deg=5.0, 
         gives it, every vertex on its pixel of a regular grid (about
         ``n_vertices`` of them, which sets the pixel; ``pixels_per_mm`` is
         then unused), two triangles a cell, the tilt and the bowl in the
-        depth, relief and noise along z (``noise_model`` unused), and in
+        depth, relief and noise along z, and in
         ``pixel`` units z rounded to whole counts.  Its truth heights are
         along the field's normal, as the jittered coin's.
     side : (width, fall), optional
@@ -271,7 +274,7 @@ def make_coin(n_vertices=150_000, noise=0.01, seed=0, units="mm", tilt_deg=5.0, 
     if sampling == "grid":
         ij, faces, ppm = _pixel_grid(n_vertices, _outline(side))
         vertices, truth, rel, azimuth = _height_map(ij, ppm, noise, units, tilt_deg, bowl, rng_noise, rng_tilt,
-                                                    counts_per_mm, design, engraved, side)
+                                                    counts_per_mm, design, engraved, side, noise_model)
         args["pixels_per_mm"] = ppm
         return SyntheticScan(vertices=vertices, faces=faces, truth=truth,
                              meta=_coin_meta(args, rel, len(ij), len(faces), azimuth))

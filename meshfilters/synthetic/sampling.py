@@ -5,10 +5,21 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from scipy import sparse
+from scipy.spatial import cKDTree
 
 from ..errors import ParameterError
 
-NOISE_MODELS = ("normal", "isotropic")
+NOISE_MODELS = ("normal", "isotropic", "correlated")
+
+#: ``correlated`` noise: white draws averaged by a Gaussian of this many mean
+#: vertex spacings, as a height map interpolated from a scanner's samples,
+#: filtered, or integrated from gradients (a photometric sensor's) has its
+#: noise shared between neighbours.  At 1-2 spacings it looks like a fine
+#: relief to every test that compares a vertex with its neighbours; the
+#: GelSight plate's is correlated over tens of pixels.
+CORRELATION_SPACINGS = 1.5
+_CORRELATION_REACH = 3.0  # the Gaussian's cut, in its sigmas
 
 _JITTER = 0.35  # uniform jitter in grid spacings; < 0.5 keeps every cell a simple (maybe non-convex) quad
 _DENSITY_AMPLITUDE = 0.1  # per-axis; combined density factor ~0.83..1.23
@@ -113,10 +124,32 @@ def add_noise(clean, normals, noise, noise_model, rng):
     """Vertices ``clean`` (n, 3) plus Gaussian scanner noise of sigma ``noise`` (mm).
 
     ``normal``: depth noise, one draw per vertex along its background normal;
-    ``isotropic``: an independent draw on each axis.  ``noise <= 0``: a copy.
+    ``isotropic``: an independent draw on each axis; ``correlated``: depth
+    noise shared between neighbours (:func:`depth_draws`).  ``noise <= 0``: a copy.
     """
     if noise <= 0:
         return clean.copy()
     if noise_model == "isotropic":
         return clean + rng.normal(0.0, noise, size=clean.shape)
-    return clean + rng.normal(0.0, noise, size=len(clean))[:, None] * normals
+    return clean + noise * depth_draws(clean, noise_model, rng)[:, None] * normals
+
+
+def depth_draws(points, noise_model, rng):
+    """(n,) unit-variance depth noise at ``points`` (n, d): one normal draw per
+    point, or for ``correlated`` those draws averaged by a Gaussian of
+    :data:`CORRELATION_SPACINGS` median nearest-neighbour distances (sparse
+    over the pairs within its cut), each point's mean scaled back to unit
+    variance (so the noise is as strong at the scan's border as inside)."""
+    n = len(points)
+    white = rng.standard_normal(n)
+    if noise_model != "correlated" or n < 2:
+        return white
+    tree = cKDTree(points)
+    length = CORRELATION_SPACINGS * float(np.median(tree.query(points, k=2)[0][:, 1]))
+    pairs = tree.query_pairs(_CORRELATION_REACH * length, output_type="ndarray")
+    own = np.arange(n)
+    i = np.concatenate([pairs[:, 0], pairs[:, 1], own])
+    j = np.concatenate([pairs[:, 1], pairs[:, 0], own])
+    w = np.exp(-np.sum((points[i] - points[j]) ** 2, axis=1) / (2.0 * length * length))
+    mix = sparse.csr_matrix((w, (i, j)), shape=(n, n))
+    return (mix @ white) / np.sqrt(mix.multiply(mix).sum(axis=1).A1)

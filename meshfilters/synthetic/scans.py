@@ -247,7 +247,10 @@ def make_scan(background="cylinder", relief="figure", n_vertices=150_000, noise=
         Height scale of the relief (mm); the top varies in ~[0.35, 1.1] times this.
     noise_model : str
         ``normal`` (default): depth noise along the background normal;
-        ``isotropic``: the same sigma on each axis (see the package notes).
+        ``isotropic``: the same sigma on each axis (see the package notes);
+        ``correlated``: depth noise shared between neighbours, a Gaussian of
+        :data:`~meshfilters.synthetic.sampling.CORRELATION_SPACINGS` vertex
+        spacings (an interpolated or filtered height map).
     flank : str
         One of :data:`FLANKS`, how the relief rises from its footprint's edge
         ``d = 0`` to its top ``H = relief_height * top`` (``d`` = depth inside):
@@ -330,7 +333,7 @@ def make_background_test(background="cylinder", n_vertices=60_000, noise=0.0, se
     seed : int
         Seed for jitter, noise and the polygon shape.
     noise_model : str
-        ``normal`` or ``isotropic``, as in :func:`make_scan`.
+        ``normal``, ``isotropic`` or ``correlated``, as in :func:`make_scan`.
 
     Returns
     -------
