@@ -15,7 +15,7 @@ from meshfilters.core.coarse import (LOCAL_SIGMA_PX, LocalMean, Raster, _detrend
 from meshfilters.core.depth import depth_scale
 from meshfilters.core.parametrisation import frame_all, graph_frame
 from meshfilters.core.topology import vertex_normals
-from meshfilters.evaluate import segmentation_scores
+from meshfilters.evaluate import segmentation_scores, threshold_oracle
 
 UP = np.array([0.0, 0.0, 1.0])
 SIGMA = 0.05
@@ -560,6 +560,26 @@ def test_a_height_map_coin_is_segmented_with_no_parameters(units, engraved, seed
     assert res.sign == (-1 if engraved else 1)
     s = segmentation_scores(res.label, t["label"] == 1, t["hidden"])
     assert s["iou"] >= 0.95 and s["hidden_recall"] >= 0.9
+
+
+@pytest.mark.parametrize("noise, seed, engraved", [(0.01, 0, False), (0.015, 2, True)])
+def test_a_height_map_whose_noise_neighbours_share_is_read_on_its_own_noise(noise, seed, engraved):
+    """A 30k height-map coin whose depth noise is shared between neighbours
+    (``noise_model='correlated'``: an interpolated or filtered height map).
+    Its local means keep 0.56-0.76 of a vertex's noise where white noise
+    would keep 0.12; judged at the white noise's, the local pass read noise as
+    relief (coarse region 81 % of the face, IoU 0.883) or was refused and
+    the engraved coin read raised (IoU 0.167).  Its own field's means spread
+    3.6-19 x the white noise's, and the pass is read again at the noise
+    measured (:func:`coarse._local_pass`): 0.960 and 0.918, against the
+    exact-background oracle's 0.933 and 0.911."""
+    scan = synthetic.make_coin(30_000, noise=noise, seed=seed, units="pixel", engraved=engraved, sampling="grid",
+                               noise_model="correlated")
+    res = extract_relief(scan.vertices, scan.faces)
+    t = scan.truth
+    assert res.sign == (-1 if engraved else 1)
+    s = segmentation_scores(res.label, t["label"] == 1, t["hidden"])
+    assert s["iou"] >= threshold_oracle(scan.vertices, t)["iou"] and s["hidden_recall"] >= 0.95
 
 
 def test_a_field_band_that_crept_to_its_cap_asks_the_local_means():

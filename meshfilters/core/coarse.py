@@ -207,10 +207,12 @@ class LocalMean:
     """Gaussian-weighted local means of per-point values on a :class:`Raster`
     (normalised convolution: empty pixels and points of weight 0 carry no weight).
 
-    sigma_px : Gaussian sigma in pixels;  weight : (n,) optional point weights."""
+    sigma_px : Gaussian sigma in pixels;  weight : (n,) optional point weights;
+    measured : the noise of the means measured on the scan's own field
+    (:func:`means_noise`; 0: none), which :meth:`noise_of` keeps to."""
 
-    def __init__(self, ras: Raster, sigma_px: float, weight: np.ndarray | None = None):
-        self.ras, self.sigma_px = ras, float(sigma_px)
+    def __init__(self, ras: Raster, sigma_px: float, weight: np.ndarray | None = None, measured: float = 0.0):
+        self.ras, self.sigma_px, self.measured = ras, float(sigma_px), float(measured)
         self.weight = None if weight is None else np.asarray(weight, dtype=np.float64)
         self.count = self._pixel_sums(self.weight)
         self.den = ndimage.gaussian_filter(self.count, self.sigma_px, mode="constant")
@@ -236,6 +238,17 @@ class LocalMean:
         raster's points (fixed seed): how much of a vertex's noise a local
         mean keeps.  Made once (the stiff fields and the refinement both use it)."""
         return _robust_sigma(self.mean(np.random.default_rng(0).standard_normal(self.ras.flat.size)))[1]
+
+    def noise_of(self, noise: float) -> float:
+        """The noise of the means of points whose own noise is ``noise``: what
+        white noise keeps through the Gaussian (:attr:`noise_gain`), or the
+        noise measured on the field where that is larger.  Noise correlated
+        between neighbours -- a height map interpolated, filtered or
+        integrated from gradients, as a photometric sensor's is -- keeps far
+        more: on the GelSight plate a vertex's noise from its neighbours'
+        mean is 0.05 um and the field's roughness 2.9 um, and its local means
+        keep all of that."""
+        return max(noise * self.noise_gain, self.measured)
 
 
 def _robust_sigma(x: np.ndarray):
@@ -607,7 +620,7 @@ def _stiff_readings(uv, z, few, gamma, k, noise, signs, lmean=None):
     means at the local means' noise (the vertices' times the Gaussian's gain).
     Returns (the heights judged, for every point; {sign: _Field})."""
     zs = z if lmean is None else _detrended_means(lmean, uv, z, gamma)
-    noise_s = noise if lmean is None else noise * lmean.noise_gain
+    noise_s = noise if lmean is None else lmean.noise_of(noise)
     fit = MongeFit(uv[few], zs[few], gamma)
     return zs, {t: stiff_field(fit, zs[few], t, k, noise_s) for t in signs}
 
@@ -685,7 +698,6 @@ def refine_field(fit, z, s, inlier, schedule, k, noise, ras, size, lmean=None):
     vertex's noise through the Gaussian (a stiff field that took in a low
     relief's edges, as on a 40k-60k coin at 0.02 mm noise, spreads them).
     Returns (surface, offset, sigma)."""
-    gain = lmean.noise_gain if lmean is not None else None
     cap = net_for_gap(max(schedule), size, widest_inner_gap(ras, inlier))
     for it, n_ctrl in enumerate(schedule):
         n_ctrl = min(n_ctrl, cap, net_for_gap(n_ctrl, size, widest_gap(ras, inlier)))
@@ -699,7 +711,7 @@ def refine_field(fit, z, s, inlier, schedule, k, noise, ras, size, lmean=None):
         if lmean is not None:
             rm = lmean.mean(x)
             rm_med, rm_sigma = _robust_sigma(rm[inlier])
-            new &= s * (rm - rm_med) <= k * min(rm_sigma, NOISE_SLACK * noise * gain)
+            new &= s * (rm - rm_med) <= k * min(rm_sigma, NOISE_SLACK * lmean.noise_of(noise))
         settled = np.count_nonzero(new != inlier) < 1e-4 * z.size
         inlier = new
         if it >= 3 and settled:
@@ -728,9 +740,9 @@ def _majority_climbed(sigma: float, common: _Field, noise: float, lmean) -> bool
     IoU 0.965.  On a tray at 0.02 mm noise the stiff span leaves the rims in
     its field (0.044-0.055 mm against a vertex's 0.029), and the majority
     field is right."""
-    gain = 1.0 if lmean is None else lmean.noise_gain
+    judged = noise if lmean is None else lmean.noise_of(noise)
     return (_beyond_band(sigma, noise) and common.surface is not None
-            and common.spread * common.scale <= NOISE_SLACK * noise * gain)
+            and common.spread * common.scale <= NOISE_SLACK * judged)
 
 
 class FieldHeights(NamedTuple):
@@ -756,7 +768,7 @@ class FieldHeights(NamedTuple):
 def robust_background_height(points: np.ndarray, frame: PlaneFrame, sign: str = "auto",
                              schedule: tuple = (6, 8) + (12,) * 12, gamma: float = 1e-5, k: float = 3.0,
                              max_points: int = 200_000, seed: int = 0, local: float = 0.0,
-                             check_doubt: bool = False, default_sign: int = 1):
+                             check_doubt: bool = False, default_sign: int = 1, means_noise: float = 0.0):
     """Signed heights over a robust background (Monge patch on ``frame``).
 
     The field is found by stiff models (:func:`stiff_field`; for
@@ -783,7 +795,9 @@ def robust_background_height(points: np.ndarray, frame: PlaneFrame, sign: str = 
     readings may have taken a relief for field (:class:`FieldHeights`).
     ``default_sign``: the sign for want of evidence (:func:`_choose_sign`'s
     rule 4), the per-vertex pass's where the local pass follows one that had
-    evidence.
+    evidence.  ``means_noise``: the local means' noise measured on a coarse
+    reading's field (:func:`means_noise`), a floor under what white noise
+    would keep of a vertex's (:meth:`LocalMean.noise_of`).
 
     Returns :class:`FieldHeights`.
     """
@@ -796,7 +810,7 @@ def robust_background_height(points: np.ndarray, frame: PlaneFrame, sign: str = 
     uv, z, xy = uv_all[sub], z_all[sub], c[sub, :2]
     ras = Raster(xy, default_pixel(xy, sub.size))
 
-    lmean = LocalMean(ras, local) if local > 0 else None
+    lmean = LocalMean(ras, local, measured=means_noise) if local > 0 else None
     noise = local_noise(xy, z, ras.pixel)
     if lmean is not None and sign != "auto":  # a given sign with local means: the majority field
         surf, med, sigma, s = majority_field(MongeFit(uv, z, gamma), z, sign, schedule, k, lmean)
@@ -1111,11 +1125,67 @@ def coarse_segmentation(points: np.ndarray, normal_hint: np.ndarray, sign: str =
     if averaging == "auto" and (local_first or doubt
                                 or relief_left_outside(xy, res.sign * res.height, res.mask, px, fitted)):
         # for want of evidence of its own the local pass keeps the per-vertex sign
-        loc, _, _ = segment(sign, local=True, default_sign=res.sign)
+        loc = _local_pass(segment, sign, res, fitted, xy, px)
         if _local_replaces(loc, res, size):
             loc = replace(loc, sign_by_default=loc.sign_by_default and res.sign_by_default)
             res = _with_vertex_regions(loc, _vertex_pass_of_sign(segment, loc.sign, res), xy, px, closing, min_region)
     return _with_off_field(res, xy, px)
+
+
+#: The local reading's means spread this many times what white noise keeps
+#: of a vertex's (:func:`means_noise` on its own field): the noise is shared
+#: between neighbours, and the pass is read again at the noise measured.
+#: On white noise the ratio is 1.05-1.14 (coins of 40k-100k at 0.02-0.03
+#: mm, a low bust on a tilted bowl); with noise shared over 1.5 vertex
+#: spacings (``noise_model='correlated'``) 3.6-20.
+SHARED_NOISE_RATIO = 2.0
+
+#: ... and that reading, if it reads the per-vertex sign, is kept only where
+#: it leaves out at most this share of the per-vertex region (another sign's
+#: region is no measure of it): what single vertices read several noise sigmas
+#: over their field is relief, and a band widened to the noise measured
+#: that leaves more of it out has climbed the relief.  Random coins whose
+#: relief is 60 % of the face (80k-150k, noise shared over 1.5 spacings)
+#: lost 0.38 of it (IoU 0.88-0.90 -> 0.27-0.46); where the reading again
+#: was right it lost 0.03-0.16.
+SHARED_NOISE_LOST = 0.25
+
+
+def _local_pass(segment, sign, vertex: CoarseResult, fitted: np.ndarray, xy: np.ndarray, px: float):
+    """The local-means reading (``segment(sign, local=True, ...)``) after the
+    per-vertex one ``vertex`` (its field the ``fitted`` points outside its
+    region), judged at what white noise keeps of a vertex's noise through
+    the Gaussian or, where its own field's means spread more than
+    :data:`SHARED_NOISE_RATIO` times that or it left too little field to
+    tell (noise read as relief everywhere), read again at the noise
+    measured: the lower of the two fields' (:func:`means_noise`; a wrong
+    reading's field -- noise taken for relief, a relief taken for field --
+    spreads wider than the noise), unless, reading the same sign, that
+    leaves out more than :data:`SHARED_NOISE_LOST` of the per-vertex region."""
+    loc, loc_fitted, _ = segment(sign, local=True, default_sign=vertex.sign)
+    shared = means_noise(loc, loc_fitted, xy, px)  # 0: it left too little field to tell
+    if 0.0 < shared <= SHARED_NOISE_RATIO * loc.noise * LocalMean(Raster(xy, px), LOCAL_SIGMA_PX).noise_gain:
+        return loc
+    measured = [x for x in (shared, means_noise(vertex, fitted, xy, px)) if x > 0.0]
+    if not measured:
+        return loc
+    again = segment(sign, local=True, default_sign=vertex.sign, means_noise=min(measured))[0]
+    lost = np.count_nonzero(vertex.mask & ~again.mask)
+    keeps = again.sign != vertex.sign or lost <= SHARED_NOISE_LOST * np.count_nonzero(vertex.mask)
+    return again if keeps else loc
+
+
+def means_noise(res: CoarseResult, fitted: np.ndarray, xy: np.ndarray, px: float) -> float:
+    """The noise of the local means (:data:`LOCAL_SIGMA_PX`) of the heights of
+    a coarse reading ``res`` over its field (the ``fitted`` points outside
+    its region, each mean over them alone), by :func:`_local_sigma`: the side
+    below the field's level where a relief's low parts, left in the field,
+    spread the means upwards.  0 where the field is too small to tell."""
+    field = fitted & ~res.mask
+    if np.count_nonzero(field) < MIN_SIGMA_POINTS:
+        return 0.0
+    means = LocalMean(Raster(xy, px), LOCAL_SIGMA_PX, field.astype(np.float64))
+    return _local_sigma(means.mean(res.sign * res.height)[field], means.noise_of(res.noise))
 
 
 #: A point this many noise sigmas (per vertex) beyond the field on the
@@ -1326,7 +1396,7 @@ def _local_sigma(hd_field: np.ndarray, noise: float) -> float:
 
 
 def _segment(P, normal_hint, frame, xy, px, sign, threshold, closing, margin, min_region, refine, size, local,
-             check_doubt=False, default_sign=1):
+             check_doubt=False, default_sign=1, means_noise=0.0):
     """The two passes of :func:`coarse_segmentation` with per-vertex (``local``
     False) or local-mean heights.  Returns (CoarseResult, fitted (n,) bool: the
     points the last background was fitted to, whose heights are residuals --
@@ -1338,14 +1408,15 @@ def _segment(P, normal_hint, frame, xy, px, sign, threshold, closing, margin, mi
 
     sl = LOCAL_SIGMA_PX if local else 0.0
     ras = Raster(xy, px) if local else None
-    gain = LocalMean(ras, sl).noise_gain if local else 0.0  # of the detection heights' Gaussian
-    fh = robust_background_height(P, frame, sign, local=sl, check_doubt=check_doubt, default_sign=default_sign)
+    means = LocalMean(ras, sl, measured=means_noise) if local else None  # the detection heights' Gaussian
+    fh = robust_background_height(P, frame, sign, local=sl, check_doubt=check_doubt, default_sign=default_sign,
+                                  means_noise=means_noise)
     h, inlier, sigma, s, doubt = fh[:5]
     fitted = np.ones(P.shape[0], dtype=bool)
     # detection heights: per vertex, or local means (with their own noise level)
     if local:
         hd, within = _local_heights(ras, sl, s * h)
-        t_sigma = _local_sigma(hd[inlier], sigma * gain)
+        t_sigma = _local_sigma(hd[inlier], means.noise_of(sigma))
     else:
         hd, t_sigma, within = s * h, sigma, None
     t = threshold if threshold > 0 else auto_threshold(hd, t_sigma)
@@ -1371,7 +1442,7 @@ def _segment(P, normal_hint, frame, xy, px, sign, threshold, closing, margin, mi
             fitted = par.patch & ~ign
             if local:
                 hd, within = _local_heights(ras, sl, s * h, par.patch.astype(np.float64))
-                t_sigma = _local_sigma(hd[fit], sigma * gain)
+                t_sigma = _local_sigma(hd[fit], means.noise_of(sigma))
             else:
                 hd, t_sigma = s * h, sigma
             t = threshold if threshold > 0 else auto_threshold(hd, t_sigma)
