@@ -739,10 +739,26 @@ def _majority_climbed(sigma: float, common: _Field, noise: float, lmean) -> bool
     17 % of the relief (IoU 0.142); the common field, 0.005 mm, refined to
     IoU 0.965.  On a tray at 0.02 mm noise the stiff span leaves the rims in
     its field (0.044-0.055 mm against a vertex's 0.029), and the majority
-    field is right."""
+    field is right.  Per vertex, ``common``'s inliers may also lie beyond
+    that many of ``noise`` where the noise is shared between neighbours
+    (:func:`local_noise`, from a vertex's neighbours, then reads too little
+    of it: the same coin with its 0.005 mm of noise shared over 1.5
+    spacings read 0.0031 mm, ``common`` spread 0.0052); the majority
+    climbed too where it spreads :data:`CLIMBED_SPREAD_RATIO` times as far
+    as ``common`` (there 0.021 mm, 4.1 x)."""
     judged = noise if lmean is None else lmean.noise_of(noise)
+    level = common.spread * common.scale
     return (_beyond_band(sigma, noise) and common.surface is not None
-            and common.spread * common.scale <= NOISE_SLACK * judged)
+            and (level <= NOISE_SLACK * judged or (lmean is None and sigma > CLIMBED_SPREAD_RATIO * level)))
+
+
+#: The per-vertex majority field climbed a relief where its inliers spread
+#: this many times as far as the common stiff field's (:func:`_majority_climbed`).
+#: Where the majority is right it spreads about as far as that field (the
+#: figure on the tray at 0.02 mm, 100k, in its local pass, the span leaving
+#: the rims in its band: 0.051 against 0.044 mm, 1.17 x); where it climbed
+#: the 30k coin's bust, 4.1 x.
+CLIMBED_SPREAD_RATIO = 2.0
 
 
 class FieldHeights(NamedTuple):
