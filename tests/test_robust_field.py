@@ -365,28 +365,36 @@ def test_the_field_does_not_climb_a_gentle_bust():
     assert res.sign == 1 and res.mask[scan.truth["label"] == 1].mean() > 0.95
 
 
-def test_the_majority_field_does_not_climb_a_bust_one_stiff_field_left_out():
+@pytest.mark.parametrize("shared", [False, True])
+def test_the_majority_field_does_not_climb_a_bust_one_stiff_field_left_out(shared):
     """A raised 30k coin of ``bench_coins.py --seed 20`` (0.005 mm, tilt 10,
     its bust and legend 45 % of the face): both signs' stiff readings found
     the same field, and the majority field fitted from every point climbed
     the bust (its inliers spreading 3.3 x the noise; 17 % of the relief in
     the coarse region, IoU 0.142).  The stiff field, one level within the
-    noise, is refined instead."""
+    noise, is refined instead.  As a height map whose noise neighbours share
+    (``sampling='grid'``, ``noise_model='correlated'``), the scan's noise as
+    read from each vertex's neighbours is 0.0031 mm, under the stiff field's
+    own 0.0052: that field is no longer within 1.5 x the noise read, and the
+    climb is seen by the majority's spread, 4.1 x the stiff field's (coarse
+    region 22 % of the relief -> 99.99 %)."""
     design = synthetic.CoinDesign(portrait_scale=0.98, portrait_height=0.29, portrait_rise=0.62, rim_width=0.55,
                                   rim_height=0.1, letter_height=0.13)
-    scan = synthetic.make_coin(30_000, noise=0.005, seed=19, tilt_deg=10.0, bowl=0.0, design=design)
+    kw = dict(sampling="grid", noise_model="correlated") if shared else {}
+    scan = synthetic.make_coin(30_000, noise=0.005, seed=19, tilt_deg=10.0, bowl=0.0, design=design, **kw)
     truth = scan.truth["label"] == 1
     N = vertex_normals(scan.vertices, scan.faces)
     res = segment_coarse(scan.vertices, N.mean(axis=0), normals=N)
-    assert res.sign == 1 and res.mask[truth].mean() > 0.95 and (~res.mask[~truth]).mean() > 0.7  # measured 0.999, 0.805
+    assert res.sign == 1 and res.mask[truth].mean() > 0.95 and (~res.mask[~truth]).mean() > 0.7  # measured 0.999, 0.81
 
 
 @pytest.mark.parametrize("sigma, spread, scale, noise, climbed", [
     (0.023, 0.48, 0.011, 0.0069, True),  # the coin above
     (0.009, 0.48, 0.011, 0.0069, False),  # a majority field within the noise
     (0.050, 0.37, 0.119, 0.0283, False),  # a tray at 0.02 mm: the stiff span leaves the rims in its field
+    (0.0213, 0.48, 0.0108, 0.0031, True),  # the coin above with shared noise: local_noise reads too little
 ])
-def test_the_majority_field_gives_way_only_to_a_common_field_within_the_noise(sigma, spread, scale, noise, climbed):
+def test_the_majority_field_gives_way_to_a_common_field_it_spreads_beyond(sigma, spread, scale, noise, climbed):
     from meshfilters.core.coarse import _Field, _majority_climbed
 
     common = _Field(np.ones(10, dtype=bool), spread, surface=object(), level=0.0, scale=scale)
