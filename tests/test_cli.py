@@ -478,7 +478,7 @@ def test_synth_noise_model_option(tmp_path):
         assert r.returncode == 0, r.stderr
         assert (tmp_path / f"{model}.ply").is_file()
     r = cli("synth", "bad.ply", "--vertices", 2000, "--noise-model", "uniform", cwd=tmp_path)
-    assert_one_line_error(r, "--noise-model", "normal, isotropic", "uniform")
+    assert_one_line_error(r, "--noise-model", "normal, isotropic, correlated", "uniform")
     assert not (tmp_path / "bad.ply").exists()
 
 

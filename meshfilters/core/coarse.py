@@ -209,7 +209,10 @@ class LocalMean:
 
     sigma_px : Gaussian sigma in pixels;  weight : (n,) optional point weights;
     measured : the noise of the means measured on the scan's own field
-    (:func:`means_noise`; 0: none), which :meth:`noise_of` keeps to."""
+    (:func:`means_noise`; 0: none), which :meth:`noise_of` keeps to.  It is
+    measured on the scan's raster; where the rounds run on a subset with a
+    coarser raster (over ``max_points``, above the scale path's 120k working
+    vertices only when that is turned off) the floor is a little high."""
 
     def __init__(self, ras: Raster, sigma_px: float, weight: np.ndarray | None = None, measured: float = 0.0):
         self.ras, self.sigma_px, self.measured = ras, float(sigma_px), float(measured)
@@ -617,7 +620,7 @@ def _cubic_through_all(uv: np.ndarray, z: np.ndarray, gamma: float) -> np.ndarra
 def _stiff_readings(uv, z, few, gamma, k, noise, signs, lmean=None):
     """The stiff fields (:func:`stiff_field`) of each sign in ``signs`` on the
     ``few`` points, of the heights ``z`` or, with ``lmean``, of their local
-    means at the local means' noise (the vertices' times the Gaussian's gain).
+    means at the local means' noise (:meth:`LocalMean.noise_of`).
     Returns (the heights judged, for every point; {sign: _Field})."""
     zs = z if lmean is None else _detrended_means(lmean, uv, z, gamma)
     noise_s = noise if lmean is None else lmean.noise_of(noise)
@@ -694,8 +697,8 @@ def refine_field(fit, z, s, inlier, schedule, k, noise, ras, size, lmean=None):
     :data:`NOISE_SLACK` x the noise; with local means (``lmean``) a point is
     also rejected where the local mean of the residuals around it stands
     beyond ``k`` robust sigmas of those means on the relief side, as in
-    :func:`majority_field`, that sigma too at most :data:`NOISE_SLACK` x a
-    vertex's noise through the Gaussian (a stiff field that took in a low
+    :func:`majority_field`, that sigma too at most :data:`NOISE_SLACK` x the
+    means' noise (:meth:`LocalMean.noise_of`; a stiff field that took in a low
     relief's edges, as on a 40k-60k coin at 0.02 mm noise, spreads them).
     Returns (surface, offset, sigma)."""
     cap = net_for_gap(max(schedule), size, widest_inner_gap(ras, inlier))
@@ -757,7 +760,9 @@ def _majority_climbed(sigma: float, common: _Field, noise: float, lmean) -> bool
 #: Where the majority is right it spreads about as far as that field (the
 #: figure on the tray at 0.02 mm, 100k, in its local pass, the span leaving
 #: the rims in its band: 0.051 against 0.044 mm, 1.17 x); where it climbed
-#: the 30k coin's bust, 4.1 x.
+#: the 30k coin's bust, 4.1 x.  With the rule, `bench_robustness.py`'s 72
+#: rows and `bench_coins.py --seed 20 --sampling grid`'s 40 coins read as
+#: without it.
 CLIMBED_SPREAD_RATIO = 2.0
 
 
@@ -1180,7 +1185,8 @@ def _local_pass(segment, sign, vertex: CoarseResult, fitted: np.ndarray, xy: np.
     leaves out more than :data:`SHARED_NOISE_LOST` of the per-vertex region."""
     loc, loc_fitted, _ = segment(sign, local=True, default_sign=vertex.sign)
     shared = means_noise(loc, loc_fitted, xy, px)  # 0: it left too little field to tell
-    if 0.0 < shared <= SHARED_NOISE_RATIO * loc.noise * LocalMean(Raster(xy, px), LOCAL_SIGMA_PX).noise_gain:
+    white = loc.noise * LocalMean(Raster(xy, px), LOCAL_SIGMA_PX).noise_gain
+    if 0.0 < shared <= SHARED_NOISE_RATIO * white:
         return loc
     measured = [x for x in (shared, means_noise(vertex, fitted, xy, px)) if x > 0.0]
     if not measured:
@@ -1194,9 +1200,10 @@ def _local_pass(segment, sign, vertex: CoarseResult, fitted: np.ndarray, xy: np.
 def means_noise(res: CoarseResult, fitted: np.ndarray, xy: np.ndarray, px: float) -> float:
     """The noise of the local means (:data:`LOCAL_SIGMA_PX`) of the heights of
     a coarse reading ``res`` over its field (the ``fitted`` points outside
-    its region, each mean over them alone), by :func:`_local_sigma`: the side
-    below the field's level where a relief's low parts, left in the field,
-    spread the means upwards.  0 where the field is too small to tell."""
+    its region, each mean over them alone), by :func:`_local_sigma`: their
+    robust sigma, or the spread below the field's level where that is smaller
+    (a relief's low parts left in the field spread the means upwards).  0
+    where the field has under :data:`MIN_SIGMA_POINTS` points."""
     field = fitted & ~res.mask
     if np.count_nonzero(field) < MIN_SIGMA_POINTS:
         return 0.0

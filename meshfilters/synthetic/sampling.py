@@ -19,7 +19,7 @@ NOISE_MODELS = ("normal", "isotropic", "correlated")
 #: relief to every test that compares a vertex with its neighbours; the
 #: GelSight plate's is correlated over tens of pixels.
 CORRELATION_SPACINGS = 1.5
-_CORRELATION_REACH = 3.0  # the Gaussian's cut, in its sigmas
+_CORRELATION_REACH = 3.0  # the Gaussian's cut, in its sigmas: the weights beyond are about 1 % of the centre's
 
 _JITTER = 0.35  # uniform jitter in grid spacings; < 0.5 keeps every cell a simple (maybe non-convex) quad
 _DENSITY_AMPLITUDE = 0.1  # per-axis; combined density factor ~0.83..1.23
@@ -137,9 +137,12 @@ def add_noise(clean, normals, noise, noise_model, rng):
 def depth_draws(points, noise_model, rng):
     """(n,) unit-variance depth noise at ``points`` (n, d): one normal draw per
     point, or for ``correlated`` those draws averaged by a Gaussian of
-    :data:`CORRELATION_SPACINGS` median nearest-neighbour distances (sparse
-    over the pairs within its cut), each point's mean scaled back to unit
-    variance (so the noise is as strong at the scan's border as inside)."""
+    :data:`CORRELATION_SPACINGS` median nearest-neighbour distances between
+    the points as given (the clean surface points of a scan, a height map's
+    plane coordinates), sparse over the pairs within its cut, each point's
+    mean scaled back to unit variance (so the noise is as strong at the
+    scan's border as inside).  The cut holds about 60 neighbours a point:
+    about 4 kB of memory a point (0.57 GB at 150k points on a grid)."""
     n = len(points)
     white = rng.standard_normal(n)
     if noise_model != "correlated" or n < 2:
