@@ -1171,6 +1171,15 @@ SHARED_NOISE_RATIO = 2.0
 #: was right it lost 0.03-0.16.
 SHARED_NOISE_LOST = 0.25
 
+#: ... and where the first local reading left a field, only where it keeps
+#: at least this share of that reading's region.  Judged at white noise's
+#: level the means read some noise as relief, round the relief, not in
+#: place of it: where the second reading was right it kept 0.65-1.00 of
+#: the first one's region (`bench_coins.py --seed 20 --sampling grid
+#: --noise-model correlated`); where its field climbed a relief over 72 %
+#: of the face, 0.30 (IoU 0.729 -> 0.307).
+SHARED_NOISE_KEPT = 0.5
+
 
 def _local_pass(segment, sign, vertex: CoarseResult, fitted: np.ndarray, xy: np.ndarray, px: float):
     """The local-means reading (``segment(sign, local=True, ...)``) after the
@@ -1182,7 +1191,8 @@ def _local_pass(segment, sign, vertex: CoarseResult, fitted: np.ndarray, xy: np.
     measured: the lower of the two fields' (:func:`means_noise`; a wrong
     reading's field -- noise taken for relief, a relief taken for field --
     spreads wider than the noise), unless, reading the same sign, that
-    leaves out more than :data:`SHARED_NOISE_LOST` of the per-vertex region."""
+    leaves out more than :data:`SHARED_NOISE_LOST` of the per-vertex region
+    or keeps less than :data:`SHARED_NOISE_KEPT` of the first local one's."""
     loc, loc_fitted, _ = segment(sign, local=True, default_sign=vertex.sign)
     shared = means_noise(loc, loc_fitted, xy, px)  # 0: it left too little field to tell
     white = loc.noise * LocalMean(Raster(xy, px), LOCAL_SIGMA_PX).noise_gain
@@ -1192,8 +1202,12 @@ def _local_pass(segment, sign, vertex: CoarseResult, fitted: np.ndarray, xy: np.
     if not measured:
         return loc
     again = segment(sign, local=True, default_sign=vertex.sign, means_noise=min(measured))[0]
+    if again.sign != vertex.sign:
+        return again
     lost = np.count_nonzero(vertex.mask & ~again.mask)
-    keeps = again.sign != vertex.sign or lost <= SHARED_NOISE_LOST * np.count_nonzero(vertex.mask)
+    kept = np.count_nonzero(loc.mask & again.mask)
+    keeps = lost <= SHARED_NOISE_LOST * np.count_nonzero(vertex.mask) and (
+        shared == 0.0 or kept >= SHARED_NOISE_KEPT * np.count_nonzero(loc.mask))
     return again if keeps else loc
 
 
