@@ -590,6 +590,22 @@ def test_a_height_map_whose_noise_neighbours_share_is_read_on_its_own_noise(nois
     assert s["iou"] >= threshold_oracle(scan.vertices, t)["iou"] - 0.01 and s["hidden_recall"] >= 0.95
 
 
+def test_a_second_reading_at_the_shared_noise_keeps_the_first_ones_relief():
+    """An 80k height-map coin whose relief is 72 % of the face (a 1.49 mm rim,
+    ``bench_coins.py --seed 20 --sampling grid --noise-model correlated``).
+    Read again at the noise measured, the local field climbed the relief:
+    the region kept 0.30 of the first local reading's and held 31 % of the
+    relief (IoU 0.729 -> 0.307 end to end).  The second reading must keep
+    half of the first's (:data:`coarse.SHARED_NOISE_KEPT`): 91 % of the relief."""
+    design = synthetic.CoinDesign(portrait_scale=1.19, portrait_height=0.13, portrait_rise=0.87, rim_width=1.49,
+                                  rim_height=0.38, letter_height=0.08)
+    scan = synthetic.make_coin(80_000, noise=0.03, seed=13, tilt_deg=3.0, bowl=-1.0, design=design, sampling="grid",
+                               noise_model="correlated")
+    N = vertex_normals(scan.vertices, scan.faces)
+    res = segment_coarse(scan.vertices, N.mean(axis=0), normals=N)
+    assert res.sign == 1 and res.mask[scan.truth["label"] == 1].mean() > 0.8
+
+
 def test_a_field_band_that_crept_to_its_cap_asks_the_local_means():
     """A 30k height-map coin in a 1.5 mm bowl (0.015 mm, tilted 3 degrees,
     bench_coins --seed 20 --sampling grid): the per-vertex field's band took
