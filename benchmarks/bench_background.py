@@ -18,7 +18,7 @@ of one fit with the chosen setting (each the best of :data:`TIMING_RUNS`, as
 one-off first-run costs, such as the tension matrices' caches, are left out);
 for the automatic rows IoU and hidden-background recall of each setting.
 
-    python benchmarks/bench_background.py [--vertices 100000] [--noise-model isotropic]
+    python benchmarks/bench_background.py [--vertices 100000] [--noise-model isotropic|correlated]
 """
 from __future__ import annotations
 
@@ -97,7 +97,7 @@ def describe(summary):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--vertices", type=int, default=100_000)
-    ap.add_argument("--noise-model", default="normal", choices=("normal", "isotropic"))
+    ap.add_argument("--noise-model", default="normal", choices=synthetic.NOISE_MODELS)
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
     print("command:", shlex.join([sys.executable, *sys.argv]), f"| {os.cpu_count()} cores")

@@ -1,6 +1,6 @@
 """Segmentation benchmark (issue 4): the methods side by side on ground-truth scans.
 
-    python benchmarks/bench_segmentation.py [--vertices 150000] [--cases all] [--noise-model normal|isotropic]
+    python benchmarks/bench_segmentation.py [--vertices 150000] [--cases all] [--noise-model normal|isotropic|correlated]
 
 For each scan (sigma 0.08 mm): the automatic coarse segmentation alone; a plain
 threshold on h over the same first background (3 and 4 robust sigmas); the SVM
