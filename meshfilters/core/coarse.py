@@ -1194,11 +1194,11 @@ def _local_pass(segment, sign, vertex: CoarseResult, fitted: np.ndarray, xy: np.
     leaves out more than :data:`SHARED_NOISE_LOST` of the per-vertex region
     or keeps less than :data:`SHARED_NOISE_KEPT` of the first local one's."""
     loc, loc_fitted, _ = segment(sign, local=True, default_sign=vertex.sign)
-    shared = means_noise(loc, loc_fitted, xy, px)  # 0: it left too little field to tell
-    white = loc.noise * LocalMean(Raster(xy, px), LOCAL_SIGMA_PX).noise_gain
-    if 0.0 < shared <= SHARED_NOISE_RATIO * white:
+    ras = Raster(xy, px)
+    shared = means_noise(loc, loc_fitted, ras)  # 0: it left too little field to tell
+    if 0.0 < shared <= SHARED_NOISE_RATIO * loc.noise * LocalMean(ras, LOCAL_SIGMA_PX).noise_gain:
         return loc
-    measured = [x for x in (shared, means_noise(vertex, fitted, xy, px)) if x > 0.0]
+    measured = [x for x in (shared, means_noise(vertex, fitted, ras)) if x > 0.0]
     if not measured:
         return loc
     again = segment(sign, local=True, default_sign=vertex.sign, means_noise=min(measured))[0]
@@ -1211,17 +1211,18 @@ def _local_pass(segment, sign, vertex: CoarseResult, fitted: np.ndarray, xy: np.
     return again if keeps else loc
 
 
-def means_noise(res: CoarseResult, fitted: np.ndarray, xy: np.ndarray, px: float) -> float:
+def means_noise(res: CoarseResult, fitted: np.ndarray, ras: Raster) -> float:
     """The noise of the local means (:data:`LOCAL_SIGMA_PX`) of the heights of
     a coarse reading ``res`` over its field (the ``fitted`` points outside
     its region, each mean over them alone), by :func:`_local_sigma`: their
     robust sigma, or the spread below the field's level where that is smaller
     (a relief's low parts left in the field spread the means upwards).  0
-    where the field has under :data:`MIN_SIGMA_POINTS` points."""
+    where the field has under :data:`MIN_SIGMA_POINTS` points.  ``ras``: the
+    raster of the points (:class:`Raster`)."""
     field = fitted & ~res.mask
     if np.count_nonzero(field) < MIN_SIGMA_POINTS:
         return 0.0
-    means = LocalMean(Raster(xy, px), LOCAL_SIGMA_PX, field.astype(np.float64))
+    means = LocalMean(ras, LOCAL_SIGMA_PX, field.astype(np.float64))
     return _local_sigma(means.mean(res.sign * res.height)[field], means.noise_of(res.noise))
 
 
