@@ -299,6 +299,52 @@ def test_a_flat_top_is_not_a_field_beside_a_mix(up, dn, sign):
     assert _choose_sign({1: _reading(*up, first=True), -1: _reading(*dn, first=False)}, 3.0) == sign
 
 
+def _disc_readings(inside_radius, ring_radius=0.92, n_side=80):
+    """Plane coordinates of points on a unit disc, the raised reading a level
+    inside ``inside_radius`` (spread 1.22) and the engraved one a level beyond
+    ``ring_radius`` (spread 0.57)."""
+    from meshfilters.core.coarse import _Field
+
+    g = np.linspace(-1.0, 1.0, n_side)
+    xy = np.stack(np.meshgrid(g, g), axis=-1).reshape(-1, 2)
+    xy = xy[np.hypot(*xy.T) <= 1.0]
+    r = np.hypot(*xy.T)
+    ring = _Field(r > ring_radius, 0.57) if ring_radius > 0 else _Field(r < 0.5, 0.57)
+    return xy, {1: _Field(r < inside_radius, 1.22), -1: ring}
+
+
+@pytest.mark.parametrize("inside_radius, ring_radius, sign", [
+    (0.6, 0.92, 1),  # the rim's top round a field from which a bust rises: raised
+    (0.9, 0.92, -1),  # a ring of field round an engraved panel on one level: engraved
+    (0.6, 0.0, -1),  # the engraved reading's level is no ring (a field with engravings round a centre)
+])
+def test_a_rim_round_the_field_is_no_field_of_an_engraved_face(inside_radius, ring_radius, sign):
+    """Rule 2's engraved reading from a level that only rings the border
+    (``RING_REACH``) round the raised reading's field, with a third of the
+    points on neither level (``RIM_RELIEF_SHARE``): that level is the top of
+    a coin's wide rim, the relief raised.  Without the plane coordinates the
+    rule does not apply."""
+    from meshfilters.core.coarse import _choose_sign
+
+    xy, fields = _disc_readings(inside_radius, ring_radius)
+    assert _choose_sign(fields, 3.0, xy=xy) == (sign, False)
+    assert _choose_sign(fields, 3.0) == (-1, False)
+
+
+def test_a_coin_with_a_wide_rim_over_a_noisy_field_is_raised():
+    """A coin of ``bench_coins.py --seed 20`` (80k, 0.03 mm noise, a domed
+    field, a rim 1.49 mm wide and 0.38 mm high over a bust 0.13 mm high): the
+    engraved reading's level was the rim's top (18 % of the face) against the
+    field's mix (33 %), and the coin was read engraved (the coarse region held
+    0.78 of the relief; IoU 0.555 end to end with no hidden background, now 0.929)."""
+    design = synthetic.CoinDesign(portrait_scale=1.19, portrait_height=0.13, portrait_rise=0.87, rim_width=1.49,
+                                  rim_height=0.38, letter_height=0.08)
+    scan = synthetic.make_coin(80_000, noise=0.03, seed=13, tilt_deg=3.0, bowl=-1.0, design=design)
+    N = vertex_normals(scan.vertices, scan.faces)
+    res = segment_coarse(scan.vertices, N.mean(axis=0), normals=N)
+    assert res.sign == 1 and res.mask[scan.truth["label"] == 1].mean() > 0.95  # measured 0.969
+
+
 @pytest.mark.parametrize("up, dn, default", [
     ((0.69, 1.45), (0.51, 1.16), 1),  # two mixes: a raised face of 70 % relief, its rim and bust over the field's band
     ((0.17, 0.48), (0.42, 0.76), -1),  # a mix under 0.8: a wide rim's floor against an engraved field with its bust

@@ -539,7 +539,7 @@ def stiff_field(fit, z, s, k, noise) -> _Field:
                key=lambda f: f.spread)
 
 
-def _choose_sign(fields: dict, k: float, default: int = 1) -> tuple[int, bool]:
+def _choose_sign(fields: dict, k: float, default: int = 1, xy: np.ndarray | None = None) -> tuple[int, bool]:
     """+1 or -1 from the stiff fields of both signs (the one that found a
     field, if the other did not), in this order:
 
@@ -552,7 +552,9 @@ def _choose_sign(fields: dict, k: float, default: int = 1) -> tuple[int, bool]:
        :data:`CLEAR_SPREAD_RATIO` times it and over
        :data:`CLEAR_MIN_SPREAD`): a coin's field, not its rim and portrait;
        but not a level holding under :data:`TOP_SHARE` of a mix's points
-       (:func:`_is_flat_top`);
+       (:func:`_is_flat_top`), and raised where the engraved reading's level
+       is a coin's rim (:func:`_is_raised_rim`, given the points' plane
+       coordinates ``xy``);
     3. one field for both (the same inliers but for :data:`SAME_FIELD` of the
        points): 0, undecided -- the field is the majority of the scan and
        :func:`majority_field` finds it and the sign (a stiff model of a curved
@@ -572,10 +574,29 @@ def _choose_sign(fields: dict, k: float, default: int = 1) -> tuple[int, bool]:
     if (lo <= LEVEL_MAX_SPREAD and hi >= SPREAD_RATIO * lo
             and (hi > MAX_SPREAD or (hi >= CLEAR_SPREAD_RATIO * lo and hi >= CLEAR_MIN_SPREAD))
             and not _is_flat_top(level, mix)):
-        return (1 if level is up else -1), False
+        return (1 if level is up or (xy is not None and _is_raised_rim(dn, up, xy)) else -1), False
     if np.mean(up.inlier != dn.inlier) <= SAME_FIELD:
         return 0, False
     return default, True
+
+
+#: An engraved reading's level that only rings the data's border
+#: (:func:`rings_the_border`) round the raised reading's field is a coin's
+#: rim where at least this share of the points lies in neither reading's
+#: band: the bust and legend rising from the field towards the rim (0.37-0.49
+#: on three random coins whose 1.5 mm rim was read as the field: IoU 0.43-0.55
+#: with no hidden background, 0.60-0.93 raised).  An engraved plaque on a thin
+#: ring of field, its floor on one level and its holes back on the ring's,
+#: leaves 0.11 there (coverage 0.7 on the cylinder; 0.23 at 0.8 on the plane).
+RIM_RELIEF_SHARE = 0.3
+
+
+def _is_raised_rim(ring: _Field, inside: _Field, xy: np.ndarray) -> bool:
+    """Whether the engraved reading's level ``ring`` is the flat top of a
+    raised rim round the field ``inside`` (:data:`RIM_RELIEF_SHARE`), not the
+    field of an engraved relief over most of the scan."""
+    between = np.mean(~ring.inlier & ~inside.inlier)
+    return bool(between >= RIM_RELIEF_SHARE and rings_the_border(xy, ring.inlier))
 
 
 def _is_flat_top(level: _Field, mix: _Field) -> bool:
@@ -847,7 +868,7 @@ def robust_background_height(points: np.ndarray, frame: PlaneFrame, sign: str = 
     # cubic span (_detrended_means): a one-sided local mean at the data's
     # border is biased by the field's slope
     zs, fields = _stiff_readings(uv, z, few, gamma, k, noise, signs, lmean)
-    s, by_default = _choose_sign(fields, k, default_sign) if sign == "auto" else (signs[0], False)
+    s, by_default = _choose_sign(fields, k, default_sign, xy[few]) if sign == "auto" else (signs[0], False)
     asks = check_doubt and lmean is None and sign == "auto" and sub.size >= STIFF_POINTS
     doubt = asks and (_noise_hides_relief(ras, uv, z, few, gamma, k, noise) if s == 0
                       else by_default or fields[s].spread > ONE_LEVEL_SPREAD)
@@ -1516,6 +1537,22 @@ def border_depth(xy: np.ndarray) -> np.ndarray:
     occ = ndimage.binary_fill_holes(ras.close(ras.occupied(), ras.pixel))
     d = ndimage.distance_transform_edt(occ)  # the raster's margin leaves its edge pixels empty
     return ras.lookup(d) / max(float(d.max()), 1.0)
+
+
+#: Points all but a tenth (:data:`RING_QUANTILE`) of which lie within this
+#: share of the way from the data's border to the scan's deepest point
+#: (:func:`border_depth`) only ring the scan.  An engraved region round a
+#: raised plaque over 80 % of the plane reached 0.185 (30k), the flat top of
+#: a coin's 1.5 mm rim 0.12; engraved lettering and figures cut by the scan's
+#: edge reach 0.65, a coin's field inside its rim 0.41-0.54.
+RING_REACH = 0.25
+RING_QUANTILE = 0.9
+
+
+def rings_the_border(xy: np.ndarray, inside: np.ndarray) -> bool:
+    """Whether the points ``inside`` (bool over the plane coordinates ``xy``)
+    only ring the data's border (:data:`RING_REACH`)."""
+    return bool(inside.any() and np.quantile(border_depth(xy)[inside], RING_QUANTILE) < RING_REACH)
 
 
 def largest_field_share(xy: np.ndarray, px: float, mask: np.ndarray) -> float:

@@ -27,8 +27,8 @@ from ..errors import FitError, InputError, ParameterError
 from .background import FitOptions, FitSummary, fit_background, patch_heights
 from .boundary import BoundaryOptions, BoundaryResult, place_boundary
 from .bspline import BSplineSurface
-from .coarse import (GIVE_THE_REGION, SIGN_VALUE, SIGNS, CoarseResult, border_depth, coarse_segmentation, default_pixel,
-                     local_noise, region_sign)
+from .coarse import (GIVE_THE_REGION, SIGN_VALUE, SIGNS, CoarseResult, coarse_segmentation, default_pixel,
+                     local_noise, region_sign, rings_the_border)
 from .depth import DepthScale, depth_scale
 from .neighbours import fixed_subset
 from .parametrisation import Parametrisation, PatchOptions, graph_frame, parametrise_patch
@@ -154,18 +154,7 @@ def cylinder_for_coarse(points: np.ndarray, normals: np.ndarray | None, noise_po
     return roll if CUBIC_MISFIT_OF_ARC * half ** 4 / roll.radius ** 3 > noise else None
 
 
-#: An engraved coarse region whose vertices all but a tenth (:data:`RING_QUANTILE`)
-#: lie within this share of the way from the data's border to the scan's
-#: deepest point (:func:`~meshfilters.core.coarse.border_depth`) only rings
-#: the scan: a groove along the border with no field beyond it is the field
-#: round a raised relief, seen from its top.  A raised plaque over 80 % of the
-#: plane read engraved: its region, the 1.3 mm ring and the margin, reached
-#: 0.185 (30k); engraved lettering and figures cut by the scan's edge reach
-#: 0.65, a plaque over 70 % 0.78, coins and grooves across a plate more.
-RING_REACH = 0.25
-RING_QUANTILE = 0.9
-
-#: ... of this many of its vertices at most (a fixed subset).
+#: The ring check reads this many of a region's vertices at most (a fixed subset).
 RING_POINTS = 100_000
 
 #: The raised reading replaces the engraved ring only where its relief holds
@@ -176,14 +165,19 @@ RING_RELIEF_SHARE = 0.5
 
 
 def _rings_the_border(points, normal_hint, normals, res: CoarseResult) -> bool:
-    """Whether an engraved coarse region only rings the data's border (:data:`RING_REACH`)."""
+    """Whether an engraved coarse region only rings the data's border
+    (:func:`~meshfilters.core.coarse.rings_the_border`): a groove along the
+    border with no field beyond it is the field round a raised relief, seen
+    from its top.  A raised plaque over 80 % of the plane read engraved: its
+    region, the 1.3 mm ring and the margin, reached 0.185 of the way in (30k);
+    engraved lettering and figures cut by the scan's edge reach 0.65, a plaque
+    over 70 % 0.78, coins and grooves across a plate more."""
     if res.sign != -1 or not res.mask.any():
         return False
     sub = fixed_subset(len(points), RING_POINTS)
     P = points[sub]
     xy = graph_frame(P, normal_hint, None if normals is None else normals[sub]).plane_coords(P)[:, :2]
-    inside = res.mask[sub]
-    return bool(inside.any() and np.quantile(border_depth(xy)[inside], RING_QUANTILE) < RING_REACH)
+    return rings_the_border(xy, res.mask[sub])
 
 
 def _unringed(points, normal_hint, options: CoarseOptions, normals, res: CoarseResult) -> CoarseResult:
