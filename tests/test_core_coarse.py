@@ -518,6 +518,40 @@ def test_the_figure_on_a_tray_at_low_noise_is_read_without_its_rims():
     assert res.mask[rims].mean() < 0.05  # measured 0.000 (the rims: 0.28 of the scan)
 
 
+def test_the_lettering_on_a_tray_at_low_noise_leaves_no_strip_along_the_edge():
+    """At 0.02 mm noise (100k) the stiffer pass-2 plate flattened the rims at the data's edge
+    (1.8 noise sigmas off in the edge band's median, up to 0.09 mm within 0.5 mm of it), and the
+    per-vertex region ran along two edges: 1061 vertices of field, which the SVM and the refits
+    kept (IoU 0.867 end to end, the oracle 0.917; 0.972 now).  There the plate is fitted again
+    at the local means' tension (``EDGE_BIAS_SIGMAS``)."""
+    from meshfilters import synthetic
+    from meshfilters.core.coarse import border_depth
+
+    scan = synthetic.make_scan("turned_up", "lettering", 100_000, 0.02, 0)
+    t = scan.truth
+    res = coarse_segmentation(scan.vertices, t["background_normal"].mean(axis=0))
+    edge = border_depth(scan.vertices[:, :2]) < 0.05
+    assert res.sign == 1 and res.mask[t["label"] == 1].mean() > 0.99  # measured 1.000
+    assert not res.mask[edge].any()  # 1061 of the edge's 7681 vertices before
+
+
+@pytest.mark.parametrize("bias, band_fitted, flattened", [
+    (2.0, True, True),  # the field along the edge stands two sigmas high: the plate is flattened there
+    (0.5, True, False),  # within the noise
+    (5.0, False, False),  # one point of the band beside a rim is no reading of the field along the edge
+])
+def test_the_pass2_plate_is_flattened_at_the_edge_only_where_the_field_lines_it(bias, band_fitted, flattened):
+    from meshfilters.core.coarse import _edge_band, _flattened_at_edge
+
+    g = np.arange(60, dtype=float)
+    xy = np.stack(np.meshgrid(g, g), axis=-1).reshape(-1, 2)
+    ras = Raster(xy, 1.0)
+    band = ras.lookup(_edge_band(ras.occupied()))
+    h = np.where(band, bias, 0.0) + np.random.default_rng(0).normal(0.0, 1.0, xy.shape[0])
+    fit = np.flatnonzero(~band | (band_fitted | (np.arange(xy.shape[0]) == np.flatnonzero(band)[0])))
+    assert _flattened_at_edge(h, fit, 0.0, 1.0, ras) == flattened
+
+
 def test_the_figure_on_a_gentler_tray_keeps_the_per_vertex_reading():
     """Rims rising 4 mm over 20 (100k, 0.08 mm): the per-vertex reading is the figure, 0.97 % of the
     scan tall; the local pass the doubt check calls reads the rims, 4.8 %, and kept the figure, so it

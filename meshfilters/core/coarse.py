@@ -111,9 +111,11 @@ MIN_SEED_VERTICES = 2
 #: flattens a background that still curves at the data's border (a tray's
 #: rim: 0.09 mm within 0.5 mm of the edge, 0.025 mm at 1e-4); a vertex's
 #: noise hides that, but local means, four times less noisy, read it as
-#: relief along the border.  Per vertex the stiffer plate stays: it bridges a
-#: large ignore area on a small scan (a ring of data round a relief over 70 %
-#: of it) without bending into the hole.
+#: relief along the border.  Per vertex the stiffer plate stays (it bridges a
+#: large ignore area on a small scan, a ring of data round a relief over 70 %
+#: of it, without bending into the hole; at 1e-4 the region round a box on a
+#: 7.7k-vertex plane reached past its margin) unless it is flattened at the
+#: data's edge by more than the noise (:data:`EDGE_BIAS_SIGMAS`).
 PASS2_GAMMA = {False: 1e-3, True: 1e-4}
 
 #: Points of the pass-2 fit at most (a fixed random subset of the background).
@@ -1462,7 +1464,6 @@ def _segment(P, normal_hint, frame, xy, px, sign, threshold, closing, margin, mi
     the pass-2 patch outside its ignore area, or all points after pass 1;
     :attr:`FieldHeights.doubts_field` of its first background, asked
     with ``check_doubt``)."""
-    from .background import signed_heights
     from .parametrisation import parametrise
 
     sl = LOCAL_SIGMA_PX if local else 0.0
@@ -1490,13 +1491,9 @@ def _segment(P, normal_hint, frame, xy, px, sign, threshold, closing, margin, mi
         fit = np.flatnonzero(par.patch & ~ign)
         rng = np.random.default_rng(0)
         sub = np.sort(rng.choice(fit, min(fit.size, PASS2_POINTS), replace=False))
-        try:
-            surf, _ = shared_fitter(16, 16).fit(par.uv[sub], P[sub], PASS2_GAMMA[local], measure=False)
-        except FitError:
-            surf = None
-        if surf is not None:
-            h2 = signed_heights(surf, P, par.uv, normal_hint).height
-            med, sigma = _robust_sigma(h2[fit])
+        heights = _pass2_heights(P, par.uv, sub, fit, normal_hint, local, Raster(xy, px))
+        if heights is not None:
+            h2, med, sigma = heights
             h = np.where(par.patch, h2 - med, 0.0)
             fitted = par.patch & ~ign
             if local:
@@ -1513,6 +1510,56 @@ def _segment(P, normal_hint, frame, xy, px, sign, threshold, closing, margin, mi
                 break
     return CoarseResult(mask, s, h, sigma, t, regions, margin, "local" if local else "vertex",
                         largest_field_share(xy, px, mask), fh.sign_by_default), fitted, doubt
+
+
+def _pass2_heights(P, uv, sub, fit, normal_hint, local: bool, ras: Raster):
+    """(heights (n,), their median and robust sigma on the ``fit`` points) over
+    the pass-2 background fitted to the ``sub`` points: a 16 x 16 thin plate of
+    :data:`PASS2_GAMMA`, per vertex at the local means' tension where the
+    stiffer plate is flattened at the data's edge (:func:`_flattened_at_edge`).
+    None where no fit can be solved."""
+    from .background import signed_heights
+
+    out = None
+    for gamma in (PASS2_GAMMA[local], PASS2_GAMMA[True]):
+        try:
+            surf = shared_fitter(16, 16).fit(uv[sub], P[sub], gamma, measure=False)[0]
+        except FitError:
+            return out
+        h = signed_heights(surf, P, uv, normal_hint).height
+        out = (h, *_robust_sigma(h[fit]))
+        if local or not _flattened_at_edge(h, fit, out[1], out[2], ras):
+            return out
+    return out
+
+
+#: The per-vertex pass-2 background is fitted again at the local means'
+#: tension where the stiffer plate leaves its fitted points along the data's
+#: edge (:func:`_edge_band`) this many noise sigmas off, in the median: it
+#: flattened a background that still curves there, and single vertices read
+#: the misfit as relief along the border.  The lettering on the tray at
+#: 0.02 mm noise (100k): 2.0, 0.5 at the softer tension (strips along two
+#: edges had been taken: 613 false relief vertices end to end, IoU 0.867
+#: against the oracle's 0.917); at 0.08 mm, 0.7; on the plane, the dome and
+#: the cylinder 0.00-0.07.  Everywhere else the stiffer plate stays (see
+#: :data:`PASS2_GAMMA`).
+EDGE_BIAS_SIGMAS = 1.2
+
+#: ... read only where the fitted points hold at least this share of the
+#: edge band: the field along the edge, not a few points beside a relief
+#: there (a coin's rim: 1 of the band's 4134 points, 5 sigmas high).
+EDGE_FIT_SHARE = 0.5
+
+
+def _flattened_at_edge(h: np.ndarray, fit: np.ndarray, med: float, sigma: float, ras: Raster) -> bool:
+    """Whether the heights ``h`` of the fitted points ``fit`` (indices) stand
+    :data:`EDGE_BIAS_SIGMAS` noise sigmas off their median ``med`` along the
+    data's edge, in the median, where they hold :data:`EDGE_FIT_SHARE` of it."""
+    band = ras.lookup(_edge_band(ras.occupied()))
+    edge = band[fit]
+    if np.count_nonzero(edge) < EDGE_FIT_SHARE * np.count_nonzero(band):
+        return False
+    return bool(abs(np.median(h[fit][edge]) - med) > EDGE_BIAS_SIGMAS * sigma)
 
 
 #: Pixels this far (in pixels) from one holding a vertex still join the
