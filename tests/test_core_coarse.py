@@ -520,7 +520,7 @@ def test_the_figure_on_a_tray_at_low_noise_is_read_without_its_rims():
 
 def test_the_lettering_on_a_tray_at_low_noise_leaves_no_strip_along_the_edge():
     """At 0.02 mm noise (100k) the stiffer pass-2 plate flattened the rims at the data's edge
-    (1.8 noise sigmas off in the edge band's median, up to 0.09 mm within 0.5 mm of it), and the
+    (2.0 noise sigmas off in the edge band's median, up to 0.09 mm within 0.5 mm of it), and the
     per-vertex region ran along two edges: 1061 vertices of field, which the SVM and the refits
     kept (IoU 0.867 end to end, the oracle 0.917; 0.972 now).  There the plate is fitted again
     at the local means' tension (``EDGE_BIAS_SIGMAS``)."""

@@ -321,7 +321,7 @@ def _disc_readings(inside_radius, ring_radius=0.92, n_side=80):
 def test_a_rim_round_the_field_is_no_field_of_an_engraved_face(inside_radius, ring_radius, sign):
     """Rule 2's engraved reading from a level that only rings the border
     (``RING_REACH``) round the raised reading's field, with a third of the
-    points on neither level (``RIM_RELIEF_SHARE``): that level is the top of
+    points on neither level (``RIM_BETWEEN_SHARE``): that level is the top of
     a coin's wide rim, the relief raised.  Without the plane coordinates the
     rule does not apply."""
     from meshfilters.core.coarse import _choose_sign

@@ -590,15 +590,18 @@ def _choose_sign(fields: dict, k: float, default: int = 1, xy: np.ndarray | None
 #: with no hidden background, 0.60-0.93 raised).  An engraved plaque on a thin
 #: ring of field, its floor on one level and its holes back on the ring's,
 #: leaves 0.11 there (coverage 0.7 on the cylinder; 0.23 at 0.8 on the plane).
-RIM_RELIEF_SHARE = 0.3
+#: The field read then is the raised reading, a mix (spread beyond one level,
+#: :data:`ONE_LEVEL_SPREAD`): the per-vertex pass asks the local means, as
+#: for any field with some relief in its band.
+RIM_BETWEEN_SHARE = 0.3
 
 
 def _is_raised_rim(ring: _Field, inside: _Field, xy: np.ndarray) -> bool:
     """Whether the engraved reading's level ``ring`` is the flat top of a
-    raised rim round the field ``inside`` (:data:`RIM_RELIEF_SHARE`), not the
+    raised rim round the field ``inside`` (:data:`RIM_BETWEEN_SHARE`), not the
     field of an engraved relief over most of the scan."""
     between = np.mean(~ring.inlier & ~inside.inlier)
-    return bool(between >= RIM_RELIEF_SHARE and rings_the_border(xy, ring.inlier))
+    return bool(between >= RIM_BETWEEN_SHARE and rings_the_border(xy, ring.inlier))
 
 
 def _is_flat_top(level: _Field, mix: _Field) -> bool:
@@ -1491,7 +1494,7 @@ def _segment(P, normal_hint, frame, xy, px, sign, threshold, closing, margin, mi
         fit = np.flatnonzero(par.patch & ~ign)
         rng = np.random.default_rng(0)
         sub = np.sort(rng.choice(fit, min(fit.size, PASS2_POINTS), replace=False))
-        heights = _pass2_heights(P, par.uv, sub, fit, normal_hint, local, Raster(xy, px))
+        heights = _pass2_heights(P, par.uv, sub, fit, normal_hint, local, xy, px)
         if heights is not None:
             h2, med, sigma = heights
             h = np.where(par.patch, h2 - med, 0.0)
@@ -1512,23 +1515,24 @@ def _segment(P, normal_hint, frame, xy, px, sign, threshold, closing, margin, mi
                         largest_field_share(xy, px, mask), fh.sign_by_default), fitted, doubt
 
 
-def _pass2_heights(P, uv, sub, fit, normal_hint, local: bool, ras: Raster):
+def _pass2_heights(P, uv, sub, fit, normal_hint, local: bool, xy: np.ndarray, px: float):
     """(heights (n,), their median and robust sigma on the ``fit`` points) over
     the pass-2 background fitted to the ``sub`` points: a 16 x 16 thin plate of
     :data:`PASS2_GAMMA`, per vertex at the local means' tension where the
-    stiffer plate is flattened at the data's edge (:func:`_flattened_at_edge`).
-    None where no fit can be solved."""
+    stiffer plate stands off at the data's edge (:func:`_flattened_at_edge`,
+    on a raster of ``px`` over the plane coordinates ``xy``) and the softer
+    one can be solved.  None where no fit can be solved."""
     from .background import signed_heights
 
     out = None
-    for gamma in (PASS2_GAMMA[local], PASS2_GAMMA[True]):
+    for gamma in (PASS2_GAMMA[local],) if local else (PASS2_GAMMA[False], PASS2_GAMMA[True]):
         try:
             surf = shared_fitter(16, 16).fit(uv[sub], P[sub], gamma, measure=False)[0]
         except FitError:
-            return out
+            return out  # the stiffer plate's heights where the softer one cannot be solved
         h = signed_heights(surf, P, uv, normal_hint).height
         out = (h, *_robust_sigma(h[fit]))
-        if local or not _flattened_at_edge(h, fit, out[1], out[2], ras):
+        if local or gamma == PASS2_GAMMA[True] or not _flattened_at_edge(h, fit, out[1], out[2], Raster(xy, px)):
             return out
     return out
 
@@ -1537,7 +1541,10 @@ def _pass2_heights(P, uv, sub, fit, normal_hint, local: bool, ras: Raster):
 #: tension where the stiffer plate leaves its fitted points along the data's
 #: edge (:func:`_edge_band`) this many noise sigmas off, in the median: it
 #: flattened a background that still curves there, and single vertices read
-#: the misfit as relief along the border.  The lettering on the tray at
+#: the misfit as relief along the border (any misfit there counts: on an
+#: engraved coin with shared noise, the rim's groove in a band 82 % fitted,
+#: 2.0 sigmas low; the softer plate took the region from 0.61 to 0.95 of the
+#: relief).  The lettering on the tray at
 #: 0.02 mm noise (100k): 2.0, 0.5 at the softer tension (strips along two
 #: edges had been taken: 613 false relief vertices end to end, IoU 0.867
 #: against the oracle's 0.917); at 0.08 mm, 0.7; on the plane, the dome and
@@ -1557,7 +1564,7 @@ def _flattened_at_edge(h: np.ndarray, fit: np.ndarray, med: float, sigma: float,
     data's edge, in the median, where they hold :data:`EDGE_FIT_SHARE` of it."""
     band = ras.lookup(_edge_band(ras.occupied()))
     edge = band[fit]
-    if np.count_nonzero(edge) < EDGE_FIT_SHARE * np.count_nonzero(band):
+    if not edge.any() or np.count_nonzero(edge) < EDGE_FIT_SHARE * np.count_nonzero(band):
         return False
     return bool(abs(np.median(h[fit][edge]) - med) > EDGE_BIAS_SIGMAS * sigma)
 
