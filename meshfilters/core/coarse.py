@@ -576,7 +576,8 @@ def _choose_sign(fields: dict, k: float, default: int = 1, xy: np.ndarray | None
     if (lo <= LEVEL_MAX_SPREAD and hi >= SPREAD_RATIO * lo
             and (hi > MAX_SPREAD or (hi >= CLEAR_SPREAD_RATIO * lo and hi >= CLEAR_MIN_SPREAD))
             and not _is_flat_top(level, mix)):
-        return (1 if level is up or (xy is not None and _is_raised_rim(dn, up, xy)) else -1), False
+        rim = level is dn and xy is not None and _is_raised_rim(dn, up, xy)
+        return (1 if level is up or rim else -1), False
     if np.mean(up.inlier != dn.inlier) <= SAME_FIELD:
         return 0, False
     return default, True
@@ -1524,17 +1525,19 @@ def _pass2_heights(P, uv, sub, fit, normal_hint, local: bool, xy: np.ndarray, px
     one can be solved.  None where no fit can be solved."""
     from .background import signed_heights
 
-    out = None
-    for gamma in (PASS2_GAMMA[local],) if local else (PASS2_GAMMA[False], PASS2_GAMMA[True]):
+    def heights(gamma):
         try:
             surf = shared_fitter(16, 16).fit(uv[sub], P[sub], gamma, measure=False)[0]
         except FitError:
-            return out  # the stiffer plate's heights where the softer one cannot be solved
+            return None
         h = signed_heights(surf, P, uv, normal_hint).height
-        out = (h, *_robust_sigma(h[fit]))
-        if local or gamma == PASS2_GAMMA[True] or not _flattened_at_edge(h, fit, out[1], out[2], Raster(xy, px)):
-            return out
-    return out
+        return (h, *_robust_sigma(h[fit]))
+
+    out = heights(PASS2_GAMMA[local])
+    if out is None or local or not _flattened_at_edge(out[0], fit, out[1], out[2], Raster(xy, px)):
+        return out
+    softer = heights(PASS2_GAMMA[True])
+    return out if softer is None else softer
 
 
 #: The per-vertex pass-2 background is fitted again at the local means'
