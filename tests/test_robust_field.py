@@ -299,34 +299,39 @@ def test_a_flat_top_is_not_a_field_beside_a_mix(up, dn, sign):
     assert _choose_sign({1: _reading(*up, first=True), -1: _reading(*dn, first=False)}, 3.0) == sign
 
 
-def _disc_readings(inside_radius, ring_radius=0.92, n_side=80):
+def _disc_readings(inside_radius, ring_radius=0.92, island=0.0, bar=0.0, n_side=80):
     """Plane coordinates of points on a unit disc, the raised reading a level
     inside ``inside_radius`` (spread 1.22) and the engraved one a level beyond
-    ``ring_radius`` (spread 0.57)."""
+    ``ring_radius`` (spread 0.57) and within ``island`` of the centre, the two
+    joined by a bar ``bar`` wide; the raised level leaves a gap of 0.05 round
+    the island."""
     from meshfilters.core.coarse import _Field
 
     g = np.linspace(-1.0, 1.0, n_side)
     xy = np.stack(np.meshgrid(g, g), axis=-1).reshape(-1, 2)
     xy = xy[np.hypot(*xy.T) <= 1.0]
     r = np.hypot(*xy.T)
-    ring = _Field(r > ring_radius, 0.57) if ring_radius > 0 else _Field(r < 0.5, 0.57)
-    return xy, {1: _Field(r < inside_radius, 1.22), -1: ring}
+    level = (r > ring_radius) | (r < island) | (np.abs(xy[:, 0]) < bar / 2) if ring_radius > 0 else r < 0.5
+    return xy, {1: _Field((r < inside_radius) & (r > island + 0.05) & ~level, 1.22), -1: _Field(level, 0.57)}
 
 
-@pytest.mark.parametrize("inside_radius, ring_radius, sign", [
-    (0.6, 0.92, 1),  # the rim's top round a field from which a bust rises: raised
-    (0.9, 0.92, -1),  # a ring of field round an engraved panel on one level: engraved
-    (0.6, 0.0, -1),  # the engraved reading's level is no ring (a field with engravings round a centre)
+@pytest.mark.parametrize("inside_radius, ring_radius, island, bar, sign", [
+    (0.6, 0.92, 0.0, 0.0, 1),  # the rim's top round a field from which a bust rises: raised
+    (0.6, 0.92, 0.25, 0.0, 1),  # ... and the bust's top as high as the rim's: raised
+    (0.6, 0.92, 0.25, 0.1, -1),  # that top joined to the ring: one field reaching in, engraved round it
+    (0.9, 0.92, 0.0, 0.0, -1),  # a ring of field round an engraved panel on one level: engraved
+    (0.6, 0.0, 0.0, 0.0, -1),  # the engraved reading's level is no ring (a field with engravings round a centre)
 ])
-def test_a_rim_round_the_field_is_no_field_of_an_engraved_face(inside_radius, ring_radius, sign):
-    """Rule 2's engraved reading from a level that only rings the border
-    (``RING_REACH``) round the raised reading's field, with a third of the
-    points on neither level (``RIM_BETWEEN_SHARE``): that level is the top of
-    a coin's wide rim, the relief raised.  Without the plane coordinates the
-    rule does not apply."""
+def test_a_rim_round_the_field_is_no_field_of_an_engraved_face(inside_radius, ring_radius, island, bar, sign):
+    """Rule 2's engraved reading from a level whose pieces that reach the
+    border only ring it (``RING_REACH``, :func:`border_pieces`: islands on
+    that level inside are a bust's top) round the raised reading's field,
+    with a third of the points on neither level (``RIM_BETWEEN_SHARE``): that
+    level is the top of a coin's wide rim, the relief raised.  Without the
+    plane coordinates the rule does not apply."""
     from meshfilters.core.coarse import _choose_sign
 
-    xy, fields = _disc_readings(inside_radius, ring_radius)
+    xy, fields = _disc_readings(inside_radius, ring_radius, island, bar)
     assert _choose_sign(fields, 3.0, xy=xy) == (sign, False)
     assert _choose_sign(fields, 3.0) == (-1, False)
 
@@ -343,6 +348,22 @@ def test_a_coin_with_a_wide_rim_over_a_noisy_field_is_raised():
     N = vertex_normals(scan.vertices, scan.faces)
     res = segment_coarse(scan.vertices, N.mean(axis=0), normals=N)
     assert res.sign == 1 and res.mask[scan.truth["label"] == 1].mean() > 0.95  # measured 0.969
+
+
+def test_a_coin_whose_bust_is_as_high_as_its_rim_is_raised():
+    """A height-map coin of ``bench_coins.py --seed 21 --sampling grid`` (50k
+    pixels, 0.02 mm noise, tilted 7 degrees in a 0.5 mm bowl, the relief 67 %
+    of the face): the engraved reading's level was the rim's top and the
+    bust's, an island inside the ring (:func:`border_pieces`), and the coin
+    was read engraved (the coarse region held 0.56 of the relief, IoU 0.298
+    end to end with no hidden background; raised, 0.46 with 0.998)."""
+    design = synthetic.CoinDesign(portrait_scale=1.19, portrait_height=0.12, portrait_rise=0.42, rim_width=1.04,
+                                  rim_height=0.33, letter_height=0.14)
+    scan = synthetic.make_coin(50_000, noise=0.02, seed=39, units="pixel", tilt_deg=7.0, bowl=0.5, sampling="grid",
+                               design=design)
+    N = vertex_normals(scan.vertices, scan.faces)
+    res = segment_coarse(scan.vertices, N.mean(axis=0), normals=N)
+    assert res.sign == 1 and res.mask[scan.truth["label"] == 1].mean() > 0.7  # measured 0.773
 
 
 @pytest.mark.parametrize("up, dn, default", [

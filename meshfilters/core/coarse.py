@@ -583,8 +583,8 @@ def _choose_sign(fields: dict, k: float, default: int = 1, xy: np.ndarray | None
     return default, True
 
 
-#: An engraved reading's level that only rings the data's border
-#: (:func:`rings_the_border`) round the raised reading's field is a coin's
+#: An engraved reading's level whose pieces at the data's border only ring it
+#: (:func:`border_pieces`, :func:`rings_the_border`) round the raised reading's field is a coin's
 #: rim where at least this share of the points lies in neither reading's
 #: band: the bust and legend rising from the field towards the rim (0.37-0.49
 #: on three random coins whose 1.5 mm rim was read as the field: IoU 0.43-0.55
@@ -600,9 +600,14 @@ RIM_BETWEEN_SHARE = 0.3
 def _is_raised_rim(ring: _Field, inside: _Field, xy: np.ndarray) -> bool:
     """Whether the engraved reading's level ``ring`` is the flat top of a
     raised rim round the field ``inside`` (:data:`RIM_BETWEEN_SHARE`), not the
-    field of an engraved relief over most of the scan."""
+    field of an engraved relief over most of the scan.  Its pieces that reach
+    the border must only ring it (:func:`border_pieces`): islands on its level
+    inside are a bust's top as high as the rim's (a 50k height-map coin in a
+    0.5 mm bowl, its relief 67 % of the face, was read engraved: IoU 0.298
+    with no hidden background; raised, 0.462 with 0.998), while a field that
+    reaches in from the border is one piece."""
     between = np.mean(~ring.inlier & ~inside.inlier)
-    return bool(between >= RIM_BETWEEN_SHARE and rings_the_border(xy, ring.inlier))
+    return bool(between >= RIM_BETWEEN_SHARE and rings_the_border(xy, border_pieces(xy, ring.inlier)))
 
 
 def _is_flat_top(level: _Field, mix: _Field) -> bool:
@@ -1584,16 +1589,34 @@ FIELD_JOIN_PX = 2
 BORDER_PIXEL_SPACINGS = 3.0
 
 
+def _border_raster(xy: np.ndarray):
+    """The raster of :func:`border_depth` (:data:`BORDER_PIXEL_SPACINGS`), the
+    data on it (closed by a pixel, its holes filled: a relief's holes in the
+    data are not the border) and each pixel's distance in pixels from the
+    data's outer border (1 on it).  Returns (raster, data, distance)."""
+    ras = Raster(xy, BORDER_PIXEL_SPACINGS * default_pixel(xy, xy.shape[0]))
+    occ = ndimage.binary_fill_holes(ras.close(ras.occupied(), ras.pixel))
+    return ras, occ, ndimage.distance_transform_edt(occ)  # the raster's margin leaves its edge pixels empty
+
+
 def border_depth(xy: np.ndarray) -> np.ndarray:
     """(m,) each point's distance from the data's outer border over the
     largest such distance (one pixel's share at the border, 1 deepest in;
-    a scan a few pixels across never reads as far in), on a raster of
-    :data:`BORDER_PIXEL_SPACINGS`, closed by a pixel and its holes filled
-    (a relief's holes in the data are not the border)."""
-    ras = Raster(xy, BORDER_PIXEL_SPACINGS * default_pixel(xy, xy.shape[0]))
-    occ = ndimage.binary_fill_holes(ras.close(ras.occupied(), ras.pixel))
-    d = ndimage.distance_transform_edt(occ)  # the raster's margin leaves its edge pixels empty
+    a scan a few pixels across never reads as far in; :func:`_border_raster`)."""
+    ras, _, d = _border_raster(xy)
     return ras.lookup(d) / max(float(d.max()), 1.0)
+
+
+def border_pieces(xy: np.ndarray, inside: np.ndarray) -> np.ndarray:
+    """(m,) bool: the points ``inside`` (bool over the plane coordinates
+    ``xy``) whose 8-connected piece of the data (the majority of each pixel of
+    :func:`_border_raster`) reaches the data's outer border: a rim, not the
+    islands on its level inside it (a bust's top as high as the rim's)."""
+    ras, occ, d = _border_raster(xy)
+    img = ras.rasterise(np.asarray(inside, dtype=bool))[0] & occ
+    lab, _ = _pieces(ras, img)
+    touching = np.unique(lab[img & (d <= 1.0)])
+    return np.asarray(inside, dtype=bool) & np.isin(ras.lookup(lab), touching[touching > 0])
 
 
 #: Points all but a tenth (:data:`RING_QUANTILE`) of which lie within this
