@@ -888,3 +888,28 @@ def test_coin_save_roundtrip(tmp_path):
     assert truth["meta"] == scan.meta
     for k in TRUTH_KEYS:
         np.testing.assert_array_equal(truth[k], scan.truth[k])
+
+
+def test_with_spikes_throws_the_share_asked_and_marks_them():
+    scan = syn.make_scan("plane", "figure", 20_000, 0.08, 1)
+    s = syn.with_spikes(scan, 0.01, -2.0, seed=3)
+    moved = np.any(s.vertices != scan.vertices, axis=1)
+    np.testing.assert_array_equal(moved, s.truth["spike"])
+    assert moved.sum() == round(0.01 * len(scan.vertices))
+    off = np.einsum("ij,ij->i", s.vertices - scan.vertices, scan.truth["background_normal"])
+    np.testing.assert_allclose(off[moved], -2.0)
+    np.testing.assert_array_equal(s.truth["label"], scan.truth["label"])  # the truth is the surface's
+    coin = syn.make_coin(20_000, 0.005, 1, units="pixel", sampling="grid")
+    c = syn.with_spikes(coin, 0.001, 0.5, seed=3)
+    dz = (c.vertices - coin.vertices)[c.truth["spike"]]
+    np.testing.assert_allclose(dz[:, :2], 0.0)
+    np.testing.assert_allclose(dz[:, 2], 0.5 * coin.meta["counts_per_mm"])  # a depth map's bad count
+
+
+@pytest.mark.parametrize("kw", [dict(share=1.5), dict(height=float("inf")), dict(direction="sideways")])
+def test_with_spikes_refuses_bad_arguments(kw):
+    scan = syn.make_scan("plane", "figure", 5_000, 0.08, 1)
+    args = dict(share=0.01, height=1.0)
+    args.update(kw)
+    with pytest.raises(ParameterError, match="with_spikes"):
+        syn.with_spikes(scan, **args)

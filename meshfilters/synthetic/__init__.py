@@ -44,6 +44,9 @@ Construction
    classifying by the observed position gives IoU ~0.976 on the figure and
    ~0.937 on the lettering at sigma 0.08).  It is kept for robustness studies.
 
+:func:`with_spikes` throws a share of a scan's vertices off its surface (a
+scanner's outliers), marking them in ``truth['spike']``.
+
 :func:`make_coin` builds a disc-shaped scan of a coin's face (rim, bas-relief
 portrait, legend, date) on a tilted, optionally bowl-shaped field, in mm or in
 a height map's pixel and depth-count units; a :class:`CoinDesign` sets its parts'
@@ -75,7 +78,7 @@ from .flanks import FLANKS, STEP_WIDTH
 from .io import load_truth, save_scan
 from .reliefs import RELIEFS, relief_fields
 from .sampling import NOISE_MODELS
-from .scans import SyntheticScan, make_background_test, make_scan
+from .scans import SPIKE_DIRECTIONS, SyntheticScan, make_background_test, make_scan, with_spikes
 
 __all__ = [
     "BACKGROUNDS",
@@ -91,6 +94,8 @@ __all__ = [
     "CoinDesign",
     "random_design",
     "make_background_test",
+    "with_spikes",
+    "SPIKE_DIRECTIONS",
     "save_scan",
     "load_truth",
     "background_domain",

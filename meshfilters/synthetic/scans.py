@@ -8,6 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..core.topology import vertex_normals
 from ..errors import ParameterError
 
 from .backgrounds import background_domain, background_meta, background_surface, check_background, check_rim
@@ -355,3 +356,44 @@ def make_background_test(background="cylinder", n_vertices=60_000, noise=0.0, se
         ignore_polygon_st=json.dumps(np.round(poly, _POLYGON_DECIMALS).tolist()),
     )
     return scan
+
+
+#: How :func:`with_spikes` throws a vertex: along the surface's own normal (a
+#: depth map's z), or along the mesh's vertex normal in the scan's units.
+SPIKE_DIRECTIONS = ("surface", "vertex_normal")
+
+
+def with_spikes(scan: SyntheticScan, share: float, height: float, seed: int = 0,
+                direction: str = "surface") -> SyntheticScan:
+    """The scan with a ``share`` of its vertices (drawn with ``seed``) thrown
+    ``height`` mm off the surface: a scanner's outliers (a glint, a bad depth
+    count).  ``direction='surface'``: along the background's outward normal
+    (negative ``height``: into the surface); on a coin in pixel units, along
+    z by ``height`` x its counts per mm, as a depth map's wrong counts are.
+    ``'vertex_normal'``: along the mesh's vertex normals by ``height`` in the
+    scan's units x its counts per mm (in a height map's pixels and counts
+    those normals lie nearly flat: a stray point flung across the scan, as a
+    bad triangulation joins one in).  The truth is the scan's own, with
+    ``truth['spike']`` (n,) bool marking the thrown vertices.
+    """
+    if not 0.0 <= share <= 1.0:
+        raise ParameterError(f"with_spikes: share must be in [0, 1], got {share!r}")
+    if not math.isfinite(height):
+        raise ParameterError(f"with_spikes: height must be a finite number of mm, got {height!r}")
+    if direction not in SPIKE_DIRECTIONS:
+        raise ParameterError(f"with_spikes: direction must be one of {SPIKE_DIRECTIONS}, got {direction!r}")
+    V = np.array(scan.vertices, dtype=np.float64)
+    n = V.shape[0]
+    spike = np.zeros(n, dtype=bool)
+    spike[np.random.default_rng(seed).choice(n, int(round(share * n)), replace=False)] = True
+    scale = scan.meta["counts_per_mm"] if scan.meta.get("units") == "pixel" else 1.0
+    if direction == "vertex_normal":
+        V[spike] += height * scale * vertex_normals(V, scan.faces)[spike]
+    elif scale != 1.0:
+        V[spike, 2] += height * scale
+    else:
+        V[spike] += height * scan.truth["background_normal"][spike]
+    meta = dict(scan.meta, spike_share=float(share), spike_height_mm=float(height), spike_seed=int(seed),
+                spike_direction=direction)
+    return SyntheticScan(V, scan.faces, dict(scan.truth, spike=spike), meta)
+
