@@ -232,6 +232,20 @@ def set_selection(ms, mask) -> None:
     ms.compute_selection_by_condition_per_vertex(condselect=f"{tmp} > 0.5")
 
 
+def set_vertices(ms, V: np.ndarray) -> None:
+    """The current mesh's vertex positions = ``V`` (n, 3), in place (the mesh
+    keeps its id, faces and attributes; MeshLab updates its normals): through
+    temporary attributes and the coordinate expression filter, which copies
+    doubles exactly."""
+    m = ms.current_mesh()
+    names = []
+    for c in range(3):
+        t = _tmp_name()
+        m.add_vertex_custom_scalar_attribute(np.ascontiguousarray(V[:, c], dtype=np.float64), t)
+        names.append(t)
+    ms.compute_coord_by_function(x=names[0], y=names[1], z=names[2])
+
+
 def set_colors(ms, rgb) -> None:
     """Vertex colours from (n, 3) integer values in 0..255.
 

@@ -461,7 +461,7 @@ def test_error_export_into_a_file_before_any_work(scan, tmp_path):
 def test_meshlab_part_of_the_relief_script(tmp_path):
     r = cli("meshlab-part", "relief", "ml.mlx", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
-    assert "left out 7 meshfilters filters" in r.stdout
+    assert "left out 8 meshfilters filters" in r.stdout
     steps = mlx.read_script(tmp_path / "ml.mlx").steps
     assert len(steps) == 5 and not any(mlx.is_ours(s) for s in steps)
     assert_one_line_error(cli("meshlab-part", "relief", "ml.txt", cwd=tmp_path), ".mlx")

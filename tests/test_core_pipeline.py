@@ -24,7 +24,7 @@ from meshfilters.core.topology import vertex_adjacency
 from meshfilters.errors import FitError, InputError, ParameterError
 from meshfilters.evaluate import segmentation_scores
 
-CHAIN = ["compute_selection_by_relief_coarse_per_vertex", "compute_texcoord_by_relief_plane_per_vertex",
+CHAIN = ["meshing_repair_spike_vertices", "compute_selection_by_relief_coarse_per_vertex", "compute_texcoord_by_relief_plane_per_vertex",
          "generate_relief_background_bspline", "compute_scalar_by_relief_height_per_vertex",
          "compute_selection_by_relief_svm_per_vertex", "compute_selection_by_relief_step_per_vertex"]
 
@@ -64,7 +64,7 @@ def test_array_pipeline_equals_the_filter_chain(scan):
     # and the result is a relief segmentation worth the name
     s = segmentation_scores(res.label, scan.truth["label"] == 1, scan.truth["hidden"])
     assert s["iou"] > 0.9
-    assert set(res.seconds) == {"coarse", "parametrisation", "fit", "heights", "refine", "boundary"}
+    assert set(res.seconds) == {"spikes", "coarse", "parametrisation", "fit", "heights", "refine", "boundary"}
 
 
 def test_pipeline_is_deterministic_and_boundary_optional(scan):
@@ -239,10 +239,11 @@ def test_a_0_1_coarse_region_of_an_engraved_relief_is_read_as_engraved():
     ms = pymeshlab.MeshSet()
     ms.add_mesh(pymeshlab.Mesh(vertex_matrix=scan.vertices, face_matrix=scan.faces), "scan")
     meshfilters.apply_filter(ms, CHAIN[0])
+    meshfilters.apply_filter(ms, CHAIN[1])
     mask, sign = mds.coarse_region(ms, "test")
     assert sign == -1
     mds.set_scalar(ms, mds.COARSE, mask.astype(float))          # the old 0/1 form
-    for name in CHAIN[1:5]:
+    for name in CHAIN[2:6]:
         meshfilters.apply_filter(ms, name)
     label = mds.get_scalar(ms, mds.LABEL) > 0.5
     assert segmentation_scores(label, scan.truth["label"] == 1, scan.truth["hidden"])["iou"] > 0.9
@@ -315,7 +316,7 @@ def test_no_background_found_is_one_line_from_the_command(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert code == 2 and not out.exists()
     assert len(err.splitlines()) == 1
-    assert err.startswith("meshfilters: error: script 'relief.mlx', filter 6 'Relief: Coarse Segmentation': ")
+    assert err.startswith("meshfilters: error: script 'relief.mlx', filter 7 'Relief: Coarse Segmentation': ")
     assert "compute_selection_by_relief_coarse_per_vertex: the automatic coarse segmentation found relief" in err
 
 

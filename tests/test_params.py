@@ -207,7 +207,8 @@ def test_declaration(filter_name):
     assert spec.name == filter_name
     assert re.fullmatch(r"[a-z][a-z0-9_]*", filter_name)
     assert filter_name.startswith(("compute_", "generate_", "meshing_"))
-    assert "_by_" in filter_name or filter_name.startswith("generate_")
+    # pymeshlab's own: compute_..._by_..._per_..., generate_..., meshing_repair_non_manifold_edges
+    assert "_by_" in filter_name or filter_name.startswith(("generate_", "meshing_"))
     assert spec.display_name.startswith("Relief:")
     assert registry.get(spec.display_name) is spec
     assert spec.description.strip()

@@ -38,7 +38,7 @@ def test_engraved_relief_has_negative_heights_and_is_segmented(meshset_from):
     scan = synthetic.make_scan("dome", "figure", 150_000, 0.08, 4, engraved=True)
     ms = meshset_from(scan.vertices, scan.faces)
     res = run_script(ms, "relief")
-    assert res[5]["sign"] == -1  # the coarse filter saw an engraved relief
+    assert res[6]["sign"] == -1  # the coarse filter saw an engraved relief
     t = scan.truth
     h = mds.get_quality(ms)
     label = mds.get_scalar(ms, mds.LABEL) > 0.5

@@ -4,6 +4,7 @@ The whole method is :func:`extract_relief` (:mod:`meshfilters.core.pipeline`);
 each stage is a function of its own module:
 
 =====================  ====================================================
+``despike``            the first cleaning step: single outlier vertices repaired
 ``coarse``             coarse segmentation (relief outline + safety margin)
 ``parametrisation``    plane frame, rectangle, base surface, closest points
 ``background``         the B-spline fit with an ignore area; signed heights

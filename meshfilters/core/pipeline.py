@@ -30,6 +30,7 @@ from .bspline import BSplineSurface
 from .coarse import (GIVE_THE_REGION, SIGN_VALUE, SIGNS, CoarseResult, coarse_segmentation, default_pixel,
                      local_noise, region_sign, rings_the_border)
 from .depth import DepthScale, depth_scale
+from .despike import SPIKE_SIGMAS, SpikeRepair, find_spikes
 from .neighbours import fixed_subset
 from .parametrisation import Parametrisation, PatchOptions, graph_frame, parametrise_patch
 from .refine import RefineOptions, Refinement, refine_segmentation
@@ -306,8 +307,12 @@ def _copy_gives_way(work: CoarseResult, given: CoarseResult, asked: str) -> bool
 
 @dataclass(frozen=True)
 class ReliefOptions:
-    """Options of every stage; ``boundary=None`` keeps the SVM's own boundary."""
+    """Options of every stage; ``boundary=None`` keeps the SVM's own boundary;
+    ``spikes`` is the spike repair's threshold in noise sigmas
+    (:func:`~meshfilters.core.despike.find_spikes`), None to take the scan's
+    vertices as they are."""
 
+    spikes: float | None = SPIKE_SIGMAS
     coarse: CoarseOptions = CoarseOptions()
     patch: PatchOptions = PatchOptions()
     fit: FitOptions = FitOptions()
@@ -333,7 +338,9 @@ class ReliefResult:
     is worked on unrolled (:mod:`~meshfilters.core.unroll`, ``unrolled``):
     ``surface`` and every report are then in the unrolled copy's coordinates
     (``unrolled.from_working`` maps points back); labels and heights are the
-    scan's own.
+    scan's own.  ``spikes`` is the first step's repair of outlier vertices
+    (:mod:`~meshfilters.core.despike`; None when it is off): every stage and
+    ``height`` see the scan with its spikes moved (``spikes.applied(points)``).
     """
 
     label: np.ndarray
@@ -352,6 +359,7 @@ class ReliefResult:
     depth: DepthScale = field(default_factory=DepthScale)
     seconds: dict = field(default_factory=dict)
     unrolled: Unrolled | None = None
+    spikes: SpikeRepair | None = None
 
 
 def extract_relief(points: np.ndarray, faces: np.ndarray, normals: np.ndarray | None = None,
@@ -366,13 +374,20 @@ def extract_relief(points: np.ndarray, faces: np.ndarray, normals: np.ndarray | 
     :func:`~meshfilters.core.coarse.mask_with_margin` does); its sign is
     ``options.coarse.sign``, or judged by
     :func:`~meshfilters.core.coarse.region_sign` when that is 'auto'.
-    Raises InputError for arrays of the wrong shape, FitError (naming the
+    The scan's spikes are repaired first (``options.spikes``); given normals
+    are used as they are.  Raises InputError for arrays of the wrong shape, FitError (naming the
     stage) when a stage cannot run.
     """
     P, F, N, mask = _checked(points, faces, normals, coarse)
+    clock = _Clock()
+    spikes = None
+    if options.spikes is not None:
+        spikes = clock("spikes", find_spikes, P, F, options.spikes)
+        if spikes.count:
+            P = spikes.applied(P)
+            N = vertex_normals(P, F) if normals is None else N  # the normals of the repaired scan
     P, N, roll = unrolled_copy(P, N)  # a background that wraps round: every stage on the unrolled copy
     hint = N.mean(axis=0)
-    clock = _Clock()
     if mask is None:
         crs = clock("coarse", segment_coarse, P, hint, options.coarse, N)
         mask, sign = crs.mask, int(crs.sign)
@@ -394,7 +409,8 @@ def extract_relief(points: np.ndarray, faces: np.ndarray, normals: np.ndarray | 
                     par.patch, ref.relief_height, options.boundary)
         label = bnd.label
     return ReliefResult(label, depth.heights(ref.height), mask, int(ref.sign), par.patch, par.uv, ref.foot_uv,
-                        depth.surface_from_working(ref.surface), crs, par, fit, ref, bnd, depth, clock.seconds, roll)
+                        depth.surface_from_working(ref.surface), crs, par, fit, ref, bnd, depth, clock.seconds, roll,
+                        spikes)
 
 
 def _checked(points, faces, normals, coarse):

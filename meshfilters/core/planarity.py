@@ -68,6 +68,7 @@ __all__ = [
     "planarity",
     "planarity_radius",
     "planarity_from_neighbours",
+    "neighbour_planes",
     "radius_neighbours",
     "planarity_reference",
 ]
@@ -138,14 +139,21 @@ def _neighbour_matrix(neighbours, n):
     return s
 
 
-def _planarity_csr(v, normals, r):
-    """Core: v (n, 3), normals (n, 3), r canonical bool CSR without diagonal."""
+def _planes_csr(v, normals, r):
+    """Core: v (n, 3), normals (n, 3), r canonical bool CSR without diagonal.
+
+    Returns (q, centroid, plane normal, spread, valid): the globally centred
+    points (n, 3), and for the ``valid`` rows (at least 3 neighbours and a
+    non-zero normal) their neighbours' centroid (m, 3) in the same coordinates,
+    the unit plane normal (m, 3) oriented by ``normals`` and the RMS distance
+    (m,) of the neighbours from their plane.
+    """
     n = v.shape[0]
-    out = np.zeros(n, dtype=np.float64)
-    if n == 0:
-        return out
     counts = np.diff(r.indptr)
-    q = v - v.mean(axis=0)
+    q = v - v.mean(axis=0) if n else v
+    valid = (counts >= _MIN_NEIGHBOURS) & np.any(normals != 0, axis=1)
+    if not np.any(valid):
+        return q, np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0), valid
     x = np.empty((n, 9), dtype=np.float64)
     x[:, :3] = q
     x[:, 3] = q[:, 0] * q[:, 0]
@@ -155,9 +163,6 @@ def _planarity_csr(v, normals, r):
     x[:, 7] = q[:, 0] * q[:, 2]
     x[:, 8] = q[:, 1] * q[:, 2]
     sums = r @ x                                          # (n, 9)
-    valid = (counts >= _MIN_NEIGHBOURS) & np.any(normals != 0, axis=1)
-    if not np.any(valid):
-        return out
     c = counts[valid].astype(np.float64)[:, None]
     mom = sums[valid] / c
     centroid = mom[:, :3]
@@ -169,7 +174,13 @@ def _planarity_csr(v, normals, r):
     cov[:, 0, 2] = cov[:, 2, 0] = mom[:, 7] - centroid[:, 0] * centroid[:, 2]
     cov[:, 1, 2] = cov[:, 2, 1] = mom[:, 8] - centroid[:, 1] * centroid[:, 2]
     w, e = np.linalg.eigh(cov)
-    plane_n = _select_normals(w, e, normals[valid])
+    return q, centroid, _select_normals(w, e, normals[valid]), np.sqrt(np.maximum(w[:, 0], 0.0)), valid
+
+
+def _planarity_csr(v, normals, r):
+    """Core of the planarity: v (n, 3), normals (n, 3), r as :func:`_planes_csr`."""
+    q, centroid, plane_n, _, valid = _planes_csr(v, normals, r)
+    out = np.zeros(v.shape[0], dtype=np.float64)
     out[valid] = np.einsum("ij,ij->i", q[valid] - centroid, plane_n)
     return out
 
@@ -207,6 +218,31 @@ def planarity_from_neighbours(vertices, normals, neighbours):
     nrm = _check_normals(normals, n)
     r = _neighbour_matrix(neighbours, n)
     return _planarity_csr(v, nrm, r)
+
+
+def neighbour_planes(vertices, normals, neighbours):
+    """The least-squares plane of each vertex's neighbours (the vertex excluded).
+
+    Parameters as :func:`planarity_from_neighbours`.
+
+    Returns
+    -------
+    centroid : (n, 3) float64 array
+        The neighbours' centroid (zeros where ``valid`` is False).
+    normal : (n, 3) float64 array
+        The plane's unit normal, oriented by ``normals`` (zeros where not valid).
+    spread : (n,) float64 array
+        The RMS distance of the neighbours from their plane (0 where not valid).
+    valid : (n,) bool array
+        At least 3 neighbours and a non-zero normal.
+    """
+    v = _check_vertices(vertices)
+    n = v.shape[0]
+    q, c, m, rms, valid = _planes_csr(v, _check_normals(normals, n), _neighbour_matrix(neighbours, n))
+    centroid, normal, spread = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros(n)
+    centroid[valid] = c + (v.mean(axis=0) if n else 0.0)
+    normal[valid], spread[valid] = m, rms
+    return centroid, normal, spread, valid
 
 
 def planarity(vertices, faces, normals=None, rings=2):

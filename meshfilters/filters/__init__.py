@@ -5,7 +5,7 @@ registers every filter, in pipeline order, and binds each one as a
 import pymeshlab
 
 from ..registry import all_filters, get
-from . import planarity, coarse, background, svm, output  # noqa: F401
+from . import cleaning, planarity, coarse, background, svm, output  # noqa: F401
 
 
 def _method(name: str):
