@@ -41,7 +41,7 @@ def measure(background: str, n: int) -> dict:
     pv = res.patch
     t0 = time.perf_counter()
     fl = flattening(res.surface)
-    flat = flatten(res.surface, scan.vertices[pv], res.foot_uv[pv], res.height[pv], fl)
+    flat = flatten(res.surface, res.scan_points(scan.vertices)[pv], res.foot_uv[pv], res.height[pv], fl)
     hm = height_map(flat, res.label[pv])
     seconds = time.perf_counter() - t0
     st, relief = t["st"][pv], t["label"][pv] == 1

@@ -62,7 +62,7 @@ def run_scan(scan) -> dict:
         return dict(out, error=str(e))
     out["svm"] = segmentation_scores(res.label, truth, t["hidden"])
     ref = res.refinement
-    working = res.depth.to_working(scan.vertices)  # the stages' own copy (a depth map's z in x's units)
+    working = res.depth.to_working(res.scan_points(scan.vertices))  # the stages' own copy (spikes repaired, a depth map's z in x's units)
     for name, profiles in (("step:smooth", ("smoothstep",)), ("default", None)):
         opts = BoundaryOptions() if profiles is None else BoundaryOptions(profiles=profiles)
         b = place_boundary(working, scan.faces, ref.surface, ref.foot_uv, res.sign * ref.height, ref.label,

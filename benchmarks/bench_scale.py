@@ -56,7 +56,7 @@ def measure(scan, working: int) -> dict:
     if res.depth.identity:  # (the surface lives on the unrolled copy of a wrapped scan)
         eps = background_scores(res.surface, res.foot_uv, working_truth(t, res.unrolled), res.coarse,
                                 res.patch)["eps_I"]
-        mae = height_scores(res.height, scan.vertices, t, res.patch)["height_mae"]
+        mae = height_scores(res.height, res.scan_points(scan.vertices), t, res.patch)["height_mae"]
     else:  # a depth map in other units: no length to compare
         eps = mae = float("nan")
     return {"coarse": res.seconds["coarse"], "total": total, "iou": seg["iou"], "recall": seg["hidden_recall"],

@@ -76,8 +76,7 @@ class Extracted:
         fit = result.fit
         report = {"sign": int(result.sign), "eps_B": float(fit.eps_B), "seconds": dict(result.seconds),
                   "control_net": list(result.surface.shape)}
-        if result.spikes is not None:  # the heights are of the scan with its spikes repaired
-            vertices = result.spikes.applied(vertices)
+        vertices = result.scan_points(vertices)  # the heights are of the scan with its spikes repaired
         return cls(np.asarray(vertices, float), np.asarray(faces), result.label, result.height, result.patch,
                    result.foot_uv, result.surface, int(result.sign), report, result.unrolled)
 

@@ -237,13 +237,27 @@ def set_vertices(ms, V: np.ndarray) -> None:
     keeps its id, faces and attributes; MeshLab updates its normals): through
     temporary attributes and the coordinate expression filter, which copies
     doubles exactly."""
+    x, y, z = _columns_as_attributes(ms, V)
+    ms.compute_coord_by_function(x=x, y=y, z=z)
+
+
+def set_normals(ms, N: np.ndarray) -> None:
+    """The current mesh's vertex normals = ``N`` (n, 3), in place, through
+    temporary attributes and the normal expression filter."""
+    x, y, z = _columns_as_attributes(ms, N)
+    ms.compute_normal_by_function_per_vertex(x=x, y=y, z=z)
+
+
+def _columns_as_attributes(ms, values: np.ndarray) -> list[str]:
+    """The columns of ``values`` (n, k) as temporary custom attributes of the
+    current mesh; their names, for an expression filter."""
     m = ms.current_mesh()
     names = []
-    for c in range(3):
-        t = _tmp_name()
-        m.add_vertex_custom_scalar_attribute(np.ascontiguousarray(V[:, c], dtype=np.float64), t)
-        names.append(t)
-    ms.compute_coord_by_function(x=names[0], y=names[1], z=names[2])
+    for c in range(values.shape[1]):
+        name = _tmp_name()
+        m.add_vertex_custom_scalar_attribute(np.ascontiguousarray(values[:, c], dtype=np.float64), name)
+        names.append(name)
+    return names
 
 
 def set_colors(ms, rgb) -> None:
@@ -288,13 +302,8 @@ def _colors_by_transfer(ms, rgb: np.ndarray) -> bool:
 
 def _colors_by_function(ms, rgb: np.ndarray) -> None:
     """:func:`set_colors` through temporary attributes and the colour expression filter."""
-    m = ms.current_mesh()
-    names = []
-    for c in range(3):
-        t = _tmp_name()
-        m.add_vertex_custom_scalar_attribute(np.ascontiguousarray(rgb[:, c]), t)
-        names.append(t)
-    ms.compute_color_by_function_per_vertex(x=names[0], y=names[1], z=names[2], a="255")
+    r, g, b = _columns_as_attributes(ms, rgb)
+    ms.compute_color_by_function_per_vertex(x=r, y=g, z=b, a="255")
 
 
 # ------------------------------------------------------------------- layers

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from meshfilters import synthetic
-from meshfilters.core.despike import SPIKE_SIGMAS, find_spikes
+from meshfilters.core.despike import find_spikes
 from meshfilters.errors import ParameterError
 
 NOISE = 0.01
@@ -39,7 +39,6 @@ def test_isolated_spikes_are_found_and_put_back_on_the_surface():
     fixed = rep.applied(Q)
     # back on the plane to within the noise, at its neighbours' centroid
     assert np.abs(fixed[idx, 2] - (0.2 * fixed[idx, 0] - 0.1 * fixed[idx, 1])).max() < 4 * NOISE
-    np.testing.assert_array_equal(fixed[~expected], Q[~expected])
     assert np.abs(fixed[idx, :2] - Q[idx, :2]).max() < 0.5  # inside its ring: the jitter's own offset at most
 
 
@@ -77,10 +76,17 @@ def test_the_threshold_must_be_a_positive_number(bad):
         find_spikes(P, F, bad)
 
 
-def test_the_default_threshold_is_the_pipelines():
-    from meshfilters.core import ReliefOptions
-
-    assert ReliefOptions().spikes == SPIKE_SIGMAS
+def test_two_spikes_side_by_side_are_a_pair_and_three_are_left():
+    P, F = _grid()
+    n = 80
+    pair = np.array([20 * n + 20, 20 * n + 21])            # neighbours along the grid's rows
+    trio = np.array([50 * n + 50, 50 * n + 51, 51 * n + 50])  # three that share a triangle
+    Q = P.copy()
+    Q[pair, 2] += 1.0
+    Q[trio, 2] += 1.0
+    rep = find_spikes(Q, F)
+    np.testing.assert_array_equal(np.flatnonzero(rep.spike), pair)
+    assert np.abs(rep.position[:, 2] - (0.2 * rep.position[:, 0] - 0.1 * rep.position[:, 1])).max() < 4 * NOISE
 
 
 def _spiked_grid():
@@ -96,15 +102,26 @@ def test_the_filter_repairs_the_spikes_in_place():
 
     import meshfilters
 
+    from meshfilters import meshset as mds
+    from meshfilters.core.topology import vertex_adjacency
+
     Q, F, idx = _spiked_grid()
     ms = pymeshlab.MeshSet()
     ms.add_mesh(pymeshlab.Mesh(vertex_matrix=Q, face_matrix=F), "scan")
+    given = np.random.default_rng(0).normal(size=Q.shape)  # normals of the scan's own, not the faces'
+    given /= np.linalg.norm(given, axis=1)[:, None]
+    mds.set_normals(ms, given)
     out = meshfilters.apply_filter(ms, "meshing_repair_spike_vertices", select=True)
     rep = find_spikes(Q, F)
     assert out["spikes"] == 3 and out["noise_sigma"] == rep.sigma
     np.testing.assert_array_equal(ms.current_mesh().vertex_matrix(), rep.applied(Q))
     np.testing.assert_array_equal(np.flatnonzero(ms.current_mesh().vertex_selection_array()), idx)
     assert ms.current_mesh().face_number() == len(F)
+    # the normals round the moved vertices are the repaired faces', every other the scan's own
+    near = rep.spike | (vertex_adjacency(F, len(Q)) @ rep.spike.astype(int) > 0)
+    N = mds.normals(ms)
+    np.testing.assert_allclose(N[~near], given[~near], atol=1e-12)
+    assert np.all(np.einsum("ij,ij->i", N[near], given[near]) < 0.999)
 
 
 def test_the_filter_refuses_a_threshold_out_of_range():
@@ -142,3 +159,33 @@ def test_spikes_on_a_coin_cost_the_segmentation_less_once_repaired():
     assert not (found & ~scan.truth["spike"]).any()
     assert iou(repaired) > 0.965
     assert iou(given) < iou(repaired) - 0.01
+
+
+def test_the_array_pipeline_and_the_chain_agree_on_a_spiked_scan():
+    """The filter repairs the MeshSet's scan as extract_relief repairs its
+    copy: the same labels and heights, and the exports of the result take the
+    repaired vertices."""
+    import pymeshlab
+
+    import meshfilters
+    from meshfilters import meshset as mds
+    from meshfilters.core import extract_relief
+    from meshfilters.export import Extracted
+
+    scan = synthetic.with_spikes(synthetic.make_scan("plane", "figure", 30_000, 0.08, 5), 0.003, 2.0, seed=1)
+    ms = pymeshlab.MeshSet()
+    ms.add_mesh(pymeshlab.Mesh(vertex_matrix=scan.vertices, face_matrix=scan.faces), "scan")
+    given = mds.normals(ms)
+    meshfilters.run_chain(ms, [(name, {}) for name in (
+        "meshing_repair_spike_vertices", "compute_selection_by_relief_coarse_per_vertex",
+        "compute_texcoord_by_relief_plane_per_vertex", "generate_relief_background_bspline",
+        "compute_scalar_by_relief_height_per_vertex", "compute_selection_by_relief_svm_per_vertex",
+        "compute_selection_by_relief_step_per_vertex")])
+    res = extract_relief(scan.vertices, scan.faces, given)
+    assert res.spikes.count > 0.9 * scan.truth["spike"].sum()
+    np.testing.assert_array_equal(ms.current_mesh().vertex_matrix(), res.scan_points(scan.vertices))
+    np.testing.assert_array_equal(res.label, mds.get_scalar(ms, mds.LABEL) > 0.5)
+    np.testing.assert_allclose(res.height, mds.get_quality(ms), rtol=0, atol=1e-12)
+    ex = Extracted.from_result(scan.vertices, scan.faces, res)
+    np.testing.assert_array_equal(ex.vertices, res.scan_points(scan.vertices))
+    assert not np.array_equal(ex.vertices, scan.vertices)

@@ -29,11 +29,16 @@ plane, to within 1 / ``threshold`` of ``l_i`` in the median
 (:func:`_outer_spread`): four or five neighbours split between a step's foot
 and its top fit a chord plane the surface beyond them leaves.
 
-A feature narrower than the sampling in every direction -- a cone's tip a
-single vertex wide -- passes the tests and is cut back to its ring, as by
-any outlier filter: the scan does not resolve it.  Two spikes next to each
-other are not beyond one another and stay (a cluster of outliers is a small
-relief for the segmentation to judge).
+Two spikes side by side are not beyond one another; a pair is read by the
+same tests on each one's ring without the other (its *partner*: the
+neighbour whose own planarity stands farthest out on its side -- a pair pulls
+every other neighbour's plane, whose planarity takes the other sign), when
+the two are each other's partners and each stands beyond the other's
+reduced ring too.  Three or more together stay (a cluster of outliers is a
+small relief for the segmentation to judge).  A feature narrower than the
+sampling in every direction -- a cone's tip a single vertex wide -- passes
+the tests and is cut back to its ring, as by any outlier filter: the scan
+does not resolve it.
 
 The noise sigma is the robust sigma of the 1-ring planarity over the scan,
 no less than :data:`RESOLUTION` of the median edge length (a noise-free
@@ -41,13 +46,17 @@ synthetic scan).  A spike is moved to its neighbours' centroid, on their plane
 and inside their ring whatever the units (in a depth map's pixels and counts
 a ring's plane is steep, and a projection onto it along its normal threw a
 2 mm pit across the scan: a coin's IoU 0.98 -> 0.82); on a grid's
-triangulation the centroid is the vertex's own pixel.
+triangulation the centroid is the vertex's own pixel (a pair's spikes go to
+their reduced rings' centroids).  :func:`repaired_normals` recomputes the
+normals round the moved vertices and keeps every other.
 """
 from __future__ import annotations
 
+import numbers
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.sparse as sp
 
 from ..errors import ParameterError
 from .planarity import neighbour_planes
@@ -99,23 +108,109 @@ def find_spikes(points: np.ndarray, faces: np.ndarray, threshold: float = SPIKE_
     points : (n, 3) float;  faces : (f, 3) int;  threshold : noise sigmas a
     spike stands out from its ring (see the module docstring).
     """
-    if isinstance(threshold, bool) or not (isinstance(threshold, (int, float)) and np.isfinite(threshold)
-                                           and threshold > 0):
+    if isinstance(threshold, (bool, np.bool_)) or not (isinstance(threshold, numbers.Real) and np.isfinite(threshold)
+                                                       and threshold > 0):
         raise ParameterError(f"find_spikes: threshold must be a positive number of noise sigmas, got {threshold!r}")
     P = np.ascontiguousarray(_check_float3(points, "points"))  # one memory order, one rounding (a MeshSet's is F)
     A = vertex_adjacency(faces, P.shape[0])
-    # the orientation only signs the planarity; the tests are symmetric
-    centroid, m, spread, valid = neighbour_planes(P, vertex_normals(P, faces), A)
-    l = np.where(valid, np.einsum("ij,ij->i", P - centroid, m), 0.0)
-    sigma = max(robust_sigma(l[valid]) if valid.any() else 0.0, RESOLUTION * _median_edge(P, A))
-    cut = threshold * np.maximum(sigma, spread)
-    side = np.sign(l)
-    judged = valid & (np.diff(A.indptr) >= MIN_RING)
-    spike = judged & (side * l > cut) & (side * (l - _row_means(A, l)) > cut) & _beyond_ring(P, A, m, side, cut)
-    idx = np.flatnonzero(spike)
-    spike[idx] = side[idx] * l[idx] > threshold * _outer_spread(P, A, idx, centroid[idx], m[idx])
-    position = centroid[spike]
+    N = vertex_normals(P, faces)  # the orientation only signs the planarity; the tests are symmetric
+    ring = _Ring.of(P, A, N)
+    sigma = max(robust_sigma(ring.l[ring.valid]) if ring.valid.any() else 0.0, RESOLUTION * _median_edge(P, A))
+    single = ring.stands_out(P, sigma, threshold)
+    single &= ring.side * (ring.l - _row_means(A, ring.l)) > threshold * np.maximum(sigma, ring.spread)
+    single = _outer_agrees(P, A, ring, single, threshold)
+    A1, partner = _without_partner(A, ring, threshold * sigma, single)
+    paired = _Ring.of(P, A1, N)
+    pair = _outer_agrees(P, A, paired, _pairs(P, paired, partner, sigma, threshold), threshold)
+    spike = single | pair
+    position = np.where(single[:, None], ring.centroid, paired.centroid)[spike]
     return SpikeRepair(spike, position, float(sigma), float(threshold))
+
+
+@dataclass(frozen=True)
+class _Ring:
+    """Each vertex's neighbours' plane (:func:`neighbour_planes`) and the
+    vertex's signed distance ``l`` from it; ``A`` the neighbourhoods."""
+
+    A: object
+    centroid: np.ndarray
+    m: np.ndarray
+    spread: np.ndarray
+    valid: np.ndarray
+    l: np.ndarray
+
+    @classmethod
+    def of(cls, P: np.ndarray, A, N: np.ndarray) -> "_Ring":
+        centroid, m, spread, valid = neighbour_planes(P, N, A)
+        valid &= np.diff(A.indptr) >= MIN_RING
+        return cls(A, centroid, m, spread, valid, np.where(valid, np.einsum("ij,ij->i", P - centroid, m), 0.0))
+
+    @property
+    def side(self) -> np.ndarray:
+        return np.sign(self.l)
+
+    def stands_out(self, P: np.ndarray, sigma: float, threshold: float) -> np.ndarray:
+        """Off the plane and beyond every neighbour, by ``threshold`` x the
+        larger of ``sigma`` and the ring's spread."""
+        cut = threshold * np.maximum(sigma, self.spread)
+        return self.valid & (self.side * self.l > cut) & _beyond_ring(P, self.A, self.m, self.side, cut)
+
+
+def _without_partner(A, ring: _Ring, cut: float, single: np.ndarray):
+    """Each vertex's partner -- the neighbour whose own planarity stands
+    farthest out on the vertex's side, by more than ``cut``, and no single
+    spike (the other spike of a pair: the pair pulls every other neighbour's
+    plane, whose planarity takes the other sign) -- or -1, and the rings of
+    the vertices that stand out by ``cut`` themselves and have one, without
+    it (a CSR matrix whose other rows are empty: only those can be a pair's)."""
+    n = A.shape[0]
+    rows = np.repeat(np.arange(n), np.diff(A.indptr))
+    own = ring.valid & ~single & (ring.side * ring.l > cut)
+    at = own[rows] & ~single[A.indices]
+    out = ring.side[rows[at]] * ring.l[A.indices[at]]
+    rows_at, cols_at = rows[at], A.indices[at]
+    order = np.lexsort((-out, rows_at))
+    first_of_row = np.ones(order.size, dtype=bool)
+    first_of_row[1:] = rows_at[order[1:]] != rows_at[order[:-1]]
+    first = order[first_of_row]
+    first = first[out[first] > cut]
+    partner = np.full(n, -1)
+    partner[rows_at[first]] = cols_at[first]
+    has = partner >= 0
+    keep = has[rows] & (A.indices != partner[rows])
+    A1 = sp.csr_matrix((np.ones(int(keep.sum()), dtype=bool), (rows[keep], A.indices[keep])), shape=A.shape)
+    return A1, partner
+
+
+def _pairs(P: np.ndarray, ring: _Ring, partner: np.ndarray, sigma: float, threshold: float) -> np.ndarray:
+    """Two neighbouring spikes: each, partners of each other, stands out of
+    its ring without the other (``ring``), and the other stands beyond that
+    ring's plane on the same side by as much."""
+    cut = threshold * np.maximum(sigma, ring.spread)
+    out = ring.stands_out(P, sigma, threshold) & (partner >= 0)
+    j = np.where(out, partner, 0)
+    mutual = out & out[j] & (partner[j] == np.arange(P.shape[0])) & (ring.side[j] == ring.side)
+    return mutual & (ring.side * np.einsum("ij,ij->i", P[j] - ring.centroid, ring.m) > cut)
+
+
+def _outer_agrees(P: np.ndarray, A, ring: _Ring, mask: np.ndarray, threshold: float) -> np.ndarray:
+    """``mask`` where the outer ring goes on in the vertex's ring's plane, to
+    within 1 / ``threshold`` of the vertex's distance from it."""
+    idx = np.flatnonzero(mask)
+    out = mask.copy()
+    out[idx] = np.abs(ring.l[idx]) > threshold * _outer_spread(P, A, idx, ring.centroid[idx], ring.m[idx])
+    return out
+
+
+def repaired_normals(points: np.ndarray, faces: np.ndarray, normals: np.ndarray, spike: np.ndarray) -> np.ndarray:
+    """``normals`` (n, 3) with those of the moved vertices ``spike`` and of
+    their neighbours recomputed (area-weighted) from the repaired ``points``;
+    every other vertex keeps its own (a scan's normals as given)."""
+    A = vertex_adjacency(faces, len(points))
+    near = spike | (A @ spike.astype(np.int32) > 0)
+    out = np.array(normals, dtype=np.float64)
+    out[near] = vertex_normals(points, faces)[near]
+    return out
 
 
 def _beyond_ring(P: np.ndarray, A, m: np.ndarray, side: np.ndarray, cut: np.ndarray) -> np.ndarray:

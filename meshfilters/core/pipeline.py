@@ -30,7 +30,7 @@ from .bspline import BSplineSurface
 from .coarse import (GIVE_THE_REGION, SIGN_VALUE, SIGNS, CoarseResult, coarse_segmentation, default_pixel,
                      local_noise, region_sign, rings_the_border)
 from .depth import DepthScale, depth_scale
-from .despike import SPIKE_SIGMAS, SpikeRepair, find_spikes
+from .despike import SPIKE_SIGMAS, SpikeRepair, find_spikes, repaired_normals
 from .neighbours import fixed_subset
 from .parametrisation import Parametrisation, PatchOptions, graph_frame, parametrise_patch
 from .refine import RefineOptions, Refinement, refine_segmentation
@@ -312,12 +312,12 @@ class ReliefOptions:
     (:func:`~meshfilters.core.despike.find_spikes`), None to take the scan's
     vertices as they are."""
 
-    spikes: float | None = SPIKE_SIGMAS
     coarse: CoarseOptions = CoarseOptions()
     patch: PatchOptions = PatchOptions()
     fit: FitOptions = FitOptions()
     refine: RefineOptions = RefineOptions()
     boundary: BoundaryOptions | None = BoundaryOptions()
+    spikes: float | None = SPIKE_SIGMAS
 
 
 @dataclass(frozen=True)
@@ -361,6 +361,11 @@ class ReliefResult:
     unrolled: Unrolled | None = None
     spikes: SpikeRepair | None = None
 
+    def scan_points(self, points: np.ndarray) -> np.ndarray:
+        """The scan's ``points`` (n, 3) as the stages saw them: with the spikes
+        repaired (``points`` itself when none was moved)."""
+        return points if self.spikes is None or not self.spikes.count else self.spikes.applied(points)
+
 
 def extract_relief(points: np.ndarray, faces: np.ndarray, normals: np.ndarray | None = None,
                    options: ReliefOptions = ReliefOptions(), coarse: np.ndarray | None = None) -> ReliefResult:
@@ -374,8 +379,9 @@ def extract_relief(points: np.ndarray, faces: np.ndarray, normals: np.ndarray | 
     :func:`~meshfilters.core.coarse.mask_with_margin` does); its sign is
     ``options.coarse.sign``, or judged by
     :func:`~meshfilters.core.coarse.region_sign` when that is 'auto'.
-    The scan's spikes are repaired first (``options.spikes``); given normals
-    are used as they are.  Raises InputError for arrays of the wrong shape, FitError (naming the
+    The scan's spikes are repaired first (``options.spikes``), and the normals
+    round them recomputed (given normals are kept everywhere else).  Raises
+    InputError for arrays of the wrong shape, FitError (naming the
     stage) when a stage cannot run.
     """
     P, F, N, mask = _checked(points, faces, normals, coarse)
@@ -385,7 +391,7 @@ def extract_relief(points: np.ndarray, faces: np.ndarray, normals: np.ndarray | 
         spikes = clock("spikes", find_spikes, P, F, options.spikes)
         if spikes.count:
             P = spikes.applied(P)
-            N = vertex_normals(P, F) if normals is None else N  # the normals of the repaired scan
+            N = repaired_normals(P, F, N, spikes.spike)
     P, N, roll = unrolled_copy(P, N)  # a background that wraps round: every stage on the unrolled copy
     hint = N.mean(axis=0)
     if mask is None:
