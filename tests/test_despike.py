@@ -140,9 +140,9 @@ def test_the_filter_refuses_a_threshold_out_of_range():
 
 def test_spikes_on_a_coin_cost_the_segmentation_less_once_repaired():
     """A 40k coin in mm with 1 % of its vertices thrown 0.5 mm out (100 noise
-    sigmas): the repair finds 346 of the 395 (31 of the rest are pairs of
-    neighbours, which no single-vertex test sees) and moves nothing else; the
-    relief's IoU is 0.972 repaired, 0.951 as given (0.981 on the clean coin)."""
+    sigmas): the repair finds 370 of the 395 (pairs included) and moves
+    nothing else; the relief's IoU is 0.980 repaired, 0.959 as given (0.981
+    on the clean coin)."""
     from meshfilters.core import ReliefOptions, extract_relief
     from meshfilters.evaluate import segmentation_scores
 
@@ -155,9 +155,9 @@ def test_spikes_on_a_coin_cost_the_segmentation_less_once_repaired():
     repaired = extract_relief(scan.vertices, scan.faces)
     given = extract_relief(scan.vertices, scan.faces, options=ReliefOptions(spikes=None))
     found = repaired.spikes.spike
-    assert (found & scan.truth["spike"]).sum() > 0.8 * scan.truth["spike"].sum()
+    assert (found & scan.truth["spike"]).sum() > 0.9 * scan.truth["spike"].sum()
     assert not (found & ~scan.truth["spike"]).any()
-    assert iou(repaired) > 0.965
+    assert iou(repaired) > 0.975
     assert iou(given) < iou(repaired) - 0.01
 
 
