@@ -123,9 +123,7 @@ def set_scalar(ms, name: str, values) -> None:
     if get_scalar(ms, name) is None:
         m.add_vertex_custom_scalar_attribute(vals, name)
         return
-    tmp = _tmp_name()
-    m.add_vertex_custom_scalar_attribute(vals, tmp)
-    ms.compute_new_custom_scalar_attribute_per_vertex(name=name, expr=tmp)
+    ms.compute_new_custom_scalar_attribute_per_vertex(name=name, expr=_temporary_attribute(ms, vals))
 
 
 def _region(c: np.ndarray) -> tuple[np.ndarray, int]:
@@ -198,9 +196,7 @@ def get_quality(ms) -> np.ndarray | None:
 
 
 def set_quality(ms, values) -> None:
-    tmp = _tmp_name()
-    ms.current_mesh().add_vertex_custom_scalar_attribute(np.ascontiguousarray(values, dtype=np.float64), tmp)
-    ms.compute_scalar_by_function_per_vertex(q=tmp)
+    ms.compute_scalar_by_function_per_vertex(q=_temporary_attribute(ms, values))
 
 
 def set_heights(ms, height: np.ndarray, foot_uv: np.ndarray, depth: WorkingCopy = WorkingCopy()) -> None:
@@ -227,9 +223,7 @@ def get_selection(ms) -> np.ndarray:
 
 def set_selection(ms, mask) -> None:
     """Vertex selection = ``mask`` (n,) bool; faces keep their own selection."""
-    tmp = _tmp_name()
-    ms.current_mesh().add_vertex_custom_scalar_attribute(np.asarray(mask, dtype=np.float64), tmp)
-    ms.compute_selection_by_condition_per_vertex(condselect=f"{tmp} > 0.5")
+    ms.compute_selection_by_condition_per_vertex(condselect=f"{_temporary_attribute(ms, mask)} > 0.5")
 
 
 def set_vertices(ms, V: np.ndarray) -> None:
@@ -251,13 +245,15 @@ def set_normals(ms, N: np.ndarray) -> None:
 def _columns_as_attributes(ms, values: np.ndarray) -> list[str]:
     """The columns of ``values`` (n, k) as temporary custom attributes of the
     current mesh; their names, for an expression filter."""
-    m = ms.current_mesh()
-    names = []
-    for c in range(values.shape[1]):
-        name = _tmp_name()
-        m.add_vertex_custom_scalar_attribute(np.ascontiguousarray(values[:, c], dtype=np.float64), name)
-        names.append(name)
-    return names
+    return [_temporary_attribute(ms, values[:, c]) for c in range(values.shape[1])]
+
+
+def _temporary_attribute(ms, values) -> str:
+    """``values`` (n,) as a temporary custom attribute of the current mesh; its
+    name, for an expression filter."""
+    name = _tmp_name()
+    ms.current_mesh().add_vertex_custom_scalar_attribute(np.ascontiguousarray(values, dtype=np.float64), name)
+    return name
 
 
 def set_colors(ms, rgb) -> None:

@@ -606,8 +606,10 @@ def _is_raised_rim(ring: _Field, inside: _Field, xy: np.ndarray) -> bool:
     0.5 mm bowl, its relief 67 % of the face, was read engraved: IoU 0.298
     with no hidden background; raised, 0.462 with 0.998), while a field that
     reaches in from the border is one piece."""
-    between = np.mean(~ring.inlier & ~inside.inlier)
-    return bool(between >= RIM_BETWEEN_SHARE and rings_the_border(xy, border_pieces(xy, ring.inlier)))
+    if np.mean(~ring.inlier & ~inside.inlier) < RIM_BETWEEN_SHARE:
+        return False
+    ras, occ, d = _border_raster(xy)  # one raster for the pieces and their depth
+    return _only_rings(_depth_share(ras, d), _pieces_reaching(ras, occ, d, ring.inlier))
 
 
 def _is_flat_top(level: _Field, mix: _Field) -> bool:
@@ -1604,6 +1606,11 @@ def border_depth(xy: np.ndarray) -> np.ndarray:
     largest such distance (one pixel's share at the border, 1 deepest in;
     a scan a few pixels across never reads as far in; :func:`_border_raster`)."""
     ras, _, d = _border_raster(xy)
+    return _depth_share(ras, d)
+
+
+def _depth_share(ras: "Raster", d: np.ndarray) -> np.ndarray:
+    """:func:`border_depth` from :func:`_border_raster`'s raster and distances."""
     return ras.lookup(d) / max(float(d.max()), 1.0)
 
 
@@ -1612,7 +1619,11 @@ def border_pieces(xy: np.ndarray, inside: np.ndarray) -> np.ndarray:
     ``xy``) whose 8-connected piece of the data (the majority of each pixel of
     :func:`_border_raster`) reaches the data's outer border: a rim, not the
     islands on its level inside it (a bust's top as high as the rim's)."""
-    ras, occ, d = _border_raster(xy)
+    return _pieces_reaching(*_border_raster(xy), inside)
+
+
+def _pieces_reaching(ras: "Raster", occ: np.ndarray, d: np.ndarray, inside: np.ndarray) -> np.ndarray:
+    """:func:`border_pieces` on :func:`_border_raster`'s raster, data and distances."""
     img = ras.rasterise(np.asarray(inside, dtype=bool))[0] & occ
     lab, _ = _pieces(ras, img)
     touching = np.unique(lab[img & (d <= 1.0)])
@@ -1632,7 +1643,12 @@ RING_QUANTILE = 0.9
 def rings_the_border(xy: np.ndarray, inside: np.ndarray) -> bool:
     """Whether the points ``inside`` (bool over the plane coordinates ``xy``)
     only ring the data's border (:data:`RING_REACH`)."""
-    return bool(inside.any() and np.quantile(border_depth(xy)[inside], RING_QUANTILE) < RING_REACH)
+    return _only_rings(border_depth(xy), inside)
+
+
+def _only_rings(depth: np.ndarray, inside: np.ndarray) -> bool:
+    """:func:`rings_the_border` from the points' :func:`border_depth`."""
+    return bool(inside.any() and np.quantile(depth[inside], RING_QUANTILE) < RING_REACH)
 
 
 def largest_field_share(xy: np.ndarray, px: float, mask: np.ndarray) -> float:

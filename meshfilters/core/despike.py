@@ -117,7 +117,7 @@ def find_spikes(points: np.ndarray, faces: np.ndarray, threshold: float = SPIKE_
     ring = _Ring.of(P, A, N)
     sigma = max(robust_sigma(ring.l[ring.valid]) if ring.valid.any() else 0.0, RESOLUTION * _median_edge(P, A))
     single = ring.stands_out(P, sigma, threshold)
-    single &= ring.side * (ring.l - _row_means(A, ring.l)) > threshold * np.maximum(sigma, ring.spread)
+    single &= ring.side * (ring.l - _row_means(A, ring.l)) > ring.cut(sigma, threshold)
     single = _outer_agrees(P, A, ring, single, threshold)
     A1, partner = _without_partner(A, ring, threshold * sigma, single)
     paired = _Ring.of(P, A1, N)
@@ -149,10 +149,14 @@ class _Ring:
     def side(self) -> np.ndarray:
         return np.sign(self.l)
 
+    def cut(self, sigma: float, threshold: float) -> np.ndarray:
+        """How far a spike stands out: ``threshold`` x the larger of ``sigma``
+        and the ring's spread."""
+        return threshold * np.maximum(sigma, self.spread)
+
     def stands_out(self, P: np.ndarray, sigma: float, threshold: float) -> np.ndarray:
-        """Off the plane and beyond every neighbour, by ``threshold`` x the
-        larger of ``sigma`` and the ring's spread."""
-        cut = threshold * np.maximum(sigma, self.spread)
+        """Off the plane and beyond every neighbour, by :meth:`cut`."""
+        cut = self.cut(sigma, threshold)
         return self.valid & (self.side * self.l > cut) & _beyond_ring(P, self.A, self.m, self.side, cut)
 
 
@@ -164,7 +168,7 @@ def _without_partner(A, ring: _Ring, cut: float, single: np.ndarray):
     the vertices that stand out by ``cut`` themselves and have one, without
     it (a CSR matrix whose other rows are empty: only those can be a pair's)."""
     n = A.shape[0]
-    rows = np.repeat(np.arange(n), np.diff(A.indptr))
+    rows = _row_index(A)
     own = ring.valid & ~single & (ring.side * ring.l > cut)
     at = own[rows] & ~single[A.indices]
     out = ring.side[rows[at]] * ring.l[A.indices[at]]
@@ -186,7 +190,7 @@ def _pairs(P: np.ndarray, ring: _Ring, partner: np.ndarray, sigma: float, thresh
     """Two neighbouring spikes: each, partners of each other, stands out of
     its ring without the other (``ring``), and the other stands beyond that
     ring's plane on the same side by as much."""
-    cut = threshold * np.maximum(sigma, ring.spread)
+    cut = ring.cut(sigma, threshold)
     out = ring.stands_out(P, sigma, threshold) & (partner >= 0)
     j = np.where(out, partner, 0)
     mutual = out & out[j] & (partner[j] == np.arange(P.shape[0])) & (ring.side[j] == ring.side)
@@ -216,7 +220,7 @@ def repaired_normals(points: np.ndarray, faces: np.ndarray, normals: np.ndarray,
 def _beyond_ring(P: np.ndarray, A, m: np.ndarray, side: np.ndarray, cut: np.ndarray) -> np.ndarray:
     """Per vertex, whether it stands beyond every neighbour, by ``cut`` along
     its ring's normal ``m`` on its ``side``."""
-    rows = np.repeat(np.arange(P.shape[0]), np.diff(A.indptr))
+    rows = _row_index(A)
     beyond = side[rows] * np.einsum("ij,ij->i", P[rows] - P[A.indices], m[rows]) > cut[rows]
     return np.bincount(rows[~beyond], minlength=P.shape[0]) == 0
 
@@ -234,7 +238,7 @@ def _outer_spread(P: np.ndarray, A, idx: np.ndarray, centroid: np.ndarray, m: np
     paths = (near @ A.astype(np.int32)).tocsr()
     outer = (paths - paths.multiply(near)).tocsr()  # drop the 1-ring (near holds ones)
     outer.eliminate_zeros()
-    rows = np.repeat(np.arange(idx.size), np.diff(outer.indptr))
+    rows = _row_index(outer)
     cols = outer.indices
     keep = cols != idx[rows]
     rows, cols = rows[keep], cols[keep]
@@ -246,6 +250,11 @@ def _outer_spread(P: np.ndarray, A, idx: np.ndarray, centroid: np.ndarray, m: np
     has = counts > 0
     spread[has] = MAD_TO_SIGMA * d[starts[has] + (counts[has] - 1) // 2]
     return spread
+
+
+def _row_index(A) -> np.ndarray:
+    """The row of each stored entry of the CSR matrix ``A``, in storage order."""
+    return np.repeat(np.arange(A.shape[0]), np.diff(A.indptr))
 
 
 def _median_edge(P: np.ndarray, A) -> float:
