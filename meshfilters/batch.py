@@ -21,6 +21,7 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import asdict, dataclass
 
 from .atomic import atomic_path
+from .core.coarse import SIGN_NAME
 from .errors import InputError
 
 #: File extensions a folder given as input is searched for (meshes pymeshlab reads).
@@ -41,6 +42,18 @@ class ScanResult:
     eps_B: float = float("nan")
     seconds: float = 0.0
     error: str = ""
+    sign: str = ""  # the coarse stage's: 'raised', 'engraved', '... (guessed)' when read for want of evidence
+
+
+def sign_read(steps: list[dict]) -> str:
+    """The relief's sign as a script's coarse step read it ('' without one):
+    'raised' or 'engraved', with '(guessed)' where the heights gave no
+    evidence of it (the coarse filter's ``sign_guessed``)."""
+    coarse = [r for r in steps if "sign_guessed" in r]
+    if not coarse:
+        return ""
+    name = SIGN_NAME.get(int(coarse[-1]["sign"]), "")
+    return f"{name} (guessed)" if coarse[-1]["sign_guessed"] else name
 
 
 def expand_inputs(items: list[str]) -> list[str]:
@@ -155,6 +168,7 @@ def _one(script: str, input_path: str, output_path: str, overrides: dict) -> Sca
         fits = [r for r in steps if "eps_B" in r]
         res.vertices, res.relief_share = steps[-1]["vertices"], steps[-1]["relief_share"]
         res.eps_B = float(fits[-1]["eps_B"]) if fits else float("nan")
+        res.sign = sign_read(steps)
     res.seconds = time.perf_counter() - t0
     return res
 
@@ -245,9 +259,9 @@ def run_batch(script: str, inputs: list[str], out_dir: str, overrides: dict, job
 
 def summary_table(results: list[ScanResult]) -> str:
     """The batch's summary as a Markdown table, failures with their reason."""
-    rows = ["| scan | status | vertices | relief share | eps_B | seconds |", "|---|---|---|---|---|---|"]
+    rows = ["| scan | status | vertices | relief share | sign | eps_B | seconds |", "|---|---|---|---|---|---|---|"]
     for r in results:
         status = r.status if r.status == "ok" else f"failed: {r.error}"
-        rows.append(f"| {os.path.basename(r.input)} | {status} | {r.vertices} | {r.relief_share:.3f} | "
+        rows.append(f"| {os.path.basename(r.input)} | {status} | {r.vertices} | {r.relief_share:.3f} | {r.sign} | "
                     f"{r.eps_B:.4g} | {r.seconds:.1f} |")
     return "\n".join(rows)

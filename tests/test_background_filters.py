@@ -11,6 +11,8 @@ Accuracy measures (the paper's Fig. 3):
 
 Distances are foot-point distances, started from each vertex's parameters.
 """
+import logging
+
 import numpy as np
 import pymeshlab
 import pytest
@@ -22,7 +24,7 @@ from meshfilters.core.bspline import BSplineFitter, foot_points
 from meshfilters.core.choice import CANDIDATES, NET_CANDIDATES
 from meshfilters.errors import FitError, InputError
 from meshfilters.filters.background import FIT_NAME, HEIGHT_NAME, PARAM_NAME
-from meshfilters.filters.coarse import NAME as COARSE_NAME
+from meshfilters.filters.coarse import NAME as COARSE_NAME, guessed_sign_note
 
 
 # ------------------------------------------------------------------ helpers
@@ -423,5 +425,22 @@ def test_automatic_coarse_covers_the_outer_region(scan_fixture, request, meshset
     outer = scan.truth["outer"]
     assert mask[scan.truth["label"] == 1].mean() >= 0.99  # the relief, not its wide holes' field
     assert mask[~outer].mean() < 0.10
-    assert rep["sign"] == 1  # a raised relief
+    assert rep["sign"] == 1 and not rep["sign_guessed"]  # a raised relief, read from the heights
     assert rep["noise"] == pytest.approx(0.08, rel=0.25)  # the scanner's sigma
+
+
+@pytest.mark.parametrize("noise_model, guessed", [("correlated", True), ("normal", False)])
+def test_a_sign_read_for_want_of_evidence_is_said(noise_model, guessed, meshset_from, caplog):
+    """A 20k coin with its 0.015 mm of noise shared between neighbours: its
+    bust and legend lie in both readings of the field (neither is one level),
+    so the raised sign is the default, and the filter says so and what to set;
+    with white noise the same coin's heights decide it.  Given, a sign is no guess."""
+    scan = synthetic.make_coin(20_000, noise=0.015, seed=1, sampling="grid", tilt_deg=5, noise_model=noise_model)
+    ms = meshset_from(scan.vertices, scan.faces)
+    with caplog.at_level(logging.INFO, logger="meshfilters"):
+        rep = ms.compute_selection_by_relief_coarse_per_vertex()
+    assert rep["sign"] == 1 and rep["sign_guessed"] is guessed
+    notes = [r.getMessage() for r in caplog.records if "no evidence of the relief's sign" in r.getMessage()]
+    assert notes == ([guessed_sign_note(1)] if guessed else [])
+    assert not guessed or f"{COARSE_NAME}.relief_sign=engraved" in notes[0]
+    assert not ms.compute_selection_by_relief_coarse_per_vertex(relief_sign="raised")["sign_guessed"]

@@ -1,8 +1,10 @@
 """Coarse segmentation of the relief (the paper's starting point) as a filter."""
 from __future__ import annotations
 
+import logging
+
 from .. import meshset as mds
-from ..core.coarse import SIGN_VALUE, SIGNS, mask_with_margin, polygon_mask, region_sign
+from ..core.coarse import SIGN_NAME, SIGN_VALUE, SIGNS, mask_with_margin, polygon_mask, region_sign
 from ..core.pipeline import COARSE_WORKING_VERTICES, CoarseOptions, segment_coarse
 from ..errors import FitError, InputError
 from ..io import read_pp
@@ -10,6 +12,17 @@ from ..params import Param
 from ..registry import register
 
 NAME = "compute_selection_by_relief_coarse_per_vertex"
+
+log = logging.getLogger("meshfilters")
+
+
+def guessed_sign_note(sign: int) -> str:
+    """The stage note when the automatic source read the relief's ``sign``
+    (+1 / -1) for want of evidence: what was read and what the user can set."""
+    other = SIGN_NAME[-sign]
+    return (f"  coarse: the heights gave no evidence of the relief's sign (neither reading of the field is one "
+            f"level); read {SIGN_NAME[sign]}, the default. If it is {other}, set {NAME}.relief_sign={other}")
+
 
 def _given_region(ms, m, source, quality_threshold, pp_file, V, hint, roll=None):
     """The vertex mask of a user-given coarse region (before its margin); V
@@ -64,17 +77,18 @@ def _given_region(ms, m, source, quality_threshold, pp_file, V, hint, roll=None)
         Param("quality_threshold", "float", 0.5, "Vertices with quality above this are relief (quality source)."),
         Param("pp_file", "path", "", "MeshLab PickPoints .pp file with the contour points, in order (polygon source)."),
     ),
-    returns=("selected", "fraction", "sign", "noise", "threshold", "margin"),
+    returns=("selected", "fraction", "sign", "sign_guessed", "noise", "threshold", "margin"),
 )
 def _coarse_filter(ms, source, margin, relief_sign, threshold, closing, fill_holes, quality_threshold, pp_file):
     m = mds.scan_mesh(ms, NAME, need_faces=False)
     V, N, roll = mds.unrolled_scan(ms)  # a background that wraps round: segmented unrolled, as extract_relief does
     hint = N.mean(axis=0)
-    noise, thr = float("nan"), float("nan")
+    noise, thr, guessed = float("nan"), float("nan"), False
     try:
         if source == "automatic":
             res = segment_coarse(V, hint, CoarseOptions(relief_sign, threshold, closing, margin), N)
             mask, sign, noise, thr, margin = res.mask, res.sign, res.noise, res.threshold, res.margin
+            guessed = res.sign_by_default
         else:
             base = _given_region(ms, m, source, quality_threshold, pp_file, V, hint, roll)
             mask = mask_with_margin(V, hint, base, margin, fill_holes=fill_holes)
@@ -82,5 +96,7 @@ def _coarse_filter(ms, source, margin, relief_sign, threshold, closing, fill_hol
     except FitError as e:
         raise FitError(f"{NAME}: {e}") from None
     mds.set_coarse_region(ms, mask, sign)
+    if guessed:
+        log.info(guessed_sign_note(int(sign)))
     return {"selected": int(mask.sum()), "fraction": float(mask.mean()), "sign": int(sign),
-            "noise": float(noise), "threshold": float(thr), "margin": float(margin)}
+            "sign_guessed": bool(guessed), "noise": float(noise), "threshold": float(thr), "margin": float(margin)}
