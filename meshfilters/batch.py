@@ -42,18 +42,19 @@ class ScanResult:
     eps_B: float = float("nan")
     seconds: float = 0.0
     error: str = ""
-    sign: str = ""  # the coarse stage's: 'raised', 'engraved', '... (guessed)' when read for want of evidence
+    sign: str = ""  # the relief's sign as the coarse step read it: 'raised', 'engraved' ('' without one)
+    sign_guessed: bool = False  # ... for want of evidence (the coarse filter's ``sign_guessed``)
 
 
-def sign_read(steps: list[dict]) -> str:
-    """The relief's sign as a script's coarse step read it ('' without one):
-    'raised' or 'engraved', with '(guessed)' where the heights gave no
-    evidence of it (the coarse filter's ``sign_guessed``)."""
-    coarse = [r for r in steps if "sign_guessed" in r]
+def sign_read(steps: list[dict]) -> tuple[str, bool]:
+    """(the relief's sign as a script's coarse step read it, 'raised' or
+    'engraved' ('' without one); whether it was a guess)."""
+    from .filters.coarse import GUESSED_KEY
+
+    coarse = [r for r in steps if GUESSED_KEY in r]
     if not coarse:
-        return ""
-    name = SIGN_NAME.get(int(coarse[-1]["sign"]), "")
-    return f"{name} (guessed)" if coarse[-1]["sign_guessed"] else name
+        return "", False
+    return SIGN_NAME.get(int(coarse[-1]["sign"]), ""), bool(coarse[-1][GUESSED_KEY])
 
 
 def expand_inputs(items: list[str]) -> list[str]:
@@ -168,7 +169,7 @@ def _one(script: str, input_path: str, output_path: str, overrides: dict) -> Sca
         fits = [r for r in steps if "eps_B" in r]
         res.vertices, res.relief_share = steps[-1]["vertices"], steps[-1]["relief_share"]
         res.eps_B = float(fits[-1]["eps_B"]) if fits else float("nan")
-        res.sign = sign_read(steps)
+        res.sign, res.sign_guessed = sign_read(steps)
     res.seconds = time.perf_counter() - t0
     return res
 
@@ -262,6 +263,7 @@ def summary_table(results: list[ScanResult]) -> str:
     rows = ["| scan | status | vertices | relief share | sign | eps_B | seconds |", "|---|---|---|---|---|---|---|"]
     for r in results:
         status = r.status if r.status == "ok" else f"failed: {r.error}"
-        rows.append(f"| {os.path.basename(r.input)} | {status} | {r.vertices} | {r.relief_share:.3f} | {r.sign} | "
+        sign = f"{r.sign} (guessed)" if r.sign_guessed else r.sign
+        rows.append(f"| {os.path.basename(r.input)} | {status} | {r.vertices} | {r.relief_share:.3f} | {sign} | "
                     f"{r.eps_B:.4g} | {r.seconds:.1f} |")
     return "\n".join(rows)

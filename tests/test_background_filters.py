@@ -430,17 +430,27 @@ def test_automatic_coarse_covers_the_outer_region(scan_fixture, request, meshset
 
 
 @pytest.mark.parametrize("noise_model, guessed", [("correlated", True), ("normal", False)])
-def test_a_sign_read_for_want_of_evidence_is_said(noise_model, guessed, meshset_from, caplog):
+def test_a_sign_read_for_want_of_evidence_is_said(noise_model, guessed, meshset_from, monkeypatch):
     """A 20k coin with its 0.015 mm of noise shared between neighbours: its
     bust and legend lie in both readings of the field (neither is one level),
     so the raised sign is the default, and the filter says so and what to set;
     with white noise the same coin's heights decide it.  Given, a sign is no guess."""
     scan = synthetic.make_coin(20_000, noise=0.015, seed=1, sampling="grid", tilt_deg=5, noise_model=noise_model)
     ms = meshset_from(scan.vertices, scan.faces)
-    with caplog.at_level(logging.INFO, logger="meshfilters"):
+    records = []
+    handler = logging.Handler(logging.INFO)
+    handler.emit = records.append
+    log = logging.getLogger("meshfilters")
+    monkeypatch.setattr(log, "handlers", [handler])  # only ours: the CLI, run in-process by other tests, set its own
+    monkeypatch.setattr(log, "propagate", False)
+    level = log.level
+    log.setLevel(logging.INFO)
+    try:
         rep = ms.compute_selection_by_relief_coarse_per_vertex()
+    finally:
+        log.setLevel(level)
     assert rep["sign"] == 1 and rep["sign_guessed"] is guessed
-    notes = [r.getMessage() for r in caplog.records if "no evidence of the relief's sign" in r.getMessage()]
+    notes = [r.getMessage() for r in records if "did not tell the relief's sign" in r.getMessage()]
     assert notes == ([guessed_sign_note(1)] if guessed else [])
     assert not guessed or f"{COARSE_NAME}.relief_sign=engraved" in notes[0]
     assert not ms.compute_selection_by_relief_coarse_per_vertex(relief_sign="raised")["sign_guessed"]

@@ -49,7 +49,8 @@ def test_a_batch_writes_the_bytes_run_writes_and_reports_a_failed_scan(scans, tm
     summary = {row["input"].rsplit("/", 1)[-1]: row for row in json.loads((tmp_path / SUMMARY_NAME).read_text())}
     assert summary["broken.ply"]["status"] == "failed" and "broken.ply" in summary["broken.ply"]["error"]
     assert all(summary[f"s{i}.ply"]["status"] == "ok" and 0.02 < summary[f"s{i}.ply"]["relief_share"] < 0.3
-               and summary[f"s{i}.ply"]["sign"] == "raised" for i in range(3))  # read from the heights, no guess
+               and summary[f"s{i}.ply"]["sign"] == "raised" and not summary[f"s{i}.ply"]["sign_guessed"]
+               for i in range(3))  # read from the heights, no guess
     table = r.stdout.splitlines()
     assert table[0].startswith("| scan | status") and "| sign |" in table[0] and len(table) == 6
     assert any(line.startswith("| broken.ply | failed: ") for line in table)
@@ -144,9 +145,11 @@ def test_a_batch_stopped_half_way_leaves_whole_outputs(scans, tmp_path):
 
 def test_the_summary_says_where_the_sign_was_a_guess():
     """The coarse step's sign in the summary, '(guessed)' where it came for want of evidence."""
-    from meshfilters.batch import sign_read
+    from meshfilters.batch import ScanResult, sign_read, summary_table
 
     coarse = {"selected": 10, "sign": -1, "sign_guessed": False}
-    assert sign_read([{"eps_B": 0.01}]) == ""  # no coarse step
-    assert sign_read([coarse, {"eps_B": 0.01}]) == "engraved"
-    assert sign_read([dict(coarse, sign=1, sign_guessed=True), {"eps_B": 0.01}]) == "raised (guessed)"
+    assert sign_read([{"eps_B": 0.01}]) == ("", False)  # no coarse step
+    assert sign_read([coarse, {"eps_B": 0.01}]) == ("engraved", False)
+    assert sign_read([dict(coarse, sign=1, sign_guessed=True), {"eps_B": 0.01}]) == ("raised", True)
+    row = summary_table([ScanResult("a/s.ply", "o/s.ply", "ok", 100, 0.5, 0.01, 1.0, "", "raised", True)])
+    assert row.splitlines()[-1].startswith("| s.ply | ok | 100 | 0.500 | raised (guessed) | 0.01 |")

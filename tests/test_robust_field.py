@@ -274,6 +274,23 @@ def test_a_local_pass_without_evidence_keeps_the_vertex_sign():
     assert res.sign == -1 and not res.sign_by_default and res.mask[scan.truth["label"] == 1].mean() > 0.9
 
 
+@pytest.mark.parametrize("other_sign, other_guessed, guessed", [
+    (1, False, False),  # another reading had evidence for the same sign: no guess
+    (1, True, True),  # it guessed too
+    (-1, False, True),  # its evidence was for the other sign: the sign kept is still a guess
+])
+def test_a_sign_is_a_guess_only_where_no_reading_had_evidence_for_it(other_sign, other_guessed, guessed):
+    """A working copy or a local pass that reads the sign by default, after a
+    reading of the same scan that read it from evidence, has no guess to report."""
+    from meshfilters.core.coarse import CoarseResult, confirmed_sign
+
+    def reading(sign, by_default):
+        return CoarseResult(np.zeros(4, dtype=bool), sign, np.zeros(4), 0.01, 0.04, 0, sign_by_default=by_default)
+
+    assert confirmed_sign(reading(1, True), reading(other_sign, other_guessed)).sign_by_default is guessed
+    assert confirmed_sign(reading(1, False), reading(other_sign, True)).sign_by_default is False
+
+
 def _reading(share, spread, first, n=1000):
     """A stiff reading (:class:`coarse._Field`) holding ``share`` of ``n``
     points, the first ones or the last ones."""

@@ -1182,9 +1182,20 @@ def coarse_segmentation(points: np.ndarray, normal_hint: np.ndarray, sign: str =
         # for want of evidence of its own the local pass keeps the per-vertex sign
         loc = _local_pass(segment, sign, res, fitted, xy, px)
         if _local_replaces(loc, res, size):
-            loc = replace(loc, sign_by_default=loc.sign_by_default and res.sign_by_default)
-            res = _with_vertex_regions(loc, _vertex_pass_of_sign(segment, loc.sign, res), xy, px, closing, min_region)
+            res = _with_vertex_regions(confirmed_sign(loc, res), _vertex_pass_of_sign(segment, loc.sign, res), xy, px,
+                                       closing, min_region)
+        else:
+            res = confirmed_sign(res, loc)
     return _with_off_field(res, xy, px)
+
+
+def confirmed_sign(kept: CoarseResult, other: CoarseResult) -> CoarseResult:
+    """``kept``, its sign no longer a guess (:attr:`CoarseResult.sign_by_default`)
+    where ``other``, another reading of the same scan, read that sign from
+    evidence: a guess is a sign no reading had evidence for."""
+    if kept.sign_by_default and other.sign == kept.sign and not other.sign_by_default:
+        return replace(kept, sign_by_default=False)
+    return kept
 
 
 #: The local reading's means spread this many times what white noise keeps

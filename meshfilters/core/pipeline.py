@@ -27,8 +27,8 @@ from ..errors import FitError, InputError, ParameterError
 from .background import FitOptions, FitSummary, fit_background, patch_heights
 from .boundary import BoundaryOptions, BoundaryResult, place_boundary
 from .bspline import BSplineSurface
-from .coarse import (GIVE_THE_REGION, SIGN_VALUE, SIGNS, CoarseResult, coarse_segmentation, default_pixel,
-                     local_noise, region_sign, rings_the_border)
+from .coarse import (GIVE_THE_REGION, SIGN_VALUE, SIGNS, CoarseResult, coarse_segmentation, confirmed_sign,
+                     default_pixel, local_noise, region_sign, rings_the_border)
 from .depth import DepthScale, depth_scale
 from .despike import SPIKE_SIGMAS, SpikeRepair, find_spikes, repaired_normals
 from .neighbours import fixed_subset
@@ -283,7 +283,7 @@ def _coarse_on_working_copy(points, normal_hint, options: CoarseOptions, normals
                                normals=NW, local_first=res.averaging == "local")
     if _copy_gives_way(work, res, options.sign):
         return res
-    return replace(work, height=depth.heights(work.height), noise=float(depth.heights(work.noise)),
+    return replace(confirmed_sign(work, res), height=depth.heights(work.height), noise=float(depth.heights(work.noise)),
                    threshold=float(depth.heights(work.threshold)))
 
 

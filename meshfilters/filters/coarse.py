@@ -13,6 +13,10 @@ from ..registry import register
 
 NAME = "compute_selection_by_relief_coarse_per_vertex"
 
+#: The key of the filter's result saying the sign was read for want of
+#: evidence (a batch's summary finds the coarse step of a script by it).
+GUESSED_KEY = "sign_guessed"
+
 log = logging.getLogger("meshfilters")
 
 
@@ -20,8 +24,8 @@ def guessed_sign_note(sign: int) -> str:
     """The stage note when the automatic source read the relief's ``sign``
     (+1 / -1) for want of evidence: what was read and what the user can set."""
     other = SIGN_NAME[-sign]
-    return (f"  coarse: the heights gave no evidence of the relief's sign (neither reading of the field is one "
-            f"level); read {SIGN_NAME[sign]}, the default. If it is {other}, set {NAME}.relief_sign={other}")
+    return (f"  coarse: the heights did not tell the relief's sign (no reading of the field under it decided); "
+            f"read {SIGN_NAME[sign]}, the default. If it is {other}, set {NAME}.relief_sign={other}")
 
 
 def _given_region(ms, m, source, quality_threshold, pp_file, V, hint, roll=None):
@@ -77,7 +81,7 @@ def _given_region(ms, m, source, quality_threshold, pp_file, V, hint, roll=None)
         Param("quality_threshold", "float", 0.5, "Vertices with quality above this are relief (quality source)."),
         Param("pp_file", "path", "", "MeshLab PickPoints .pp file with the contour points, in order (polygon source)."),
     ),
-    returns=("selected", "fraction", "sign", "sign_guessed", "noise", "threshold", "margin"),
+    returns=("selected", "fraction", "sign", GUESSED_KEY, "noise", "threshold", "margin"),
 )
 def _coarse_filter(ms, source, margin, relief_sign, threshold, closing, fill_holes, quality_threshold, pp_file):
     m = mds.scan_mesh(ms, NAME, need_faces=False)
@@ -99,4 +103,4 @@ def _coarse_filter(ms, source, margin, relief_sign, threshold, closing, fill_hol
     if guessed:
         log.info(guessed_sign_note(int(sign)))
     return {"selected": int(mask.sum()), "fraction": float(mask.mean()), "sign": int(sign),
-            "sign_guessed": bool(guessed), "noise": float(noise), "threshold": float(thr), "margin": float(margin)}
+            GUESSED_KEY: bool(guessed), "noise": float(noise), "threshold": float(thr), "margin": float(margin)}
