@@ -1184,8 +1184,6 @@ def coarse_segmentation(points: np.ndarray, normal_hint: np.ndarray, sign: str =
         if _local_replaces(loc, res, size):
             res = _with_vertex_regions(confirmed_sign(loc, res), _vertex_pass_of_sign(segment, loc.sign, res), xy, px,
                                        closing, min_region)
-        else:
-            res = confirmed_sign(res, loc)
     return _with_off_field(res, xy, px)
 
 
