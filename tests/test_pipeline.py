@@ -120,7 +120,7 @@ def test_refit_loop_reports_rounds_and_converges(figure_run):
     assert np.isnan(svm["log"][-1]["refit_eps_B"])
     assert svm["log"][0]["changed"] == 1.0
     # once the holes are background the labels settle: far fewer change in the last round
-    assert svm["log"][-1]["changed"] < 0.01
+    assert svm["log"][-1]["changed"] < 0.01 and not svm["diverged"]
 
 
 @pytest.mark.skipif(not GELSIGHT.is_file(), reason="../shared/data/real/gelsight_grooves.ply is absent")

@@ -976,3 +976,32 @@ def test_the_working_copy_maps_points_normals_and_heights_back():
     np.testing.assert_allclose(d.normals_to_working(n), working, atol=1e-12)
     np.testing.assert_allclose(d.heights(d.heights_to_working(P[:, 0])), P[:, 0])
     assert DepthScale().identity and DepthScale().to_working(P) is not None
+
+
+def test_a_refit_loop_that_diverges_keeps_the_round_before():
+    """A 50k height-map coin of ``bench_coins.py --seed 21 --sampling grid``
+    (0.02 mm, tilted 7 degrees in a 0.5 mm bowl, its bust as high as its rim,
+    the relief 67 % of the face): the coarse region misses the bust's low
+    slopes, each refit fits them as background and the next round loses more
+    relief (changed 5.9 % then 8.9 %; IoU 0.643, 0.591, 0.448 round by round,
+    0.466 at the end).  The third round changes more labels than the second:
+    the second's labels and background are kept (0.594 at the end)."""
+    from meshfilters.synthetic.coin_design import CoinDesign
+
+    design = CoinDesign(portrait_scale=1.19, portrait_height=0.12, portrait_rise=0.42, rim_width=1.04,
+                        rim_height=0.33, letter_height=0.14)
+    scan = synthetic.make_coin(50_000, noise=0.02, seed=39, units="pixel", tilt_deg=7.0, bowl=0.5, design=design,
+                               sampling="grid")
+    res = extract_relief(scan.vertices, scan.faces)
+    ref = res.refinement
+    assert ref.diverged and [r.round for r in ref.rounds] == [1, 2, 3] and ref.refitted
+    assert ref.rounds[2].changed > ref.rounds[1].changed
+    assert ref.label.sum() == ref.rounds[1].relief  # the second round's labels, not the third's
+    assert segmentation_scores(res.label, scan.truth["label"] == 1, scan.truth["hidden"])["iou"] > 0.55
+
+
+@pytest.mark.parametrize("changed, before, diverges", [(0.089, 0.059, True), (0.006, 0.015, False), (0.02, 0.02, False)])
+def test_a_round_diverges_when_it_changes_more_labels_than_the_one_before(changed, before, diverges):
+    from meshfilters.core.refine import _diverges
+
+    assert _diverges(changed, before) is diverges

@@ -121,7 +121,8 @@ class Refinement:
     the input surface when no refit ran: ``refitted``); the ``rounds``; the
     last ``relief_height`` (mesh units), ``strip_width``, ``n_support``; the
     smoothing radius used; the ``sign`` used (see :func:`resolve_sign`);
-    total seconds."""
+    total seconds; ``diverged``: the last round changed more labels than the
+    one before (:func:`_diverges`), whose labels and background were kept."""
 
     label: np.ndarray
     height: np.ndarray
@@ -135,6 +136,7 @@ class Refinement:
     smooth_radius: float
     sign: float
     seconds: float
+    diverged: bool = False
 
 
 @dataclass
@@ -265,23 +267,44 @@ def refine_segmentation(points: np.ndarray, faces: np.ndarray, normals: np.ndarr
     if not (coarse & patch).any():
         raise FitError("the coarse region has no vertex inside the patch")
     scan = _prepare(points, faces, normals, uv0, patch, coarse, sign, height, options)
-    foot_uv = np.array(foot_uv, dtype=np.float64, copy=True)
-    rounds, label_prev, refitted = [], None, False
+    over = (surface, height, np.array(foot_uv, dtype=np.float64, copy=True))  # the background a round reads
+    rounds, label_prev, kept, diverged = [], None, None, False
     for rnd in range(options.max_rounds):
         t0 = time.perf_counter()
-        label, H, res = _classify(scan, height, foot_uv, options)
+        label, H, res = _classify(scan, over[1], over[2], options)
         changed = float((label != label_prev)[patch].mean()) if label_prev is not None else 1.0
         report = dict(round=rnd + 1, relief=int(label.sum()), changed=changed, n_support=res.n_support,
                       relief_height=H, seconds=time.perf_counter() - t0)
         log.info("  svm round %d: %d relief vertices, %.3f%% changed, %d support vectors, %.2f s",
                  rnd + 1, report["relief"], 100 * changed, res.n_support, report["seconds"])
-        label_prev = label
+        if rounds and _diverges(changed, rounds[-1].changed):
+            rounds.append(RoundReport(**report))
+            log.info("  svm round %d changed more labels than round %d: its refit climbed the relief; round %d's "
+                     "labels kept", rnd + 1, rnd, rnd)
+            label, H, res, over = kept
+            diverged = True
+            break
+        kept, label_prev = (label, H, res, over), label
         if changed < options.tol or rnd == options.max_rounds - 1:
             rounds.append(RoundReport(**report))
             break
         t1 = time.perf_counter()
-        surface, eps_b, height, foot_uv = _refit(scan, label, foot_uv, fit, options)
-        refitted = True
+        surf, eps_b, h, feet = _refit(scan, label, over[2], fit, options)
+        over = (surf, h, feet)
         rounds.append(RoundReport(**report, refit_eps_B=eps_b, refit_seconds=time.perf_counter() - t1))
-    return Refinement(label_prev & patch, height, foot_uv, surface, refitted, tuple(rounds), H,
-                      res.strip_width, res.n_support, scan.radius, scan.sign, time.perf_counter() - t_all)
+    return Refinement(label & patch, over[1], over[2], over[0], over[0] is not surface, tuple(rounds), H,
+                      res.strip_width, res.n_support, scan.radius, scan.sign, time.perf_counter() - t_all, diverged)
+
+
+def _diverges(changed: float, before: float) -> bool:
+    """Whether a round that changed ``changed`` of the patch labels, after one
+    that changed ``before`` (and was followed by a refit: at least the loop's
+    ``tol``), leaves the refit loop diverging: it changed more.  A loop that
+    settles changes fewer labels each round (all, then 0.06 % on the 100k
+    figure; 1.5 % then 0.6 % on a 50k coin); where a refit takes in relief the
+    coarse region missed (a bust's low slopes outside it, fitted as
+    background) the next round loses relief and the next refit climbs
+    further: a 50k height-map coin whose bust is as high as its rim changed
+    5.9 % then 8.9 %, its IoU 0.643, 0.591, 0.448 round by round.  Round 2
+    never diverges (round 1 changes every label)."""
+    return changed > before

@@ -30,7 +30,9 @@ log = logging.getLogger("meshfilters")
         "trained on strips either side of the coarse boundary (3.3 x the relief height wide, labelled by their "
         "side) on the height smoothed over a small ball, and applied to every patch vertex; then refits the "
         "background with every vertex now labelled background (holes, pockets), recomputes heights and "
-        "classifies again until fewer than 'tol' of the labels change or max_rounds. The relief's sign comes "
+        "classifies again until fewer than 'tol' of the labels change or max_rounds; a round that changes more "
+        "labels than the one before (the refits climbing the relief) is dropped and that round's labels and "
+        "background kept (diverged). The relief's sign comes "
         "from the coarse segmentation. Writes relief_label, the selection, quality = height and the refitted "
         "background layers. The README's ablation explains the fixed choices."
     ),
@@ -42,8 +44,8 @@ log = logging.getLogger("meshfilters")
         Param("refit_margin", "float", -1.0, "Relief grown by this (mesh units), within the coarse region, makes the ignore area of each refit; -1 = 0.49 % of the scan's size (0.45 mm on a 100 x 80 mm scan).", low=-1.0),
         Param("seed", "int", 0, "Random seed of the training subset and LIBSVM.", low=0),
     ),
-    returns=("relief_vertices", "rounds", "changed", "relief_height", "strip_width", "n_support", "smooth_radius",
-             "log", "seconds"),
+    returns=("relief_vertices", "rounds", "changed", "diverged", "relief_height", "strip_width", "n_support",
+             "smooth_radius", "log", "seconds"),
 )
 def _svm_filter(ms, min_gap, smooth_radius, max_rounds, tol, refit_margin, seed):
     mds.scan_mesh(ms, NAME)
@@ -66,7 +68,7 @@ def _svm_filter(ms, min_gap, smooth_radius, max_rounds, tol, refit_margin, seed)
         mds.write_background(ms, ref.surface, mds.fit_meta(fit), depth=depth)
     last = ref.rounds[-1]
     return {"relief_vertices": int(ref.label.sum()), "rounds": len(ref.rounds), "changed": last.changed,
-            "relief_height": ref.relief_height, "strip_width": ref.strip_width, "n_support": ref.n_support,
+            "diverged": ref.diverged, "relief_height": ref.relief_height, "strip_width": ref.strip_width, "n_support": ref.n_support,
             "smooth_radius": ref.smooth_radius, "log": [dataclasses.asdict(r) for r in ref.rounds],
             "seconds": ref.seconds}
 
