@@ -1000,7 +1000,9 @@ def test_a_refit_loop_that_diverges_keeps_the_round_before():
     assert segmentation_scores(res.label, scan.truth["label"] == 1, scan.truth["hidden"])["iou"] > 0.55
 
 
-@pytest.mark.parametrize("changed, before, diverges", [(0.089, 0.059, True), (0.006, 0.015, False), (0.02, 0.02, False)])
+@pytest.mark.parametrize("changed, before, diverges", [
+    (0.089, 0.059, True), (0.006, 0.015, False), (0.02, 0.02, False),
+    (0.00133, 0.00117, False)])  # a settled loop's boundary vertices moving to and fro (the 30k height map above)
 def test_a_round_diverges_when_it_changes_more_labels_than_the_one_before(changed, before, diverges):
     from meshfilters.core.refine import _diverges
 

@@ -296,15 +296,25 @@ def refine_segmentation(points: np.ndarray, faces: np.ndarray, normals: np.ndarr
                       res.strip_width, res.n_support, scan.radius, scan.sign, time.perf_counter() - t_all, diverged)
 
 
+#: A round that changes more labels than the one before diverges only where it
+#: changes at least this share of the patch labels: a settled loop's last
+#: rounds move a few boundary vertices to and fro (0.12-0.22 % at round 3,
+#: more than round 2's 0.10-0.20 %, on five random coins and a 30k shared-noise
+#: height map, whose round 2 kept lost 0.28 of its hidden recall), while
+#: refits climbing a relief changed 1.7 -> 2.5 %, 3.7 -> 4.3 % and
+#: 5.9 -> 8.9 % (three random coins).
+DIVERGED_CHANGE = 0.01
+
+
 def _diverges(changed: float, before: float) -> bool:
     """Whether a round that changed ``changed`` of the patch labels, after one
-    that changed ``before`` (and was followed by a refit: at least the loop's
-    ``tol``), leaves the refit loop diverging: it changed more.  A loop that
-    settles changes fewer labels each round (all, then 0.06 % on the 100k
-    figure; 1.5 % then 0.6 % on a 50k coin); where a refit takes in relief the
-    coarse region missed (a bust's low slopes outside it, fitted as
-    background) the next round loses relief and the next refit climbs
-    further: a 50k height-map coin whose bust is as high as its rim changed
-    5.9 % then 8.9 %, its IoU 0.643, 0.591, 0.448 round by round.  Round 2
-    never diverges (round 1 changes every label)."""
-    return changed > before
+    that changed ``before``, leaves the refit loop diverging: it changed more,
+    and at least :data:`DIVERGED_CHANGE`.  A loop that settles changes fewer
+    labels each round (all, then 0.06 % on the 100k figure; 1.5 % then 0.6 %
+    on a 50k coin); where a refit takes in relief the coarse region missed
+    (a bust's low slopes outside it, fitted as background) the next round
+    loses relief and the next refit climbs further: a 50k height-map coin
+    whose bust is as high as its rim changed 5.9 % then 8.9 %, its IoU 0.643,
+    0.591, 0.448 round by round.  Round 2 never diverges (round 1 changes
+    every label)."""
+    return changed > before and changed >= DIVERGED_CHANGE
