@@ -16,6 +16,7 @@ from __future__ import annotations
 import logging
 import time
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -267,12 +268,12 @@ def refine_segmentation(points: np.ndarray, faces: np.ndarray, normals: np.ndarr
     if not (coarse & patch).any():
         raise FitError("the coarse region has no vertex inside the patch")
     scan = _prepare(points, faces, normals, uv0, patch, coarse, sign, height, options)
-    over = (surface, height, np.array(foot_uv, dtype=np.float64, copy=True))  # the background a round reads
-    rounds, label_prev, kept, diverged = [], None, None, False
+    over = _Read(surface, height, np.array(foot_uv, dtype=np.float64, copy=True))
+    rounds, kept, diverged = [], None, False
     for rnd in range(options.max_rounds):
         t0 = time.perf_counter()
-        label, H, res = _classify(scan, over[1], over[2], options)
-        changed = float((label != label_prev)[patch].mean()) if label_prev is not None else 1.0
+        label, H, res = _classify(scan, over.height, over.foot_uv, options)
+        changed = float((label != kept.label)[patch].mean()) if kept is not None else 1.0
         report = dict(round=rnd + 1, relief=int(label.sum()), changed=changed, n_support=res.n_support,
                       relief_height=H, seconds=time.perf_counter() - t0)
         log.info("  svm round %d: %d relief vertices, %.3f%% changed, %d support vectors, %.2f s",
@@ -284,16 +285,34 @@ def refine_segmentation(points: np.ndarray, faces: np.ndarray, normals: np.ndarr
             label, H, res, over = kept
             diverged = True
             break
-        kept, label_prev = (label, H, res, over), label
+        kept = _Round(label, H, res, over)
         if changed < options.tol or rnd == options.max_rounds - 1:
             rounds.append(RoundReport(**report))
             break
         t1 = time.perf_counter()
-        surf, eps_b, h, feet = _refit(scan, label, over[2], fit, options)
-        over = (surf, h, feet)
+        surf, eps_b, h, feet = _refit(scan, label, over.foot_uv, fit, options)
+        over = _Read(surf, h, feet)
         rounds.append(RoundReport(**report, refit_eps_B=eps_b, refit_seconds=time.perf_counter() - t1))
-    return Refinement(label & patch, over[1], over[2], over[0], over[0] is not surface, tuple(rounds), H,
-                      res.strip_width, res.n_support, scan.radius, scan.sign, time.perf_counter() - t_all, diverged)
+    return Refinement(label & patch, over.height, over.foot_uv, over.surface, over.surface is not surface,
+                      tuple(rounds), H, res.strip_width, res.n_support, scan.radius, scan.sign,
+                      time.perf_counter() - t_all, diverged)
+
+
+class _Read(NamedTuple):
+    """The background an SVM round reads its heights over."""
+
+    surface: BSplineSurface
+    height: np.ndarray
+    foot_uv: np.ndarray
+
+
+class _Round(NamedTuple):
+    """One round's labels, relief height, SVM result and the background it read."""
+
+    label: np.ndarray
+    H: float
+    res: object
+    over: _Read
 
 
 #: A round that changes more labels than the one before diverges only where it

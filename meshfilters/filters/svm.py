@@ -68,7 +68,8 @@ def _svm_filter(ms, min_gap, smooth_radius, max_rounds, tol, refit_margin, seed)
         mds.write_background(ms, ref.surface, mds.fit_meta(fit), depth=depth)
     last = ref.rounds[-1]
     return {"relief_vertices": int(ref.label.sum()), "rounds": len(ref.rounds), "changed": last.changed,
-            "diverged": ref.diverged, "relief_height": ref.relief_height, "strip_width": ref.strip_width, "n_support": ref.n_support,
+            "diverged": ref.diverged, "relief_height": ref.relief_height, "strip_width": ref.strip_width,
+            "n_support": ref.n_support,
             "smooth_radius": ref.smooth_radius, "log": [dataclasses.asdict(r) for r in ref.rounds],
             "seconds": ref.seconds}
 
