@@ -284,6 +284,27 @@ def test_a_step_narrower_than_the_sampling_is_placed_by_the_vertex_heights():
     assert not _steep_foot(gentle, noise_y=0.2)  # rises 0.3 % in a blur: the distance decides, so it is refused
 
 
+def test_a_gentle_step_about_the_vertex_spacing_is_placed_on_every_seed():
+    """A 0.08 wide step at a 0.1 spacing, with enough vertices on its rise:
+    its fitted width scatters about the spacing from seed to seed (steep when
+    narrow, gentle when not).  It was refused when its width fell under one
+    spacing and it was gentle -- on one seed of six, whose neighbours were
+    placed; now every seed is placed and beats the labels it was given."""
+    top, noise = 0.3, 0.07
+    gentle_narrow = 0
+    for seed in range(6):
+        P, faces, step = _grid(161, 16.0, seed=seed)
+        r = np.hypot(P[:, 0], P[:, 1])
+        h = top * smoothstep(np.clip((6.0 - r) / 0.08, 0, 1)) + np.random.default_rng(seed + 7).normal(0, noise, r.size)
+        truth, label = r < 6.0, r < 5.95
+        res = refine_boundary(P, faces, P[:, :2], h, label, np.ones(r.size, bool), 1.1 * neighbourhood_scale(P), 1.0)
+        assert res.fit is not None and res.reason == "", (seed, res.reason)
+        gentle_narrow += res.fit.width < step and not _steep_foot(res.fit, noise / top)
+        iou = (res.label & truth).sum() / (res.label | truth).sum()
+        assert iou > (label & truth).sum() / (label | truth).sum() + 0.004, seed
+    assert gentle_narrow >= 1  # the case the test is about did occur
+
+
 def test_each_relief_region_gets_its_own_step():
     """Two discs, steps 0.3 and 0.8 wide: each region's fit finds its own width,
     and both boundaries land on their feet."""

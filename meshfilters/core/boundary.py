@@ -407,9 +407,6 @@ MIN_STEP_SNR = 4.0
 #: Fewest background vertices beyond reach of the relief for their noise to
 #: be measured there (else every background vertex of the band counts).
 MIN_BACKGROUND_SAMPLES = 20
-#: The side of the area per vertex, as a fraction of the distance to the 16th
-#: nearest vertex: sqrt(pi / 16), 16 vertices in a disc of that radius.
-SPACING_PER_SCALE = 0.443
 #: A fitted width at 1.5 x reach is the search limit: no step was found.
 WIDTH_LIMIT_REACH = 1.5
 #: Vertices "on the rise" of the step: between 10 % and 90 % of its height.
@@ -725,8 +722,15 @@ def _smoothing_gain(b: _Band, seed: int) -> float:
 
 
 #: How :func:`_why_not_a_step` begins when the sampling does not resolve a
-#: step: narrower than a vertex spacing, or fewer vertices on its rise than
-#: asked for, and gentle against the noise.
+#: step: fewer vertices on its rise than asked for, and gentle against the
+#: noise.  A fitted width under one vertex spacing was refused too, until the
+#: hole guards of :func:`place_boundary` came to judge what it guarded
+#: against (a foot blurred by coarse sampling eating the holes): the fitted
+#: width of the generator's 0.4 mm flank scatters about the spacing at
+#: 40k-60k vertices, and the refusals fell on one seed or size and not its
+#: neighbours (lettering on the R 50 cylinder at 60k: IoU 0.869 refused,
+#: 0.930 placed, the other seeds 0.92-0.94 placed).  Down to 5k vertices
+#: the hole guards and the rise refuse what the width did.
 UNRESOLVED = "the step is not resolved by the sampling"
 
 #: A region's own fit refused only as :data:`UNRESOLVED` is still the one its
@@ -744,10 +748,10 @@ OTHER_STEP = 1.5
 
 
 def _why_not_a_step(b: _Band, fit: StepFit, where: np.ndarray, sd: np.ndarray, y: np.ndarray,
-                    min_width_spacings: float, min_step_samples: int, noise_y=np.nan) -> str:
+                    min_step_samples: int, noise_y=np.nan) -> str:
     """Why ``fit`` (of the vertices ``where``, heights ``y`` with noise
-    ``noise_y`` over the amplitude) is not a usable step, or ''.  A step
-    narrower than the sampling is usable when it is steep (:func:`_steep_foot`):
+    ``noise_y`` over the amplitude) is not a usable step, or ''.  A step with
+    few vertices on its rise is usable when it is steep (:func:`_steep_foot`):
     each vertex's own height then places it (:func:`foot_decision`), and a
     hole's vertices keep their background heights; a gentle one is not."""
     if fit.width >= WIDTH_LIMIT_REACH * b.reach - 1e-9 or fit.width <= 0:
@@ -757,10 +761,8 @@ def _why_not_a_step(b: _Band, fit: StepFit, where: np.ndarray, sd: np.ndarray, y
         return f"the profile is not a step (fitted plateau {fit.amplitude:.3g} of the local amplitude)"
     rise = int(np.count_nonzero((np.abs(sd[where] - fit.offset) < 0.5 * fit.width)
                                 & (y[where] > RISE_RANGE[0]) & (y[where] < RISE_RANGE[1])))
-    spacing = SPACING_PER_SCALE * b.scale
-    if (fit.width < min_width_spacings * spacing or rise < min_step_samples) and not _steep_foot(fit, noise_y):
-        return (f"{UNRESOLVED} (width {fit.width:.3g} against a vertex spacing "
-                f"of {spacing:.3g}, {rise} vertices on its rise)")
+    if rise < min_step_samples and not _steep_foot(fit, noise_y):
+        return f"{UNRESOLVED} ({rise} vertices on its rise, fewer than {min_step_samples}; width {fit.width:.3g})"
     return ""
 
 
@@ -882,8 +884,7 @@ def foot_decision(d: np.ndarray, y: np.ndarray, noise_y: np.ndarray, fit: StepFi
 
 def refine_boundary(points: np.ndarray, faces: np.ndarray, coords: np.ndarray, height: np.ndarray,
                     label: np.ndarray, patch: np.ndarray, radius: float, reach: float, seed: int = 0,
-                    min_segments: int = 20, min_width_spacings: float = 1.0,
-                    min_step_samples: int = 200, per_region: bool = True,
+                    min_segments: int = 20, min_step_samples: int = 200, per_region: bool = True,
                     profiles: tuple[str, ...] = tuple(STEP_PROFILES), adjacency=None,
                     tree: cKDTree | None = None) -> BoundaryResult:
     """Re-decide the vertices near the relief boundary: relief where they lie
@@ -898,12 +899,12 @@ def refine_boundary(points: np.ndarray, faces: np.ndarray, coords: np.ndarray, h
     amplitude is looked for in.  Vertices farther than ``reach`` from the
     current boundary keep their label.  Deterministic for a given ``seed``.
 
-    The step must be resolved by the sampling -- its fitted width at least
-    ``min_width_spacings`` mean vertex spacings, and at least
-    ``min_step_samples`` vertices on its rise -- or steep against the noise
-    (:func:`_steep_foot`), or the labels are kept.  A coarser scan blurs the
-    step into the sampling, and a foot placed from it by distance alone eats
-    small holes; a steep one is placed by each vertex's height.
+    The step must be resolved by the sampling -- at least
+    ``min_step_samples`` vertices on its rise (:data:`UNRESOLVED`) -- or
+    steep against the noise (:func:`_steep_foot`), or the labels are kept.  A
+    coarser scan blurs the step into the sampling, and a foot placed from it
+    by distance alone eats small holes (which :func:`place_boundary` then
+    refuses); a steep one is placed by each vertex's height.
 
     profiles : the step families tried (:data:`STEP_PROFILES`); the best fit is used.
     per_region : a relief region with at least 4 x ``min_step_samples``
@@ -947,7 +948,7 @@ def refine_boundary(points: np.ndarray, faces: np.ndarray, coords: np.ndarray, h
     def check(f, where, d=None):
         with np.errstate(divide="ignore", invalid="ignore"):  # no amplitude: not counted (_steep_foot)
             noise_y = noise / A[where]
-        return _why_not_a_step(b, f, where, sd if d is None else d, y, min_width_spacings, min_step_samples, noise_y)
+        return _why_not_a_step(b, f, where, sd if d is None else d, y, min_step_samples, noise_y)
 
     # the curvature correction holds to second order; where it breaks the step
     # (strokes narrower than the smoothing, whose distances meet at a ridge) the
