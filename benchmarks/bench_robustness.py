@@ -4,7 +4,8 @@
                                           [--shapes figure,lettering] [--no-coins] [--only TEXT]
 
 Every scan is a ground-truth scan of ``meshfilters.synthetic`` (the generator's
-default noise, but for four rows at :data:`LOW_NOISE`).  Each cell reports IoU of the relief / recall of hidden
+default noise, but for four rows at :data:`LOW_NOISE`; five rows sampled in
+scan lines, :data:`LINE_CASES`).  Each cell reports IoU of the relief / recall of hidden
 background for:
 
 - ``oracle``: the best single threshold on the heights over the *exact*
@@ -48,6 +49,10 @@ CUT_CASES = (("figure", "plane", (0.5, 1.0)), ("lettering", "plane", (0.5, 1.0))
 #: Gentler trays than the generator's default (rims rising 6 mm over 15): ``make_scan(rim=(rise, width))``.
 #: At 0.08 mm the figure on them gives IoU 0.16 (the local pass reads the rims as the relief).
 RIM_CASES = (("figure", (4.0, 20.0)), ("figure", (3.0, 25.0)), ("lettering", (4.0, 20.0)))
+#: A line scanner's sampling (``make_scan(aspect=...)``): rows 3 times as far
+#: apart as the samples along them, the lines along s (3) or along t (1/3).
+LINE_CASES = (("figure", "plane", 3.0), ("lettering", "plane", 3.0), ("lettering", "plane", 1 / 3),
+              ("figure", "cylinder", 3.0), ("lettering", "cylinder", 3.0))
 
 
 def run_scan(scan) -> dict:
@@ -108,6 +113,10 @@ def scans(a):
     for shape, rim in RIM_CASES:
         yield (f"{shape} / turned_up / rim {rim[0]:g} over {rim[1]:g}",
                lambda shape=shape, rim=rim: synthetic.make_scan("turned_up", shape, a.vertices, 0.08, a.seed, rim=rim))
+    for shape, bg, aspect in LINE_CASES:
+        yield (f"{shape} / {bg} / scan lines along {'s' if aspect > 1 else 't'}, {max(aspect, 1 / aspect):g}x apart",
+               lambda shape=shape, bg=bg, aspect=aspect: synthetic.make_scan(bg, shape, a.vertices, 0.08, a.seed,
+                                                                             aspect=aspect))
     if a.coins:
         for units, tilt, bowl in COIN_CASES:
             yield (f"coin / {units} / tilt {tilt:g} bowl {bowl:g}",

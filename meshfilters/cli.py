@@ -93,6 +93,8 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--coverage", type=float, help="crop the patch so the relief covers this share of it")
     s.add_argument("--cut", help="end the scan inside the relief at this share of its box along u (U,V: and v)")
     s.add_argument("--rim", help="turned_up only: its rims' rise and width in mm, RISE,WIDTH (default 6,15)")
+    s.add_argument("--aspect", type=float, help="rows of samples this many times as far apart as the samples along "
+                                                "them, 0.1-10 (default 1; 3: a line scanner's lines)")
     s.add_argument("--coin", action="store_true", help="a coin's face (rim, portrait, legend, date) instead")
     s.add_argument("--units", help="with --coin: mm (default) or pixel (x, y in pixels, z in depth counts)")
     s.add_argument("--tilt", type=float, help="with --coin: tilt in degrees, 0-10 (default 5)")
@@ -223,7 +225,7 @@ def _synth_scan(a):
     from . import synthetic
 
     if a.coin:
-        _refuse_given(a, ("background", "relief", "flank", "coverage", "cut", "rim"), "does not apply to --coin")
+        _refuse_given(a, ("background", "relief", "flank", "coverage", "cut", "rim", "aspect"), "does not apply to --coin")
         _check_choice("units", _given(a.units, "mm"), synthetic.COIN_UNITS)
         _check_choice("sampling", _given(a.sampling, "jittered"), synthetic.COIN_SAMPLINGS)
         return synthetic.make_coin(a.vertices, _given(a.noise, 0.01), a.seed, units=_given(a.units, "mm"),
@@ -237,7 +239,8 @@ def _synth_scan(a):
     _check_choice("flank", flank, synthetic.FLANKS)
     return synthetic.make_scan(background, relief, a.vertices, _given(a.noise, 0.08), a.seed, engraved=a.engraved,
                                noise_model=a.noise_model, flank=flank, coverage=a.coverage, cut=_parse_cut(a.cut),
-                               rim=_parse_numbers(a.rim, "--rim", "RISE,WIDTH in mm (e.g. 4,20)"))
+                               rim=_parse_numbers(a.rim, "--rim", "RISE,WIDTH in mm (e.g. 4,20)"),
+                               aspect=_given(a.aspect, 1.0))
 
 
 def _parse_numbers(text, option, expected):

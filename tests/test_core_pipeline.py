@@ -338,6 +338,22 @@ def test_the_boundary_follows_flanks_other_than_the_generators_default(flank, fa
     assert step["hidden_recall"] >= 0.95
 
 
+@pytest.mark.parametrize("aspect", [3.0, 1 / 3])
+def test_a_line_scanners_rows_are_segmented_like_an_even_sampling(aspect):
+    """The figure on a plane sampled in nearly straight lines three times as
+    far apart as the samples along them (60k vertices), the lines along s or
+    along t: the step stage still places the boundary, above the SVM's own.
+    Measured (seed 0): lines along s 0.982 / 0.989 (SVM 0.954 / 1.000), along
+    t 0.978 / 0.965 (0.949 / 0.997); the even grid 0.980 / 0.974."""
+    scan = synthetic.make_scan("plane", "figure", 60_000, 0.08, 0, aspect=aspect)
+    res = extract_relief(scan.vertices, scan.faces)
+    t = scan.truth
+    step = segmentation_scores(res.label, t["label"] == 1, t["hidden"])
+    svm = segmentation_scores(res.refinement.label, t["label"] == 1, t["hidden"])
+    assert res.boundary.fit is not None
+    assert step["iou"] >= max(svm["iou"] + 0.01, 0.97) and step["hidden_recall"] >= 0.95
+
+
 @pytest.mark.parametrize("background, seed", [("cylinder", 0), ("plane", 3)])
 def test_lettering_narrower_than_its_wide_flanks_is_still_a_step(background, seed):
     """2 mm strokes under a 1.2 mm smoothstep never reach their top, so the

@@ -133,6 +133,27 @@ def test_triangulation_is_irregular_and_non_degenerate(clean_scans):
     assert 1.2 < mean_area.max() / mean_area.min() < 1.7
 
 
+@pytest.mark.parametrize("aspect", [3.0, 1 / 3, 10.0])
+def test_aspect_spaces_the_rows_apart(aspect):
+    """A line scanner's sampling: rows ``aspect`` times as far apart as the
+    samples along them (below 1 the lines run along t), the vertex count and
+    the truth's meaning as before."""
+    scan = make_scan("plane", "lettering", n_vertices=N, seed=0, aspect=aspect)
+    st, f = scan.truth["st"], scan.faces
+    assert abs(len(st) - N) <= 0.02 * N
+    e = np.concatenate([st[f[:, 1]] - st[f[:, 0]], st[f[:, 2]] - st[f[:, 1]], st[f[:, 0]] - st[f[:, 2]]])
+    ratio = np.sqrt((e[:, 1] ** 2).mean() / (e[:, 0] ** 2).mean())  # 1.00 on the even grid
+    assert ratio == pytest.approx(aspect, rel=0.15)
+    assert scan.meta["aspect"] == aspect
+    np.testing.assert_array_equal(scan.truth["label"] == 1, syn.relief_fields("lettering", st)["label"])
+
+
+@pytest.mark.parametrize("aspect", [0.05, 11.0, 0.0, -3.0])
+def test_an_aspect_out_of_range_is_refused(aspect):
+    with pytest.raises(ValueError, match="aspect must be between 0.1 and 10"):
+        make_scan("plane", "figure", n_vertices=1000, aspect=aspect)
+
+
 # --------------------------------------------------------------------------- geometry
 @pytest.mark.parametrize("background", BACKGROUNDS)
 def test_noiseless_vertices_are_offset_background(clean_scans, background):

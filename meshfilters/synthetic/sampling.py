@@ -25,6 +25,10 @@ _JITTER = 0.35  # uniform jitter in grid spacings; < 0.5 keeps every cell a simp
 _DENSITY_AMPLITUDE = 0.1  # per-axis; combined density factor ~0.83..1.23
 _MIN_GRID = 4  # fewest samples along a side: the straight (unjittered) border rows still leave interior ones
 _MIN_VERTICES = _MIN_GRID * _MIN_GRID
+#: ``aspect``: the row spacing over the spacing along a row.  Line scanners
+#: sample densely along a line and step between lines; 10 is a coarse step
+#: (0.5 mm lines at 0.05 mm samples), and beyond it the rows hardly form a surface.
+ASPECT_RANGE = (0.1, 10.0)
 
 
 def _warp(x, sign):
@@ -32,17 +36,28 @@ def _warp(x, sign):
     return x + sign * _DENSITY_AMPLITUDE / (2.0 * math.pi) * np.sin(2.0 * math.pi * x)
 
 
-def _jittered_grid(domain, n_vertices, rng):
-    """``(st, nx, ny)``: an ``ny x nx`` jittered, density-warped grid over ``domain``, row-major."""
+def check_aspect(aspect):
+    """Raise ParameterError unless ``aspect`` lies in :data:`ASPECT_RANGE`."""
+    lo, hi = ASPECT_RANGE
+    if not lo <= aspect <= hi:
+        raise ParameterError(f"aspect must be between {lo:g} and {hi:g} (rows over columns spacing), got {aspect!r}")
+
+
+def _jittered_grid(domain, n_vertices, rng, aspect=1.0):
+    """``(st, nx, ny)``: an ``ny x nx`` jittered, density-warped grid over
+    ``domain``, row-major, its rows ``aspect`` times as far apart as its columns."""
     s0, s1, t0, t1 = domain
     w, h = s1 - s0, t1 - t0
     n_vertices = int(n_vertices)
     if n_vertices < _MIN_VERTICES:
         raise ParameterError(f"n_vertices must be at least {_MIN_VERTICES}")
-    nx = max(_MIN_GRID, int(round(math.sqrt(n_vertices * w / h))))
+    check_aspect(aspect)
+    nx = max(_MIN_GRID, int(round(math.sqrt(n_vertices * w / h * aspect))))
     ny = max(_MIN_GRID, int(round(n_vertices / nx)))
-    ju = rng.uniform(-_JITTER, _JITTER, size=(ny, nx))
-    jv = rng.uniform(-_JITTER, _JITTER, size=(ny, nx))
+    # the jitter is a share of the finer spacing on both axes: a line scanner's
+    # lines stay about straight however far apart they are
+    ju = rng.uniform(-_JITTER, _JITTER, size=(ny, nx)) * min(1.0, aspect)
+    jv = rng.uniform(-_JITTER, _JITTER, size=(ny, nx)) * min(1.0, 1.0 / aspect)
     ju[:, 0] = ju[:, -1] = 0.0  # keep the patch boundary straight
     jv[0, :] = jv[-1, :] = 0.0
     x = (np.arange(nx)[None, :] + ju) / (nx - 1)
@@ -97,7 +112,7 @@ def _triangulate_grid(st, nx, ny):
     return faces
 
 
-def sample_and_triangulate(domain, n_vertices, rng):
+def sample_and_triangulate(domain, n_vertices, rng, aspect=1.0):
     """Jittered-grid samples of a rectangle and a locally Delaunay triangulation.
 
     Parameters
@@ -107,6 +122,10 @@ def sample_and_triangulate(domain, n_vertices, rng):
     n_vertices : int
         Requested number of samples (the result is within ~1%).
     rng : numpy.random.Generator
+    aspect : float
+        Row spacing over column spacing (:data:`ASPECT_RANGE`): 1 an even
+        grid; 3 rows along ``s`` three times as far apart as the samples
+        along them (a line scanner's lines); below 1 the lines run along ``t``.
 
     Returns
     -------
@@ -116,7 +135,7 @@ def sample_and_triangulate(domain, n_vertices, rng):
     nx, ny : int
         Grid size.
     """
-    st, nx, ny = _jittered_grid(domain, n_vertices, rng)
+    st, nx, ny = _jittered_grid(domain, n_vertices, rng, aspect)
     return st, _triangulate_grid(st, nx, ny), nx, ny
 
 

@@ -167,7 +167,7 @@ def _meta(kind, args, domain, ring, st, faces, grid, label):
                 relief_height=float(args["relief_height"]),
                 step_width=float(flank_width(args["flank"]) or args["relief_height"]),
                 grid_nx=int(grid[0]), grid_ny=int(grid[1]), mean_spacing_mm=float(math.sqrt((s1 - s0) * (t1 - t0) / n)),
-                units="mm", relief_vertex_share=float(label.mean()))
+                units="mm", relief_vertex_share=float(label.mean()), aspect=float(args["aspect"]))
     meta.update(background_meta(args["background"], args["rim"]))
     if ring is not None or args["cut"] is not None:
         meta.update(s_min=s0, s_max=s1, t_min=t0, t_max=t1, patch_width_mm=s1 - s0, patch_height_mm=t1 - t0)
@@ -193,7 +193,7 @@ def _check_fits(background, relief, domain):
 
 
 def _build(kind, background, relief, n_vertices, noise, seed, engraved=False, relief_height=1.0,
-           noise_model="normal", flank="smoothstep", coverage=None, cut=None, rim=None):
+           noise_model="normal", flank="smoothstep", coverage=None, cut=None, rim=None, aspect=1.0):
     """The scan, and the generator left for the ignore polygon of :func:`make_background_test`."""
     args = dict(locals())
     _check_arguments(background, relief, noise, noise_model, flank, rim)
@@ -202,7 +202,7 @@ def _build(kind, background, relief, n_vertices, noise, seed, engraved=False, re
     _check_fits(background, relief, domain)
     domain = _cut_domain(domain, relief, args["cut"])
     rng_grid, rng_noise, rng_poly = (np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(3))
-    st, faces, nx, ny = sample_and_triangulate(domain, n_vertices, rng_grid)
+    st, faces, nx, ny = sample_and_triangulate(domain, n_vertices, rng_grid, aspect)
     bp, bn = background_surface(background, st, rim)
     rel = relief_fields(relief, st, relief_height=relief_height, engraved=engraved, flank=flank)
     if cut is not None and not _relief_at_cut(rel["label"], st, domain):
@@ -215,7 +215,7 @@ def _build(kind, background, relief, n_vertices, noise, seed, engraved=False, re
 
 def make_scan(background="cylinder", relief="figure", n_vertices=150_000, noise=0.08, seed=0, engraved=False,
               relief_height=1.0, noise_model="normal", flank="smoothstep", coverage=None,
-              cut=None, rim=None) -> SyntheticScan:
+              cut=None, rim=None, aspect=1.0) -> SyntheticScan:
     """Build a synthetic relief scan with exact truth.
 
     Parameters
@@ -285,6 +285,13 @@ def make_scan(background="cylinder", relief="figure", n_vertices=150_000, noise=
         15; a rise up to 20 mm, a width up to 40).  A gentler tray (4 over 20,
         3 over 25) is as much a lid as the default, and reads differently
         (see the README's *Less noise than the generator's*).
+    aspect : float
+        Rows of samples this many times as far apart as the samples along
+        them (default 1, an even jittered grid): a line scanner's lines, dense
+        along ``s`` and stepped along ``t``; below 1 the lines run along ``t``
+        (:data:`~meshfilters.synthetic.sampling.ASPECT_RANGE`).  The jitter
+        is a share of the finer spacing on both axes, so the lines stay about
+        straight.  The vertex count stays ``n_vertices``.
 
     Returns
     -------
@@ -293,7 +300,7 @@ def make_scan(background="cylinder", relief="figure", n_vertices=150_000, noise=
         :class:`SyntheticScan`; ``ignore`` equals ``outer``) and ``meta``.
     """
     scan, _ = _build("scan", background, relief, n_vertices, noise, seed, engraved, relief_height, noise_model,
-                     flank, coverage, cut, rim)
+                     flank, coverage, cut, rim, aspect)
     return scan
 
 
