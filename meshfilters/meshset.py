@@ -159,22 +159,23 @@ def working_scan(ms) -> tuple[np.ndarray, np.ndarray, WorkingCopy]:
     :func:`~meshfilters.core.extract_relief` does, and a script's next filter
     gets the last one's when the mesh and its coarse region are unchanged
     (read-only arrays)."""
-    V, N, c = vertices(ms), normals(ms), get_scalar(ms, COARSE)
-    return _LAST_WORKING_COPY(content_key(V, N, c), lambda: _working_copy(V, N, c))
+    V, N, F, c = vertices(ms), normals(ms), faces(ms), get_scalar(ms, COARSE)
+    return _LAST_WORKING_COPY(content_key(V, N, F, c), lambda: _working_copy(V, N, F, c))
 
 
 #: The working copy of a script's scan, derived once for its filters (0.9 s a filter at 2M vertices).
 _LAST_WORKING_COPY = LastResult()
 
 
-def _working_copy(V: np.ndarray, N: np.ndarray, c: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, WorkingCopy]:
-    """:func:`working_scan` of the scan's vertices, normals and coarse scalar (or None)."""
+def _working_copy(V: np.ndarray, N: np.ndarray, F: np.ndarray,
+                  c: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, WorkingCopy]:
+    """:func:`working_scan` of the scan's vertices, normals, faces and coarse scalar (or None)."""
     V, N, roll = unrolled_copy(V, N)
     if c is None:
         out = V, N, WorkingCopy(unrolled=roll)
     else:
         mask, sign = _region(c)
-        depth = depth_scale(V, N.mean(axis=0), mask, sign, N)
+        depth = depth_scale(V, N.mean(axis=0), mask, sign, N, F)
         out = depth.to_working(V), depth.normals_to_working(N), WorkingCopy(depth, roll)
     for a in out[:2]:
         read_only(a)

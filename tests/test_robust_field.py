@@ -12,7 +12,7 @@ from meshfilters.core import CoarseOptions, extract_relief, segment_coarse
 from meshfilters.core.coarse import (LOCAL_SIGMA_PX, LocalMean, Raster, _detrended_means, _local_sigma,
                                      coarse_segmentation, default_pixel, field_level, level_scale,
                                      robust_background_height)
-from meshfilters.core.depth import depth_scale
+from meshfilters.core.depth import ONE_UNIT_EDGE_RATIO, depth_scale, steep_edge_ratio
 from meshfilters.core.parametrisation import frame_all, graph_frame
 from meshfilters.core.topology import vertex_normals
 from meshfilters.evaluate import segmentation_scores, threshold_oracle
@@ -551,10 +551,10 @@ def test_a_given_sign_is_read_when_the_automatic_reading_stops(monkeypatch):
 
     inner = pipeline._coarse_on_subset
 
-    def stops_when_automatic(points, hint, options, normals):
+    def stops_when_automatic(points, hint, options, normals, faces=None):
         if options.sign == "auto":
             raise FitError("no field")
-        return inner(points, hint, options, normals)
+        return inner(points, hint, options, normals, faces)
 
     monkeypatch.setattr(pipeline, "_coarse_on_subset", stops_when_automatic)
     scan = synthetic.make_scan("plane", "figure", 8_000, 0.08, 0)
@@ -748,6 +748,41 @@ def test_a_depth_map_works_on_a_copy_in_one_unit(coins, coin_results):
     h_mm = coins["mm"].truth["height"]
     raised = res.label & (h_mm > 0.1)
     assert np.median(res.height[raised] / (1000.0 * h_mm[raised])) == pytest.approx(1.0, abs=0.05)
+
+
+def test_a_depth_maps_steep_edges_are_longer_than_its_flat_ones(coins):
+    """A 3D scan samples its surface about evenly in its own units; a depth
+    map in pixels and counts stretches every edge that climbs.  The field's
+    steep edges over its flat ones: under the one-unit bound on a cylinder in
+    millimetres (its sides climb 50 degrees), well over it in pixels and
+    counts, and unknown on a millimetre coin (tilted 6 degrees, in a 0.5 mm
+    bowl: too few edges climb past 60 degrees to tell)."""
+    cyl = synthetic.make_scan("cylinder", "lettering", 60_000, 0.08, 0, relief_height=3.0)
+    assert steep_edge_ratio(cyl.vertices, cyl.faces, cyl.truth["label"] == 0, UP) < ONE_UNIT_EDGE_RATIO
+    pixel = coins["pixel"]
+    assert steep_edge_ratio(pixel.vertices, pixel.faces, pixel.truth["label"] == 0, UP) > 2 * ONE_UNIT_EDGE_RATIO
+    mm = coins["mm"]
+    assert np.isnan(steep_edge_ratio(mm.vertices, mm.faces, mm.truth["label"] == 0, UP))
+
+
+def test_a_tall_relief_in_one_unit_is_not_read_as_a_depth_map():
+    """3 mm lettering on the paper's cylinder reads 3 % of the scan's size, as a
+    depth map in other units would; its field is sampled evenly in its own
+    units and its field climbs 47 degrees, so the scan is its own working
+    copy.  Flattened along z (before), the cylinder's sides tilted and the
+    letters' foot points moved 0.75 mm sideways: IoU 0.754 at 100k, the
+    letters' tops 0.14 mm too high; now 0.968 and 0.005 mm low.  The lengths
+    a relief height sets (the SVM's strips, the step's reach) stay those of a
+    flattened copy (:func:`~meshfilters.core.neighbours.relief_length`): the
+    3 mm lettering on the plane, unflattened, 0.942 with strips and reach of
+    3 mm and 0.974 with its flattened copy's."""
+    scan = synthetic.make_scan("cylinder", "lettering", 60_000, 0.08, 0, relief_height=3.0)
+    res = extract_relief(scan.vertices, scan.faces)
+    t = scan.truth
+    assert res.depth.identity
+    assert segmentation_scores(res.label, t["label"] == 1, t["hidden"])["iou"] >= 0.93
+    top = (t["label"] == 1) & (t["height"] > 1.5)
+    assert abs(np.median(res.height[top] - t["height"][top])) < 0.03
 
 
 @pytest.mark.parametrize("copy_reads, given_by_default, given_stands", [

@@ -52,7 +52,7 @@ from scipy.spatial import cKDTree
 
 from ..errors import ParameterError
 from .memo import read_only
-from .neighbours import (SCALE_NEIGHBOURS, capped_length, local_linear, local_linear_at, near_mask,
+from .neighbours import (SCALE_NEIGHBOURS, local_linear, local_linear_at, near_mask, relief_length,
                          neighbourhood_scale, scan_size)
 from .robust import robust_location_scale, robust_sigma, row_nanmedian
 from .svm import relief_height_estimate
@@ -1016,8 +1016,8 @@ class BoundaryOptions:
     units; 0 = 1.1 x the median distance to the 16th nearest vertex.  reach :
     how far from the SVM's boundary vertices are re-decided and the step's
     plateau is looked for, mesh units; 0 = max(2 x radius, relief height --
-    at most 5 % of the scan's size, see
-    :func:`~meshfilters.core.neighbours.capped_length`), doubled up to twice
+    at most 1.5 % of the scan's size, a taller relief's length being its
+    flattened copy's, see :func:`~meshfilters.core.neighbours.relief_length`), doubled up to twice
     while no step is found within it.  seed : random seed.
     profiles : the step families the boundary chooses between by their fit."""
 
@@ -1053,7 +1053,7 @@ def place_boundary(points: np.ndarray, faces: np.ndarray, surface, foot_uv: np.n
                                                                                              tree=tree)
     auto_reach = options.reach <= 0
     size = scan_size(q[idx], tree, options.seed)
-    reach = max(2.0 * radius, capped_length(relief_height, size)) if auto_reach else options.reach
+    reach = max(2.0 * radius, relief_length(relief_height, size)) if auto_reach else options.reach
     A, tree_q = vertex_adjacency(faces, q.shape[0]), cKDTree(q)  # once for every reach tried
     res = refine_boundary(q, faces, foot_uv, height_signed, label, patch, radius, reach, options.seed,
                           profiles=options.profiles, adjacency=A, tree=tree_q)

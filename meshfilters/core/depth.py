@@ -47,6 +47,52 @@ FIELD_POINTS = 20_000
 #: 2M scan).
 DECISION_POINTS = 200_000
 
+#: A scan whose field is sampled evenly in its own units is not a depth map in
+#: other units, however tall its relief: a 3D scanner samples a surface about
+#: evenly in space, so its field's steep edges (their direction over
+#: :data:`STEEP_COS` along the height-field axis) are about as long as its flat
+#: ones (under :data:`FLAT_COS`), while a depth map in other units stretches
+#: every edge that climbs.  The ratio: 0.93-1.02 on the generator's 100k
+#: millimetre scans with 3 mm reliefs (plane, dome, cylinder), 1.24-1.44 at 1M
+#: (its noise tilts short edges past the steep bound and lengthens them);
+#: 1.68-31 on pixel coins in depth counts (30k-150k, 0.005-0.03 mm of noise,
+#: tilted 0-10 degrees, jittered and on the pixel grid).  The bound keeps to the
+#: even side: a scan under it is its own working copy; any other is flattened
+#: as before.  Flattening a scan in one unit along one axis tilts a curved
+#: field's normals and moves its relief's foot points sideways (the cylinder's
+#: 3 mm lettering at 100k: 0.75 mm, IoU 0.754).  A field with under
+#: :data:`MIN_STEEP_SHARE` of its edges steep (or :data:`MIN_EDGES`) cannot
+#: tell (the GelSight plate, a millimetre coin): flattened as before.
+STEEP_COS, FLAT_COS = 0.5, 0.15
+ONE_UNIT_EDGE_RATIO = 1.15
+#: Only a field that climbs this steeply off its plane (its
+#: :data:`SLOPE_PERCENTILE` slope, degrees) is kept unflattened when evenly
+#: sampled: flattening a flatter one moves little, and the scans that used to
+#: be flattened keep their working copy (coins tilted up to 10 degrees in a
+#: 1.5 mm bowl: 12 degrees at most, the plane 0.2, the dome 19; the paper's
+#: cylinder 47, the tray 44).
+CURVED_FIELD_DEG = 25.0
+SLOPE_PERCENTILE = 95.0
+MIN_STEEP_SHARE = 0.02
+MIN_EDGES = 50
+
+
+def steep_edge_ratio(points: np.ndarray, faces: np.ndarray, field: np.ndarray, axis: np.ndarray) -> float:
+    """The median length of the steep edges between ``field`` vertices over
+    that of the flat ones (:data:`STEEP_COS`, :data:`FLAT_COS`; on at most
+    :data:`DECISION_POINTS` faces); NaN where too few are steep or flat."""
+    F = np.asarray(faces)[fixed_subset(len(faces), DECISION_POINTS)]
+    E = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
+    E = E[field[E[:, 0]] & field[E[:, 1]]]
+    e = points[E[:, 1]] - points[E[:, 0]]
+    length = np.linalg.norm(e, axis=1)
+    along = np.abs(e @ np.asarray(axis, dtype=np.float64)) / np.maximum(length, 1e-300)
+    steep, flat = along > STEEP_COS, along < FLAT_COS
+    if steep.sum() < max(MIN_EDGES, MIN_STEEP_SHARE * E.shape[0]) or flat.sum() < MIN_EDGES:
+        return float("nan")
+    return float(np.median(length[steep]) / np.median(length[flat]))
+
+
 @dataclass(frozen=True)
 class DepthScale:
     """The working copy's z: ``factor`` (>= 1) times smaller along ``axis``
@@ -108,17 +154,19 @@ class DepthScale:
         return h if self.identity else h * self.factor
 
 
-def relief_height_over_field(points: np.ndarray, frame, mask: np.ndarray, sign: int) -> float:
-    """The relief's height (:data:`~meshfilters.core.coarse.TOP_PERCENTILE` of the sign-corrected
-    heights inside ``mask``) over a :data:`FIELD_NET` x :data:`FIELD_NET`
-    cubic fitted to the points outside it, along ``frame``'s normal.  Both
-    the fit and the heights are along one axis, so the height is in z's own
-    units whatever those are.  0 when either side is empty or too small to fit."""
+def relief_height_over_field(points: np.ndarray, frame, mask: np.ndarray, sign: int) -> tuple[float, float]:
+    """(the relief's height, the field's slope): the height is the
+    :data:`~meshfilters.core.coarse.TOP_PERCENTILE` of the sign-corrected
+    heights inside ``mask`` over a :data:`FIELD_NET` x :data:`FIELD_NET`
+    cubic fitted to the points outside it, along ``frame``'s normal (both
+    along one axis, so in z's own units whatever those are); the slope is the
+    fit's :data:`SLOPE_PERCENTILE` angle off the plane over those points, in
+    degrees.  (0, 0) when either side is empty or too small to fit."""
     from .background import shared_fitter
 
     mask = np.asarray(mask, dtype=bool)
     if mask.all() or not mask.any():
-        return 0.0
+        return 0.0, 0.0
     c = frame.plane_coords(points)
     lo, span = c[:, :2].min(axis=0), np.ptp(c[:, :2], axis=0)
     uv = (c[:, :2] - lo) / np.where(span > 0, span, 1.0)
@@ -126,18 +174,24 @@ def relief_height_over_field(points: np.ndarray, frame, mask: np.ndarray, sign: 
     try:
         surf, _ = shared_fitter(FIELD_NET, FIELD_NET).fit(uv[out], c[out], 1e-3, measure=False)
     except FitError:
-        return 0.0  # too little outside the region to read a height: the scan is taken as it is
+        return 0.0, 0.0  # too little outside the region to read a height: the scan is taken as it is
     r = c[mask, 2] - surf.evaluate(uv[mask])[:, 2]
-    return float(max(np.percentile((1.0 if sign >= 0 else -1.0) * r, TOP_PERCENTILE), 0.0))
+    D = surf.derivatives(uv[out], 1)
+    n = np.cross(D[1, 0], D[0, 1])
+    tilt = np.degrees(np.arccos(np.clip(np.abs(n[:, 2]) / np.maximum(np.linalg.norm(n, axis=1), 1e-300), 0.0, 1.0)))
+    return (float(max(np.percentile((1.0 if sign >= 0 else -1.0) * r, TOP_PERCENTILE), 0.0)),
+            float(np.percentile(tilt, SLOPE_PERCENTILE)))
 
 
 def depth_scale(points: np.ndarray, normal_hint: np.ndarray, mask: np.ndarray, sign: int,
-                normals: np.ndarray | None = None) -> DepthScale:
+                normals: np.ndarray | None = None, faces: np.ndarray | None = None) -> DepthScale:
     """The working copy of a scan with coarse region ``mask`` (n,) bool and
     relief sign ``sign`` (module notes): over the plane it is a height field
     over (:func:`~meshfilters.core.parametrisation.graph_frame`; its frame
     and the relief's height read on at most :data:`DECISION_POINTS` of the
-    vertices, the scan's size on all)."""
+    vertices, the scan's size on all).  Given its ``faces``, a scan whose
+    field is sampled evenly in its own units (:data:`ONE_UNIT_EDGE_RATIO`)
+    is its own working copy whatever its relief's height."""
     from .coarse import data_size, default_pixel
     from .parametrisation import graph_frame
 
@@ -148,7 +202,9 @@ def depth_scale(points: np.ndarray, normal_hint: np.ndarray, mask: np.ndarray, s
     # the size on every vertex: a random subset fills fewer pixels at its own spacing (6-11 % smaller)
     xy = frame.plane_coords(P)[:, :2]
     size = data_size(xy, default_pixel(xy, P.shape[0]))
-    f = depth_factor(relief_height_over_field(P[sub], frame, mask[sub], sign), size)
-    if f == 1.0:
+    height, slope = relief_height_over_field(P[sub], frame, mask[sub], sign)
+    f = depth_factor(height, size)
+    if f == 1.0 or (faces is not None and slope >= CURVED_FIELD_DEG
+                    and steep_edge_ratio(P, faces, ~mask, frame.normal) <= ONE_UNIT_EDGE_RATIO):
         return DepthScale()
     return DepthScale(float(f), np.asarray(frame.normal, dtype=np.float64), np.asarray(frame.origin, dtype=np.float64))

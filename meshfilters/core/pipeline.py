@@ -88,7 +88,8 @@ MIN_BACKGROUND_SHARE = 0.02
 
 
 def segment_coarse(points: np.ndarray, normal_hint: np.ndarray,
-                   options: CoarseOptions = CoarseOptions(), normals: np.ndarray | None = None) -> CoarseResult:
+                   options: CoarseOptions = CoarseOptions(), normals: np.ndarray | None = None,
+                   faces: np.ndarray | None = None) -> CoarseResult:
     """The automatic coarse region (the relief's outline + safety margin) and the relief's sign.
 
     Raises FitError, saying what was found and what to do, when it finds no
@@ -96,12 +97,16 @@ def segment_coarse(points: np.ndarray, normal_hint: np.ndarray,
     of the scan as background, or none of that size in one piece
     (:func:`~meshfilters.core.coarse.largest_field_share`).  A scan on a
     cylinder that one cubic span cannot follow is read on its unrolled copy
-    (:func:`cylinder_for_coarse`); the region is per vertex either way."""
+    (:func:`cylinder_for_coarse`); the region is per vertex either way.
+    ``faces`` (f, 3), when given, tell a scan sampled evenly in its own units
+    from a depth map in other units (:func:`~meshfilters.core.depth.depth_scale`);
+    a scan read on a subset of ``options.working_vertices`` reads its working
+    copy without them."""
     roll = cylinder_for_coarse(points, normals, options.working_vertices)
     if roll is not None:
         points, normals = roll.working(points, normals)
         normal_hint = normals.mean(axis=0)
-    res = _coarse_reading(points, normal_hint, options, normals)
+    res = _coarse_reading(points, normal_hint, options, normals, faces)
     if not res.mask.any():
         raise FitError(f"the automatic coarse segmentation found no relief above the height threshold "
                        f"{res.threshold:.3g} (robust noise {res.noise:.3g}); if the scan has a relief, give the "
@@ -181,14 +186,14 @@ def _rings_the_border(points, normal_hint, normals, res: CoarseResult) -> bool:
     return rings_the_border(xy, res.mask[sub])
 
 
-def _unringed(points, normal_hint, options: CoarseOptions, normals, res: CoarseResult) -> CoarseResult:
+def _unringed(points, normal_hint, options: CoarseOptions, normals, res: CoarseResult, faces=None) -> CoarseResult:
     """``res``, or the raised reading where ``res`` is an engraved region that
     only rings the border (:func:`_rings_the_border`) and the raised reading
     takes the ring's field for its relief (:data:`RING_RELIEF_SHARE`)."""
     if not _rings_the_border(points, normal_hint, normals, res):
         return res
     try:
-        raised = _coarse_on_subset(points, normal_hint, replace(options, sign="raised"), normals)
+        raised = _coarse_on_subset(points, normal_hint, replace(options, sign="raised"), normals, faces)
     except FitError:
         return res
     field = ~res.mask
@@ -196,7 +201,7 @@ def _unringed(points, normal_hint, options: CoarseOptions, normals, res: CoarseR
     return raised if takes_field and _leaves_background(raised) else res
 
 
-def _coarse_reading(points, normal_hint, options: CoarseOptions, normals) -> CoarseResult:
+def _coarse_reading(points, normal_hint, options: CoarseOptions, normals, faces=None) -> CoarseResult:
     """:func:`_coarse_on_subset`; with a given sign, the automatic reading's
     result where that reads the same sign and finds a region.
 
@@ -213,13 +218,14 @@ def _coarse_reading(points, normal_hint, options: CoarseOptions, normals) -> Coa
     the same plaque)."""
     if options.sign != "auto":
         try:
-            auto = _coarse_on_subset(points, normal_hint, replace(options, sign="auto"), normals)
+            auto = _coarse_on_subset(points, normal_hint, replace(options, sign="auto"), normals, faces)
         except FitError:
             auto = None
         if auto is not None and auto.sign == SIGN_VALUE[options.sign] and auto.mask.any():
             return replace(auto, sign_by_default=False)
-        return _coarse_on_subset(points, normal_hint, options, normals)
-    return _unringed(points, normal_hint, options, normals, _coarse_on_subset(points, normal_hint, options, normals))
+        return _coarse_on_subset(points, normal_hint, options, normals, faces)
+    return _unringed(points, normal_hint, options, normals, _coarse_on_subset(points, normal_hint, options, normals, faces),
+                     faces)
 
 
 #: A depth map is segmented again on its working copy only when that copy is
@@ -241,20 +247,20 @@ SECOND_PASS_FACTOR = 2.0
 COPY_KEEPS_SHARE = 0.85
 
 
-def _coarse_on_subset(points, normal_hint, options: CoarseOptions, normals) -> CoarseResult:
+def _coarse_on_subset(points, normal_hint, options: CoarseOptions, normals, faces=None) -> CoarseResult:
     """:func:`_coarse_on_working_copy` of every vertex, or of a fixed-seed
     random subset of ``options.working_vertices`` when the scan has more,
     spread to every vertex by its nearest subset vertex (in 3-D)."""
     n, k = len(points), options.working_vertices
     if k == 0 or n <= k:
-        return _coarse_on_working_copy(points, normal_hint, options, normals)
+        return _coarse_on_working_copy(points, normal_hint, options, normals, faces)
     sub = fixed_subset(n, k)
     res = _coarse_on_working_copy(points[sub], normal_hint, options, None if normals is None else normals[sub])
     _, near = cKDTree(points[sub]).query(points, workers=query_workers())
     return replace(res, mask=res.mask[near], height=res.height[near])
 
 
-def _coarse_on_working_copy(points, normal_hint, options: CoarseOptions, normals) -> CoarseResult:
+def _coarse_on_working_copy(points, normal_hint, options: CoarseOptions, normals, faces=None) -> CoarseResult:
     """The coarse segmentation of the scan's working copy (:mod:`~meshfilters.core.depth`).
 
     The working copy's scale is read off a coarse region, so a depth map is
@@ -273,7 +279,7 @@ def _coarse_on_working_copy(points, normal_hint, options: CoarseOptions, normals
                               normals=normals)
     if not res.mask.any() or res.mask.all():
         return res
-    depth = depth_scale(points, normal_hint, res.mask, res.sign, normals)
+    depth = depth_scale(points, normal_hint, res.mask, res.sign, normals, faces)
     if depth.factor <= SECOND_PASS_FACTOR:
         return res
     NW = None if normals is None else depth.normals_to_working(normals)
@@ -395,13 +401,13 @@ def extract_relief(points: np.ndarray, faces: np.ndarray, normals: np.ndarray | 
     P, N, roll = unrolled_copy(P, N)  # a background that wraps round: every stage on the unrolled copy
     hint = N.mean(axis=0)
     if mask is None:
-        crs = clock("coarse", segment_coarse, P, hint, options.coarse, N)
+        crs = clock("coarse", segment_coarse, P, hint, options.coarse, N, F)
         mask, sign = crs.mask, int(crs.sign)
     else:
         crs = None
         given = SIGN_VALUE.get(options.coarse.sign)
         sign = given or clock("coarse", region_sign, P, hint, mask)
-    depth = depth_scale(P, hint, mask, sign, N)
+    depth = depth_scale(P, hint, mask, sign, N, F)
     W, NW = depth.to_working(P), depth.normals_to_working(N)
     hint = NW.mean(axis=0)
     _, par = clock("parametrisation", parametrise_patch, W, hint, mask, options.patch)

@@ -26,7 +26,7 @@ from . import svm
 from .background import FitOptions, fit_background, patch_heights
 from .bspline import BSplineSurface
 from .coarse import GIVE_THE_REGION
-from .neighbours import near_mask, neighbourhood_scale, scan_size
+from .neighbours import DEPTH_TARGET_SHARE, near_mask, neighbourhood_scale, relief_length, scan_size
 from .planarity import planarity, planarity_radius
 from .topology import components_touching, vertex_adjacency
 
@@ -157,6 +157,7 @@ class _Scan:
     planarity: np.ndarray | None
     radius: float
     refit_margin: float
+    size: float  # the scan's size (:func:`~meshfilters.core.neighbours.scan_size`), which caps the strips
     names: tuple[str, ...] = field(default=())
     ball: object = None  # the ``hs`` smoothing's neighbourhoods (svm.ball_neighbours), built once
 
@@ -200,9 +201,11 @@ def _prepare(points, faces, normals, uv0, patch, coarse, sign, height, options) 
     radius = smoothing_radius(points, tree, options, min_gap)
     ball = svm.ball_neighbours(points, radius, tree) if "hs" in names else None
     sign = resolve_sign(sign, height, coarse & patch)
-    limit = DISTANCE_STRIPS * options.strip_factor * svm.relief_height_estimate(sign * height, coarse & patch)
+    size = scan_size(points, tree, options.seed)
+    limit = DISTANCE_STRIPS * options.strip_factor * relief_length(
+        svm.relief_height_estimate(sign * height, coarse & patch), size)
     return _Scan(points, normals, uv0, patch, coarse, sign, A, tree, svm.distance_to_boundary(points, coarse, A, limit),
-                 limit, pl, radius, refit_margin, names, ball)
+                 limit, pl, radius, refit_margin, size, names, ball)
 
 
 def _distances(scan: _Scan, strip: float) -> np.ndarray:
@@ -220,13 +223,13 @@ def _classify(scan: _Scan, height: np.ndarray, foot_uv: np.ndarray, options: Ref
     hs = svm.smoothed(hsig, scan.points, scan.radius, ball=scan.ball) if scan.ball is not None else None
     pl = None if scan.planarity is None else scan.sign * scan.planarity
     X = svm.build_features(scan.names, foot_uv, hsig, pl, hs, H, options.uv_weight)
-    strip = options.strip_factor * H
+    strip = options.strip_factor * relief_length(H, scan.size)  # a tall relief's strips as its flattened copy's
     try:
         res = svm.train_and_classify(X, scan.coarse, _distances(scan, strip), strip, scan.patch, options.C,
                                      options.kernel_gamma, options.max_train, options.seed)
     except FitError as e:  # empty strips: say what that means and what to do
         raise FitError(f"{e} within {strip:.3g} of the coarse boundary ({options.strip_factor:g} x the relief "
-                       f"height in the coarse region, {H:.3g}): the coarse region holds no relief of its sign; "
+                       f"height in the coarse region, {H:.3g}, at most {DEPTH_TARGET_SHARE * scan.size:.3g} as a length): the coarse region holds no relief of its sign; "
                        + GIVE_THE_REGION) from None
     label = res.label
     if options.outside_coarse == "drop":

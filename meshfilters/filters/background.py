@@ -56,7 +56,9 @@ def _picked_points(points, pp_file):
         "and closest-point reparametrisation, repeated while it improves. Writes relief_u, relief_v, relief_patch. "
         "A depth map whose z is in other units than x and y (a relief higher than 1.5 % of the scan's size, as "
         "pixels and depth counts make it) is measured, by this and every later stage, on a copy with z divided "
-        "by the factor that brings the relief to 1.5 % of the size (depth_factor); heights stay in z's units."
+        "by the factor that brings the relief to 1.5 % of the size (depth_factor); heights stay in z's units. "
+        "A scan whose field is sampled evenly in its own units (its steep edges as long as its flat ones, as a "
+        "3D scanner's are) is measured as it is, however tall its relief."
     ),
     params=(
         Param("mode", "enum", "automatic", "How the plane and rectangle are found.", choices=PATCH_MODES),

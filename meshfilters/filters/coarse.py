@@ -90,7 +90,7 @@ def _coarse_filter(ms, source, margin, relief_sign, threshold, closing, fill_hol
     noise, thr, guessed = float("nan"), float("nan"), False
     try:
         if source == "automatic":
-            res = segment_coarse(V, hint, CoarseOptions(relief_sign, threshold, closing, margin), N)
+            res = segment_coarse(V, hint, CoarseOptions(relief_sign, threshold, closing, margin), N, mds.faces(ms))
             mask, sign, noise, thr, margin = res.mask, res.sign, res.noise, res.threshold, res.margin
             guessed = res.sign_by_default
         else:
