@@ -65,13 +65,16 @@ DECISION_POINTS = 200_000
 #: tell (the GelSight plate, a millimetre coin): flattened as before.
 STEEP_COS, FLAT_COS = 0.5, 0.15
 ONE_UNIT_EDGE_RATIO = 1.15
-#: Only a field that climbs this steeply off its plane (its
-#: :data:`SLOPE_PERCENTILE` slope, degrees) is kept unflattened when evenly
-#: sampled: flattening a flatter one moves little, and the scans that used to
-#: be flattened keep their working copy (coins tilted up to 10 degrees in a
-#: 1.5 mm bowl: 12 degrees at most, the plane 0.2, the dome 19; the paper's
-#: cylinder 47, the tray 44).
-CURVED_FIELD_DEG = 25.0
+#: Flattening a relief of height H by a factor f over a field that slopes by
+#: theta off the flattening axis moves its top's foot points sideways by about
+#: H sin(theta) (1 - 1/f).  An evenly sampled scan is kept unflattened where
+#: that is over this many vertex spacings (half a vertex across a step).  At
+#: 60k: the 3 mm relief on the paper's cylinder 3.9, on the tray 3.3, on the
+#: dome 1.2 (their 95th-percentile slopes 47, 44 and 19 degrees), the dome's
+#: 2 mm lettering 0.48, the plane's 3 mm 0.015; the 20 millimetre coins of
+#: ``bench_coins.py --seed 20``, their reliefs a few tenths of a millimetre on
+#: fields within 13 degrees, 0.31 at most.
+FOOT_SHIFT_SPACINGS = 0.5
 SLOPE_PERCENTILE = 95.0
 MIN_STEEP_SHARE = 0.02
 MIN_EDGES = 50
@@ -191,7 +194,8 @@ def depth_scale(points: np.ndarray, normal_hint: np.ndarray, mask: np.ndarray, s
     and the relief's height read on at most :data:`DECISION_POINTS` of the
     vertices, the scan's size on all).  Given its ``faces``, a scan whose
     field is sampled evenly in its own units (:data:`ONE_UNIT_EDGE_RATIO`)
-    is its own working copy whatever its relief's height."""
+    is its own working copy where flattening would move its relief's foot
+    points (:data:`FOOT_SHIFT_SPACINGS`)."""
     from .coarse import data_size, default_pixel
     from .parametrisation import graph_frame
 
@@ -204,7 +208,8 @@ def depth_scale(points: np.ndarray, normal_hint: np.ndarray, mask: np.ndarray, s
     size = data_size(xy, default_pixel(xy, P.shape[0]))
     height, slope = relief_height_over_field(P[sub], frame, mask[sub], sign)
     f = depth_factor(height, size)
-    if f == 1.0 or (faces is not None and slope >= CURVED_FIELD_DEG
+    shift = height * np.sin(np.radians(slope)) * (1.0 - 1.0 / f)
+    if f == 1.0 or (faces is not None and shift > FOOT_SHIFT_SPACINGS * size / np.sqrt(P.shape[0])
                     and steep_edge_ratio(P, faces, ~mask, frame.normal) <= ONE_UNIT_EDGE_RATIO):
         return DepthScale()
     return DepthScale(float(f), np.asarray(frame.normal, dtype=np.float64), np.asarray(frame.origin, dtype=np.float64))

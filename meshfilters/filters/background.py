@@ -58,7 +58,8 @@ def _picked_points(points, pp_file):
         "pixels and depth counts make it) is measured, by this and every later stage, on a copy with z divided "
         "by the factor that brings the relief to 1.5 % of the size (depth_factor); heights stay in z's units. "
         "A scan whose field is sampled evenly in its own units (its steep edges as long as its flat ones, as a "
-        "3D scanner's are) is measured as it is, however tall its relief."
+        "3D scanner's are) is measured as it is where flattening would move its relief's foot points sideways "
+        "(a tall relief on a curved field)."
     ),
     params=(
         Param("mode", "enum", "automatic", "How the plane and rectangle are found.", choices=PATCH_MODES),
