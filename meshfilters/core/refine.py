@@ -172,10 +172,9 @@ def resolve_sign(sign: float, height: np.ndarray, region: np.ndarray) -> float:
     return float(np.sign(sign) or 1.0)
 
 
-def scan_lengths(points: np.ndarray, tree: cKDTree, options: RefineOptions) -> tuple[float, float]:
+def scan_lengths(size: float, options: RefineOptions) -> tuple[float, float]:
     """``min_gap`` and ``refit_margin`` (see :class:`RefineOptions`), the
-    automatic ones from the scan's size."""
-    size = scan_size(points, tree, options.seed) if options.min_gap == 0 or options.refit_margin < 0 else 0.0
+    automatic ones from the scan's ``size`` (:func:`~meshfilters.core.neighbours.scan_size`)."""
     return (options.min_gap if options.min_gap > 0 else MIN_GAP_SHARE * size,
             options.refit_margin if options.refit_margin >= 0 else REFIT_MARGIN_SHARE * size)
 
@@ -197,11 +196,11 @@ def _prepare(points, faces, normals, uv0, patch, coarse, sign, height, options) 
     if "l" in names:
         pl = (planarity_radius(points, normals, options.planarity_radius) if options.planarity_radius > 0
               else planarity(points, faces, normals, 2))
-    min_gap, refit_margin = scan_lengths(points, tree, options)
+    size = scan_size(points, tree, options.seed)  # the automatic lengths' and the strips' cap
+    min_gap, refit_margin = scan_lengths(size, options)
     radius = smoothing_radius(points, tree, options, min_gap)
     ball = svm.ball_neighbours(points, radius, tree) if "hs" in names else None
     sign = resolve_sign(sign, height, coarse & patch)
-    size = scan_size(points, tree, options.seed)
     limit = DISTANCE_STRIPS * options.strip_factor * relief_length(
         svm.relief_height_estimate(sign * height, coarse & patch), size)
     return _Scan(points, normals, uv0, patch, coarse, sign, A, tree, svm.distance_to_boundary(points, coarse, A, limit),
@@ -229,8 +228,8 @@ def _classify(scan: _Scan, height: np.ndarray, foot_uv: np.ndarray, options: Ref
                                      options.kernel_gamma, options.max_train, options.seed)
     except FitError as e:  # empty strips: say what that means and what to do
         raise FitError(f"{e} within {strip:.3g} of the coarse boundary ({options.strip_factor:g} x the relief "
-                       f"height in the coarse region, {H:.3g}, at most {DEPTH_TARGET_SHARE * scan.size:.3g} as a length): the coarse region holds no relief of its sign; "
-                       + GIVE_THE_REGION) from None
+                       f"height in the coarse region, {H:.3g}, at most {DEPTH_TARGET_SHARE * scan.size:.3g} as a "
+                       "length): the coarse region holds no relief of its sign; " + GIVE_THE_REGION) from None
     label = res.label
     if options.outside_coarse == "drop":
         label = components_touching(label, scan.coarse, scan.adjacency)
