@@ -5,7 +5,8 @@
 
 Every scan is a ground-truth scan of ``meshfilters.synthetic`` (the generator's
 default noise, but for four rows at :data:`LOW_NOISE`; five rows sampled in
-scan lines, :data:`LINE_CASES`).  Each cell reports IoU of the relief / recall of hidden
+scan lines, :data:`LINE_CASES`; four reliefs of :data:`LOW_RELIEF`, under the
+vertex spacing, at a tenth of their height in noise, :data:`LOW_RELIEF_CASES`).  Each cell reports IoU of the relief / recall of hidden
 background for:
 
 - ``oracle``: the best single threshold on the heights over the *exact*
@@ -53,6 +54,11 @@ RIM_CASES = (("figure", (4.0, 20.0)), ("figure", (3.0, 25.0)), ("lettering", (4.
 #: apart as the samples along them, the lines along s (3) or along t (1/3).
 LINE_CASES = (("figure", "plane", 3.0), ("lettering", "plane", 3.0), ("lettering", "plane", 1 / 3),
               ("figure", "cylinder", 3.0), ("lettering", "cylinder", 3.0))
+
+#: Reliefs lower than the vertex spacing (``make_scan(relief_height=...)``, the noise scaled with them):
+#: 0.05 mm at 0.28-0.32 mm spacings (100k), where training strips 3.3 relief heights wide held no vertex.
+LOW_RELIEF, LOW_RELIEF_NOISE = 0.05, 0.005
+LOW_RELIEF_CASES = (("figure", "plane"), ("lettering", "cylinder"), ("figure", "dome"), ("figure", "turned_up"))
 
 
 def run_scan(scan) -> dict:
@@ -117,6 +123,10 @@ def scans(a):
         yield (f"{shape} / {bg} / scan lines along {'s' if aspect > 1 else 't'}, {max(aspect, 1 / aspect):g}x apart",
                lambda shape=shape, bg=bg, aspect=aspect: synthetic.make_scan(bg, shape, a.vertices, 0.08, a.seed,
                                                                              aspect=aspect))
+    for shape, bg in LOW_RELIEF_CASES:
+        yield (f"{shape} / {bg} / relief {LOW_RELIEF:g} mm, noise {LOW_RELIEF_NOISE:g}",
+               lambda shape=shape, bg=bg: synthetic.make_scan(bg, shape, a.vertices, LOW_RELIEF_NOISE, a.seed,
+                                                              relief_height=LOW_RELIEF))
     if a.coins:
         for units, tilt, bowl in COIN_CASES:
             yield (f"coin / {units} / tilt {tilt:g} bowl {bowl:g}",

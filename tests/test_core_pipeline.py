@@ -379,3 +379,26 @@ def test_a_gentle_bas_relief_keeps_the_svms_boundary_rather_than_eat_its_holes()
     assert not (res.label & ~res.refinement.label).any()  # kept, less specks in the noise
     assert (res.label != res.refinement.label).mean() < 0.002
     assert segmentation_scores(res.label, scan.truth["label"] == 1, scan.truth["hidden"])["hidden_recall"] >= 0.95
+
+
+@pytest.mark.parametrize("background", ["plane", "cylinder"])
+def test_a_relief_lower_than_the_vertex_spacing_still_has_training_strips(background):
+    """A 0.05 mm figure (noise 0.005) at a 0.45-0.51 mm spacing (40k): strips
+    3.3 relief heights wide held no vertex and the refine stage stopped; at
+    least 3.3 spacings wide: IoU 0.966 / 0.966, hidden recall 0.99."""
+    scan = synthetic.make_scan(background, "figure", 40_000, 0.005, 0, relief_height=0.05)
+    res = extract_relief(scan.vertices, scan.faces)
+    t = scan.truth
+    s = segmentation_scores(res.label, t["label"] == 1, t["hidden"])
+    assert res.refinement.strip_width >= 2 * scan.meta["mean_spacing_mm"]
+    assert s["iou"] >= 0.94 and s["hidden_recall"] >= 0.95
+
+
+def test_a_height_map_in_pixels_with_z_in_millimetres_is_segmented():
+    """x and y pixel indices (30 per mm), z in millimetres: the coin's 0.25 mm
+    relief is a tenth of a pixel spacing tall (it stopped on empty strips);
+    IoU 0.964 at 40k (0.969 with z in micrometre depth counts)."""
+    scan = synthetic.make_coin(40_000, 0.01, 0, units="pixel", counts_per_mm=1.0)
+    res = extract_relief(scan.vertices, scan.faces)
+    s = segmentation_scores(res.label, scan.truth["label"] == 1, scan.truth["hidden"])
+    assert s["iou"] >= 0.95

@@ -87,10 +87,31 @@ def depth_factor(height: float, size: float) -> float:
     return 1.0
 
 
-def relief_length(height: float, size: float) -> float:
+#: A relief height used as a length (a training strip's unit) is at least this
+#: many mean vertex spacings: strips a few relief heights wide held no vertex
+#: where the relief is lower than the sampling is fine (a 0.05 mm relief at a
+#: 0.28 mm spacing; a height map in pixels whose z is in millimetres, its
+#: 0.25 mm coin a tenth of a 3-pixel spacing tall), and the refine stage
+#: stopped.  One spacing, not more: the 30k coins' 0.14-0.28 mm reliefs at
+#: 0.128 mm keep their strips (a floor of 2 moved 8 of 18 random coins by
+#: -0.014 to +0.035 IoU).
+MIN_LENGTH_SPACINGS = 1.0
+
+#: A relief height under this share of the scan's size is none: a float32
+#: PLY's coordinates round off at 6e-8 of their size, and a bare field read
+#: without noise has heights of that order (or the estimate's 1e-12 floor).
+NO_HEIGHT_SHARE = 1e-6
+
+
+def relief_length(height: float, size: float, spacing: float = 0.0) -> float:
     """A relief ``height`` used as a length, in the units of x and y
-    (:func:`depth_factor`): at most :data:`DEPTH_TARGET_SHARE` x ``size``."""
-    return capped_length(height / depth_factor(height, size), size)
+    (:func:`depth_factor`): at most :data:`DEPTH_TARGET_SHARE` x ``size``,
+    at least :data:`MIN_LENGTH_SPACINGS` x the vertex ``spacing``; none
+    (0: no strips, and the refine stage says so) for no relief, a height
+    under :data:`NO_HEIGHT_SHARE` of the size."""
+    if not height > NO_HEIGHT_SHARE * size:
+        return 0.0
+    return max(capped_length(height / depth_factor(height, size), size), MIN_LENGTH_SPACINGS * spacing)
 
 
 def near_mask(points: np.ndarray, mask: np.ndarray, radius: float) -> np.ndarray:

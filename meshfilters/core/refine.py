@@ -179,6 +179,14 @@ def scan_lengths(size: float, options: RefineOptions) -> tuple[float, float]:
             options.refit_margin if options.refit_margin >= 0 else REFIT_MARGIN_SHARE * size)
 
 
+def strip_width(height: float, size: float, n: int, options: RefineOptions) -> float:
+    """The training strips' width for a relief of ``height`` on a scan of
+    ``size`` and ``n`` vertices: ``strip_factor`` times the height as a length
+    (:func:`~meshfilters.core.neighbours.relief_length`, at least a few mean
+    vertex spacings, ``size / sqrt(n)``)."""
+    return options.strip_factor * relief_length(height, size, size / np.sqrt(max(n, 1)))
+
+
 def smoothing_radius(points: np.ndarray, tree: cKDTree, options: RefineOptions, min_gap: float) -> float:
     """The ``hs`` smoothing radius (see :class:`RefineOptions`)."""
     if options.smooth_radius > 0:
@@ -201,8 +209,8 @@ def _prepare(points, faces, normals, uv0, patch, coarse, sign, height, options) 
     radius = smoothing_radius(points, tree, options, min_gap)
     ball = svm.ball_neighbours(points, radius, tree) if "hs" in names else None
     sign = resolve_sign(sign, height, coarse & patch)
-    limit = DISTANCE_STRIPS * options.strip_factor * relief_length(
-        svm.relief_height_estimate(sign * height, coarse & patch), size)
+    limit = DISTANCE_STRIPS * strip_width(svm.relief_height_estimate(sign * height, coarse & patch), size,
+                                          points.shape[0], options)
     return _Scan(points, normals, uv0, patch, coarse, sign, A, tree, svm.distance_to_boundary(points, coarse, A, limit),
                  limit, pl, radius, refit_margin, size, names, ball)
 
@@ -222,7 +230,7 @@ def _classify(scan: _Scan, height: np.ndarray, foot_uv: np.ndarray, options: Ref
     hs = svm.smoothed(hsig, scan.points, scan.radius, ball=scan.ball) if scan.ball is not None else None
     pl = None if scan.planarity is None else scan.sign * scan.planarity
     X = svm.build_features(scan.names, foot_uv, hsig, pl, hs, H, options.uv_weight)
-    strip = options.strip_factor * relief_length(H, scan.size)  # a tall relief's strips as its flattened copy's
+    strip = strip_width(H, scan.size, scan.points.shape[0], options)  # a tall relief's as its flattened copy's
     try:
         res = svm.train_and_classify(X, scan.coarse, _distances(scan, strip), strip, scan.patch, options.C,
                                      options.kernel_gamma, options.max_train, options.seed)
