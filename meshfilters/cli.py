@@ -9,7 +9,8 @@
     meshfilters info FILTER
     meshfilters synth OUTPUT.ply [--background ...] [--relief ...] [--vertices N] [--noise S] [--seed K] [--engraved]
                       [--noise-model normal|isotropic|correlated] [--flank F] [--coverage C] [--cut U[,V]] [--rim RISE,WIDTH]
-                      [--coin [--units mm|pixel] [--tilt DEG] [--bowl MM] [--sampling jittered|grid]]
+                      [--relief-height MM]
+                      [--coin [--units mm|pixel [--counts-per-mm N]] [--tilt DEG] [--bowl MM] [--sampling jittered|grid]]
     meshfilters demo [OUTDIR]
     meshfilters study [--background ...] [--noise S] [--out DIR]
 
@@ -95,8 +96,11 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--rim", help="turned_up only: its rims' rise and width in mm, RISE,WIDTH (default 6,15)")
     s.add_argument("--aspect", type=float, help="rows of samples this many times as far apart as the samples along "
                                                 "them, 0.1-10 (default 1; 3: a line scanner's lines)")
+    s.add_argument("--relief-height", type=float, help="the relief's height in mm (default 1; not with --coin)")
     s.add_argument("--coin", action="store_true", help="a coin's face (rim, portrait, legend, date) instead")
     s.add_argument("--units", help="with --coin: mm (default) or pixel (x, y in pixels, z in depth counts)")
+    s.add_argument("--counts-per-mm", type=float, help="with --units pixel: depth counts per mm (default 1000: "
+                                                       "1 um counts; 1: z in mm)")
     s.add_argument("--tilt", type=float, help="with --coin: tilt in degrees, 0-10 (default 5)")
     s.add_argument("--bowl", type=float, help="with --coin: rise of the field's border in mm (default 0)")
     s.add_argument("--sampling", help="with --coin: jittered (default) or grid (a height map: every vertex on its "
@@ -214,7 +218,7 @@ def _refuse_given(a, names, why):
 
     for name in names:
         if getattr(a, name) is not None:
-            raise ParameterError(f"--{name} {why}")
+            raise ParameterError(f"--{name.replace('_', '-')} {why}")
 
 
 def _given(value, default):
@@ -223,15 +227,20 @@ def _given(value, default):
 
 def _synth_scan(a):
     from . import synthetic
+    from .synthetic.coins import COUNTS_PER_MM
 
     if a.coin:
-        _refuse_given(a, ("background", "relief", "flank", "coverage", "cut", "rim", "aspect"), "does not apply to --coin")
+        _refuse_given(a, ("background", "relief", "flank", "coverage", "cut", "rim", "aspect", "relief_height"),
+                      "does not apply to --coin")
         _check_choice("units", _given(a.units, "mm"), synthetic.COIN_UNITS)
         _check_choice("sampling", _given(a.sampling, "jittered"), synthetic.COIN_SAMPLINGS)
+        if _given(a.units, "mm") != "pixel":
+            _refuse_given(a, ("counts_per_mm",), "needs --units pixel")
         return synthetic.make_coin(a.vertices, _given(a.noise, 0.01), a.seed, units=_given(a.units, "mm"),
                                    tilt_deg=_given(a.tilt, 5.0), bowl=_given(a.bowl, 0.0), engraved=a.engraved,
-                                   noise_model=a.noise_model, sampling=_given(a.sampling, "jittered"))
-    _refuse_given(a, ("units", "tilt", "bowl", "sampling"), "needs --coin")
+                                   noise_model=a.noise_model, sampling=_given(a.sampling, "jittered"),
+                                   counts_per_mm=_given(a.counts_per_mm, COUNTS_PER_MM))
+    _refuse_given(a, ("units", "tilt", "bowl", "sampling", "counts_per_mm"), "needs --coin")
     background, relief = _given(a.background, "cylinder"), _given(a.relief, "figure")
     flank = _given(a.flank, "smoothstep")
     _check_choice("background", background, synthetic.BACKGROUNDS)
@@ -240,7 +249,7 @@ def _synth_scan(a):
     return synthetic.make_scan(background, relief, a.vertices, _given(a.noise, 0.08), a.seed, engraved=a.engraved,
                                noise_model=a.noise_model, flank=flank, coverage=a.coverage, cut=_parse_cut(a.cut),
                                rim=_parse_numbers(a.rim, "--rim", "RISE,WIDTH in mm (e.g. 4,20)"),
-                               aspect=_given(a.aspect, 1.0))
+                               aspect=_given(a.aspect, 1.0), relief_height=_given(a.relief_height, 1.0))
 
 
 def _parse_numbers(text, option, expected):

@@ -523,7 +523,26 @@ def test_synth_coin_pixel_units(tmp_path):
     assert props["x"].min() >= 0 and props["x"].max() > 500  # pixel indices
 
 
+def test_synth_relief_height_and_depth_counts(tmp_path):
+    """``--relief-height`` sets make_scan's relief; ``--counts-per-mm 1`` a pixel coin whose z is in mm."""
+    r = cli("synth", "low.ply", "--background", "plane", "--relief-height", 0.05, "--vertices", 3000, cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    meta, _ = _synth_meta(tmp_path / "low.truth.npz")
+    assert meta["relief_height"] == 0.05
+    assert 0.04 < np.load(tmp_path / "low.truth.npz")["height"].max() <= 0.05 + 1e-9
+    r = cli("synth", "coin.ply", "--coin", "--units", "pixel", "--counts-per-mm", 1, "--vertices", 3000, cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    meta, _ = _synth_meta(tmp_path / "coin.truth.npz")
+    assert meta["counts_per_mm"] == 1.0
+    z = read_ply_vertex_properties(tmp_path / "coin.ply")["z"]
+    assert np.ptp(z) < 5.0  # millimetres: a 25 mm coin tilted 5 degrees rises about 2.2 mm
+
+
 @pytest.mark.parametrize("args, needles", [
+    (("--relief-height", "0"), ("relief_height", "> 0")),
+    (("--coin", "--relief-height", "1"), ("--relief-height", "--coin")),
+    (("--counts-per-mm", "1"), ("--counts-per-mm", "--coin")),
+    (("--coin", "--counts-per-mm", "1"), ("--counts-per-mm", "--units pixel")),
     (("--flank", "steep"), ("--flank", "bas_relief", "steep")),
     (("--tilt", "3"), ("--tilt", "--coin")),
     (("--coin", "--relief", "figure"), ("--relief", "--coin")),

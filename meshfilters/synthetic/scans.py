@@ -299,6 +299,8 @@ def make_scan(background="cylinder", relief="figure", n_vertices=150_000, noise=
         ``vertices`` (n, 3), ``faces`` (f, 3) int32, ``truth`` dict (see
         :class:`SyntheticScan`; ``ignore`` equals ``outer``) and ``meta``.
     """
+    if not relief_height > 0:
+        raise ParameterError(f"relief_height must be > 0 (mm); got {relief_height!r}")
     scan, _ = _build("scan", background, relief, n_vertices, noise, seed, engraved, relief_height, noise_model,
                      flank, coverage, cut, rim, aspect)
     return scan
