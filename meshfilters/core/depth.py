@@ -30,7 +30,7 @@ import numpy as np
 
 from ..errors import FitError
 from .coarse import TOP_PERCENTILE
-from .neighbours import depth_factor, fixed_subset
+from .neighbours import depth_factor, fixed_subset, mean_spacing
 
 #: Control net of the stiff background the relief height is read over: it
 #: follows a tilt, a bowl and a tray's turned-up edge, not a relief.  One
@@ -179,9 +179,7 @@ def relief_height_over_field(points: np.ndarray, frame, mask: np.ndarray, sign: 
     except FitError:
         return 0.0, 0.0  # too little outside the region to read a height: the scan is taken as it is
     r = c[mask, 2] - surf.evaluate(uv[mask])[:, 2]
-    D = surf.derivatives(uv[out], 1)
-    n = np.cross(D[1, 0], D[0, 1])
-    tilt = np.degrees(np.arccos(np.clip(np.abs(n[:, 2]) / np.maximum(np.linalg.norm(n, axis=1), 1e-300), 0.0, 1.0)))
+    tilt = np.degrees(np.arccos(np.clip(np.abs(surf.points_and_normals(uv[out])[1][:, 2]), 0.0, 1.0)))
     return (float(max(np.percentile((1.0 if sign >= 0 else -1.0) * r, TOP_PERCENTILE), 0.0)),
             float(np.percentile(tilt, SLOPE_PERCENTILE)))
 
@@ -209,7 +207,7 @@ def depth_scale(points: np.ndarray, normal_hint: np.ndarray, mask: np.ndarray, s
     height, slope = relief_height_over_field(P[sub], frame, mask[sub], sign)
     f = depth_factor(height, size)
     shift = height * np.sin(np.radians(slope)) * (1.0 - 1.0 / f)
-    if f == 1.0 or (faces is not None and shift > FOOT_SHIFT_SPACINGS * size / np.sqrt(P.shape[0])
+    if f == 1.0 or (faces is not None and shift > FOOT_SHIFT_SPACINGS * mean_spacing(size, P.shape[0])
                     and steep_edge_ratio(P, faces, ~mask, frame.normal) <= ONE_UNIT_EDGE_RATIO):
         return DepthScale()
     return DepthScale(float(f), np.asarray(frame.normal, dtype=np.float64), np.asarray(frame.origin, dtype=np.float64))

@@ -52,6 +52,12 @@ def scan_size(points: np.ndarray, tree: cKDTree | None = None, seed: int = 0) ->
     return float(r * np.sqrt(np.pi * n / SCALE_NEIGHBOURS))
 
 
+def mean_spacing(size: float, n: int) -> float:
+    """The mean vertex spacing of ``n`` vertices over a scan of ``size``
+    (:func:`scan_size`): the side of the square each one covers."""
+    return float(size / np.sqrt(max(n, 1)))
+
+
 #: A relief height used as a length (a safety margin, a training strip, a
 #: reach) is at most this share of the scan's size: a height is a length only
 #: where z and (x, y) are in the same units, which a height map's depth counts

@@ -26,7 +26,7 @@ from . import svm
 from .background import FitOptions, fit_background, patch_heights
 from .bspline import BSplineSurface
 from .coarse import GIVE_THE_REGION
-from .neighbours import DEPTH_TARGET_SHARE, near_mask, neighbourhood_scale, relief_length, scan_size
+from .neighbours import DEPTH_TARGET_SHARE, mean_spacing, near_mask, neighbourhood_scale, relief_length, scan_size
 from .planarity import planarity, planarity_radius
 from .topology import components_touching, vertex_adjacency
 
@@ -183,8 +183,8 @@ def strip_width(height: float, size: float, n: int, options: RefineOptions) -> f
     """The training strips' width for a relief of ``height`` on a scan of
     ``size`` and ``n`` vertices: ``strip_factor`` times the height as a length
     (:func:`~meshfilters.core.neighbours.relief_length`, at least a few mean
-    vertex spacings, ``size / sqrt(n)``)."""
-    return options.strip_factor * relief_length(height, size, size / np.sqrt(max(n, 1)))
+    vertex spacings, :func:`~meshfilters.core.neighbours.mean_spacing`)."""
+    return options.strip_factor * relief_length(height, size, mean_spacing(size, n))
 
 
 def smoothing_radius(points: np.ndarray, tree: cKDTree, options: RefineOptions, min_gap: float) -> float:

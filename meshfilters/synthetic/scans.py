@@ -72,7 +72,9 @@ class SyntheticScan:
     meta: dict
 
 
-def _check_arguments(background, relief, noise, noise_model, flank="smoothstep", rim=None):
+def _check_arguments(background, relief, noise, noise_model, flank="smoothstep", rim=None, relief_height=1.0):
+    if not relief_height > 0:
+        raise ParameterError(f"relief_height must be > 0 (mm); got {relief_height!r}")
     check_background(background)
     check_rim(background, rim)
     check_relief(relief)
@@ -196,7 +198,7 @@ def _build(kind, background, relief, n_vertices, noise, seed, engraved=False, re
            noise_model="normal", flank="smoothstep", coverage=None, cut=None, rim=None, aspect=1.0):
     """The scan, and the generator left for the ignore polygon of :func:`make_background_test`."""
     args = dict(locals())
-    _check_arguments(background, relief, noise, noise_model, flank, rim)
+    _check_arguments(background, relief, noise, noise_model, flank, rim, relief_height)
     args["cut"] = None if cut is None else _cut_shares(cut)  # read once: the domain and the meta take it
     domain, ring = _scan_domain(background, relief, coverage)
     _check_fits(background, relief, domain)
@@ -299,8 +301,6 @@ def make_scan(background="cylinder", relief="figure", n_vertices=150_000, noise=
         ``vertices`` (n, 3), ``faces`` (f, 3) int32, ``truth`` dict (see
         :class:`SyntheticScan`; ``ignore`` equals ``outer``) and ``meta``.
     """
-    if not relief_height > 0:
-        raise ParameterError(f"relief_height must be > 0 (mm); got {relief_height!r}")
     scan, _ = _build("scan", background, relief, n_vertices, noise, seed, engraved, relief_height, noise_model,
                      flank, coverage, cut, rim, aspect)
     return scan
